@@ -1,0 +1,1 @@
+"""Evaluation: vectorised MJX reproductions, sweeps, metrics, reports; and the benchmarks (`eval.bench`)."""

@@ -1,0 +1,59 @@
+"""The per-substep control law shared by CPU MuJoCo and MJX: command -> rules -> actuation.
+
+A `Command` is what the recorder (glove + keyboard) or a policy gives every 0.2 s: a
+world wrist pose and 13 glove channels. Everything here is a pure function of arrays
+(`xp` = numpy or jax.numpy) and of a `Scene`'s precomputed index arrays.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from .hands import joint_targets
+from .rules import GraspState, RuleEvents, mask_touch, pair_touch, update_grasp
+from .scene import Scene
+
+
+class Command(NamedTuple):
+    wrist_pos: Any  # (3,) world, metres
+    wrist_quat: Any  # (4,) world, w-first
+    channels: Any  # (13,) glove values, 0 open .. 1000 closed
+
+
+def quat_to_yaw_pitch_roll(q: Any, xp: Any = np) -> Any:
+    """Intrinsic z-y-x angles (radians) of unit quaternion(s): R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    yaw = xp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    pitch = xp.arcsin(xp.clip(2 * (w * y - z * x), -1.0, 1.0))
+    roll = xp.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    return xp.stack([yaw, pitch, roll], axis=-1)
+
+
+def wrist_joint_targets(command: Command, current_angles: Any, xp: Any = np) -> Any:
+    """Joints-mode wrist servo targets (x, y, z, yaw, pitch, roll), angles unwrapped near the current ones."""
+    ang = quat_to_yaw_pitch_roll(command.wrist_quat, xp)
+    ang = current_angles + xp.arctan2(xp.sin(ang - current_angles), xp.cos(ang - current_angles))
+    return xp.concatenate([command.wrist_pos, ang], axis=-1)
+
+
+def fingertip_touch(scene: Scene, contact_geom: Any, contact_dist: Any, xp: Any = np) -> Any:
+    """(5,) bool: fingertips touching the object (the haptic output)."""
+    return pair_touch(contact_geom, contact_dist, scene.tip_geoms, scene.object_geom_mask,
+                      scene.config.touch_distance, xp)
+
+
+def object_touches_target(scene: Scene, contact_geom: Any, contact_dist: Any, xp: Any = np) -> Any:
+    return mask_touch(contact_geom, contact_dist, scene.object_geom_mask, scene.target_geom_mask,
+                      scene.config.touch_distance, xp)
+
+
+def rules_step(scene: Scene, state: GraspState, command: Command, contact_geom: Any, contact_dist: Any,
+               hand_pose: tuple[Any, Any], obj_pose: tuple[Any, Any], xp: Any = np
+               ) -> tuple[GraspState, Any, RuleEvents]:
+    """Touch detection + the grasp rules; returns the new state and the finger joint targets."""
+    touch = fingertip_touch(scene, contact_geom, contact_dist, xp)
+    targets = joint_targets(command.channels, scene.cmap, xp)
+    return update_grasp(state, touch, command.channels, targets, scene.cmap.joint_fingers,
+                        hand_pose, obj_pose, scene.rules, xp)

@@ -1,0 +1,110 @@
+"""One environment in CPU MuJoCo, driven by `Command`s through the shared rules (numpy).
+
+The recorder and the CPU reference evaluator use this; `mjx_sim.py` is its batched twin.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+from .control import Command, object_touches_target, rules_step, wrist_joint_targets
+from .frames import HAND_REST_QUAT
+from .rules import GraspState, RuleEvents, initial_grasp_state
+from .scene import Scene
+from .success import GoalCheck, check_goal
+
+
+class StepReport(NamedTuple):
+    """What one 0.2 s control step did (events aggregated over its substeps)."""
+
+    grasped: bool
+    released: bool
+    touch: np.ndarray  # (5,) at the last substep
+    touch_any: np.ndarray  # (5,) touched at any substep
+    numerical_failure: bool
+
+
+def home_command(scene: Scene) -> Command:
+    pos = np.add(scene.task.object_pos, scene.task.hand_start_offset)
+    return Command(pos, np.array(HAND_REST_QUAT), np.zeros(13))
+
+
+class CpuSim:
+    """A CPU MuJoCo environment: reset to a spawn, then `control_step(command)` every 0.2 s."""
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+        self.model = copy.copy(scene.model)  # owns its eq_data (the per-env grasp weld)
+        self.data = mujoco.MjData(self.model)
+        self.reset()
+
+    def reset(self, obj_pos: np.ndarray | None = None, obj_quat: np.ndarray | None = None) -> None:
+        s, m, d = self.scene, self.model, self.data
+        mujoco.mj_resetDataKeyframe(m, d, s.home_key)
+        if obj_pos is not None:
+            d.qpos[s.object_qpos[:3]] = obj_pos
+        if obj_quat is not None:
+            d.qpos[s.object_qpos[3:]] = obj_quat
+        d.eq_active[s.grasp_weld] = 0
+        self.state: GraspState = initial_grasp_state(len(s.finger_actuators))
+        self.numerical_failure = False
+        self.substeps = 0
+        mujoco.mj_forward(m, d)
+
+    def contacts(self) -> tuple[np.ndarray, np.ndarray]:
+        c = self.data.contact
+        return np.asarray(c.geom).reshape(-1, 2), np.asarray(c.dist).reshape(-1)
+
+    def hand_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        b = self.scene.hand_body
+        return self.data.xpos[b].copy(), self.data.xquat[b].copy()
+
+    def object_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        q = self.data.qpos[self.scene.object_qpos]
+        return q[:3].copy(), q[3:].copy()
+
+    def substep(self, command: Command) -> RuleEvents:
+        s, m, d = self.scene, self.model, self.data
+        geom, dist = self.contacts()
+        self.state, finger_targets, events = rules_step(s, self.state, command, geom, dist, self.hand_pose(),
+                                                        self.object_pose(), np)
+        d.ctrl[s.finger_actuators] = finger_targets
+        if s.mocap_id >= 0:
+            d.mocap_pos[s.mocap_id] = command.wrist_pos
+            d.mocap_quat[s.mocap_id] = command.wrist_quat
+        else:
+            d.ctrl[s.wrist_actuators] = wrist_joint_targets(command, d.qpos[s.wrist_qpos[3:]], np)
+        d.eq_active[s.grasp_weld] = bool(self.state.held)
+        m.eq_data[s.grasp_weld, 3:10] = self.state.weld_relpose
+        mujoco.mj_step(m, d)
+        self.substeps += 1
+        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            self.numerical_failure = True
+        return events
+
+    def control_step(self, command: Command, n_substeps: int | None = None) -> StepReport:
+        n = self.scene.control_period_steps if n_substeps is None else n_substeps
+        grasped = released = False
+        touch_any = np.zeros(5, dtype=bool)
+        ev = None
+        for _ in range(n):
+            if self.numerical_failure:
+                break
+            ev = self.substep(command)
+            grasped |= bool(ev.grasped)
+            released |= bool(ev.released)
+            touch_any |= np.asarray(ev.touch)
+        touch = np.zeros(5, dtype=bool) if ev is None else np.asarray(ev.touch)
+        return StepReport(grasped, released, touch, touch_any, self.numerical_failure)
+
+    def goal(self) -> GoalCheck:
+        s, d = self.scene, self.data
+        pos, quat = self.object_pose()
+        v = d.qvel[s.object_qvel]
+        geom, dist = self.contacts()
+        return check_goal(s.task, pos, quat, v[:3], v[3:], bool(self.state.held),
+                          bool(object_touches_target(s, geom, dist, np)), np)

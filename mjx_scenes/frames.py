@@ -1,0 +1,105 @@
+"""Frame and quaternion conventions of the whole project (their single owner).
+
+MuJoCo frame: z up, right-handed, metres. Quaternions are w-first (w, x, y, z).
+The thesis' Unity data are y-up and left-handed; `unity_*_to_mujoco` convert them
+(thesis-system.md §0). Every function takes an array module `xp` (numpy or
+jax.numpy) so the same code runs in the CPU recorder and inside `jax.jit`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
+
+
+def quat_mul(a: Any, b: Any, xp: Any = np) -> Any:
+    """Hamilton product a ⊗ b of w-first quaternions (broadcasts over leading axes)."""
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return xp.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
+
+
+def quat_conj(q: Any, xp: Any = np) -> Any:
+    """Conjugate (the inverse of a unit quaternion)."""
+    return q * xp.asarray([1.0, -1.0, -1.0, -1.0], dtype=q.dtype)
+
+
+def quat_normalize(q: Any, xp: Any = np) -> Any:
+    return q / xp.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def quat_rotate(q: Any, v: Any, xp: Any = np) -> Any:
+    """Rotate vector(s) v by unit quaternion(s) q."""
+    w = q[..., :1]
+    u = q[..., 1:]
+    t = 2.0 * xp.cross(u, v)
+    return v + w * t + xp.cross(u, t)
+
+
+def quat_to_mat(q: Any, xp: Any = np) -> Any:
+    """3x3 rotation matrix of unit quaternion(s) q (columns = rotated basis)."""
+    eye = xp.eye(3, dtype=q.dtype)
+    cols = [quat_rotate(q, eye[i], xp) for i in range(3)]
+    return xp.stack(cols, axis=-1)
+
+
+def axis_angle_quat(axis: Any, angle: Any, xp: Any = np) -> Any:
+    """Quaternion of a rotation by `angle` (radians) about unit `axis`."""
+    axis = xp.asarray(axis)
+    half = 0.5 * xp.asarray(angle)
+    return xp.concatenate([xp.cos(half)[..., None], xp.sin(half)[..., None] * axis], axis=-1)
+
+
+def yaw_quat(yaw: Any, xp: Any = np) -> Any:
+    """Rotation about world +z by `yaw` radians."""
+    yaw = xp.asarray(yaw)
+    zeros = xp.zeros_like(yaw)
+    return xp.stack([xp.cos(0.5 * yaw), zeros, zeros, xp.sin(0.5 * yaw)], axis=-1)
+
+
+def quat_angle(q: Any, xp: Any = np) -> Any:
+    """Rotation angle (radians, 0..pi) of unit quaternion(s) q."""
+    w = xp.clip(xp.abs(q[..., 0]), 0.0, 1.0)
+    return 2.0 * xp.arccos(w)
+
+
+def euler_deg_quat(euler_deg: tuple[float, float, float]) -> np.ndarray:
+    """Quaternion of an intrinsic x-then-y-then-z rotation in degrees (numpy, build time)."""
+    q = np.array(IDENTITY_QUAT)
+    for axis, a in zip(np.eye(3), euler_deg):
+        q = quat_mul(q, axis_angle_quat(axis, np.deg2rad(a)))
+    return q
+
+
+# --- Unity (thesis) <-> MuJoCo -------------------------------------------------
+
+def unity_pos_to_mujoco(p: Any, xp: Any = np) -> Any:
+    """Unity (x right, y up, z forward) -> MuJoCo (X right, Y forward, Z up): swap y and z."""
+    return xp.stack([p[..., 0], p[..., 2], p[..., 1]], axis=-1)
+
+
+def unity_quat_to_mujoco(q_xyzw: Any, xp: Any = np) -> Any:
+    """Unity quaternion (x, y, z, w) -> MuJoCo w-first: (w, -x, -z, -y). Preserves products."""
+    x, y, z, w = q_xyzw[..., 0], q_xyzw[..., 1], q_xyzw[..., 2], q_xyzw[..., 3]
+    return xp.stack([w, -x, -z, -y], axis=-1)
+
+
+def mujoco_quat_to_unity(q_wxyz: Any, xp: Any = np) -> Any:
+    """Inverse of `unity_quat_to_mujoco`."""
+    w, a, b, c = q_wxyz[..., 0], q_wxyz[..., 1], q_wxyz[..., 2], q_wxyz[..., 3]
+    return xp.stack([-a, -c, -b, w], axis=-1)
+
+
+# Wrist rest orientation of the thesis rig: +90 deg about Z (fingers forward, palm down).
+HAND_REST_QUAT = (float(np.cos(np.pi / 4)), 0.0, 0.0, float(np.sin(np.pi / 4)))

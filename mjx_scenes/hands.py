@@ -1,0 +1,315 @@
+"""The three hand models and their glove-channel -> joint-angle mappings.
+
+All hands share one layout in the hand (wrist) frame, MuJoCo axes: fingers along +X,
+thumb on the +Y side, palm facing -Z; flexion is a hinge about a bone's local +Y
+(positive curls towards the palm), abduction a hinge about local +Z.
+
+* `skeletal`: the thesis rig (thesis-system.md §3.3 offsets, §2.6 angles). Its
+  Unity Euler(x, y, z) per bone (applied z, then x, then y) becomes the hinge chain
+  Z(-y), X(-x), Y(-z) (§0). 20 hinges; PIP and DIP share a channel (DIP = 0.55 PIP).
+* `icub`: 19 hinges (thumb 4 segments), the §2.7 couplings, iCub link lengths.
+* `vizzy`: 12 hinges on 4 fingers (no little finger), driven by 3 motor values:
+  T = mean(ch 0, 1, 10), I = mean(ch 2, 3), M = mean(ch 4, 5, 6, 7).
+
+Channel values are 0 = open .. 1000 = closed. The thesis mapped them linearly and
+unclamped (30 % of its recorded values fall outside 0..1000); here they are clamped
+to 0..1000 by default, which equals clamping each joint to its range.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Union
+
+import numpy as np
+
+from .frames import IDENTITY_QUAT, axis_angle_quat, quat_mul, unity_pos_to_mujoco
+
+FINGERS: tuple[str, ...] = ("thumb", "index", "middle", "ring", "little")
+N_CHANNELS = 13
+CHANNEL_NAMES: tuple[str, ...] = (
+    "thumb_ph2", "thumb_ph1", "index_ph2", "index_ph1", "middle_ph2", "middle_ph1",
+    "ring_ph2", "ring_ph1", "little_ph2", "little_ph1", "palm_arch", "thumb_abduction",
+    "finger_abduction_mean",
+)
+CHANNEL_CLOSED = 1000.0
+
+_X, _Y, _Z = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class JointMap:
+    """One hinge: angle = open_deg + (closed_deg - open_deg) * mean(channels) / 1000."""
+
+    name: str
+    axis: tuple[float, float, float]
+    channels: tuple[int, ...]
+    open_deg: float
+    closed_deg: float
+
+
+@dataclass(frozen=True)
+class FixedRot:
+    """A constant rotation inside a bone's chain (a new body if joints precede it)."""
+
+    quat: tuple[float, float, float, float]
+
+
+Segment = Union[JointMap, FixedRot]
+
+
+@dataclass(frozen=True)
+class Bone:
+    """A phalanx: placed at `pos` in its parent's frame, then rotated by `segments`."""
+
+    name: str
+    parent: str | None  # None = the hand root
+    pos: tuple[float, float, float]
+    segments: tuple[Segment, ...]
+    length: float  # capsule along local +X; 0 = no geometry
+    finger: int
+
+
+@dataclass(frozen=True)
+class HandSpec:
+    name: str
+    bones: tuple[Bone, ...]
+    tips: tuple[tuple[int, str, tuple[float, float, float]], ...]  # (finger, bone, offset)
+    palm_pos: tuple[float, float, float]
+    palm_half: tuple[float, float, float]
+    capsule_radius: float
+    tip_radius: float
+    finger_kp: float  # N m / rad, position servo per joint
+    mass_palm: float = 0.4
+
+    @property
+    def joints(self) -> tuple[JointMap, ...]:
+        return tuple(s for b in self.bones for s in b.segments if isinstance(s, JointMap))
+
+    @property
+    def joint_fingers(self) -> np.ndarray:
+        """Finger index (0..4) of each joint, in `joints` order."""
+        return np.array(
+            [b.finger for b in self.bones for s in b.segments if isinstance(s, JointMap)], dtype=np.int32
+        )
+
+    @property
+    def finger_present(self) -> np.ndarray:
+        present = np.zeros(len(FINGERS), dtype=bool)
+        present[[f for f, _, _ in self.tips]] = True
+        return present
+
+
+@dataclass(frozen=True)
+class ChannelMap:
+    """Linear map from 13 channels to joint angles (radians), as arrays."""
+
+    weights: np.ndarray  # (n_joints, 13), rows average the joint's channels
+    open_rad: np.ndarray  # (n_joints,)
+    closed_rad: np.ndarray  # (n_joints,)
+    joint_fingers: np.ndarray = field(repr=False)  # (n_joints,)
+
+    @property
+    def lower(self) -> np.ndarray:
+        return np.minimum(self.open_rad, self.closed_rad)
+
+    @property
+    def upper(self) -> np.ndarray:
+        return np.maximum(self.open_rad, self.closed_rad)
+
+
+def channel_map(hand: HandSpec) -> ChannelMap:
+    joints = hand.joints
+    w = np.zeros((len(joints), N_CHANNELS))
+    for i, j in enumerate(joints):
+        w[i, list(j.channels)] = 1.0 / len(j.channels)
+    return ChannelMap(
+        weights=w,
+        open_rad=np.deg2rad([j.open_deg for j in joints]),
+        closed_rad=np.deg2rad([j.closed_deg for j in joints]),
+        joint_fingers=hand.joint_fingers,
+    )
+
+
+def joint_targets(channels: Any, cmap: ChannelMap, xp: Any = np, clamp: bool = True) -> Any:
+    """Joint angles (radians) for channel vector(s) (..., 13); pure, jit-able.
+
+    clamp=True limits the closure to 0..1000 (= the joint ranges of the MJCF);
+    clamp=False extrapolates like the thesis did.
+    """
+    closure = xp.asarray(channels) @ xp.asarray(cmap.weights.T) / CHANNEL_CLOSED
+    if clamp:
+        closure = xp.clip(closure, 0.0, 1.0)
+    lo, hi = xp.asarray(cmap.open_rad), xp.asarray(cmap.closed_rad)
+    return lo + (hi - lo) * closure
+
+
+# --- helpers to write the tables in the thesis' own (Unity) terms ---------------
+
+def _unity_euler(prefix: str, x: Any = 0.0, y: Any = 0.0, z: Any = 0.0) -> tuple[Segment, ...]:
+    """Unity local Euler(x, y, z) (z applied first, then x, then y) as MuJoCo segments.
+
+    Each of x, y, z is a constant (degrees) or (open_deg, closed_deg, channels).
+    Unity +x -> MuJoCo +X with angle -a; +y -> +Z with -b; +z -> +Y with -c (§0);
+    q = qy qx qz is intrinsic, so the chain runs y, x, z from the parent.
+    """
+    out: list[Segment] = []
+    for tag, value, axis in (("abd", y, _Z), ("rot", x, _X), ("flex", z, _Y)):
+        if isinstance(value, tuple):
+            lo, hi, ch = value
+            out.append(JointMap(f"{prefix}_{tag}", axis, tuple(np.atleast_1d(ch).tolist()), -lo, -hi))
+        elif value != 0.0:
+            q = axis_angle_quat(np.array(axis), np.deg2rad(-value))
+            out.append(FixedRot(tuple(float(v) for v in q)))
+    return tuple(out)
+
+
+def _u(p: tuple[float, float, float]) -> tuple[float, float, float]:
+    return tuple(float(v) for v in unity_pos_to_mujoco(np.asarray(p, dtype=float)))
+
+
+def _skeletal() -> HandSpec:
+    # §3.3: base offsets in hand_r, proximal / middle lengths, distal -> tip offsets (Unity).
+    table = {
+        "thumb": ((0.04762, -0.02375, 0.02538), 0.0387, 0.04062, (0.03, -0.005, 0.0)),
+        "index": ((0.1207, -0.01764, 0.02109), 0.04288, 0.03394, (0.03, -0.005, 0.0)),
+        "middle": ((0.1224, -0.01294, -0.00571), 0.04641, 0.03649, (0.0305, -0.0068, 0.0011)),
+        "ring": ((0.1150, -0.01754, -0.02847), 0.04430, 0.03477, (0.03, -0.005, 0.0)),
+        "little": ((0.1014, -0.02263, -0.04643), 0.03571, 0.02985, (0.03, -0.005, 0.0)),
+    }
+    # §2.6 (degrees, Unity Euler), channels in brackets.
+    first = {
+        "thumb": dict(x=(40.0, 95.0, 11), y=(-90.0, -80.0, 11), z=(-60.0, -100.0, 10)),
+        "index": dict(x=15.0, y=(-10.0, 0.0, 12), z=(0.0, -70.0, 3)),
+        "middle": dict(z=(0.0, -70.0, 5)),
+        "ring": dict(y=(20.0, -5.0, 12), z=(0.0, -70.0, 7)),
+        "little": dict(y=(25.0, 5.0, 12), z=(0.0, -70.0, 9)),
+    }
+    rest = {  # (PIP, DIP) closed angles and their shared channel
+        "thumb": ((10.0, -70.0, 1), (15.0, -50.0, 0)),
+        "index": ((0.0, -100.0, 2), (0.0, -55.0, 2)),
+        "middle": ((0.0, -100.0, 4), (0.0, -55.0, 4)),
+        "ring": ((0.0, -100.0, 6), (0.0, -55.0, 6)),
+        "little": ((0.0, -100.0, 8), (0.0, -55.0, 8)),
+    }
+    bones: list[Bone] = []
+    tips = []
+    for f, name in enumerate(FINGERS):
+        base, l1, l2, tip = table[name]
+        (pip, dip) = rest[name]
+        segs = _unity_euler(f"{name}_1", **first[name])
+        bones.append(Bone(f"{name}_1", None, _u(base), segs, l1, f))
+        bones.append(Bone(f"{name}_2", f"{name}_1", (l1, 0.0, 0.0), _unity_euler(f"{name}_2", z=pip), l2, f))
+        tip_mj = _u(tip)
+        bones.append(Bone(f"{name}_3", f"{name}_2", (l2, 0.0, 0.0), _unity_euler(f"{name}_3", z=dip), 0.6 * tip_mj[0], f))
+        tips.append((f, f"{name}_3", tip_mj))
+    return HandSpec(
+        name="skeletal",
+        bones=tuple(bones),
+        tips=tuple(tips),
+        palm_pos=_u((0.0682, -0.0133, -0.0056)),
+        palm_half=(0.0464, 0.0294, 0.005),  # §3.4 box 0.0928 x 0.010 x 0.0588 (Unity x, y, z)
+        capsule_radius=0.008,  # the rig's 5 mm capsules plus its 10 mm joint spheres, merged
+        tip_radius=0.008,
+        finger_kp=1.0,
+    )
+
+
+def _hinge(name: str, axis: tuple[float, float, float], ch: Any, open_deg: float, closed_deg: float) -> JointMap:
+    return JointMap(name, axis, tuple(np.atleast_1d(ch).tolist()), open_deg, closed_deg)
+
+
+def _robot_finger(
+    name: str, f: int, base: tuple[float, float, float], lengths: tuple[float, ...],
+    first: tuple[Segment, ...], rest: tuple[tuple[Any, float, float], ...], pre: tuple[Segment, ...] = (),
+) -> list[Bone]:
+    bones = [Bone(f"{name}_1", None, base, pre + first, lengths[0], f)]
+    for k, (ch, lo, hi) in enumerate(rest, start=2):
+        bones.append(
+            Bone(f"{name}_{k}", f"{name}_{k - 1}", (lengths[k - 2], 0.0, 0.0),
+                 (_hinge(f"{name}_{k}_flex", _Y, ch, lo, hi),), lengths[k - 1], f)
+        )
+    return bones
+
+
+def _thumb_pre(yaw_deg: float, roll_deg: float) -> tuple[Segment, ...]:
+    q = quat_mul(axis_angle_quat(np.array(_Z), np.deg2rad(yaw_deg)), axis_angle_quat(np.array(_X), np.deg2rad(roll_deg)))
+    return (FixedRot(tuple(float(v) for v in q)),)
+
+
+def _icub() -> HandSpec:
+    # iCub link lengths (§2.7): proximal, distal; a middle phalanx of 0.6 x distal is added.
+    links = {"index": (0.0148, 0.0259), "middle": (0.0150, 0.0285), "ring": (0.0148, 0.0259), "little": (0.0149, 0.0218)}
+    bases = {"index": (0.062, 0.018, -0.008), "middle": (0.064, 0.006, -0.008),
+             "ring": (0.062, -0.006, -0.008), "little": (0.058, -0.018, -0.008)}
+    bones: list[Bone] = []
+    tips = []
+    # Thumb: 4 segments; thumb 0 opposes (col 11), 1 abducts (col 10), 2 and 3 flex (cols 1, 0).
+    # §2.7's angles are in iCub's own (unpublished) bone frames: ranges are kept, signs
+    # follow our frames so that closing opposes the thumb to the fingers.
+    thumb = [
+        Bone("thumb_1", None, (0.025, 0.022, -0.012),
+             _thumb_pre(50.0, 0.0) + (_hinge("thumb_1_rot", _X, 11, 0.0, -60.0),), 0.0217, 0),
+        Bone("thumb_2", "thumb_1", (0.0217, 0.0, 0.0), (_hinge("thumb_2_abd", _Z, 10, 0.0, -50.0),), 0.018, 0),
+        Bone("thumb_3", "thumb_2", (0.018, 0.0, 0.0), (_hinge("thumb_3_flex", _Y, 1, 0.0, 90.0),), 0.016, 0),
+        Bone("thumb_4", "thumb_3", (0.016, 0.0, 0.0), (_hinge("thumb_4_flex", _Y, 0, 0.0, 90.0),), 0.012, 0),
+    ]
+    bones += thumb
+    tips.append((0, "thumb_4", (0.018, 0.0, -0.003)))
+    abd = {"index": (15.0, 0.0), "middle": None, "ring": (0.0, -15.0), "little": (0.0, -15.0)}
+    flex_ch = {"index": (3, 2), "middle": (5, 4), "ring": (7, 6), "little": (9, 8)}
+    for f, name in enumerate(FINGERS[1:], start=1):
+        l1, l2 = links[name]
+        ph1, ph2 = flex_ch[name]
+        first: tuple[Segment, ...] = ()
+        if abd[name] is not None:
+            first += (_hinge(f"{name}_1_abd", _Z, 12, *abd[name]),)
+        first += (_hinge(f"{name}_1_flex", _Y, ph1, 0.0, 90.0),)
+        lengths = (l1, l2, 0.6 * l2)
+        bones += _robot_finger(name, f, bases[name], lengths, first, ((ph2, 0.0, 90.0), (ph2, 0.0, 90.0)))
+        tips.append((f, f"{name}_3", (0.6 * l2 + 0.004, 0.0, -0.003)))
+    return HandSpec(
+        name="icub", bones=tuple(bones), tips=tuple(tips),
+        palm_pos=(0.035, 0.0, -0.006), palm_half=(0.03, 0.026, 0.008),
+        capsule_radius=0.007, tip_radius=0.007, finger_kp=0.6, mass_palm=0.3,
+    )
+
+
+def _vizzy() -> HandSpec:
+    T, I, M = (0, 1, 10), (2, 3), (4, 5, 6, 7)
+    bones: list[Bone] = [
+        Bone("thumb_1", None, (0.045, 0.028, -0.02),
+             _thumb_pre(35.0, 0.0) + (_hinge("thumb_1_rot", _X, T, 0.0, -60.0),), 0.045, 0),
+        Bone("thumb_2", "thumb_1", (0.045, 0.0, 0.0), (_hinge("thumb_2_flex", _Y, T, 0.0, 60.0),), 0.035, 0),
+        Bone("thumb_3", "thumb_2", (0.035, 0.0, 0.0), (_hinge("thumb_3_flex", _Y, T, 0.0, 60.0),), 0.022, 0),
+    ]
+    tips = [(0, "thumb_3", (0.03, 0.0, -0.005))]
+    bases = {"index": ((0.115, 0.022, -0.012), I), "middle": ((0.118, 0.0, -0.012), M), "ring": ((0.112, -0.022, -0.012), M)}
+    for f, name in enumerate(("index", "middle", "ring"), start=1):
+        base, ch = bases[name]
+        lengths = (0.045, 0.032, 0.022)
+        first = (_hinge(f"{name}_1_flex", _Y, ch, 0.0, 80.0),)
+        bones += _robot_finger(name, f, base, lengths, first, ((ch, 0.0, 90.0), (ch, 0.0, 60.0)))
+        tips.append((f, f"{name}_3", (0.03, 0.0, -0.005)))
+    return HandSpec(
+        name="vizzy", bones=tuple(bones), tips=tuple(tips),
+        palm_pos=(0.065, 0.0, -0.012), palm_half=(0.05, 0.035, 0.008),
+        capsule_radius=0.009, tip_radius=0.009, finger_kp=1.5, mass_palm=0.5,
+    )
+
+
+HANDS: dict[str, HandSpec] = {"skeletal": _skeletal(), "icub": _icub(), "vizzy": _vizzy()}
+
+
+def get_hand(name: str) -> HandSpec:
+    """The hand called `name`; a clear error lists the valid names."""
+    try:
+        return HANDS[name]
+    except KeyError:
+        raise ValueError(f"unknown hand {name!r}; choose one of {', '.join(HANDS)}") from None
+
+
+__all__ = [
+    "FINGERS", "N_CHANNELS", "CHANNEL_NAMES", "JointMap", "FixedRot", "Bone", "HandSpec", "ChannelMap",
+    "channel_map", "joint_targets", "HANDS", "get_hand", "IDENTITY_QUAT",
+]

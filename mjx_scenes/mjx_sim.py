@@ -1,0 +1,125 @@
+"""B environments in MJX, driven by `Command`s through the shared rules (jax.numpy).
+
+`MjxSim` owns one jitted program per scene: a `lax.scan` over control steps of a scan
+over substeps, vmapped over environments. Each env's grasp weld pose lives in its own
+rule state and is written into its own copy of `eq_data` inside the vmap, so switching
+the weld needs no recompile. An env whose state turns non-finite is frozen and flagged
+("numerical"), so it cannot poison the batch.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from .control import Command, object_touches_target, rules_step, wrist_joint_targets
+from .rules import GraspState, initial_grasp_state
+from .scene import Scene
+from .success import GoalCheck, check_goal
+
+
+class EnvState(NamedTuple):
+    data: Any  # mjx.Data
+    grasp: GraspState
+    numerical_failure: Any  # bool
+
+
+class StepLog(NamedTuple):
+    """Per control step, per env (stacked by the scan)."""
+
+    grasped: Any  # fired during this step
+    released: Any
+    touch: Any  # (5,) at the last substep
+    held: Any
+    obj_pos: Any
+    obj_quat: Any
+    hand_pos: Any
+    hand_quat: Any
+
+
+def _contacts(d: Any) -> tuple[Any, Any]:
+    c = d._impl.contact
+    return c.geom, c.dist
+
+
+class MjxSim:
+    """Batched MJX twin of `CpuSim` for one scene."""
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+        self.mx = mjx.put_model(scene.model)
+        # The home state is computed once on the CPU (no forward pass to compile); a reset only
+        # moves the object, and the first physics step recomputes everything from qpos.
+        d = mujoco.MjData(scene.model)
+        mujoco.mj_resetDataKeyframe(scene.model, d, scene.home_key)
+        mujoco.mj_forward(scene.model, d)
+        self._home = mjx.put_data(scene.model, d)
+        self.reset = jax.jit(jax.vmap(self._reset))
+        self.rollout = jax.jit(jax.vmap(self._rollout))
+        self.goal = jax.jit(jax.vmap(self._goal))
+
+    # --- pure per-env functions (vmapped above) ---------------------------------
+
+    def _reset(self, obj_pos: Any, obj_quat: Any) -> EnvState:
+        s = self.scene
+        qpos = self._home.qpos.at[s.object_qpos[:3]].set(obj_pos).at[s.object_qpos[3:]].set(obj_quat)
+        d = self._home.replace(qpos=qpos)
+        return EnvState(d, initial_grasp_state(len(s.finger_actuators), jnp), jnp.asarray(False))
+
+    def _substep(self, env: EnvState, command: Command) -> tuple[EnvState, Any]:
+        s, d = self.scene, env.data
+        geom, dist = _contacts(d)
+        hand_pose = (d.xpos[s.hand_body], d.xquat[s.hand_body])
+        obj_pose = (d.qpos[s.object_qpos[:3]], d.qpos[s.object_qpos[3:]])
+        grasp, finger_targets, events = rules_step(s, env.grasp, command, geom, dist, hand_pose, obj_pose, jnp)
+        ctrl = d.ctrl.at[s.finger_actuators].set(finger_targets)
+        if s.mocap_id >= 0:
+            d = d.replace(mocap_pos=d.mocap_pos.at[s.mocap_id].set(command.wrist_pos),
+                          mocap_quat=d.mocap_quat.at[s.mocap_id].set(command.wrist_quat))
+        else:
+            ctrl = ctrl.at[s.wrist_actuators].set(wrist_joint_targets(command, d.qpos[s.wrist_qpos[3:]], jnp))
+        d = d.replace(ctrl=ctrl, eq_active=d.eq_active.at[s.grasp_weld].set(grasp.held))
+        m = self.mx.replace(eq_data=self.mx.eq_data.at[s.grasp_weld, 3:10].set(grasp.weld_relpose))
+        d_next = mjx.step(m, d)
+        finite = jnp.all(jnp.isfinite(d_next.qpos)) & jnp.all(jnp.isfinite(d_next.qvel))
+        failed = env.numerical_failure | ~finite
+        # A failed env keeps its last finite state and rule state.
+        d_next = jax.tree.map(lambda new, old: jnp.where(failed, old, new), d_next, env.data)
+        grasp = jax.tree.map(lambda new, old: jnp.where(failed, old, new), grasp, env.grasp)
+        return EnvState(d_next, grasp, failed), events
+
+    def _control_step(self, env: EnvState, command: Command) -> tuple[EnvState, StepLog]:
+        def body(carry, _):
+            env, grasped, released = carry
+            env, ev = self._substep(env, command)
+            return (env, grasped | ev.grasped, released | ev.released), ev.touch
+
+        n = self.scene.control_period_steps
+        (env, grasped, released), touch = jax.lax.scan(body, (env, jnp.asarray(False), jnp.asarray(False)),
+                                                       None, length=n)
+        s, d = self.scene, env.data
+        log = StepLog(grasped, released, touch[-1], env.grasp.held, d.qpos[s.object_qpos[:3]],
+                      d.qpos[s.object_qpos[3:]], d.xpos[s.hand_body], d.xquat[s.hand_body])
+        return env, log
+
+    def _rollout(self, env: EnvState, commands: Command) -> tuple[EnvState, StepLog]:
+        """commands: a Command of arrays with a leading time axis (T, ...); batched (B, T, ...) outside."""
+        return jax.lax.scan(self._control_step, env, commands)
+
+    def _goal(self, env: EnvState) -> GoalCheck:
+        s, d = self.scene, env.data
+        geom, dist = _contacts(d)
+        v = d.qvel[s.object_qvel]
+        return check_goal(s.task, d.qpos[s.object_qpos[:3]], d.qpos[s.object_qpos[3:]], v[:3], v[3:],
+                          env.grasp.held, object_touches_target(s, geom, dist, jnp), jnp)
+
+
+def stack_commands(commands: list[Command]) -> Command:
+    """A list of T per-step Commands -> one Command of (T, ...) arrays."""
+    return Command(*(np.stack([np.asarray(getattr(c, f), dtype=np.float32) for c in commands])
+                     for f in Command._fields))

@@ -1,0 +1,146 @@
+"""The thesis' grasp, freeze and release rules (thesis-system.md §2.1.2-2.1.4), written once.
+
+Pure functions of arrays with an array-module argument `xp`: the CPU recorder calls
+them with numpy on MjData, the MJX evaluator with jax.numpy inside jit/vmap, so the
+two cannot drift apart. Finger order everywhere: thumb, index, middle, ring, little.
+
+* touch: a fingertip touches when its tip geom is within `touch_distance` of an object
+  geom (the thesis' 5 mm trigger spheres entering the object's collider).
+* grasp: the first time sum(weight of touching tips) >= 6 (thumb 5, others 1), while
+  nothing is held and nothing was released (no re-grasp, §2.1.4).
+* freeze: while held, a finger whose tip touches keeps the joint targets it had when it
+  first touched (latched until release); the others follow the glove.
+* grip reference S0 = the channel sum of the frozen fingers, taken at the grasp and
+  again whenever another finger freezes (the thesis re-computes it on contact changes).
+* release: when the frozen fingers' channel sum drops more than 1000 below S0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from .frames import quat_conj, quat_mul, quat_rotate
+
+# The glove channels summed per touching finger by SumSensors() (§2.1.4).
+FINGER_SENSOR_CHANNELS: tuple[tuple[int, ...], ...] = ((0, 1, 10), (2, 3), (4, 5), (6, 7), (8, 9))
+
+
+def _finger_channel_matrix() -> np.ndarray:
+    m = np.zeros((5, 13))
+    for f, chans in enumerate(FINGER_SENSOR_CHANNELS):
+        m[f, list(chans)] = 1.0
+    return m
+
+
+FINGER_CHANNEL_MATRIX = _finger_channel_matrix()
+
+
+@dataclass(frozen=True)
+class GraspRules:
+    finger_weights: tuple[float, ...] = (5.0, 1.0, 1.0, 1.0, 1.0)
+    grasp_threshold: float = 6.0
+    release_drop: float = 1000.0  # the thesis' openTreshold
+
+
+class GraspState(NamedTuple):
+    """Per-environment rule state; a pytree, so it batches under vmap."""
+
+    held: Any  # bool
+    released: Any  # bool: released once, no re-grasp
+    frozen: Any  # (5,) bool
+    grip_ref: Any  # S0
+    frozen_targets: Any  # (n_finger_joints,) radians
+    weld_relpose: Any  # (7,) object pose in the hand frame at the grasp: pos, quat
+
+
+class RuleEvents(NamedTuple):
+    grasped: Any  # bool: the grasp fired this step
+    released: Any  # bool: the release fired this step
+    touch: Any  # (5,) bool: haptic output (which fingertips touch the object)
+
+
+def initial_grasp_state(n_joints: int, xp: Any = np) -> GraspState:
+    return GraspState(
+        held=xp.asarray(False),
+        released=xp.asarray(False),
+        frozen=xp.zeros(5, dtype=bool),
+        grip_ref=xp.asarray(0.0),
+        frozen_targets=xp.zeros(n_joints),
+        weld_relpose=xp.asarray([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]),
+    )
+
+
+def touch_weight(touch: Any, rules: GraspRules = GraspRules(), xp: Any = np) -> Any:
+    return xp.sum(xp.where(touch, xp.asarray(rules.finger_weights), 0.0), axis=-1)
+
+
+def sum_sensors(channels: Any, fingers: Any, xp: Any = np) -> Any:
+    """SumSensors(): channel sum over the given fingers (bool (..., 5))."""
+    per_finger = xp.asarray(channels) @ xp.asarray(FINGER_CHANNEL_MATRIX.T)
+    return xp.sum(xp.where(fingers, per_finger, 0.0), axis=-1)
+
+
+def pair_touch(contact_geom: Any, contact_dist: Any, geoms_a: Any, mask_b: Any, max_dist: float, xp: Any = np) -> Any:
+    """For each geom id in `geoms_a` (k,), whether a contact joins it to a geom in `mask_b`.
+
+    contact_geom (n, 2) and contact_dist (n,) are CPU MjData's first ncon contacts or MJX's
+    fixed contact slots (an inactive slot has a large distance). Ids < 0 never touch.
+    """
+    g1, g2 = contact_geom[:, 0], contact_geom[:, 1]
+    mask_b = xp.asarray(mask_b)
+    close = contact_dist < max_dist
+    a = xp.asarray(geoms_a)[None, :]
+    hit = ((g1[:, None] == a) & mask_b[g2][:, None]) | ((g2[:, None] == a) & mask_b[g1][:, None])
+    return xp.any(hit & close[:, None], axis=0) & (xp.asarray(geoms_a) >= 0)
+
+
+def mask_touch(contact_geom: Any, contact_dist: Any, mask_a: Any, mask_b: Any, max_dist: float, xp: Any = np) -> Any:
+    """Whether any contact joins a geom of `mask_a` to a geom of `mask_b`."""
+    g1, g2 = contact_geom[:, 0], contact_geom[:, 1]
+    mask_a, mask_b = xp.asarray(mask_a), xp.asarray(mask_b)
+    hit = (mask_a[g1] & mask_b[g2]) | (mask_a[g2] & mask_b[g1])
+    return xp.any(hit & (contact_dist < max_dist))
+
+
+def weld_relpose(hand_pos: Any, hand_quat: Any, obj_pos: Any, obj_quat: Any, xp: Any = np) -> Any:
+    """The grasp weld's relpose (hand = body1): object position and orientation in the hand frame."""
+    qi = quat_conj(hand_quat, xp)
+    return xp.concatenate([quat_rotate(qi, obj_pos - hand_pos, xp), quat_mul(qi, obj_quat, xp)], axis=-1)
+
+
+def update_grasp(
+    state: GraspState,
+    touch: Any,
+    channels: Any,
+    targets: Any,
+    joint_fingers: Any,
+    hand_pose: tuple[Any, Any],
+    obj_pose: tuple[Any, Any],
+    rules: GraspRules = GraspRules(),
+    xp: Any = np,
+) -> tuple[GraspState, Any, RuleEvents]:
+    """One evaluation of the rules; returns the new state and the finger joint targets to apply.
+
+    touch (5,) bool; channels (13,); targets (n_joints,) = the glove's joint angles now;
+    joint_fingers (n_joints,) finger index of each joint.
+    """
+    held, released = state.held, state.released
+    grasp_now = ~held & ~released & (touch_weight(touch, rules, xp) >= rules.grasp_threshold)
+    held1 = held | grasp_now
+    frozen1 = (state.frozen | touch) & held1
+    newly = frozen1 & ~state.frozen
+    jf = xp.asarray(joint_fingers)
+    frozen_targets = xp.where(newly[jf], targets, state.frozen_targets)
+    s_now = sum_sensors(channels, frozen1, xp)
+    grip_ref = xp.where(grasp_now | (held & xp.any(newly)), s_now, state.grip_ref)
+    release_now = held1 & ~grasp_now & (s_now < grip_ref - rules.release_drop)
+    held2 = held1 & ~release_now
+    frozen2 = frozen1 & held2
+    relpose = xp.where(grasp_now, weld_relpose(hand_pose[0], hand_pose[1], obj_pose[0], obj_pose[1], xp),
+                       state.weld_relpose)
+    new_state = GraspState(held2, released | release_now, frozen2, grip_ref, frozen_targets, relpose)
+    finger_targets = xp.where(frozen2[jf], frozen_targets, targets)
+    return new_state, finger_targets, RuleEvents(grasp_now, release_now, touch)

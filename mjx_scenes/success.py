@@ -1,0 +1,71 @@
+"""Task success as a pure function of the final state (object pose, velocities, contacts).
+
+Same `xp` convention as rules.py: numpy for CPU MuJoCo, jax.numpy inside jit/vmap.
+Tolerances live in each task's `Goal` (tasks.py); this module only evaluates them.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from .frames import quat_conj, quat_rotate
+from .tasks import TABLE_CENTER, TABLE_HALF, TABLE_TOP_Z, TaskSpec
+
+FELL_OFF_DROP = 0.05  # an object this far below the table top has left the table
+
+
+class GoalCheck(NamedTuple):
+    success: Any
+    in_position: Any
+    orientation_ok: Any
+    at_rest: Any
+    released: Any
+    touching_target: Any
+    fell_off: Any
+    position_error: Any  # metres, object origin to the goal (target frame)
+    tilt_deg: Any
+
+
+def fell_off_table(obj_pos: Any, xp: Any = np) -> Any:
+    """Below the table top or outside its footprint."""
+    below = obj_pos[..., 2] < TABLE_TOP_Z - FELL_OFF_DROP
+    outside = (xp.abs(obj_pos[..., 0] - TABLE_CENTER[0]) > TABLE_HALF[0]) | (
+        xp.abs(obj_pos[..., 1] - TABLE_CENTER[1]) > TABLE_HALF[1]
+    )
+    return below | outside
+
+
+def check_goal(
+    task: TaskSpec,
+    obj_pos: Any,
+    obj_quat: Any,
+    obj_linvel: Any,
+    obj_angvel: Any,
+    held: Any,
+    touching_target: Any,
+    xp: Any = np,
+) -> GoalCheck:
+    """Evaluate the task's goal; every input may carry leading batch axes."""
+    g = task.goal
+    tgt_pos = xp.asarray(task.target_pos)
+    tgt_quat = xp.asarray(task.target_quat)
+    rel = quat_rotate(quat_conj(tgt_quat, xp), obj_pos - tgt_pos, xp)
+    err = rel - xp.asarray(g.pos)
+    in_position = xp.all(xp.abs(err) <= xp.asarray(g.pos_tol), axis=-1)
+    axis_world = quat_rotate(obj_quat, xp.broadcast_to(xp.asarray(g.axis), obj_quat.shape[:-1] + (3,)), xp)
+    cos = axis_world[..., 2]
+    if g.axis_either_way:
+        cos = xp.abs(cos)
+    tilt = xp.degrees(xp.arccos(xp.clip(cos, -1.0, 1.0)))
+    orientation_ok = (tilt >= g.min_tilt_deg) & (tilt <= g.max_tilt_deg)
+    at_rest = (xp.linalg.norm(obj_linvel, axis=-1) <= g.max_lin_speed) & (
+        xp.linalg.norm(obj_angvel, axis=-1) <= g.max_ang_speed
+    )
+    released = ~xp.asarray(held)
+    contact_ok = xp.asarray(touching_target) | (not g.need_target_contact)
+    fell = fell_off_table(obj_pos, xp)
+    success = in_position & orientation_ok & at_rest & released & contact_ok & ~fell
+    return GoalCheck(success, in_position, orientation_ok, at_rest, released, xp.asarray(touching_target), fell,
+                     xp.linalg.norm(err, axis=-1), tilt)

@@ -1,0 +1,273 @@
+"""The task table: every object, target, spawn region and goal tolerance in one place.
+
+Geometry is approximate (the thesis scene was never published, thesis-system.md §1.7,
+§3.6) and will be fitted to the real demonstrations later: change numbers here,
+nowhere else. World frame: z up, metres; the user stands at -y looking along +y, the
+table runs along x. Targets sit where §1.7's "target - object" puts them (z-up).
+Only primitives MJX can collide are used: boxes, capsules, spheres and small convex
+meshes (cylindrical objects are 20-gon prisms, because MJX has no cylinder-box pair).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .frames import HAND_REST_QUAT, IDENTITY_QUAT, axis_angle_quat
+
+TABLE_TOP_Z = 0.75
+TABLE_HALF = (1.0, 0.5, 0.375)  # x, y, z half sizes; the top at TABLE_TOP_Z
+TABLE_CENTER = (0.0, 0.05, TABLE_TOP_Z - 0.375)
+
+
+@dataclass(frozen=True)
+class Part:
+    """One collision/visual shape in its body's frame.
+
+    kind: 'box' (half sizes), 'capsule' (radius, half length, along local x),
+    'sphere' (radius), 'prism' (radius, half height; a convex 20-gon along local z).
+    """
+
+    name: str
+    kind: str
+    size: tuple[float, ...]
+    pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    quat: tuple[float, float, float, float] = IDENTITY_QUAT
+    rgba: tuple[float, float, float, float] = (0.8, 0.8, 0.8, 1.0)
+
+
+@dataclass(frozen=True)
+class Goal:
+    """Success tolerances, all in the target frame (metres, degrees, m/s, rad/s).
+
+    The object's origin must lie in pos ± pos_tol; the angle between the object's local
+    `axis` and world +z must lie in [min_tilt_deg, max_tilt_deg] (sign-free if
+    `axis_either_way`, e.g. a flat knife may lie on either face); the object must be at
+    rest, released, and touching the target.
+    """
+
+    pos: tuple[float, float, float]
+    pos_tol: tuple[float, float, float]
+    axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    min_tilt_deg: float = 0.0
+    max_tilt_deg: float = 20.0
+    axis_either_way: bool = False
+    max_lin_speed: float = 0.05
+    max_ang_speed: float = 0.5
+    need_target_contact: bool = True
+
+
+@dataclass(frozen=True)
+class ScriptedGrasp:
+    """How the scripted demonstrator grasps: a pinch across `width` at `point` (object frame).
+
+    The wrist is placed so that the hand's thumb-index pinch centre (found from the hand's
+    kinematics, record/scripted.py) lands on `point`, with world orientation `wrist_quat`
+    (before the object's yaw); `close` are the 13 channels at full grip. At the goal the
+    object is turned by `place_rotation` (world frame), e.g. the can onto its side.
+    """
+
+    point: tuple[float, float, float]
+    width: float
+    wrist_quat: tuple[float, float, float, float]
+    close: tuple[float, ...]
+    place_rotation: tuple[float, float, float, float] = IDENTITY_QUAT
+    margin: float = 0.0  # plan the thumb and index tips this much wider apart than `width`
+    approach_height: float = 0.08
+    lift_height: float = 0.15
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    name: str
+    object_name: str
+    target_name: str
+    object_parts: tuple[Part, ...]
+    object_mass: float
+    object_pos: tuple[float, float, float]  # nominal spawn, world
+    object_quat: tuple[float, float, float, float]
+    target_parts: tuple[Part, ...]
+    target_pos: tuple[float, float, float]  # fixed, world
+    target_quat: tuple[float, float, float, float]
+    goal: Goal
+    grasp: ScriptedGrasp
+    hand_start_offset: tuple[float, float, float]  # wrist - object at the start (§1.7 "start")
+    spawn_xy_range: float = 0.10  # uniform ± in world x and y (the thesis' Randomizer)
+    spawn_yaw_deg: float = 0.0  # default ±; rotation studies pass their own
+    object_friction: float = 1.0
+    notes: str = ""
+    extra: dict = field(default_factory=dict)
+
+
+def _q(axis: tuple[float, float, float], deg: float) -> tuple[float, float, float, float]:
+    return tuple(float(v) for v in axis_angle_quat(np.array(axis, dtype=float), np.deg2rad(deg)))
+
+
+WOOD = (0.55, 0.38, 0.22, 1.0)
+STEEL = (0.62, 0.64, 0.68, 1.0)
+WHITE = (0.93, 0.93, 0.93, 1.0)
+BLUE = (0.25, 0.45, 0.85, 1.0)
+RED = (0.8, 0.2, 0.15, 1.0)
+GREEN = (0.3, 0.7, 0.35, 1.0)
+
+OPEN = (0.0,) * 13
+# Channel presets (13 values): a pinch (thumb, index, middle) and a power wrap.
+PINCH = (700.0, 700.0, 800.0, 800.0, 800.0, 800.0, 300.0, 300.0, 200.0, 200.0, 900.0, 900.0, 300.0)
+WRAP = (900.0, 900.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 500.0)
+
+PALM_DOWN = HAND_REST_QUAT  # fingers +y, thumb -x, palm -z (the rig's rest pose)
+
+
+def _station(x: float, y: float, z_above_table: float) -> tuple[float, float, float]:
+    return (x, y, TABLE_TOP_Z + z_above_table)
+
+
+def _targets_from(obj: tuple[float, float, float], d: tuple[float, float, float]) -> tuple[float, float, float]:
+    return (obj[0] + d[0], obj[1] + d[1], obj[2] + d[2])
+
+
+def _hammer() -> TaskSpec:
+    obj = _station(0.0, -0.08, 0.015)
+    # The shelf: a board 0.17 m above the table on two side panels, its origin at table level.
+    tgt = (obj[0] - 0.09, obj[1] + 0.33, TABLE_TOP_Z)
+    board_z = 0.16
+    return TaskSpec(
+        name="hammer_shelf", object_name="hammer", target_name="shelf",
+        object_parts=(
+            Part("handle", "capsule", (0.012, 0.11), (-0.02, 0.0, 0.0), rgba=WOOD),
+            Part("head", "box", (0.016, 0.05, 0.015), (0.10, 0.0, 0.0), rgba=STEEL),
+        ),
+        object_mass=0.45, object_pos=obj, object_quat=IDENTITY_QUAT,
+        target_parts=(
+            Part("board", "box", (0.20, 0.09, 0.01), (0.0, 0.0, board_z), rgba=WHITE),
+            Part("left", "box", (0.01, 0.09, board_z / 2), (-0.21, 0.0, board_z / 2), rgba=WHITE),
+            Part("right", "box", (0.01, 0.09, board_z / 2), (0.21, 0.0, board_z / 2), rgba=WHITE),
+        ),
+        target_pos=tgt, target_quat=IDENTITY_QUAT,
+        goal=Goal(pos=(0.0, 0.0, board_z + 0.01 + 0.015), pos_tol=(0.17, 0.08, 0.02), max_tilt_deg=30.0,
+                  axis_either_way=True),
+        grasp=ScriptedGrasp(point=(-0.03, 0.0, 0.005), width=0.024, wrist_quat=PALM_DOWN, close=PINCH),
+        hand_start_offset=(0.096, -0.163, 0.160),
+        notes="hammer lying flat, handle along x; shelf ~0.33 m behind (§1.7 hammerShelf)",
+    )
+
+
+def _bottle() -> TaskSpec:
+    obj = _station(0.0, -0.08, 0.11)
+    tgt = (obj[0] + 0.005, obj[1] + 0.30, TABLE_TOP_Z)
+    return TaskSpec(
+        name="bottle_base", object_name="bottle", target_name="base",
+        object_parts=(
+            Part("body", "prism", (0.033, 0.09), (0.0, 0.0, -0.02), rgba=BLUE),
+            Part("neck", "prism", (0.015, 0.02), (0.0, 0.0, 0.09), rgba=BLUE),
+        ),
+        object_mass=0.3, object_pos=obj, object_quat=IDENTITY_QUAT,
+        target_parts=(Part("plate", "box", (0.06, 0.06, 0.005), (0.0, 0.0, 0.005), rgba=WHITE),),
+        target_pos=tgt, target_quat=IDENTITY_QUAT,
+        goal=Goal(pos=(0.0, 0.0, 0.01 + 0.11), pos_tol=(0.05, 0.05, 0.015), max_tilt_deg=15.0),
+        grasp=ScriptedGrasp(point=(0.0, 0.0, 0.06), width=0.066, wrist_quat=PALM_DOWN, close=PINCH,
+                            approach_height=0.12),
+        hand_start_offset=(0.121, -0.178, 0.044),
+        notes="bottle 0.22 m tall, origin at mid height; thin square base 0.30 m behind",
+    )
+
+
+def _can() -> TaskSpec:
+    obj = _station(0.0, -0.08, 0.06)
+    tgt = (obj[0] + 0.07, obj[1] + 0.29, TABLE_TOP_Z)
+    wall_h, t = 0.07, 0.006
+    inner = (0.09, 0.055)
+    return TaskSpec(
+        name="can_box", object_name="can", target_name="box",
+        object_parts=(Part("body", "prism", (0.033, 0.06), rgba=RED),),
+        object_mass=0.3, object_pos=obj, object_quat=IDENTITY_QUAT,
+        target_parts=(
+            Part("floor", "box", (inner[0] + t, inner[1] + t, t / 2), (0.0, 0.0, t / 2), rgba=WOOD),
+            Part("front", "box", (inner[0] + t, t / 2, wall_h / 2), (0.0, -inner[1] - t / 2, wall_h / 2), rgba=WOOD),
+            Part("back", "box", (inner[0] + t, t / 2, wall_h / 2), (0.0, inner[1] + t / 2, wall_h / 2), rgba=WOOD),
+            Part("left", "box", (t / 2, inner[1], wall_h / 2), (-inner[0] - t / 2, 0.0, wall_h / 2), rgba=WOOD),
+            Part("right", "box", (t / 2, inner[1], wall_h / 2), (inner[0] + t / 2, 0.0, wall_h / 2), rgba=WOOD),
+        ),
+        target_pos=tgt, target_quat=IDENTITY_QUAT,
+        goal=Goal(pos=(0.0, 0.0, t + 0.033), pos_tol=(inner[0] - 0.03, inner[1] - 0.02, 0.02),
+                  min_tilt_deg=60.0, max_tilt_deg=120.0),
+        grasp=ScriptedGrasp(point=(0.0, 0.0, 0.03), width=0.066, wrist_quat=PALM_DOWN, close=PINCH,
+                            place_rotation=_q((0.0, 1.0, 0.0), -90.0)),
+        hand_start_offset=(0.102, -0.209, 0.088),
+        notes="can 0.12 m tall must end on its side inside an open box",
+    )
+
+
+def _knife() -> TaskSpec:
+    obj = _station(0.0, -0.08, 0.01)
+    tgt = (obj[0] - 0.001, obj[1] + 0.28, TABLE_TOP_Z)
+    return TaskSpec(
+        name="knife_base", object_name="knife", target_name="base",
+        object_parts=(
+            Part("handle", "box", (0.05, 0.013, 0.01), (-0.06, 0.0, 0.0), rgba=(0.15, 0.15, 0.15, 1.0)),
+            Part("blade", "box", (0.08, 0.016, 0.002), (0.07, 0.0, -0.008), rgba=STEEL),
+        ),
+        object_mass=0.1, object_pos=obj, object_quat=IDENTITY_QUAT,
+        target_parts=(Part("plate", "box", (0.15, 0.07, 0.005), (0.0, 0.0, 0.005), rgba=WHITE),),
+        target_pos=tgt, target_quat=IDENTITY_QUAT,
+        goal=Goal(pos=(0.0, 0.0, 0.01 + 0.01), pos_tol=(0.12, 0.06, 0.015), max_tilt_deg=25.0, axis_either_way=True),
+        grasp=ScriptedGrasp(point=(-0.06, 0.0, 0.005), width=0.026, wrist_quat=PALM_DOWN, close=PINCH),
+        hand_start_offset=(0.108, -0.203, 0.147),
+        notes="knife lying flat along x; rectangular base 0.28 m behind",
+    )
+
+
+def _mug() -> TaskSpec:
+    obj = _station(0.0, 0.15, 0.05)
+    tgt = (obj[0] + 0.015, obj[1] - 0.267, TABLE_TOP_Z)
+    return TaskSpec(
+        name="mug_base", object_name="mug", target_name="base",
+        object_parts=(
+            Part("body", "prism", (0.04, 0.05), rgba=GREEN),
+            Part("handle", "capsule", (0.008, 0.025), (0.052, 0.0, 0.0), _q((0.0, 1.0, 0.0), 90.0), rgba=GREEN),
+        ),
+        object_mass=0.25, object_pos=obj, object_quat=IDENTITY_QUAT,
+        target_parts=(Part("plate", "box", (0.065, 0.065, 0.005), (0.0, 0.0, 0.005), rgba=WHITE),),
+        target_pos=tgt, target_quat=IDENTITY_QUAT,
+        goal=Goal(pos=(0.0, 0.0, 0.01 + 0.05), pos_tol=(0.05, 0.05, 0.015), max_tilt_deg=15.0),
+        grasp=ScriptedGrasp(point=(0.0, 0.0, 0.03), width=0.08, wrist_quat=PALM_DOWN, close=PINCH),
+        hand_start_offset=(0.033, -0.447, 0.100),
+        notes="mug 0.10 m tall; its base is in front of it (towards the user), §1.7",
+    )
+
+
+def _cube() -> TaskSpec:
+    obj = _station(0.0, -0.08, 0.02)
+    tgt = (obj[0] + 0.042, obj[1] + 0.32, TABLE_TOP_Z)
+    hole, wall, floor_t, h = 0.026, 0.04, 0.01, 0.05
+    outer = hole + wall
+    return TaskSpec(
+        name="cube_slot", object_name="cube", target_name="slot",
+        object_parts=(Part("body", "box", (0.02, 0.02, 0.02), rgba=RED),),
+        object_mass=0.05, object_pos=obj, object_quat=IDENTITY_QUAT,
+        target_parts=(
+            Part("floor", "box", (outer, outer, floor_t / 2), (0.0, 0.0, floor_t / 2), rgba=WOOD),
+            Part("front", "box", (outer, wall / 2, h / 2), (0.0, -hole - wall / 2, h / 2), rgba=WOOD),
+            Part("back", "box", (outer, wall / 2, h / 2), (0.0, hole + wall / 2, h / 2), rgba=WOOD),
+            Part("left", "box", (wall / 2, hole, h / 2), (-hole - wall / 2, 0.0, h / 2), rgba=WOOD),
+            Part("right", "box", (wall / 2, hole, h / 2), (hole + wall / 2, 0.0, h / 2), rgba=WOOD),
+        ),
+        target_pos=tgt, target_quat=IDENTITY_QUAT,
+        goal=Goal(pos=(0.0, 0.0, floor_t + 0.02), pos_tol=(0.008, 0.008, 0.01), max_tilt_deg=20.0),
+        grasp=ScriptedGrasp(point=(0.0, 0.0, 0.0), width=0.04, wrist_quat=PALM_DOWN, close=PINCH, margin=0.02),
+        hand_start_offset=(-0.029, -0.211, 0.129),
+        notes="4 cm cube into a blind square hole (52 mm) of a block 0.32 m behind",
+    )
+
+
+TASKS: dict[str, TaskSpec] = {t.name: t for t in (_hammer(), _bottle(), _can(), _knife(), _mug(), _cube())}
+TASK_NAMES: tuple[str, ...] = tuple(TASKS)
+
+
+def get_task(name: str) -> TaskSpec:
+    """The task called `name`; a clear error lists the valid names."""
+    try:
+        return TASKS[name]
+    except KeyError:
+        raise ValueError(f"unknown task {name!r}; choose one of {', '.join(TASKS)}") from None
