@@ -3,21 +3,30 @@
 Owner of the shared conventions: frames and quaternion order (`frames`), task and hand
 names (`tasks`, `hands`), the grasp/freeze/release rules (`rules`) and task success
 (`success`). Everything downstream (record, train, eval) imports them from here.
+
+Exports are loaded lazily so that `mjx_scenes.gl` can choose MuJoCo's GL backend
+before anything imports mujoco.
 """
 
-from .builder import SceneConfig, build_model, build_spec, to_xml
-from .control import Command
-from .hands import CHANNEL_NAMES, FINGERS, HANDS, N_CHANNELS, get_hand, joint_targets
-from .rules import GraspRules, GraspState, update_grasp
-from .scene import Scene, make_scene
-from .spawn import sample_spawn, sample_spawn_np, spawn_pose
-from .success import check_goal
-from .tasks import TASK_NAMES, TASKS, get_task
+from __future__ import annotations
 
-HAND_NAMES: tuple[str, ...] = tuple(HANDS)
+import importlib
+from typing import Any
 
-__all__ = [
-    "SceneConfig", "build_model", "build_spec", "to_xml", "Command", "CHANNEL_NAMES", "FINGERS", "HANDS",
-    "HAND_NAMES", "N_CHANNELS", "get_hand", "joint_targets", "GraspRules", "GraspState", "update_grasp", "Scene",
-    "make_scene", "sample_spawn", "sample_spawn_np", "spawn_pose", "check_goal", "TASK_NAMES", "TASKS", "get_task",
-]
+_EXPORTS = {
+    "SceneConfig": "builder", "build_model": "builder", "build_spec": "builder", "to_xml": "builder",
+    "Command": "control", "CHANNEL_NAMES": "hands", "FINGERS": "hands", "HANDS": "hands", "N_CHANNELS": "hands",
+    "get_hand": "hands", "joint_targets": "hands", "GraspRules": "rules", "GraspState": "rules",
+    "update_grasp": "rules", "Scene": "scene", "make_scene": "scene", "sample_spawn": "spawn",
+    "sample_spawn_np": "spawn", "spawn_pose": "spawn", "check_goal": "success", "TASK_NAMES": "tasks",
+    "TASKS": "tasks", "get_task": "tasks",
+}
+_EXPORTS["HAND_NAMES"] = "hands"
+
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    raise AttributeError(f"module 'mjx_scenes' has no attribute {name!r}")

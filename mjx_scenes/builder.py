@@ -242,13 +242,19 @@ def build_spec(task: TaskSpec | str, hand: HandSpec | str, cfg: SceneConfig = Sc
                       name1="hand", name2=task.object_name, active=False, solref=list(cfg.grasp_weld_solref),
                       data=[0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 1, 0])
 
-    ox, oy, _ = task.object_pos
-    fwd = np.array([0.0, 0.911, -0.412])  # the thesis camera: pitched 24.3 deg down (§3.2)
-    cam_pos = np.array([ox, oy + 0.12, 0.75]) - 0.85 * fwd
-    wb.add_camera(name="overview", pos=cam_pos.tolist(), quat=_look_quat(fwd, np.array([0.0, 0.0, 1.0])), fovy=60.0)
+    # Cameras frame object, target and hand start: "overview" as the thesis camera (pitched
+    # 24.3 deg down, §3.2), "side" from the front left.
+    center = np.mean([task.object_pos, task.target_pos, hand_pos], axis=0)
+    center[2] = task.object_pos[2]
+    fwd = np.array([0.0, 0.911, -0.412])
+    wb.add_camera(name="overview", pos=(center - 1.0 * fwd).tolist(), quat=_look_quat(fwd, np.array([0.0, 0.0, 1.0])),
+                  fovy=45.0)
     side = np.array([-0.8, 0.35, -0.45])
-    wb.add_camera(name="side", pos=(np.array([ox, oy + 0.12, 0.80]) - 0.8 * side / np.linalg.norm(side)).tolist(),
-                  quat=_look_quat(side, np.array([0.0, 0.0, 1.0])), fovy=55.0)
+    side /= np.linalg.norm(side)
+    wb.add_camera(name="side", pos=(center + [0, 0, 0.05] - 0.85 * side).tolist(),
+                  quat=_look_quat(side, np.array([0.0, 0.0, 1.0])), fovy=50.0)
+    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+                     rgb1=[0.75, 0.82, 0.9], rgb2=[0.25, 0.3, 0.38], width=256, height=256)
     return spec
 
 

@@ -23,7 +23,7 @@ from typing import Any, Union
 
 import numpy as np
 
-from .frames import IDENTITY_QUAT, axis_angle_quat, quat_mul, unity_pos_to_mujoco
+from .frames import axis_angle_quat, quat_mul, unity_pos_to_mujoco
 
 FINGERS: tuple[str, ...] = ("thumb", "index", "middle", "ring", "little")
 N_CHANNELS = 13
@@ -299,6 +299,7 @@ def _vizzy() -> HandSpec:
 
 
 HANDS: dict[str, HandSpec] = {"skeletal": _skeletal(), "icub": _icub(), "vizzy": _vizzy()}
+HAND_NAMES: tuple[str, ...] = tuple(HANDS)
 
 
 def get_hand(name: str) -> HandSpec:
@@ -311,5 +312,5 @@ def get_hand(name: str) -> HandSpec:
 
 __all__ = [
     "FINGERS", "N_CHANNELS", "CHANNEL_NAMES", "JointMap", "FixedRot", "Bone", "HandSpec", "ChannelMap",
-    "channel_map", "joint_targets", "HANDS", "get_hand", "IDENTITY_QUAT",
+    "channel_map", "joint_targets", "HANDS", "HAND_NAMES", "get_hand",
 ]

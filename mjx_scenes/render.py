@@ -1,34 +1,12 @@
-"""Offscreen pictures of a scene (EGL first, then OSMesa), saved as PNG.
+"""Offscreen pictures of a scene, saved as PNG (atomically: temporary file + rename).
 
-MuJoCo picks its GL backend from MUJOCO_GL when it is first imported, so entry points
-call `choose_gl_backend()` before importing mujoco; the backend used is reported.
+MuJoCo picks its GL backend from MUJOCO_GL when first imported: entry points call
+`mjx_scenes.gl.choose_gl_backend()` before importing mujoco.
 """
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
-
-_PROBE = (
-    "import mujoco;m=mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size=\"1\"/></worldbody></mujoco>');"
-    "r=mujoco.Renderer(m,8,8);d=mujoco.MjData(m);r.update_scene(d);r.render()"
-)
-
-
-def choose_gl_backend() -> str:
-    """Set MUJOCO_GL to the first offscreen backend that works here ('egl', 'osmesa'), or 'none'."""
-    if os.environ.get("MUJOCO_GL"):
-        return os.environ["MUJOCO_GL"]
-    for backend in ("egl", "osmesa"):
-        env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
-        ok = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, timeout=120).returncode == 0
-        if ok:
-            os.environ["MUJOCO_GL"] = backend
-            os.environ.setdefault("PYOPENGL_PLATFORM", backend)
-            return backend
-    return "none"
 
 
 def render_png(model, data, path: str | Path, camera: str = "overview", width: int = 960, height: int = 720) -> Path:

@@ -1,0 +1,31 @@
+# Two entry points (see README): `make demo` runs the main job, `make test` the tests.
+# Both create .venv on first use: Python 3.12 where pyenv has it (faster JAX, no CPU
+# deadlock, see docs), else the first python3 >= 3.11 on PATH.
+PY ?= $(shell for p in $$HOME/.pyenv/versions/3.12*/bin/python3 python3.12 python3.11 python3; do \
+        command -v $$p >/dev/null 2>&1 && $$p -c 'import sys; sys.exit(sys.version_info < (3, 11))' && { echo $$p; break; }; done)
+VENV := .venv
+STAMP := $(VENV)/.installed
+export PYTHONUNBUFFERED := 1
+export JAX_PLATFORMS ?= cpu
+export PJRT_NPROC ?= 8
+
+.PHONY: demo test bench clean
+
+$(STAMP): pyproject.toml
+	@test -n "$(PY)" || { echo "need Python >= 3.11"; exit 1; }
+	$(PY) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install -q --upgrade pip
+	$(VENV)/bin/python -m pip install -q -e ".[dev]"
+	@touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/python -m record demo $(ARGS)
+
+test: $(STAMP)
+	$(VENV)/bin/python -m pytest $(ARGS)
+
+bench: $(STAMP)
+	$(VENV)/bin/python -m eval.bench scenes $(ARGS)
+
+clean:
+	rm -rf $(VENV) outputs .pytest_cache
