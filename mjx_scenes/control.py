@@ -49,11 +49,18 @@ def object_touches_target(scene: Scene, contact_geom: Any, contact_dist: Any, xp
                       scene.config.touch_distance, xp)
 
 
-def rules_step(scene: Scene, state: GraspState, command: Command, contact_geom: Any, contact_dist: Any,
-               hand_pose: tuple[Any, Any], obj_pose: tuple[Any, Any], xp: Any = np
+def glove_targets(scene: Scene, command: Command, xp: Any = np) -> Any:
+    """Finger joint angles the glove asks for (constant over a control step, so computed once)."""
+    return joint_targets(command.channels, scene.cmap, xp)
+
+
+def rules_step(scene: Scene, state: GraspState, command: Command, targets: Any, contact_geom: Any,
+               contact_dist: Any, hand_pose: tuple[Any, Any], obj_pose: tuple[Any, Any], xp: Any = np
                ) -> tuple[GraspState, Any, RuleEvents]:
     """Touch detection + the grasp rules; returns the new state and the finger joint targets."""
     touch = fingertip_touch(scene, contact_geom, contact_dist, xp)
-    targets = joint_targets(command.channels, scene.cmap, xp)
+    if xp is np and not state.held and not touch.any():
+        # Nothing can change (no touch, nothing held): the full rules give exactly this.
+        return state, targets, RuleEvents(np.bool_(False), np.bool_(False), touch)
     return update_grasp(state, touch, command.channels, targets, scene.cmap.joint_fingers,
                         hand_pose, obj_pose, scene.rules, xp)

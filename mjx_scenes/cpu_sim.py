@@ -11,7 +11,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from .control import Command, object_touches_target, rules_step, wrist_joint_targets
+from .control import Command, glove_targets, object_touches_target, rules_step, wrist_joint_targets
 from .frames import HAND_REST_QUAT
 from .rules import GraspState, RuleEvents, initial_grasp_state
 from .scene import Scene
@@ -67,11 +67,13 @@ class CpuSim:
         q = self.data.qpos[self.scene.object_qpos]
         return q[:3].copy(), q[3:].copy()
 
-    def substep(self, command: Command) -> RuleEvents:
+    def substep(self, command: Command, targets: np.ndarray | None = None) -> RuleEvents:
+        """One physics step with the rules evaluated first; `targets` = glove_targets(command)."""
         s, m, d = self.scene, self.model, self.data
+        targets = glove_targets(s, command, np) if targets is None else targets
         geom, dist = self.contacts()
-        self.state, finger_targets, events = rules_step(s, self.state, command, geom, dist, self.hand_pose(),
-                                                        self.object_pose(), np)
+        self.state, finger_targets, events = rules_step(s, self.state, command, targets, geom, dist,
+                                                        self.hand_pose(), self.object_pose(), np)
         d.ctrl[s.finger_actuators] = finger_targets
         if s.mocap_id >= 0:
             d.mocap_pos[s.mocap_id] = command.wrist_pos
@@ -91,10 +93,11 @@ class CpuSim:
         grasped = released = False
         touch_any = np.zeros(5, dtype=bool)
         ev = None
+        targets = glove_targets(self.scene, command, np)
         for _ in range(n):
             if self.numerical_failure:
                 break
-            ev = self.substep(command)
+            ev = self.substep(command, targets)
             grasped |= bool(ev.grasped)
             released |= bool(ev.released)
             touch_any |= np.asarray(ev.touch)

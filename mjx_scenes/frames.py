@@ -39,12 +39,19 @@ def quat_normalize(q: Any, xp: Any = np) -> Any:
     return q / xp.linalg.norm(q, axis=-1, keepdims=True)
 
 
+def cross(a: Any, b: Any, xp: Any = np) -> Any:
+    """a x b over the last axis (written out: np.cross costs ~20 us per call on small arrays)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return xp.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def quat_rotate(q: Any, v: Any, xp: Any = np) -> Any:
     """Rotate vector(s) v by unit quaternion(s) q."""
     w = q[..., :1]
     u = q[..., 1:]
-    t = 2.0 * xp.cross(u, v)
-    return v + w * t + xp.cross(u, t)
+    t = 2.0 * cross(u, v, xp)
+    return v + w * t + cross(u, t, xp)
 
 
 def quat_to_mat(q: Any, xp: Any = np) -> Any:

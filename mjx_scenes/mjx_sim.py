@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from .control import Command, object_touches_target, rules_step, wrist_joint_targets
+from .control import Command, glove_targets, object_touches_target, rules_step, wrist_joint_targets
 from .rules import GraspState, initial_grasp_state
 from .scene import Scene
 from .success import GoalCheck, check_goal
@@ -71,12 +71,13 @@ class MjxSim:
         d = self._home.replace(qpos=qpos)
         return EnvState(d, initial_grasp_state(len(s.finger_actuators), jnp), jnp.asarray(False))
 
-    def _substep(self, env: EnvState, command: Command) -> tuple[EnvState, Any]:
+    def _substep(self, env: EnvState, command: Command, targets: Any) -> tuple[EnvState, Any]:
         s, d = self.scene, env.data
         geom, dist = _contacts(d)
         hand_pose = (d.xpos[s.hand_body], d.xquat[s.hand_body])
         obj_pose = (d.qpos[s.object_qpos[:3]], d.qpos[s.object_qpos[3:]])
-        grasp, finger_targets, events = rules_step(s, env.grasp, command, geom, dist, hand_pose, obj_pose, jnp)
+        grasp, finger_targets, events = rules_step(s, env.grasp, command, targets, geom, dist, hand_pose,
+                                                   obj_pose, jnp)
         ctrl = d.ctrl.at[s.finger_actuators].set(finger_targets)
         if s.mocap_id >= 0:
             d = d.replace(mocap_pos=d.mocap_pos.at[s.mocap_id].set(command.wrist_pos),
@@ -94,9 +95,11 @@ class MjxSim:
         return EnvState(d_next, grasp, failed), events
 
     def _control_step(self, env: EnvState, command: Command) -> tuple[EnvState, StepLog]:
+        targets = glove_targets(self.scene, command, jnp)
+
         def body(carry, _):
             env, grasped, released = carry
-            env, ev = self._substep(env, command)
+            env, ev = self._substep(env, command, targets)
             return (env, grasped | ev.grasped, released | ev.released), ev.touch
 
         n = self.scene.control_period_steps
