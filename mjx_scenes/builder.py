@@ -39,7 +39,10 @@ class SceneConfig:
     integrator: str = "implicitfast"
     iterations: int = 10
     ls_iterations: int = 10
-    touch_distance: float = 0.002  # a fingertip "touches" within 2 mm (the thesis' trigger sphere)
+    # A fingertip touches when its sphere is closer than this to the object: 0 = overlapping,
+    # as the thesis' trigger spheres entering a collider. > 0 adds a contact margin to the tips,
+    # which MJX does not implement for sphere-mesh pairs (the bottle, can and mug).
+    touch_distance: float = 0.0
     wrist_kp_pos: float = 4000.0  # N/m, joints mode
     wrist_kp_rot: float = 60.0  # N m/rad, joints mode
     wrist_weld_solref: tuple[float, float] = (0.01, 1.0)  # mocap mode
@@ -151,7 +154,7 @@ def _add_hand(spec: mujoco.MjSpec, parent: mujoco.MjsBody, hand: HandSpec, cfg: 
             body.add_geom(name=f"{fname}_tip", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=list(off),
                           size=[hand.tip_radius, 0, 0], rgba=TIP_RGBA, contype=HAND_BITS[0],
                           conaffinity=HAND_BITS[1], density=1000.0,
-                          margin=cfg.touch_distance, gap=cfg.touch_distance)
+                          margin=max(cfg.touch_distance, 0.0), gap=max(cfg.touch_distance, 0.0))
             body.add_site(name=f"{fname}_tip", pos=list(off), size=[0.003, 0, 0], rgba=[1, 0, 0, 0.5])
         bodies[bone.name] = body
     return root

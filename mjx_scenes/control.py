@@ -55,12 +55,15 @@ def glove_targets(scene: Scene, command: Command, xp: Any = np) -> Any:
 
 
 def rules_step(scene: Scene, state: GraspState, command: Command, targets: Any, contact_geom: Any,
-               contact_dist: Any, hand_pose: tuple[Any, Any], obj_pose: tuple[Any, Any], xp: Any = np
-               ) -> tuple[GraspState, Any, RuleEvents]:
-    """Touch detection + the grasp rules; returns the new state and the finger joint targets."""
+               contact_dist: Any, hand_pose: tuple[Any, Any], obj_pose: tuple[Any, Any], joint_angles: Any,
+               xp: Any = np) -> tuple[GraspState, Any, RuleEvents]:
+    """Touch detection + the grasp rules; returns the new state and the finger joint targets.
+
+    joint_angles: the finger joints' measured angles (qpos), frozen at the first touch.
+    """
     touch = fingertip_touch(scene, contact_geom, contact_dist, xp)
     if xp is np and not state.held and not touch.any():
         # Nothing can change (no touch, nothing held): the full rules give exactly this.
         return state, targets, RuleEvents(np.bool_(False), np.bool_(False), touch)
     return update_grasp(state, touch, command.channels, targets, scene.cmap.joint_fingers,
-                        hand_pose, obj_pose, scene.rules, xp)
+                        hand_pose, obj_pose, scene.rules, xp, joint_angles)

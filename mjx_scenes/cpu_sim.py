@@ -73,7 +73,8 @@ class CpuSim:
         targets = glove_targets(s, command, np) if targets is None else targets
         geom, dist = self.contacts()
         self.state, finger_targets, events = rules_step(s, self.state, command, targets, geom, dist,
-                                                        self.hand_pose(), self.object_pose(), np)
+                                                        self.hand_pose(), self.object_pose(),
+                                                        d.qpos[s.finger_qpos], np)
         d.ctrl[s.finger_actuators] = finger_targets
         if s.mocap_id >= 0:
             d.mocap_pos[s.mocap_id] = command.wrist_pos

@@ -32,7 +32,7 @@ def quat_mul(a: Any, b: Any, xp: Any = np) -> Any:
 
 def quat_conj(q: Any, xp: Any = np) -> Any:
     """Conjugate (the inverse of a unit quaternion)."""
-    return q * xp.asarray([1.0, -1.0, -1.0, -1.0], dtype=q.dtype)
+    return q * xp.asarray([1.0, -1.0, -1.0, -1.0])
 
 
 def quat_normalize(q: Any, xp: Any = np) -> Any:

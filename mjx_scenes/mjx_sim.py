@@ -77,7 +77,7 @@ class MjxSim:
         hand_pose = (d.xpos[s.hand_body], d.xquat[s.hand_body])
         obj_pose = (d.qpos[s.object_qpos[:3]], d.qpos[s.object_qpos[3:]])
         grasp, finger_targets, events = rules_step(s, env.grasp, command, targets, geom, dist, hand_pose,
-                                                   obj_pose, jnp)
+                                                   obj_pose, d.qpos[s.finger_qpos], jnp)
         ctrl = d.ctrl.at[s.finger_actuators].set(finger_targets)
         if s.mocap_id >= 0:
             d = d.replace(mocap_pos=d.mocap_pos.at[s.mocap_id].set(command.wrist_pos),

@@ -8,8 +8,11 @@ two cannot drift apart. Finger order everywhere: thumb, index, middle, ring, lit
   geom (the thesis' 5 mm trigger spheres entering the object's collider).
 * grasp: the first time sum(weight of touching tips) >= 6 (thumb 5, others 1), while
   nothing is held and nothing was released (no re-grasp, §2.1.4).
-* freeze: while held, a finger whose tip touches keeps the joint targets it had when it
-  first touched (latched until release); the others follow the glove.
+* freeze: while held, a finger whose tip touches keeps the joint angles it had when it
+  first touched (latched until release); the others follow the glove. In Unity the
+  fingers were kinematic, so "its last rotations" were the glove's; here a finger stopped
+  by the object is short of the glove's angle, and holding the measured angle (not the
+  glove's) keeps it from squeezing the welded object and flicking it at the release.
 * grip reference S0 = the channel sum of the frozen fingers, taken at the grasp and
   again whenever another finger freezes (the thesis re-computes it on contact changes).
 * release: when the frozen fingers' channel sum drops more than 1000 below S0.
@@ -121,11 +124,13 @@ def update_grasp(
     obj_pose: tuple[Any, Any],
     rules: GraspRules = GraspRules(),
     xp: Any = np,
+    joint_angles: Any = None,
 ) -> tuple[GraspState, Any, RuleEvents]:
     """One evaluation of the rules; returns the new state and the finger joint targets to apply.
 
     touch (5,) bool; channels (13,); targets (n_joints,) = the glove's joint angles now;
-    joint_fingers (n_joints,) finger index of each joint.
+    joint_fingers (n_joints,) finger index of each joint; joint_angles (n_joints,) = the
+    measured finger angles, frozen at the first touch (None: freeze the glove's targets).
     """
     held, released = state.held, state.released
     grasp_now = ~held & ~released & (touch_weight(touch, rules, xp) >= rules.grasp_threshold)
@@ -133,7 +138,8 @@ def update_grasp(
     frozen1 = (state.frozen | touch) & held1
     newly = frozen1 & ~state.frozen
     jf = xp.asarray(joint_fingers)
-    frozen_targets = xp.where(newly[jf], targets, state.frozen_targets)
+    freeze_at = targets if joint_angles is None else joint_angles
+    frozen_targets = xp.where(newly[jf], freeze_at, state.frozen_targets)
     s_now = sum_sensors(channels, frozen1, xp)
     grip_ref = xp.where(grasp_now | (held & xp.any(newly)), s_now, state.grip_ref)
     release_now = held1 & ~grasp_now & (s_now < grip_ref - rules.release_drop)

@@ -26,6 +26,7 @@ class ScriptConfig:
     speed: float = 0.25  # m/s of wrist translation (the thesis' keyboard moved at 0.1 m/s)
     turn_rate_deg: float = 120.0  # deg/s of wrist rotation
     close_steps: int = 5  # control steps to ramp the fingers closed
+    open_steps: int = 1  # control steps to open at the goal: at once, as a person lets go
     settle_steps: int = 3
     place: bool = True  # carry to the target and release; False = grasp-and-lift only
     lift_success_height: float = 0.08  # lifted = object origin this much above its spawn, held
@@ -116,7 +117,7 @@ def plan_grasp_and_place(scene: Scene, obj_pos: np.ndarray, obj_quat: np.ndarray
         w_pos = goal_pos + 0.01 * up - quat_rotate(w_quat, rel_pos)
         go(Command(w_pos + g.approach_height * up, w_quat, close), "carry")
         go(Command(w_pos, w_quat, close), "lower")
-        go(Command(w_pos, w_quat, open_ch), "release", 2)
+        go(Command(w_pos, w_quat, open_ch), "release", cfg.open_steps)
         go(Command(w_pos, w_quat, open_ch), "release", cfg.settle_steps)
         go(Command(w_pos + 0.08 * up, w_quat, open_ch), "retreat")
         go(Command(w_pos + 0.08 * up, w_quat, open_ch), "settle", 2 * cfg.settle_steps)

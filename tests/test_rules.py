@@ -1,0 +1,152 @@
+"""The grasp / freeze / release rules (thesis-system.md §2.1.2-2.1.4) on hand-built cases, numpy and jax."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_scenes.control import rules_step
+from mjx_scenes.frames import quat_conj, quat_mul, quat_rotate
+from mjx_scenes.rules import (GraspRules, GraspState, initial_grasp_state, pair_touch, sum_sensors,
+                              touch_weight, update_grasp)
+from mjx_scenes.scene import make_scene
+
+T, I, M, R, L = range(5)
+JOINT_FINGERS = np.array([0, 0, 1, 1, 2, 3, 4])  # a toy hand: 2 thumb joints, 2 index, 1 each
+POSE = (np.zeros(3), np.array([1.0, 0, 0, 0]))
+
+
+def touch(*fingers):
+    t = np.zeros(5, dtype=bool)
+    t[list(fingers)] = True
+    return t
+
+
+def step(state, t, channels, targets=None, xp=np):
+    targets = np.linspace(0.1, 0.7, 7) if targets is None else targets
+    return update_grasp(state, t, channels, targets, JOINT_FINGERS, POSE, POSE, GraspRules(), xp)
+
+
+def test_weights_thumb_five_others_one():
+    assert touch_weight(touch(T)) == 5
+    assert touch_weight(touch(I, M, R, L)) == 4
+    assert touch_weight(touch(T, L)) == 6
+
+
+@pytest.mark.parametrize("fingers,grasps", [((T,), False), ((I, M, R, L), False), ((T, I), True), ((T, L), True),
+                                            ((), False), ((T, I, M, R, L), True)])
+def test_grasp_needs_thumb_and_one_more(fingers, grasps):
+    s, _, ev = step(initial_grasp_state(7), touch(*fingers), np.full(13, 500.0))
+    assert bool(ev.grasped) == grasps == bool(s.held)
+
+
+def test_sum_sensors_uses_the_touching_fingers_channels():
+    ch = np.arange(13, dtype=float) * 10  # channel k holds 10 k
+    assert sum_sensors(ch, touch(T)) == 0 + 10 + 100  # thumb: sensors 0, 1 and PalmArch (10)
+    assert sum_sensors(ch, touch(I)) == 20 + 30
+    assert sum_sensors(ch, touch(T, L)) == 110 + 80 + 90
+
+
+def test_freeze_release_and_no_regrasp():
+    ch = np.full(13, 600.0)
+    s = initial_grasp_state(7)
+    s, ft, ev = step(s, touch(T, I), ch, targets=np.full(7, 0.3))
+    assert ev.grasped and s.held and s.frozen.tolist() == [True, True, False, False, False]
+    assert s.grip_ref == pytest.approx(3 * 600 + 2 * 600)  # thumb (0, 1, 10) + index (2, 3)
+    # The glove keeps closing: frozen thumb and index keep 0.3, the others follow.
+    s, ft, ev = step(s, touch(T, I), ch, targets=np.full(7, 0.9))
+    assert ft.tolist() == [0.3, 0.3, 0.3, 0.3, 0.9, 0.9, 0.9]
+    # Touch flickering off does not unfreeze a held finger (the object is fixed to the hand).
+    s, ft, ev = step(s, touch(), ch, targets=np.full(7, 0.9))
+    assert s.held and ft[:4].tolist() == [0.3] * 4
+    # Opening the frozen fingers by exactly 1000 in total is not enough; by more than 1000 releases.
+    opened = ch.copy()
+    opened[[0, 1, 10, 2, 3]] -= 200.0  # sum drops by 1000
+    s, ft, ev = step(s, touch(T, I), opened)
+    assert s.held and not ev.released
+    opened[0] -= 1.0
+    s, ft, ev = step(s, touch(T, I), opened, targets=np.full(7, 0.05))
+    assert ev.released and not s.held and s.released and not s.frozen.any()
+    assert ft.tolist() == [0.05] * 7  # every finger follows the glove again
+    # No re-grasp after the release, whatever touches.
+    s, _, ev = step(s, touch(T, I, M), np.full(13, 1000.0))
+    assert not ev.grasped and not s.held
+
+
+def test_grip_reference_recomputed_when_another_finger_freezes():
+    ch = np.full(13, 500.0)
+    s, _, _ = step(initial_grasp_state(7), touch(T, I), ch)
+    s0 = float(s.grip_ref)
+    s, _, _ = step(s, touch(T, I, M), ch)
+    assert s.frozen[M] and float(s.grip_ref) == pytest.approx(s0 + 1000.0)
+    # Middle's own channels now count: opening it by 1001 releases.
+    ch2 = ch.copy()
+    ch2[[4, 5]] -= 500.5
+    s, _, ev = step(s, touch(T, I, M), ch2)
+    assert ev.released
+
+
+def test_weld_relpose_is_the_object_in_the_hand_frame():
+    hand = (np.array([0.1, 0.2, 0.9]), np.array([np.cos(0.4), 0.0, 0.0, np.sin(0.4)]))
+    obj = (np.array([0.15, 0.3, 0.8]), np.array([np.cos(0.1), np.sin(0.1), 0.0, 0.0]))
+    s, _, ev = update_grasp(initial_grasp_state(7), touch(T, I), np.zeros(13), np.zeros(7), JOINT_FINGERS,
+                            hand, obj, GraspRules(), np)
+    rel = np.asarray(s.weld_relpose)
+    np.testing.assert_allclose(hand[0] + quat_rotate(hand[1], rel[:3]), obj[0], atol=1e-12)
+    np.testing.assert_allclose(quat_mul(hand[1], rel[3:]), obj[1], atol=1e-12)
+    np.testing.assert_allclose(quat_conj(quat_conj(rel[3:])), rel[3:])
+
+
+def test_jax_rules_equal_numpy_rules_on_a_random_sequence():
+    rng = np.random.default_rng(3)
+    seq_touch = rng.random((60, 5)) < 0.35
+    seq_ch = rng.uniform(-200, 1200, (60, 13))
+    seq_tg = rng.uniform(0, 1, (60, 7))
+    jstep = jax.jit(lambda s, t, c, g: update_grasp(s, t, c, g, JOINT_FINGERS, POSE, POSE, GraspRules(), jnp))
+    sn, sj = initial_grasp_state(7), jax.tree.map(jnp.asarray, initial_grasp_state(7, jnp))
+    events = 0
+    for t, c, g in zip(seq_touch, seq_ch, seq_tg):
+        sn, fn, en = update_grasp(sn, t, c, g, JOINT_FINGERS, POSE, POSE, GraspRules(), np)
+        sj, fj, ej = jstep(sj, t, c, g)
+        for a, b in zip(sn, sj):
+            np.testing.assert_allclose(np.asarray(a, dtype=float), np.asarray(b, dtype=float), rtol=1e-5, atol=1e-3)
+        np.testing.assert_allclose(fn, fj, rtol=1e-5, atol=1e-6)
+        assert bool(en.grasped) == bool(ej.grasped) and bool(en.released) == bool(ej.released)
+        events += bool(en.grasped) + bool(en.released)
+    assert events >= 1  # the sequence exercises the rules
+
+
+def test_rules_vmap_over_a_batch():
+    batch = jax.tree.map(lambda x: jnp.stack([x, x]), initial_grasp_state(7, jnp))
+    t = jnp.asarray(np.stack([touch(T), touch(T, M)]))
+    s, _, ev = jax.vmap(lambda s, t: update_grasp(s, t, jnp.zeros(13), jnp.zeros(7), JOINT_FINGERS, POSE, POSE,
+                                                  GraspRules(), jnp))(batch, t)
+    assert np.asarray(ev.grasped).tolist() == [False, True]
+
+
+def test_pair_touch_on_built_contacts():
+    mask = np.zeros(10, dtype=bool)
+    mask[[7, 8]] = True  # object geoms
+    tips = np.array([1, 2, 3, -1, 5])
+    geom = np.array([[1, 7], [8, 3], [2, 4], [5, 8]])
+    dist = np.array([0.001, -0.002, -0.01, 0.004])  # tip 2 touches a non-object geom; tip 5 is too far
+    assert pair_touch(geom, dist, tips, mask, 0.002).tolist() == [True, False, True, False, False]
+    assert pair_touch(np.zeros((0, 2), int), np.zeros(0), tips, mask, 0.002).tolist() == [False] * 5
+
+
+def test_numpy_fast_path_matches_full_rules():
+    scene = make_scene("cube_slot")
+    nj = len(scene.finger_actuators)
+    state = initial_grasp_state(nj)
+    from mjx_scenes.control import Command, glove_targets
+
+    cmd = Command(np.zeros(3), np.array([1.0, 0, 0, 0]), np.full(13, 300.0))
+    targets = glove_targets(scene, cmd)
+    empty = (np.zeros((0, 2), dtype=np.int32), np.zeros(0))
+    fast = rules_step(scene, state, cmd, targets, *empty, POSE, POSE, np.zeros(nj), np)
+    full = update_grasp(state, np.zeros(5, bool), cmd.channels, targets, scene.cmap.joint_fingers, POSE, POSE,
+                        scene.rules, np)
+    for a, b in zip(fast[0], full[0]):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    np.testing.assert_array_equal(fast[1], full[1])
+    assert isinstance(state, GraspState)

@@ -1,0 +1,118 @@
+"""Every task x hand scene: builds, names, keyframe, collision filtering, MJX-loadable, the grasp weld."""
+
+import itertools
+
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from mjx_scenes.builder import SceneConfig, build_model, to_xml
+from mjx_scenes.cpu_sim import CpuSim
+from mjx_scenes.hands import HAND_NAMES
+from mjx_scenes.scene import make_scene
+from mjx_scenes.tasks import TASK_NAMES, get_task
+
+ALL = list(itertools.product(TASK_NAMES, HAND_NAMES))
+SUPPORTED = {mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_CAPSULE,
+             mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_MESH}
+
+
+def _collides(m, a, b):
+    return bool((m.geom_contype[a] & m.geom_conaffinity[b]) or (m.geom_contype[b] & m.geom_conaffinity[a]))
+
+
+@pytest.mark.parametrize("task,hand", ALL)
+def test_scene_builds_with_names_keyframe_and_filtered_collisions(task, hand):
+    s = make_scene(task, hand)
+    m = s.model
+    t = get_task(task)
+    for body in (t.object_name, t.target_name, "hand"):
+        assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body) >= 0
+    for site in ("wrist", "palm", "object", "target", "goal", "thumb_tip", "index_tip"):
+        assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site) >= 0
+    assert m.key("home") is not None and m.ncam == 2
+    obj = s.object_geom_mask
+    hand_geoms = np.isin(m.geom_bodyid, [b for b in range(m.nbody) if b != 0 and not obj[m.geom_bodyid == b].any()
+                                         and b not in (m.geom_bodyid[s.target_geom_mask])]) & (m.geom_contype > 0)
+    env = (m.geom_bodyid == 0) | s.target_geom_mask
+    for a in range(m.ngeom):
+        assert int(m.geom_type[a]) in {int(g) for g in SUPPORTED}
+        for b in range(a + 1, m.ngeom):
+            pair = _collides(m, a, b)
+            if obj[a] != obj[b] and (obj[a] or obj[b]):
+                other = b if obj[a] else a
+                assert pair == (m.geom_contype[other] > 0), (m.geom(a).name, m.geom(b).name)
+            else:
+                assert not pair, (m.geom(a).name, m.geom(b).name)  # hand-hand, hand-env, env-env never
+    assert hand_geoms.any() and env.any()
+    # Settles without blowing up: the object rests where it was spawned.
+    sim = CpuSim(s)
+    for _ in range(200):
+        mujoco.mj_step(sim.model, sim.data)
+    assert np.all(np.isfinite(sim.data.qpos))
+    np.testing.assert_allclose(sim.object_pose()[0], t.object_pos, atol=0.01)
+
+
+@pytest.mark.parametrize("task,hand", ALL)
+def test_scene_loads_in_mjx(task, hand):
+    s = make_scene(task, hand)
+    mx = mjx.put_model(s.model)
+    d = mjx.make_data(mx)
+    assert d._impl.contact.dist.shape[0] == s.n_slots > 0
+    assert s.n_slots < 150  # only object pairs allocate slots
+
+
+def test_unknown_names_and_modes_are_clear_errors():
+    with pytest.raises(ValueError, match="unknown task 'hammer'.*hammer_shelf"):
+        make_scene("hammer")
+    with pytest.raises(ValueError, match="unknown hand"):
+        make_scene("cube_slot", "robotiq")
+    with pytest.raises(ValueError, match="unknown wrist mode"):
+        SceneConfig(wrist="teleport")
+
+
+def test_mjcf_export_round_trips():
+    xml = to_xml("bottle_base", "vizzy")
+    m = mujoco.MjModel.from_xml_string(xml)
+    assert m.nbody == build_model("bottle_base", "vizzy").nbody
+
+
+def test_joints_wrist_mode_builds_and_tracks():
+    s = make_scene("cube_slot", "skeletal", SceneConfig(wrist="joints"))
+    assert len(s.wrist_actuators) == 6 and s.mocap_id == -1
+    sim = CpuSim(s)
+    from mjx_scenes.control import Command
+    from mjx_scenes.frames import HAND_REST_QUAT
+
+    target = np.add(s.task.object_pos, [0.05, -0.2, 0.15])
+    for _ in range(5):
+        sim.control_step(Command(target, np.array(HAND_REST_QUAT), np.zeros(13)))
+    assert np.linalg.norm(sim.hand_pose()[0] - target) < 0.005
+
+
+def test_grasp_weld_holds_the_object_and_release_drops_it():
+    """Weld switched on at a hand-built grasp keeps the object fixed in the hand; off again, it falls."""
+    s = make_scene("cube_slot")
+    sim = CpuSim(s)
+    from mjx_scenes.control import Command
+    from mjx_scenes.frames import HAND_REST_QUAT
+    from mjx_scenes.rules import weld_relpose
+
+    pos, quat = sim.object_pose()
+    hand = np.array(pos) + [0.0, -0.16, 0.09]
+    cmd = Command(hand, np.array(HAND_REST_QUAT), np.zeros(13))
+    for _ in range(3):
+        sim.control_step(cmd)
+    hp, hq = sim.hand_pose()
+    rel = weld_relpose(hp, hq, *sim.object_pose())
+    sim.state = sim.state._replace(held=np.bool_(True), weld_relpose=rel)  # as the rules do at a grasp
+    for z in np.linspace(0.0, 0.2, 11):
+        sim.control_step(cmd._replace(wrist_pos=hand + [0, 0, z]))
+    hp, hq = sim.hand_pose()
+    np.testing.assert_allclose(weld_relpose(hp, hq, *sim.object_pose()), rel, atol=2e-3)
+    assert sim.object_pose()[0][2] > pos[2] + 0.18
+    sim.state = sim.state._replace(held=np.bool_(False))
+    for _ in range(5):
+        sim.control_step(cmd._replace(wrist_pos=hand + [0, 0, 0.2]))
+    assert sim.object_pose()[0][2] < pos[2] + 0.01
