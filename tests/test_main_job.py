@@ -1,0 +1,40 @@
+"""The README's main job, end to end, as a user runs it (a subprocess on built-in defaults)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from mjx_scenes.tasks import TASK_NAMES
+
+
+@pytest.mark.timeout(600)
+def test_demo_grasps_lifts_and_places_every_task_and_pictures_each_scene(tmp_path, gl_backend):
+    out = tmp_path / "demo"
+    proc = subprocess.run([sys.executable, "-m", "record", "demo", "--hands", "skeletal", "--out", str(out), "--json"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads(proc.stdout)
+    assert summary == json.loads((out / "summary.json").read_text())
+    rows = {r["task"]: r for r in summary["results"]}
+    assert set(rows) == set(TASK_NAMES)
+    for task, r in rows.items():
+        assert r["grasped"] and r["lifted"], (task, r)
+        assert "thumb" in r["fingers_at_grasp"] and len(r["fingers_at_grasp"]) >= 2
+        assert r["released"] and r["release_step"] > r["grasp_step"]
+    assert sum(r["success"] for r in rows.values()) >= 5
+    # Offscreen rendering works on this machine kind (EGL here; OSMesa is the fallback).
+    assert gl_backend in ("egl", "osmesa") and summary["gl_backend"] == gl_backend
+    for task in TASK_NAMES:
+        img = Image.open(out / f"{task}__skeletal.png")
+        assert img.size == (960, 720)
+        assert len(np.unique(np.asarray(img.convert("L").resize((64, 48))))) > 20  # a picture, not a blank frame
+
+
+def test_demo_rejects_unknown_names(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "record", "demo", "--tasks", "hammer", "--no-render",
+                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "unknown task 'hammer'" in proc.stderr
