@@ -116,22 +116,32 @@ def run_scenes(args: argparse.Namespace) -> dict[str, Any]:
 
     tasks = TASK_NAMES if args.tasks == "all" else tuple(args.tasks.split(","))
     batches = [int(b) for b in str(args.batch).split(",")]
-    cpu = [bench_cpu(t, args.hand, "mocap", args.cpu_spawns, args.seed) for t in tasks]
-    wrist_cmp = [bench_cpu(t, args.hand, "joints", args.cpu_spawns, args.seed) for t in tasks]
-    mjx_rows = []
-    if not args.no_mjx:
-        for t in tasks:
-            for b in batches:
-                mjx_rows.append(bench_mjx(t, args.hand, "mocap", b, args.steps, args.seed))
-                print(f"  mjx {t} batch {b}: {mjx_rows[-1]['mjx_steps_per_s']} steps/s", file=sys.stderr)
-        for b in batches[:1]:
-            mjx_rows.append(bench_mjx(args.wrist_task, args.hand, "joints", b, args.steps, args.seed))
-    return dict(
+    result: dict[str, Any] = dict(
         benchmark="scenes", machine=dict(platform=platform.platform(), python=platform.python_version(),
                                           jax=jax.__version__, backend=jax.default_backend(),
                                           devices=[str(d) for d in jax.devices()]),
-        cpu=cpu, wrist_joints=wrist_cmp, mjx=mjx_rows,
+        cpu=[], wrist_joints=[], mjx=[], complete=False,
     )
+
+    def save() -> None:  # after every row, so a run cut short keeps what it measured
+        if args.out:
+            Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.out).write_text(json.dumps(result, indent=2))
+
+    for t in tasks:
+        result["cpu"].append(bench_cpu(t, args.hand, "mocap", args.cpu_spawns, args.seed))
+        result["wrist_joints"].append(bench_cpu(t, args.hand, "joints", args.cpu_spawns, args.seed))
+        print(f"  cpu {t}: {result['cpu'][-1]['cpu_steps_per_s']} steps/s", file=sys.stderr)
+        save()
+    if not args.no_mjx:
+        jobs = [(t, "mocap", b) for b in batches for t in tasks] + [(args.wrist_task, "joints", batches[0])]
+        for t, wrist, b in jobs:
+            result["mjx"].append(bench_mjx(t, args.hand, wrist, b, args.steps, args.seed))
+            print(f"  mjx {t} {wrist} batch {b}: {result['mjx'][-1]['mjx_steps_per_s']} steps/s", file=sys.stderr)
+            save()
+    result["complete"] = True
+    save()
+    return result
 
 
 def format_scenes(r: dict[str, Any]) -> str:
@@ -180,9 +190,6 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         parser.error(str(e))
     result = run_scenes(args)
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps(result, indent=2))
     print(json.dumps(result, indent=2) if args.json else format_scenes(result))
     return 0
 
