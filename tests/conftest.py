@@ -18,7 +18,6 @@ import pytest  # noqa: E402
 
 jax.config.update("jax_compilation_cache_dir", str(Path(__file__).resolve().parents[1] / ".jax_cache"))
 
-THESIS_DEMOS = Path(__file__).resolve().parents[1].parent / "shared" / "thesis-demos"
 
 
 @functools.lru_cache(maxsize=None)
