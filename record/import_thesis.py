@@ -1,0 +1,257 @@
+"""Import a folder of the thesis' recordings (reachN.txt / manipN.txt pairs) into our dataset format.
+
+Per demo (thesis-system.md §0, §1.2, §1.7):
+* Unity -> MuJoCo frame (positions (x, z, y), quaternions (w, -x, -z, -y): product preserving);
+* the leading zero row of the reach file is dropped (re-added on export), flags kept;
+* the manip reference is the target's start pose; the target is fixed;
+* the object's spawn relative to the target: target - object = first manip row - last reach row
+  (Δp), and q_obj = q_tgt ⊗ q_manip⁻¹ ⊗ q_reach from the two rows around the grasp (the hand
+  barely moves in between); while held the object is carried with the hand (Unity did not record it);
+* Unity's model frames (`unity_frames`, constant per task) and the world position of Unity's
+  target origin (`anchor`) are inferred from the whole folder: the hand starts near the rig's rest
+  orientation, and the median object spawn lands on the task's nominal spawn.
+
+A demo that cannot be read is skipped and reported with file and line; oddities are counted.
+Demos already written stay written whatever happens later (atomic files, manifest last).
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mjx_scenes.frames import (HAND_REST_QUAT, quat_conj, quat_mul, quat_normalize, quat_rotate,
+                               unity_pos_to_mujoco, unity_quat_to_mujoco)
+from mjx_scenes.tasks import get_task
+
+from .dataset import PHASE_MANIP, PHASE_REACH, TOUCH_UNKNOWN, Dataset, DatasetError, Demo
+from .thesis_format import CHANNELS, DELTA_P, FLAG, QUAT_XYZW, ThesisFile, ThesisFormatError, read_thesis_file
+
+_NAME = re.compile(r"^(reach|manip)(\d+)\.txt$")
+THESIS_CALIBRATION = dict(
+    name="thesis HEAD (Calibrator.cs)",
+    offset=[260, 200, 400, 260, 265, 300, 280, 330, 280, 330, 300] + [0] * 8 + [600, 930, 880, 770],
+    max=[760, 490, 770, 520, 740, 700, 780, 620, 600, 600, 810] + [1000] * 8 + [1000, 1000, 1000, 1000],
+    formula="int(1000 * (raw - offset) / (max - offset)), unclamped",
+)
+
+
+@dataclass
+class ImportReport:
+    folder: str
+    out: str
+    task: str
+    hand: str
+    haptic: bool | None
+    pairs_found: int = 0
+    imported: int = 0
+    already_present: int = 0
+    never_grasped: list[str] = field(default_factory=list)
+    skipped: list[dict[str, Any]] = field(default_factory=list)
+    notes: dict[str, int] = field(default_factory=dict)
+    note_examples: list[str] = field(default_factory=list)
+    unity_frames: dict[str, list[float]] = field(default_factory=dict)
+    anchor: list[float] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+@dataclass
+class _Raw:
+    number: int
+    reach: ThesisFile
+    manip: ThesisFile | None
+
+
+def find_pairs(folder: Path) -> tuple[list[tuple[int, Path | None, Path | None]], list[str]]:
+    """(number, reach, manip) for every demo number in the folder, and unrelated file names."""
+    found: dict[int, dict[str, Path]] = {}
+    other = []
+    for p in sorted(folder.iterdir()):
+        m = _NAME.match(p.name)
+        if not m:
+            other.append(p.name)
+            continue
+        found.setdefault(int(m.group(2)), {})[m.group(1)] = p
+    return [(n, d.get("reach"), d.get("manip")) for n, d in sorted(found.items())], other
+
+
+def _phi_q(rows: np.ndarray) -> np.ndarray:
+    """Recorded quaternions in our axes, not renormalised (|q| - 1 <= 7e-7 in the data), so that
+    the thesis values come back bit-exact in float32."""
+    return unity_quat_to_mujoco(rows[:, QUAT_XYZW])
+
+
+def _phi_p(rows: np.ndarray) -> np.ndarray:
+    return unity_pos_to_mujoco(rows[:, DELTA_P])
+
+
+def mean_quat(qs: np.ndarray) -> np.ndarray:
+    """Average rotation (Markley): principal eigenvector of sum q qᵀ, sign with w >= 0."""
+    w, v = np.linalg.eigh(qs.T @ qs)
+    q = v[:, np.argmax(w)]
+    return q if q[0] >= 0 else -q
+
+
+def _real_reach(raw: _Raw) -> np.ndarray:
+    rows = raw.reach.rows
+    return rows[1:] if len(rows) and not rows[0].any() else rows
+
+
+def _transition(raw: _Raw) -> tuple[np.ndarray, np.ndarray] | None:
+    """(q_manip⁻¹ ⊗ q_reach, target - object in our axes) at the grasp, or None if never grasped."""
+    if raw.manip is None or len(raw.manip.rows) == 0 or len(_real_reach(raw)) == 0:
+        return None
+    last_r, first_m = raw.reach.rows[-1:], raw.manip.rows[:1]
+    q_rel = quat_normalize(quat_mul(quat_conj(_phi_q(first_m)), _phi_q(last_r))[0])
+    return q_rel, (_phi_p(first_m) - _phi_p(last_r))[0]
+
+
+def infer_frames(raws: list[_Raw], task_name: str) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Unity model frames (object, target) and the world position of Unity's target origin."""
+    task = get_task(task_name)
+    rest = np.asarray(HAND_REST_QUAT)
+    q_t_samples, q_o_given_t, offsets = [], [], []
+    for raw in raws:
+        tr = _transition(raw)
+        if tr is None:
+            continue
+        q_rel, _ = tr
+        first = _phi_q(_real_reach(raw)[:1])[0]
+        q_o = quat_mul(quat_conj(rest), first)  # hand at rest at the start
+        q_t_samples.append(quat_mul(q_o, quat_conj(q_rel)))
+    if not q_t_samples:
+        ident = np.array([1.0, 0.0, 0.0, 0.0])
+        return {"object": ident, "target": ident}, np.asarray(task.target_pos, dtype=float)
+    q_t = mean_quat(np.array(q_t_samples))
+    c_tgt = quat_mul(quat_conj(np.asarray(task.target_quat, dtype=float)), q_t)
+    for raw in raws:
+        tr = _transition(raw)
+        if tr is None:
+            continue
+        q_rel, t_minus_o = tr
+        q_o_given_t.append(quat_mul(quat_conj(np.asarray(task.object_quat, dtype=float)), quat_mul(q_t, q_rel)))
+        offsets.append(t_minus_o)
+    c_obj = mean_quat(np.array(q_o_given_t))
+    anchor = np.asarray(task.object_pos, dtype=float) + np.median(np.array(offsets), axis=0)
+    return {"object": c_obj, "target": c_tgt}, anchor
+
+
+def build_demo(raw: _Raw, task_name: str, frames: dict[str, np.ndarray], anchor: np.ndarray) -> Demo:
+    """One demo in our scene's frame (see the module docstring)."""
+    task = get_task(task_name)
+    reach = _real_reach(raw)
+    notes = [n.kind for n in raw.reach.notes] + ([n.kind for n in raw.manip.notes] if raw.manip else [])
+    if len(reach) == 0:
+        raise ThesisFormatError(raw.reach.path, 1, "reach file holds no iteration after its zero row")
+    manip = raw.manip.rows if raw.manip is not None else np.zeros((0, 21))
+    q_tgt = quat_mul(np.asarray(task.target_quat, dtype=float), frames["target"])  # Unity target in our axes
+    tr = _transition(raw)
+    if tr is None:
+        p_obj = np.asarray(task.object_pos, dtype=float)
+        q_obj_unity = quat_mul(np.asarray(task.object_quat, dtype=float), frames["object"])
+        notes.append("never_grasped_object_at_nominal_spawn")
+    else:
+        q_rel, t_minus_o = tr
+        p_obj = anchor - t_minus_o
+        q_obj_unity = quat_mul(q_tgt, q_rel)
+    q_obj = quat_mul(q_obj_unity, quat_conj(frames["object"]))
+
+    hand_pos_r = p_obj - _phi_p(reach)
+    hand_quat_r = quat_mul(_phi_q(reach), quat_conj(q_obj_unity))
+    hand_pos_m = anchor - _phi_p(manip)
+    hand_quat_m = quat_mul(_phi_q(manip), quat_conj(q_tgt))
+    n_r, n_m = len(reach), len(manip)
+    obj_pos = np.tile(p_obj, (n_r + n_m, 1))
+    obj_quat = np.tile(q_obj, (n_r + n_m, 1))
+    if n_m:  # carried with the hand from the grasp row on (Unity did not record it)
+        rel_p = quat_rotate(quat_conj(hand_quat_r[-1]), p_obj - hand_pos_r[-1])
+        rel_q = quat_mul(quat_conj(hand_quat_r[-1]), q_obj)
+        obj_pos[n_r:] = hand_pos_m + quat_rotate(hand_quat_m, np.broadcast_to(rel_p, (n_m, 3)))
+        obj_quat[n_r:] = quat_mul(hand_quat_m, np.broadcast_to(rel_q, (n_m, 4)))
+    rows = np.concatenate([reach, manip])
+    n = len(rows)
+    return Demo(
+        hand_pos=np.concatenate([hand_pos_r, hand_pos_m]), hand_quat=np.concatenate([hand_quat_r, hand_quat_m]),
+        object_pos=obj_pos, object_quat=obj_quat,
+        target_pos=np.tile(anchor, (n, 1)), target_quat=np.tile(np.asarray(task.target_quat, dtype=float), (n, 1)),
+        channels=rows[:, CHANNELS], phase=np.r_[np.full(n_r, PHASE_REACH), np.full(n_m, PHASE_MANIP)],
+        touch=np.full((n, 5), TOUCH_UNKNOWN), flag=rows[:, FLAG],
+        info=dict(source_number=raw.number, reach_file=Path(raw.reach.path).name,
+                  manip_file=Path(raw.manip.path).name if raw.manip else None,
+                  spawn_pos=p_obj.tolist(), spawn_quat=q_obj.tolist(), notes=sorted(set(notes)),
+                  object_pose_while_held="carried with the hand (not recorded by the thesis)"),
+    )
+
+
+def import_thesis(folder: str | Path, out: str | Path, task: str, hand: str = "skeletal",
+                  haptic: bool | None = None, resume: bool = False, progress: bool = True) -> ImportReport:
+    """Import every demo of `folder` into the dataset `out`; returns the report (never raises per demo)."""
+    from tqdm import tqdm
+
+    t0 = time.perf_counter()
+    folder, out = Path(folder), Path(out)
+    if not folder.is_dir():
+        raise DatasetError(f"{folder}: not a folder")
+    pairs, _ = find_pairs(folder)
+    report = ImportReport(folder=str(folder), out=str(out), task=get_task(task).name, hand=hand, haptic=haptic,
+                          pairs_found=len(pairs))
+    raws: list[_Raw] = []
+    counts: Counter[str] = Counter()
+    for number, reach_path, manip_path in tqdm(pairs, desc="reading", unit="demo", disable=not progress):
+        if reach_path is None:
+            report.skipped.append(dict(demo=number, file=str(manip_path), line=0, problem="no reach file"))
+            continue
+        try:
+            reach = read_thesis_file(reach_path, expect_leading_zero=True)
+            manip = read_thesis_file(manip_path) if manip_path is not None else None
+        except ThesisFormatError as e:
+            report.skipped.append(dict(demo=number, file=e.path, line=e.line, problem=e.problem))
+            continue
+        if manip_path is None:
+            counts["missing_manip_file"] += 1
+        for nt in reach.notes + (manip.notes if manip else []):
+            counts[nt.kind] += 1
+            if len(report.note_examples) < 20:
+                report.note_examples.append(f"{nt.path}:{nt.line}: {nt.message}")
+        raws.append(_Raw(number, reach, manip))
+    frames, anchor = infer_frames(raws, task)
+    source = dict(folder=str(folder.resolve()), format="thesis text (reachN.txt / manipN.txt)",
+                  origin="github.com/alexamor/Thesis GloveVRDemo/Assets/Recordings (as given)")
+    ds = Dataset.create(out, task=task, hand=hand, haptic=haptic, source=source,
+                        calibration=THESIS_CALIBRATION, exist_ok=resume)
+    if resume and (ds.manifest.task != task or ds.manifest.hand != hand):
+        raise DatasetError(f"{out}: existing dataset is {ds.manifest.task}/{ds.manifest.hand}, not {task}/{hand}")
+    ds.manifest.provenance.update(unity_frames={k: v.tolist() for k, v in frames.items()},
+                                  unity_target_origin_world=anchor.tolist(), importer="record import-thesis")
+    ds._write_manifest()
+    done = {d["name"] for d in ds.manifest.demos}
+    for raw in tqdm(raws, desc="writing", unit="demo", disable=not progress):
+        name = f"demo_{raw.number:05d}"
+        if name in done:
+            report.already_present += 1
+            continue
+        try:
+            demo = build_demo(raw, task, frames, anchor)
+        except (ThesisFormatError, DatasetError) as e:
+            report.skipped.append(dict(demo=raw.number, file=raw.reach.path, line=getattr(e, "line", 0),
+                                       problem=str(e)))
+            continue
+        ds.add(demo, name)
+        report.imported += 1
+        if demo.grasp_row < 0:
+            report.never_grasped.append(name)
+    report.notes = dict(counts)
+    report.unity_frames = {k: v.round(6).tolist() for k, v in frames.items()}
+    report.anchor = anchor.round(6).tolist()
+    report.seconds = round(time.perf_counter() - t0, 2)
+    return report
+
+
+def report_dict(r: ImportReport) -> dict[str, Any]:
+    return asdict(r)

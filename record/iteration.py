@@ -1,0 +1,60 @@
+"""The 20-value iteration (13 channels, Δp, quaternion) derived from a demo's absolute poses.
+
+Owner of this convention; train/ and eval/ import it. Two variants:
+
+* "thesis": Δp = p_ref - p_hand in world axes, q = q_hand ⊗ q_ref (thesis-system.md §2.1.5),
+  with the reference = the object (its current pose) while reaching and the target's start
+  pose after the grasp. Unity's quaternion of a model is its mesh frame, which differs from our
+  body frame by a constant rotation per object (`unity_frames`, inferred at import): the thesis
+  product uses q_ref ⊗ c_ref so that the thesis' own numbers come back exactly.
+* "object": Δp expressed in the reference's frame and the relative rotation q_ref⁻¹ ⊗ q_hand,
+  invariant to the object's yaw (for the rotation-tolerance study).
+
+`to_unity` turns a "thesis" iteration back into the thesis' Unity values (§0).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from mjx_scenes.frames import mujoco_quat_to_unity, quat_conj, quat_mul, quat_rotate
+
+from .dataset import PHASE_MANIP, Demo
+
+CONVENTIONS = ("thesis", "object")
+IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def reference_pose(demo: Demo) -> tuple[np.ndarray, np.ndarray]:
+    """Per-row reference: the object's current pose while reaching, the target's start pose after."""
+    manip = (demo.phase == PHASE_MANIP)[:, None]
+    pos = np.where(manip, demo.target_pos[0], demo.object_pos)
+    quat = np.where(manip, demo.target_quat[0], demo.object_quat)
+    return pos, quat
+
+
+def iteration(demo: Demo, convention: str = "thesis", unity_frames: dict[str, Any] | None = None) -> np.ndarray:
+    """(n, 20) iterations of `demo` in our frame (MuJoCo axes, w-first quaternion)."""
+    if convention not in CONVENTIONS:
+        raise ValueError(f"unknown feature convention {convention!r}; choose one of {', '.join(CONVENTIONS)}")
+    p_ref, q_ref = reference_pose(demo)
+    if convention == "thesis":
+        frames = unity_frames or {}
+        c_obj = np.asarray(frames.get("object", IDENTITY), dtype=float)
+        c_tgt = np.asarray(frames.get("target", IDENTITY), dtype=float)
+        c = np.where((demo.phase == PHASE_MANIP)[:, None], c_tgt, c_obj)
+        dp = p_ref - demo.hand_pos
+        q = quat_mul(demo.hand_quat, quat_mul(q_ref, c))
+    else:
+        dp = quat_rotate(quat_conj(q_ref), p_ref - demo.hand_pos)
+        q = quat_mul(quat_conj(q_ref), demo.hand_quat)
+    return np.concatenate([demo.channels, dp, q], axis=1)
+
+
+def to_unity(it: np.ndarray) -> np.ndarray:
+    """A "thesis" iteration (n, 20) in our frame -> the thesis' Unity values (Δp x, y, z; q x, y, z, w)."""
+    dp = it[:, 13:16][:, [0, 2, 1]]
+    q = mujoco_quat_to_unity(it[:, 16:20])
+    return np.concatenate([it[:, :13], dp, q], axis=1)
