@@ -1,4 +1,10 @@
-"""`python -m record ...`: recording-side commands (for now the main job, `demo`)."""
+"""`python -m record ...`: recording-side commands.
+
+  demo           the main job: every scene, scripted grasp-and-lift, pictures
+  import-thesis  a folder of the thesis' reachN/manipN files -> our dataset format
+  info           per-demo lengths and flags of a dataset (alias: list)
+  export         a dataset -> the thesis text format
+"""
 
 from __future__ import annotations
 
@@ -6,11 +12,14 @@ import argparse
 import json
 import sys
 
-from mjx_scenes.gl import choose_gl_backend
+
+def _print(summary: dict, as_json: bool, text: str) -> None:
+    print(json.dumps(summary, indent=2, default=str) if as_json else text)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m record", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m record", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="build all scenes, scripted grasp-and-lift of every task, pictures")
     demo.add_argument("--tasks", default="all", help="comma-separated task names or 'all'")
@@ -18,7 +27,51 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--out", default="outputs/demo", help="output folder (PNGs, summary.json)")
     demo.add_argument("--no-render", action="store_true", help="skip the PNG pictures")
     demo.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+
+    imp = sub.add_parser("import-thesis", help="import a folder of thesis recordings")
+    imp.add_argument("folder")
+    imp.add_argument("--task", required=True)
+    imp.add_argument("--hand", default="skeletal")
+    imp.add_argument("--haptic", choices=("on", "off"), default=None)
+    imp.add_argument("-o", "--out", required=True)
+    imp.add_argument("--resume", action="store_true", help="add to an existing dataset, skipping demos it has")
+    imp.add_argument("--json", action="store_true")
+
+    for name in ("info", "list"):
+        inf = sub.add_parser(name, help="per-demo lengths and flags of a dataset")
+        inf.add_argument("dataset")
+        inf.add_argument("--json", action="store_true")
+
+    exp = sub.add_parser("export", help="export a dataset")
+    exp.add_argument("dataset")
+    exp.add_argument("--format", choices=("thesis",), default="thesis")
+    exp.add_argument("-o", "--out", required=True)
+    exp.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
+
+    if args.command == "demo":
+        return _demo(parser, args)
+    from .dataset import DatasetError
+
+    try:
+        if args.command == "import-thesis":
+            return _import(parser, args)
+        if args.command in ("info", "list"):
+            return _info(args)
+        if args.command == "export":
+            from .export import export_thesis
+
+            s = export_thesis(args.dataset, args.out)
+            _print(s, args.json, f"exported {s['demos']} demos of {s['dataset']} to {s['out']} ({s['format']} format)")
+            return 0
+    except DatasetError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    return 2
+
+
+def _demo(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    from mjx_scenes.gl import choose_gl_backend
 
     backend = "none" if args.no_render else choose_gl_backend()
     from mjx_scenes.hands import HAND_NAMES, get_hand
@@ -35,10 +88,54 @@ def main(argv: list[str] | None = None) -> int:
         print("no offscreen GL backend works here (tried egl, osmesa): pictures skipped", file=sys.stderr)
     summary = run_demo(DemoConfig(tasks=tasks, hands=hands, out_dir=args.out, render=backend != "none",
                                   gl_backend=backend))
-    if args.json:
-        print(json.dumps(summary, indent=2))
-    else:
-        print(format_summary(summary))
+    _print(summary, args.json, format_summary(summary))
+    return 0
+
+
+def _import(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    from mjx_scenes.hands import get_hand
+    from mjx_scenes.tasks import get_task
+
+    from .import_thesis import import_thesis, report_dict
+
+    try:
+        get_task(args.task), get_hand(args.hand)
+    except ValueError as e:
+        parser.error(str(e))
+    haptic = None if args.haptic is None else args.haptic == "on"
+    r = import_thesis(args.folder, args.out, args.task, args.hand, haptic, resume=args.resume,
+                      progress=not args.json)
+    lines = [f"imported {r.imported} of {r.pairs_found} demos from {r.folder} into {r.out} in {r.seconds} s"
+             + (f" ({r.already_present} already present)" if r.already_present else ""),
+             f"never grasped: {len(r.never_grasped)} {r.never_grasped[:10]}",
+             f"skipped: {len(r.skipped)}"]
+    lines += [f"  {s['file']}:{s['line']}: {s['problem']}" for s in r.skipped]
+    lines.append(f"notes: {r.notes or 'none'}")
+    lines += [f"  {n}" for n in r.note_examples]
+    lines.append(f"unity frames (object, target): {r.unity_frames['object']}, {r.unity_frames['target']};"
+                 f" Unity target origin at {r.anchor}")
+    _print(report_dict(r), args.json, "\n".join(lines))
+    return 0
+
+
+def _info(args: argparse.Namespace) -> int:
+    from .dataset import Dataset
+
+    ds = Dataset(args.dataset)
+    m = ds.manifest
+    demos = m.demos
+    lengths = [d["length"] for d in demos]
+    summary = dict(dataset=str(ds.path), task=m.task, hand=m.hand, haptic=m.haptic, schema_version=m.schema_version,
+                   sample_period=m.sample_period, frame=m.frame, demos=len(demos),
+                   never_grasped=[d["name"] for d in demos if d["never_grasped"]],
+                   rows_total=int(sum(lengths)), orphan_files=ds.orphans(), per_demo=demos)
+    lines = [f"{ds.path}: {m.task} / {m.hand} / haptic {m.haptic}; {len(demos)} demos, {sum(lengths)} rows,"
+             f" schema {m.schema_version}, {m.sample_period} s per row",
+             f"{'demo':12s}{'rows':>6s}{'grasp row':>11s}  notes"]
+    lines += [f"{d['name']:12s}{d['length']:>6d}{d['grasp_row']:>11d}  {','.join(d['notes']) or '-'}" for d in demos]
+    if summary["orphan_files"]:
+        lines.append(f"orphan demo files (interrupted writes, not in the manifest): {summary['orphan_files']}")
+    _print(summary, args.json, "\n".join(lines))
     return 0
 
 

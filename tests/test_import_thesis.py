@@ -1,0 +1,224 @@
+"""Import of the real thesis demos into our dataset, the exact round trip back, malformed folders,
+and atomic writes under kill -9."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from mjx_scenes.frames import quat_angle, quat_conj, quat_mul
+from mjx_scenes.tasks import get_task
+from record.dataset import Dataset, DatasetError, Demo
+from record.export import export_thesis
+from record.import_thesis import import_thesis
+from record.iteration import iteration
+from record.thesis_format import read_thesis_file
+
+from .paths import REPO, thesis_demos
+
+SETS = {"hammerShelf": "hammer_shelf", "bottlePlace": "bottle_base", "canDrop": "can_box",
+        "knifePlace": "knife_base", "mugPlace": "mug_base", "cubeFit": "cube_slot"}
+
+
+@pytest.fixture(scope="module")
+def imported(tmp_path_factory):
+    """All six shared sets imported once for the module."""
+    root = tmp_path_factory.mktemp("imported")
+    reports = {}
+    for folder, task in SETS.items():
+        reports[task] = import_thesis(thesis_demos() / folder, root / task, task, haptic=True, progress=False)
+    return root, reports
+
+
+def test_all_six_sets_import_completely(imported):
+    root, reports = imported
+    for task, r in reports.items():
+        assert r.imported == r.pairs_found == 200 and not r.skipped, (task, r.skipped)
+        ds = Dataset(root / task)
+        assert len(ds) == 200 and ds.manifest.task == task and ds.manifest.haptic is True
+        assert ds.manifest.schema_version == 1 and "z up" in ds.manifest.frame
+
+
+def test_round_trip_to_the_thesis_format_is_exact_in_float32(imported, tmp_path):
+    root, _ = imported
+    for folder, task in SETS.items():
+        out = tmp_path / folder
+        export_thesis(root / task, out)
+        for k in (1, 100, 200):
+            for kind in ("reach", "manip"):
+                a = read_thesis_file(out / f"{kind}{k}.txt").rows.astype(np.float32)
+                b = read_thesis_file(thesis_demos() / folder / f"{kind}{k}.txt").rows.astype(np.float32)
+                np.testing.assert_array_equal(a, b, err_msg=f"{folder}/{kind}{k}")
+
+
+def test_reconstructed_spawns_match_the_thesis_randomiser(imported):
+    root, _ = imported
+    for task in SETS.values():
+        ds = Dataset(root / task)
+        t = get_task(task)
+        spawn = np.array([ds.load(i).info["spawn_pos"] for i in range(0, 200, 2)])
+        sd = spawn.std(axis=0)
+        assert np.all(np.abs(sd[:2] - 0.0577) < 0.012), (task, sd)  # uniform ±0.1 m (§1.6)
+        assert sd[2] < 0.005  # no vertical spread
+        np.testing.assert_allclose(np.median(spawn, axis=0), t.object_pos, atol=0.02)
+
+
+def test_hand_pose_is_continuous_across_the_grasp(imported):
+    """The reach rows use the object as reference and the manip rows the target: the hand must not jump."""
+    root, _ = imported
+    for task in SETS.values():
+        ds = Dataset(root / task)
+        jumps, turns = [], []
+        for i in range(0, 200, 5):
+            d = ds.load(i)
+            g = d.grasp_row
+            jumps.append(np.linalg.norm(d.hand_pos[g] - d.hand_pos[g - 1]))
+            turns.append(np.degrees(quat_angle(quat_mul(quat_conj(d.hand_quat[g - 1]), d.hand_quat[g]))))
+        assert np.median(jumps) < 0.03 and np.median(turns) < 5.0, (task, np.median(jumps), np.median(turns))
+
+
+def test_hand_starts_near_the_rig_rest_orientation(imported):
+    root, _ = imported
+    from mjx_scenes.frames import HAND_REST_QUAT
+
+    ds = Dataset(root / "cube_slot")
+    ang = [np.degrees(quat_angle(quat_mul(quat_conj(np.array(HAND_REST_QUAT)), ds.load(i).hand_quat[0])))
+           for i in range(0, 200, 4)]
+    assert np.median(ang) < 20.0
+
+
+def test_object_frame_convention_is_yaw_invariant(imported):
+    root, _ = imported
+    d = Dataset(root / "mug_base").load(3)
+    base = iteration(d, "object")
+    from mjx_scenes.frames import quat_rotate, yaw_quat
+
+    q = yaw_quat(np.deg2rad(25.0))
+    turned = Demo(**{k: v for k, v in d.arrays().items()}, info=d.info)
+    for p, r in (("hand_pos", "hand_quat"), ("object_pos", "object_quat"), ("target_pos", "target_quat")):
+        setattr(turned, p, quat_rotate(np.broadcast_to(q, (len(d), 4)), getattr(d, p)))
+        setattr(turned, r, quat_mul(np.broadcast_to(q, (len(d), 4)), getattr(d, r)))
+    np.testing.assert_allclose(iteration(turned, "object"), base, atol=1e-9)
+    assert not np.allclose(iteration(turned, "thesis")[:, 13:16], iteration(d, "thesis")[:, 13:16])
+
+
+def test_info_command_prints_lengths_and_flags(imported):
+    root, _ = imported
+    proc = subprocess.run([sys.executable, "-m", "record", "info", str(root / "cube_slot"), "--json"],
+                          capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads(proc.stdout)
+    assert s["demos"] == 200 and len(s["per_demo"]) == 200 and s["orphan_files"] == []
+    assert all(d["grasp_row"] > 0 and d["length"] > d["grasp_row"] for d in s["per_demo"])
+
+
+def _malformed_folder(tmp_path):
+    src = thesis_demos() / "cubeFit"
+    folder = tmp_path / "bad"
+    folder.mkdir()
+    for n in range(1, 9):
+        for kind in ("reach", "manip"):
+            shutil.copy(src / f"{kind}{n}.txt", folder / f"{kind}{n}.txt")
+    lines = (folder / "manip2.txt").read_text().splitlines()
+    del lines[5:7]  # an iteration with 19 values
+    (folder / "manip2.txt").write_text("\n".join(lines))
+    lines = (folder / "reach3.txt").read_text().splitlines()
+    lines[30] = "abc"  # a non-numeric token
+    (folder / "reach3.txt").write_text("\n".join(lines))
+    (folder / "manip4.txt").write_text("")  # never grasped
+    lines = (folder / "reach5.txt").read_text().splitlines()
+    lines.insert(22, "-")  # an extra '-'
+    (folder / "reach5.txt").write_text("\n".join(lines))
+    lines = (folder / "manip6.txt").read_text().splitlines()
+    lines[-1] = "0"  # no final flag
+    (folder / "manip6.txt").write_text("\n".join(lines))
+    (folder / "manip7.txt").unlink()  # a reach file without its manip file
+    (folder / "notes.md").write_text("not a demo")
+    return folder
+
+
+def test_malformed_cases_are_named_counted_and_never_lose_the_rest(tmp_path):
+    folder = _malformed_folder(tmp_path)
+    r = import_thesis(folder, tmp_path / "out", "cube_slot", progress=False)
+    skipped = {s["demo"]: s for s in r.skipped}
+    assert set(skipped) == {2, 3}
+    assert skipped[2]["file"].endswith("manip2.txt") and "19 values" in skipped[2]["problem"]
+    assert skipped[3]["file"].endswith("reach3.txt") and skipped[3]["line"] == 31 and "'abc'" in skipped[3]["problem"]
+    assert r.imported == 6
+    assert sorted(r.never_grasped) == ["demo_00004", "demo_00007"]
+    assert r.notes == {"empty_iteration": 1, "missing_final_flag": 1, "missing_manip_file": 1}
+    ds = Dataset(tmp_path / "out")
+    assert ds.names() == [f"demo_{n:05d}" for n in (1, 4, 5, 6, 7, 8)]
+    assert ds.load("demo_00004").grasp_row == -1
+    assert "never_grasped_object_at_nominal_spawn" in ds.load("demo_00004").info["notes"]
+    # An existing dataset is never overwritten; --resume adds only what is missing.
+    with pytest.raises(DatasetError, match="already exists"):
+        import_thesis(folder, tmp_path / "out", "cube_slot", progress=False)
+    r2 = import_thesis(folder, tmp_path / "out", "cube_slot", resume=True, progress=False)
+    assert r2.imported == 0 and r2.already_present == 6
+
+
+def test_cli_import_reports_skips_as_json(tmp_path):
+    folder = _malformed_folder(tmp_path)
+    proc = subprocess.run([sys.executable, "-m", "record", "import-thesis", str(folder), "--task", "cube_slot",
+                           "--haptic", "on", "-o", str(tmp_path / "cli"), "--json"],
+                          capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads(proc.stdout)
+    assert s["imported"] == 6 and len(s["skipped"]) == 2 and s["haptic"] is True
+    bad = subprocess.run([sys.executable, "-m", "record", "import-thesis", str(folder), "--task", "cup",
+                          "-o", str(tmp_path / "x")], capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert bad.returncode == 2 and "unknown task 'cup'" in bad.stderr
+
+
+def test_kill_9_mid_import_leaves_only_whole_demos(tmp_path):
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "record", "import-thesis", str(thesis_demos() / "hammerShelf"),
+                             "--task", "hammer_shelf", "-o", str(out), "--json"], cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 60
+    while time.time() < deadline:  # wait until it is writing demos, then kill it hard
+        if (out / "demos").exists() and len(list((out / "demos").glob("*.npz"))) >= 20:
+            break
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    ds = Dataset(out)
+    n = len(ds)
+    assert 0 < n < 200, n
+    for i in range(n):  # every listed demo loads completely
+        assert len(ds.load(i)) == ds.manifest.demos[i]["length"]
+    assert len(ds.orphans()) <= 1  # at most the one whose manifest entry was not yet written
+    r = import_thesis(thesis_demos() / "hammerShelf", out, "hammer_shelf", resume=True, progress=False)
+    assert len(Dataset(out)) == 200 and r.already_present == n
+
+
+def test_dataset_rejects_bad_demos_and_files(tmp_path):
+    ds = Dataset.create(tmp_path / "d", "cube_slot", "skeletal", None, source={})
+    n = 3
+    ok = dict(hand_pos=np.zeros((n, 3)), hand_quat=np.tile([1.0, 0, 0, 0], (n, 1)), object_pos=np.zeros((n, 3)),
+              object_quat=np.tile([1.0, 0, 0, 0], (n, 1)), target_pos=np.zeros((n, 3)),
+              target_quat=np.tile([1.0, 0, 0, 0], (n, 1)), channels=np.zeros((n, 13)), phase=np.zeros(n),
+              touch=np.zeros((n, 5)), flag=np.zeros(n))
+    with pytest.raises(DatasetError, match="'channels' has shape"):
+        Demo(**{**ok, "channels": np.zeros((n, 12))})
+    with pytest.raises(DatasetError, match="'phase' has 2 rows"):
+        Demo(**{**ok, "phase": np.zeros(2)})
+    with pytest.raises(DatasetError, match="non-finite"):
+        Demo(**{**ok, "hand_pos": np.full((n, 3), np.nan)})
+    name = ds.add(Demo(**ok))
+    assert Dataset(tmp_path / "d").load(name).grasp_row == -1
+    (tmp_path / "d" / "demos" / f"{name}.npz").write_bytes(b"garbage")
+    with pytest.raises(DatasetError, match=f"{name}.npz: cannot read demo"):
+        Dataset(tmp_path / "d").load(0)
+    (tmp_path / "d" / "manifest.json").write_text("{not json")
+    with pytest.raises(DatasetError, match="manifest.json: not valid JSON"):
+        Dataset(tmp_path / "d")
+    with pytest.raises(DatasetError, match="no manifest"):
+        Dataset(tmp_path)
