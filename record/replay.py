@@ -1,0 +1,110 @@
+"""Open-loop replay of a dataset's demos in CPU MuJoCo, the rules deciding the phase physically.
+
+The hand is driven through each demo's recorded wrist poses and glove channels, one row per
+0.2 s, the object spawned at the demo's reconstructed pose; the grasp/freeze/release rules of
+mjx_scenes decide when the object is attached and released, as the thesis' replay did.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from mjx_scenes.control import Command
+from mjx_scenes.cpu_sim import CpuSim
+from mjx_scenes.scene import make_scene
+
+from .dataset import Dataset, Demo
+
+GRASP_AGREEMENT_ROWS = 2
+SETTLE_STEPS = 5  # control steps after the last row, hand still, before the goal is judged
+
+
+@dataclass
+class ReplayResult:
+    demo: str
+    rows: int
+    recorded_grasp_row: int
+    grasp_row: int  # -1: never grasped in our VE
+    release_row: int
+    grasp_agrees: bool
+    released: bool
+    success: bool
+    outcome: str  # success / never_grasped / never_released / dropped / misplaced / fell_off / numerical
+    position_error: float
+    fingers_at_grasp: list[str]
+
+
+def replay_demo(sim: CpuSim, demo: Demo, name: str = "") -> ReplayResult:
+    from mjx_scenes.hands import FINGERS
+
+    sim.reset(np.asarray(demo.info["spawn_pos"]), np.asarray(demo.info["spawn_quat"]))
+    grasp_row = release_row = -1
+    fingers: list[str] = []
+    for r in range(len(demo)):
+        rep = sim.control_step(Command(demo.hand_pos[r], demo.hand_quat[r], demo.channels[r]))
+        if rep.grasped and grasp_row < 0:
+            grasp_row = r
+            fingers = [f for f, t in zip(FINGERS, sim.state.frozen) if t]
+        if rep.released and release_row < 0:
+            release_row = r
+        if rep.numerical_failure:
+            break
+    last = Command(demo.hand_pos[-1], demo.hand_quat[-1], demo.channels[-1])
+    for _ in range(SETTLE_STEPS):
+        sim.control_step(last)
+    goal = sim.goal()
+    rec = demo.grasp_row
+    if sim.numerical_failure:
+        outcome = "numerical"
+    elif bool(goal.success):
+        outcome = "success"
+    elif grasp_row < 0:
+        outcome = "never_grasped"
+    elif bool(goal.fell_off):
+        outcome = "fell_off"
+    elif release_row < 0:
+        outcome = "never_released"
+    elif not bool(goal.touching_target):
+        outcome = "dropped"
+    else:
+        outcome = "misplaced"
+    return ReplayResult(
+        demo=name, rows=len(demo), recorded_grasp_row=rec, grasp_row=grasp_row, release_row=release_row,
+        grasp_agrees=rec >= 0 and grasp_row >= 0 and abs(grasp_row - rec) <= GRASP_AGREEMENT_ROWS,
+        released=release_row >= 0, success=bool(goal.success), outcome=outcome,
+        position_error=float(goal.position_error), fingers_at_grasp=fingers,
+    )
+
+
+def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = True) -> dict[str, Any]:
+    """Replay demos (all by default) and summarise as the issue's replay table row."""
+    from tqdm import tqdm
+
+    t0 = time.perf_counter()
+    ds = Dataset(path)
+    scene = make_scene(ds.manifest.task, ds.manifest.hand)
+    sim = CpuSim(scene)
+    idx = list(range(len(ds))) if demos is None else demos
+    results = []
+    for i in tqdm(idx, desc="replay", unit="demo", disable=not progress):
+        entry = ds.manifest.demos[i]
+        results.append(replay_demo(sim, ds.load(i), entry["name"]))
+    counted = [r for r in results if r.recorded_grasp_row >= 0]
+    n = max(1, len(counted))
+    outcomes: dict[str, int] = {}
+    for r in counted:
+        outcomes[r.outcome] = outcomes.get(r.outcome, 0) + 1
+    return dict(
+        dataset=str(path), task=ds.manifest.task, hand=ds.manifest.hand, demos=len(results),
+        excluded_never_grasped_in_thesis=len(results) - len(counted),
+        grasp_agreement=round(sum(r.grasp_agrees for r in counted) / n, 4),
+        grasped=round(sum(r.grasp_row >= 0 for r in counted) / n, 4),
+        released=round(sum(r.released for r in counted) / n, 4),
+        success=round(sum(r.success for r in counted) / n, 4),
+        outcomes=outcomes, seconds=round(time.perf_counter() - t0, 2),
+        per_demo=[asdict(r) for r in results],
+    )
