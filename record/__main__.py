@@ -3,7 +3,8 @@
   demo           the main job: every scene, scripted grasp-and-lift, pictures
   import-thesis  a folder of the thesis' reachN/manipN files -> our dataset format
   info           per-demo lengths and flags of a dataset (alias: list)
-  export         a dataset -> the thesis text format
+  export         a dataset -> the thesis text format, robomimic HDF5 or LeRobot v3
+  replay         drive our VE open loop through a dataset's demos (CPU MuJoCo)
 """
 
 from __future__ import annotations
@@ -44,9 +45,14 @@ def main(argv: list[str] | None = None) -> int:
 
     exp = sub.add_parser("export", help="export a dataset")
     exp.add_argument("dataset")
-    exp.add_argument("--format", choices=("thesis",), default="thesis")
+    exp.add_argument("--format", choices=("thesis", "hdf5", "lerobot"), default="thesis")
+    exp.add_argument("--seed", type=int, default=0, help="train/valid split seed (hdf5, lerobot)")
     exp.add_argument("-o", "--out", required=True)
     exp.add_argument("--json", action="store_true")
+    rep = sub.add_parser("replay", help="open-loop replay of demos in CPU MuJoCo through the grasp rules")
+    rep.add_argument("dataset")
+    rep.add_argument("--demo", type=int, action="append", help="demo index (repeatable); default all")
+    rep.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
 
     if args.command == "demo":
@@ -58,10 +64,17 @@ def main(argv: list[str] | None = None) -> int:
             return _import(parser, args)
         if args.command in ("info", "list"):
             return _info(args)
+        if args.command == "replay":
+            return _replay(args)
         if args.command == "export":
-            from .export import export_thesis
+            from .export import export_hdf5, export_lerobot, export_thesis
 
-            s = export_thesis(args.dataset, args.out)
+            if args.format == "thesis":
+                s = export_thesis(args.dataset, args.out)
+            elif args.format == "hdf5":
+                s = export_hdf5(args.dataset, args.out, seed=args.seed)
+            else:
+                s = export_lerobot(args.dataset, args.out, seed=args.seed)
             _print(s, args.json, f"exported {s['demos']} demos of {s['dataset']} to {s['out']} ({s['format']} format)")
             return 0
     except DatasetError as e:
@@ -115,6 +128,23 @@ def _import(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     lines.append(f"unity frames (object, target): {r.unity_frames['object']}, {r.unity_frames['target']};"
                  f" Unity target origin at {r.anchor}")
     _print(report_dict(r), args.json, "\n".join(lines))
+    return 0
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from .replay import replay_dataset
+
+    s = replay_dataset(args.dataset, args.demo, progress=not args.json)
+    lines = [f"{s['dataset']} ({s['task']}, {s['hand']}): {s['demos']} demos replayed in {s['seconds']} s,"
+             f" {s['excluded_never_grasped_in_thesis']} never grasped in the thesis (excluded)",
+             f"grasp within ±2 rows of the recorded grasp: {100 * s['grasp_agreement']:.1f} %;"
+             f" grasped at all {100 * s['grasped']:.1f} %; released {100 * s['released']:.1f} %;"
+             f" task success {100 * s['success']:.1f} %",
+             f"outcomes: {s['outcomes']}",
+             f"{'demo':12s}{'rows':>6s}{'rec grasp':>11s}{'grasp':>7s}{'release':>9s}  outcome"]
+    lines += [f"{r['demo']:12s}{r['rows']:>6d}{r['recorded_grasp_row']:>11d}{r['grasp_row']:>7d}{r['release_row']:>9d}"
+              f"  {r['outcome']}" for r in s["per_demo"]]
+    _print(s, args.json, "\n".join(lines))
     return 0
 
 
