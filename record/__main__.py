@@ -5,6 +5,7 @@
   info           per-demo lengths and flags of a dataset (alias: list)
   export         a dataset -> the thesis text format, robomimic HDF5 or LeRobot v3
   replay         drive our VE open loop through a dataset's demos (CPU MuJoCo)
+  fit-report     where fingertips touched at the grasp and where objects were released (fitting evidence)
 """
 
 from __future__ import annotations
@@ -53,6 +54,9 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("dataset")
     rep.add_argument("--demo", type=int, action="append", help="demo index (repeatable); default all")
     rep.add_argument("--json", action="store_true")
+    fit = sub.add_parser("fit-report", help="grasp and release statistics of a dataset, for fitting the VE")
+    fit.add_argument("dataset")
+    fit.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
 
     if args.command == "demo":
@@ -66,6 +70,12 @@ def main(argv: list[str] | None = None) -> int:
             return _info(args)
         if args.command == "replay":
             return _replay(args)
+        if args.command == "fit-report":
+            from .fit_report import fit_report, format_fit_report
+
+            s = fit_report(args.dataset)
+            _print(s, args.json, format_fit_report(s))
+            return 0
         if args.command == "export":
             from .export import export_hdf5, export_lerobot, export_thesis
 

@@ -222,3 +222,15 @@ def test_dataset_rejects_bad_demos_and_files(tmp_path):
         Dataset(tmp_path / "d")
     with pytest.raises(DatasetError, match="no manifest"):
         Dataset(tmp_path)
+
+
+def test_fit_report_locates_the_cube_between_thumb_and_index(imported):
+    from record.fit_report import fit_report
+
+    root, _ = imported
+    r = fit_report(str(root / "cube_slot"))
+    tips = r["tips_at_grasp_object_frame"]
+    thumb, index = np.array(tips["thumb"]["median"]), np.array(tips["index"]["median"])
+    assert thumb[1] < -0.01 and index[1] > 0.01  # on opposite sides of the cube, across y
+    assert np.linalg.norm(thumb - index) < 0.06  # pinching something a few cm wide
+    assert r["released"] > 150 and r["never_grasped"] == 0
