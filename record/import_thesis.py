@@ -112,10 +112,16 @@ def _transition(raw: _Raw) -> tuple[np.ndarray, np.ndarray] | None:
     return q_rel, (_phi_p(first_m) - _phi_p(last_r))[0]
 
 
-def infer_frames(raws: list[_Raw], task_name: str) -> tuple[dict[str, np.ndarray], np.ndarray]:
-    """Unity model frames (object, target) and the world position of Unity's target origin."""
+def infer_frames(raws: list[_Raw], task_name: str, hand_start: tuple[float, ...] = HAND_REST_QUAT
+                 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Unity model frames (object, target) and the world position of Unity's target origin.
+
+    `hand_start`: the average world orientation of the hand at each demo's first row; the rig's
+    rest pose by default (§1.7's assumption, good to about ±10°: in cubeFit, whose cube is
+    unrotated, it leaves an 11.8° roll).
+    """
     task = get_task(task_name)
-    rest = np.asarray(HAND_REST_QUAT)
+    rest = np.asarray(hand_start, dtype=float)
     q_t_samples, q_o_given_t, offsets = [], [], []
     for raw in raws:
         tr = _transition(raw)
@@ -123,7 +129,7 @@ def infer_frames(raws: list[_Raw], task_name: str) -> tuple[dict[str, np.ndarray
             continue
         q_rel, _ = tr
         first = _phi_q(_real_reach(raw)[:1])[0]
-        q_o = quat_mul(quat_conj(rest), first)  # hand at rest at the start
+        q_o = quat_mul(quat_conj(rest), first)  # the hand at its usual start orientation
         q_t_samples.append(quat_mul(q_o, quat_conj(q_rel)))
     if not q_t_samples:
         ident = np.array([1.0, 0.0, 0.0, 0.0])
