@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from .frames import HAND_REST_QUAT, IDENTITY_QUAT, quat_mul
-from .hands import FINGERS, FixedRot, HandSpec, JointMap, channel_map, get_hand, joint_targets
+from .frames import HAND_REST_QUAT, quat_mul
+from .hands import FINGERS, FixedRot, HandSpec, channel_map, get_hand, joint_targets
 from .tasks import TABLE_CENTER, TABLE_HALF, Part, TaskSpec, get_task
 
 # contype / conaffinity bits: env collides with object, hand with object, nothing else.

@@ -25,7 +25,6 @@ from typing import Any, Iterator
 
 import numpy as np
 
-
 SCHEMA_VERSION = 1
 FRAME_CONVENTION = "mujoco world: z up, right-handed, metres; quaternions (w, x, y, z)"
 PHASE_REACH, PHASE_MANIP = 0, 1

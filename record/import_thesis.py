@@ -26,8 +26,15 @@ from typing import Any
 
 import numpy as np
 
-from mjx_scenes.frames import (HAND_REST_QUAT, quat_conj, quat_mul, quat_normalize, quat_rotate,
-                               unity_pos_to_mujoco, unity_quat_to_mujoco)
+from mjx_scenes.frames import (
+    HAND_REST_QUAT,
+    quat_conj,
+    quat_mul,
+    quat_normalize,
+    quat_rotate,
+    unity_pos_to_mujoco,
+    unity_quat_to_mujoco,
+)
 from mjx_scenes.tasks import get_task
 
 from .dataset import PHASE_MANIP, PHASE_REACH, TOUCH_UNKNOWN, Dataset, DatasetError, Demo

@@ -7,8 +7,15 @@ import pytest
 
 from mjx_scenes.control import rules_step
 from mjx_scenes.frames import quat_conj, quat_mul, quat_rotate
-from mjx_scenes.rules import (GraspRules, GraspState, initial_grasp_state, pair_touch, sum_sensors,
-                              touch_weight, update_grasp)
+from mjx_scenes.rules import (
+    GraspRules,
+    GraspState,
+    initial_grasp_state,
+    pair_touch,
+    sum_sensors,
+    touch_weight,
+    update_grasp,
+)
 from mjx_scenes.scene import make_scene
 
 T, I, M, R, L = range(5)
