@@ -234,3 +234,17 @@ def test_fit_report_locates_the_cube_between_thumb_and_index(imported):
     assert thumb[1] < -0.01 and index[1] > 0.01  # on opposite sides of the cube, across y
     assert np.linalg.norm(thumb - index) < 0.06  # pinching something a few cm wide
     assert r["released"] > 150 and r["never_grasped"] == 0
+
+
+def test_replay_of_real_demos_reports_grasp_and_outcome(imported):
+    """Open loop in our (not yet fitted) VE: the rules fire on real human commands; the report is complete."""
+    from record.replay import replay_dataset
+
+    root, _ = imported
+    s = replay_dataset(str(root / "cube_slot"), demos=[0, 10, 20], progress=False)
+    assert s["demos"] == 3 and s["excluded_never_grasped_in_thesis"] == 0
+    rows = s["per_demo"]
+    assert sum(r["grasp_row"] >= 0 for r in rows) >= 2  # the human's pinch grasps the cube in our VE too
+    for r in rows:
+        assert r["outcome"] in ("success", "never_grasped", "never_released", "dropped", "misplaced", "fell_off")
+        assert r["recorded_grasp_row"] > 0 and (r["release_row"] < 0 or r["release_row"] > r["grasp_row"])
