@@ -8,8 +8,9 @@ Per demo (thesis-system.md §0, §1.2, §1.7):
   (Δp), and q_obj = q_tgt ⊗ q_manip⁻¹ ⊗ q_reach from the two rows around the grasp (the hand
   barely moves in between); while held the object is carried with the hand (Unity did not record it);
 * Unity's model frames (`unity_frames`, constant per task) and the world position of Unity's
-  target origin (`anchor`) are inferred from the whole folder: the hand starts near the rig's rest
-  orientation, and the median object spawn lands on the task's nominal spawn.
+  target origin (`anchor`) are inferred from the whole folder: the hand's usual start orientation
+  is the smallest turn of the rig's rest pose that leaves both model frames axis-aligned up to a
+  yaw (`estimate_hand_start`), and the median object spawn lands on the task's nominal spawn.
 
 A demo that cannot be read is skipped and reported with file and line; oddities are counted.
 Demos already written stay written whatever happens later (atomic files, manifest last).
@@ -28,6 +29,7 @@ import numpy as np
 
 from mjx_scenes.frames import (
     HAND_REST_QUAT,
+    axis_angle_quat,
     quat_conj,
     quat_mul,
     quat_normalize,
@@ -64,6 +66,7 @@ class ImportReport:
     notes: dict[str, int] = field(default_factory=dict)
     note_examples: list[str] = field(default_factory=list)
     unity_frames: dict[str, list[float]] = field(default_factory=dict)
+    hand_start_fit: dict[str, float] = field(default_factory=dict)
     anchor: list[float] = field(default_factory=list)
     seconds: float = 0.0
 
@@ -119,7 +122,27 @@ def _transition(raw: _Raw) -> tuple[np.ndarray, np.ndarray] | None:
     return q_rel, (_phi_p(first_m) - _phi_p(last_r))[0]
 
 
-def infer_frames(raws: list[_Raw], task_name: str, hand_start: tuple[float, ...] = HAND_REST_QUAT
+@dataclass(frozen=True)
+class FrameSamples:
+    """Per grasped demo: the first real reach quaternion, q_manip⁻¹ ⊗ q_reach at the grasp, target - object."""
+
+    first: np.ndarray  # (n, 4)
+    q_rel: np.ndarray  # (n, 4)
+    t_minus_o: np.ndarray  # (n, 3)
+
+
+def frame_samples(raws: list[_Raw]) -> FrameSamples:
+    first, q_rel, off = [], [], []
+    for raw in raws:
+        tr = _transition(raw)
+        if tr is not None:
+            first.append(_phi_q(_real_reach(raw)[:1])[0])
+            q_rel.append(tr[0])
+            off.append(tr[1])
+    return FrameSamples(np.reshape(first, (-1, 4)), np.reshape(q_rel, (-1, 4)), np.reshape(off, (-1, 3)))
+
+
+def infer_frames(samples: FrameSamples, task_name: str, hand_start: tuple[float, ...] = HAND_REST_QUAT
                  ) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Unity model frames (object, target) and the world position of Unity's target origin.
 
@@ -128,31 +151,55 @@ def infer_frames(raws: list[_Raw], task_name: str, hand_start: tuple[float, ...]
     unrotated, it leaves an 11.8° roll).
     """
     task = get_task(task_name)
-    rest = np.asarray(hand_start, dtype=float)
-    q_t_samples, q_o_given_t, offsets = [], [], []
-    for raw in raws:
-        tr = _transition(raw)
-        if tr is None:
-            continue
-        q_rel, _ = tr
-        first = _phi_q(_real_reach(raw)[:1])[0]
-        q_o = quat_mul(quat_conj(rest), first)  # the hand at its usual start orientation
-        q_t_samples.append(quat_mul(q_o, quat_conj(q_rel)))
-    if not q_t_samples:
+    if len(samples.first) == 0:
         ident = np.array([1.0, 0.0, 0.0, 0.0])
         return {"object": ident, "target": ident}, np.asarray(task.target_pos, dtype=float)
-    q_t = mean_quat(np.array(q_t_samples))
+    start = np.broadcast_to(np.asarray(hand_start, dtype=float), samples.first.shape)
+    q_o = quat_mul(quat_conj(start), samples.first)  # the hand at its usual start orientation
+    q_t = mean_quat(quat_mul(q_o, quat_conj(samples.q_rel)))
     c_tgt = quat_mul(quat_conj(np.asarray(task.target_quat, dtype=float)), q_t)
-    for raw in raws:
-        tr = _transition(raw)
-        if tr is None:
-            continue
-        q_rel, t_minus_o = tr
-        q_o_given_t.append(quat_mul(quat_conj(np.asarray(task.object_quat, dtype=float)), quat_mul(q_t, q_rel)))
-        offsets.append(t_minus_o)
-    c_obj = mean_quat(np.array(q_o_given_t))
-    anchor = np.asarray(task.object_pos, dtype=float) + np.median(np.array(offsets), axis=0)
+    q_o_given_t = quat_mul(np.broadcast_to(quat_conj(np.asarray(task.object_quat, dtype=float)), samples.q_rel.shape),
+                           quat_mul(np.broadcast_to(q_t, samples.q_rel.shape), samples.q_rel))
+    c_obj = mean_quat(q_o_given_t)
+    anchor = np.asarray(task.object_pos, dtype=float) + np.median(samples.t_minus_o, axis=0)
     return {"object": c_obj, "target": c_tgt}, anchor
+
+
+def _axis_aligned_tilt_deg(c: np.ndarray) -> float:
+    """How far frame c is from "axis-aligned up to a yaw": the angle between world up, seen in c,
+    and the nearest of c's axes (Unity scenes place models with 90° turns and a yaw)."""
+    up_in_c = quat_rotate(quat_conj(c), np.array([0.0, 0.0, 1.0]))
+    return float(np.degrees(np.arccos(np.clip(np.max(np.abs(up_in_c)), -1.0, 1.0))))
+
+
+def estimate_hand_start(samples: FrameSamples, task_name: str) -> tuple[tuple[float, ...], dict[str, float]]:
+    """The hand's usual start orientation for this set: the smallest turn δ of the rig's rest pose
+    that makes the inferred Unity frames of object and target axis-aligned up to a yaw.
+
+    With the rest pose itself the unrotated cube of cubeFit comes out tilted by 12° (§1.7's
+    residual); such a tilt turns every reconstructed hand pose by δ in its own frame, which moves
+    the fingertips by ~3 cm at the grasp. Returns the orientation and the residual tilts (deg).
+    """
+    from scipy.optimize import minimize
+
+    rest = np.asarray(HAND_REST_QUAT)
+
+    def start(rv: np.ndarray) -> np.ndarray:
+        ang = float(np.linalg.norm(rv))
+        d = np.array([1.0, 0.0, 0.0, 0.0]) if ang < 1e-12 else axis_angle_quat(rv / ang, ang)
+        return quat_mul(rest, d)
+
+    def cost(rv: np.ndarray) -> float:
+        f, _ = infer_frames(samples, task_name, tuple(start(rv)))
+        tilt = _axis_aligned_tilt_deg(f["object"]) ** 2 + _axis_aligned_tilt_deg(f["target"]) ** 2
+        return tilt + 0.02 * float(np.degrees(np.linalg.norm(rv))) ** 2  # the smallest δ that does it
+
+    res = minimize(cost, np.zeros(3), method="Nelder-Mead", options=dict(xatol=1e-4, fatol=1e-4, maxiter=400))
+    q = start(res.x)
+    f, _ = infer_frames(samples, task_name, tuple(q))
+    return tuple(float(v) for v in q), dict(turn_deg=round(float(np.degrees(np.linalg.norm(res.x))), 2),
+                                            object_tilt_deg=round(_axis_aligned_tilt_deg(f["object"]), 2),
+                                            target_tilt_deg=round(_axis_aligned_tilt_deg(f["target"]), 2))
 
 
 def build_demo(raw: _Raw, task_name: str, frames: dict[str, np.ndarray], anchor: np.ndarray) -> Demo:
@@ -233,14 +280,17 @@ def import_thesis(folder: str | Path, out: str | Path, task: str, hand: str = "s
             if len(report.note_examples) < 20:
                 report.note_examples.append(f"{nt.path}:{nt.line}: {nt.message}")
         raws.append(_Raw(number, reach, manip))
-    frames, anchor = infer_frames(raws, task)
+    samples = frame_samples(raws)
+    hand_start, fit = estimate_hand_start(samples, task) if len(samples.first) else (HAND_REST_QUAT, {})
+    frames, anchor = infer_frames(samples, task, hand_start)
     source = dict(folder=str(folder.resolve()), format="thesis text (reachN.txt / manipN.txt)",
                   origin="github.com/alexamor/Thesis GloveVRDemo/Assets/Recordings (as given)")
     ds = Dataset.create(out, task=task, hand=hand, haptic=haptic, source=source,
                         calibration=THESIS_CALIBRATION, exist_ok=resume)
     if resume and (ds.manifest.task != task or ds.manifest.hand != hand):
         raise DatasetError(f"{out}: existing dataset is {ds.manifest.task}/{ds.manifest.hand}, not {task}/{hand}")
-    ds.manifest.provenance.update(unity_frames={k: v.tolist() for k, v in frames.items()},
+    ds.manifest.provenance.update(hand_start=list(hand_start), hand_start_fit=fit,
+                                  unity_frames={k: v.tolist() for k, v in frames.items()},
                                   unity_target_origin_world=anchor.tolist(), importer="record import-thesis")
     ds._write_manifest()
     done = {d["name"] for d in ds.manifest.demos}
@@ -260,6 +310,7 @@ def import_thesis(folder: str | Path, out: str | Path, task: str, hand: str = "s
         if demo.grasp_row < 0:
             report.never_grasped.append(name)
     report.notes = dict(counts)
+    report.hand_start_fit = fit
     report.unity_frames = {k: v.round(6).tolist() for k, v in frames.items()}
     report.anchor = anchor.round(6).tolist()
     report.seconds = round(time.perf_counter() - t0, 2)
