@@ -35,6 +35,7 @@ class SceneConfig:
     """Simulation settings shared by CPU MuJoCo and MJX (one model, both simulators)."""
 
     wrist: str = "mocap"
+    control_period: float = 0.2  # s between commands (the thesis' 5 Hz iterations)
     timestep: float = 0.005
     integrator: str = "implicitfast"
     iterations: int = 10

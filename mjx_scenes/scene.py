@@ -43,7 +43,7 @@ class Scene:
 
     @property
     def control_period_steps(self) -> int:
-        return int(round(0.2 / self.model.opt.timestep))
+        return int(round(self.config.control_period / self.model.opt.timestep))
 
     @property
     def n_slots(self) -> int:

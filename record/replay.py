@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from mjx_scenes.builder import SceneConfig
 from mjx_scenes.control import Command
 from mjx_scenes.cpu_sim import CpuSim
 from mjx_scenes.scene import make_scene
@@ -86,7 +87,7 @@ def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = T
 
     t0 = time.perf_counter()
     ds = Dataset(path)
-    scene = make_scene(ds.manifest.task, ds.manifest.hand)
+    scene = make_scene(ds.manifest.task, ds.manifest.hand, SceneConfig(control_period=ds.manifest.sample_period))
     sim = CpuSim(scene)
     idx = list(range(len(ds))) if demos is None else demos
     results = []

@@ -18,8 +18,6 @@ from mjx_scenes.frames import quat_conj, quat_mul, quat_normalize, quat_rotate
 from mjx_scenes.hands import FINGERS, joint_targets
 from mjx_scenes.scene import Scene
 
-CONTROL_PERIOD = 0.2
-
 
 @dataclass(frozen=True)
 class ScriptConfig:
@@ -60,12 +58,11 @@ def pinch_center(scene: Scene, closure_channels: np.ndarray, width: float) -> tu
     return best[1], best[2]
 
 
-def _segment(a: Command, b: Command, cfg: ScriptConfig, min_steps: int = 1) -> list[Command]:
+def _segment(a: Command, b: Command, cfg: ScriptConfig, period: float, min_steps: int = 1) -> list[Command]:
     dist = float(np.linalg.norm(np.asarray(b.wrist_pos) - np.asarray(a.wrist_pos)))
     dot = abs(float(np.dot(a.wrist_quat, b.wrist_quat)))
     angle = np.degrees(2 * np.arccos(min(1.0, dot)))
-    n = max(min_steps, int(np.ceil(dist / (cfg.speed * CONTROL_PERIOD))),
-            int(np.ceil(angle / (cfg.turn_rate_deg * CONTROL_PERIOD))))
+    n = max(min_steps, int(np.ceil(dist / (cfg.speed * period))), int(np.ceil(angle / (cfg.turn_rate_deg * period))))
     qb = np.asarray(b.wrist_quat) * (1.0 if np.dot(a.wrist_quat, b.wrist_quat) >= 0 else -1.0)
     out = []
     for k in range(1, n + 1):
@@ -95,7 +92,7 @@ def plan_grasp_and_place(scene: Scene, obj_pos: np.ndarray, obj_quat: np.ndarray
     phases: list[str] = []
 
     def go(target: Command, phase: str, min_steps: int = 1) -> None:
-        seg = _segment(cmds[-1], target, cfg, min_steps)
+        seg = _segment(cmds[-1], target, cfg, scene.config.control_period, min_steps)
         cmds.extend(seg)
         phases.extend([phase] * len(seg))
 
