@@ -53,6 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     rep = sub.add_parser("replay", help="open-loop replay of demos in CPU MuJoCo through the grasp rules")
     rep.add_argument("dataset")
     rep.add_argument("--demo", type=int, action="append", help="demo index (repeatable); default all")
+    rep.add_argument("--video", default=None, help="render the replayed demos into this MP4 file")
     rep.add_argument("--json", action="store_true")
     fit = sub.add_parser("fit-report", help="grasp and release statistics of a dataset, for fitting the VE")
     fit.add_argument("dataset")
@@ -142,9 +143,15 @@ def _import(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
+    if args.video:
+        from mjx_scenes.gl import choose_gl_backend
+
+        if choose_gl_backend() == "none":
+            print("error: --video needs an offscreen GL backend (tried egl, osmesa)", file=sys.stderr)
+            return 1
     from .replay import replay_dataset
 
-    s = replay_dataset(args.dataset, args.demo, progress=not args.json)
+    s = replay_dataset(args.dataset, args.demo, progress=not args.json, video=args.video)
     lines = [f"{s['dataset']} ({s['task']}, {s['hand']}): {s['demos']} demos replayed in {s['seconds']} s,"
              f" {s['excluded_never_grasped_in_thesis']} never grasped in the thesis (excluded)",
              f"grasp within ±2 rows of the recorded grasp: {100 * s['grasp_agreement']:.1f} %;"

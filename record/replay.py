@@ -39,7 +39,28 @@ class ReplayResult:
     fingers_at_grasp: list[str]
 
 
-def replay_demo(sim: CpuSim, demo: Demo, name: str = "") -> ReplayResult:
+class _Video:
+    """Frames of the replay, one per control step, written to MP4 (imageio's bundled ffmpeg)."""
+
+    def __init__(self, sim: CpuSim, path: str, camera: str = "side", size: tuple[int, int] = (640, 480)):
+        import imageio.v2 as imageio
+        import mujoco
+
+        self.sim, self.camera = sim, camera
+        self.renderer = mujoco.Renderer(sim.model, height=size[1], width=size[0])
+        self.writer = imageio.get_writer(path, fps=int(round(1.0 / sim.scene.config.control_period)),
+                                         codec="libx264", macro_block_size=16)
+
+    def frame(self) -> None:
+        self.renderer.update_scene(self.sim.data, camera=self.camera)
+        self.writer.append_data(self.renderer.render())
+
+    def close(self) -> None:
+        self.writer.close()
+        self.renderer.close()
+
+
+def replay_demo(sim: CpuSim, demo: Demo, name: str = "", video: _Video | None = None) -> ReplayResult:
     from mjx_scenes.hands import FINGERS
 
     sim.reset(np.asarray(demo.info["spawn_pos"]), np.asarray(demo.info["spawn_quat"]))
@@ -52,11 +73,15 @@ def replay_demo(sim: CpuSim, demo: Demo, name: str = "") -> ReplayResult:
             fingers = [f for f, t in zip(FINGERS, sim.state.frozen) if t]
         if rep.released and release_row < 0:
             release_row = r
+        if video is not None:
+            video.frame()
         if rep.numerical_failure:
             break
     last = Command(demo.hand_pos[-1], demo.hand_quat[-1], demo.channels[-1])
     for _ in range(SETTLE_STEPS):
         sim.control_step(last)
+        if video is not None:
+            video.frame()
     goal = sim.goal()
     rec = demo.grasp_row
     if sim.numerical_failure:
@@ -81,8 +106,12 @@ def replay_demo(sim: CpuSim, demo: Demo, name: str = "") -> ReplayResult:
     )
 
 
-def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = True) -> dict[str, Any]:
-    """Replay demos (all by default) and summarise as the issue's replay table row."""
+def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = True,
+                   video: str | None = None) -> dict[str, Any]:
+    """Replay demos (all by default) and summarise as the issue's replay table row.
+
+    video: an MP4 path; the replayed demos are rendered into it one after another (CPU MuJoCo).
+    """
     from tqdm import tqdm
 
     t0 = time.perf_counter()
@@ -91,9 +120,14 @@ def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = T
     sim = CpuSim(scene)
     idx = list(range(len(ds))) if demos is None else demos
     results = []
-    for i in tqdm(idx, desc="replay", unit="demo", disable=not progress):
-        entry = ds.manifest.demos[i]
-        results.append(replay_demo(sim, ds.load(i), entry["name"]))
+    vid = _Video(sim, video) if video else None
+    try:
+        for i in tqdm(idx, desc="replay", unit="demo", disable=not progress):
+            entry = ds.manifest.demos[i]
+            results.append(replay_demo(sim, ds.load(i), entry["name"], vid))
+    finally:
+        if vid is not None:
+            vid.close()
     counted = [r for r in results if r.recorded_grasp_row >= 0]
     n = max(1, len(counted))
     outcomes: dict[str, int] = {}
@@ -106,6 +140,6 @@ def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = T
         grasped=round(sum(r.grasp_row >= 0 for r in counted) / n, 4),
         released=round(sum(r.released for r in counted) / n, 4),
         success=round(sum(r.success for r in counted) / n, 4),
-        outcomes=outcomes, seconds=round(time.perf_counter() - t0, 2),
+        outcomes=outcomes, seconds=round(time.perf_counter() - t0, 2), video=video,
         per_demo=[asdict(r) for r in results],
     )

@@ -248,3 +248,19 @@ def test_replay_of_real_demos_reports_grasp_and_outcome(imported):
     for r in rows:
         assert r["outcome"] in ("success", "never_grasped", "never_released", "dropped", "misplaced", "fell_off")
         assert r["recorded_grasp_row"] > 0 and (r["release_row"] < 0 or r["release_row"] > r["grasp_row"])
+
+
+@pytest.mark.timeout(300)
+def test_replay_video_has_one_frame_per_control_step(imported, tmp_path, gl_backend):
+    import imageio.v2 as imageio
+
+    from record.replay import SETTLE_STEPS, replay_dataset
+
+    root, _ = imported
+    out = tmp_path / "replay.mp4"
+    s = replay_dataset(str(root / "cube_slot"), demos=[0], progress=False, video=str(out))
+    reader = imageio.get_reader(out)
+    frames = [f for f in reader]
+    assert len(frames) == s["per_demo"][0]["rows"] + SETTLE_STEPS
+    assert reader.get_meta_data()["fps"] == 5
+    assert frames[0].std() > 5  # a rendered scene, not a blank frame
