@@ -54,13 +54,6 @@ def quat_rotate(q: Any, v: Any, xp: Any = np) -> Any:
     return v + w * t + cross(u, t, xp)
 
 
-def quat_to_mat(q: Any, xp: Any = np) -> Any:
-    """3x3 rotation matrix of unit quaternion(s) q (columns = rotated basis)."""
-    eye = xp.eye(3, dtype=q.dtype)
-    cols = [quat_rotate(q, eye[i], xp) for i in range(3)]
-    return xp.stack(cols, axis=-1)
-
-
 def axis_angle_quat(axis: Any, angle: Any, xp: Any = np) -> Any:
     """Quaternion of a rotation by `angle` (radians) about unit `axis`."""
     axis = xp.asarray(axis)
@@ -81,12 +74,11 @@ def quat_angle(q: Any, xp: Any = np) -> Any:
     return 2.0 * xp.arccos(w)
 
 
-def euler_deg_quat(euler_deg: tuple[float, float, float]) -> np.ndarray:
-    """Quaternion of an intrinsic x-then-y-then-z rotation in degrees (numpy, build time)."""
-    q = np.array(IDENTITY_QUAT)
-    for axis, a in zip(np.eye(3), euler_deg):
-        q = quat_mul(q, axis_angle_quat(axis, np.deg2rad(a)))
-    return q
+def quat_mean(qs: np.ndarray) -> np.ndarray:
+    """Average rotation of unit quaternions (n, 4) (Markley): principal eigenvector of sum q qᵀ, w >= 0."""
+    w, v = np.linalg.eigh(qs.T @ qs)
+    q = v[:, np.argmax(w)]
+    return q if q[0] >= 0 else -q
 
 
 # --- Unity (thesis) <-> MuJoCo -------------------------------------------------

@@ -10,7 +10,7 @@ meshes (cylindrical objects are 20-gon prisms, because MJX has no cylinder-box p
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -97,7 +97,6 @@ class TaskSpec:
     spawn_yaw_deg: float = 0.0  # default ±; rotation studies pass their own
     object_friction: float = 1.0
     notes: str = ""
-    extra: dict = field(default_factory=dict)
 
 
 def _q(axis: tuple[float, float, float], deg: float) -> tuple[float, float, float, float]:
@@ -121,10 +120,6 @@ PALM_DOWN = HAND_REST_QUAT  # fingers +y, thumb -x, palm -z (the rig's rest pose
 
 def _station(x: float, y: float, z_above_table: float) -> tuple[float, float, float]:
     return (x, y, TABLE_TOP_Z + z_above_table)
-
-
-def _targets_from(obj: tuple[float, float, float], d: tuple[float, float, float]) -> tuple[float, float, float]:
-    return (obj[0] + d[0], obj[1] + d[1], obj[2] + d[2])
 
 
 def _hammer() -> TaskSpec:

@@ -117,10 +117,12 @@ def _demo(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
 
 
 def _import(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
     from mjx_scenes.hands import get_hand
     from mjx_scenes.tasks import get_task
 
-    from .import_thesis import import_thesis, report_dict
+    from .import_thesis import import_thesis
 
     try:
         get_task(args.task), get_hand(args.hand)
@@ -138,7 +140,7 @@ def _import(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     lines += [f"  {n}" for n in r.note_examples]
     lines.append(f"unity frames (object, target): {r.unity_frames['object']}, {r.unity_frames['target']};"
                  f" Unity target origin at {r.anchor}")
-    _print(report_dict(r), args.json, "\n".join(lines))
+    _print(asdict(r), args.json, "\n".join(lines))
     return 0
 
 

@@ -54,15 +54,17 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
             pictures.append(str(render_png(sim.model, sim.data, out / f"{task}__{hand}.png")))
         pos, quat = sim.object_pose()
         plan = plan_grasp_and_place(scene, pos, quat, cfg.script)
+        last_lift = max(k for k, ph in enumerate(plan.phases) if ph == "lift")
+
+        def picture_at_top_of_lift(k: int, phase: str, sim=sim, task=task, hand=hand) -> None:
+            if k == last_lift:
+                path = out / f"{task}__{hand}__lifted.png"
+                pictures.append(str(render_png(sim.model, sim.data, path, camera="side")))
+
         # Grasp-and-lift is judged at the top of the lift; the same run then places the object.
-        res = run_plan(sim, plan, cfg.script)
+        take_picture = cfg.render and hand == "skeletal"
+        res = run_plan(sim, plan, cfg.script, picture_at_top_of_lift if take_picture else None)
         results.append(asdict(res))
-        if cfg.render and hand == "skeletal":
-            lift_plan = plan_grasp_and_place(scene, pos, quat, ScriptConfig(place=False))
-            sim.reset(pos, quat)
-            for cmd in lift_plan.commands:
-                sim.control_step(cmd)
-            pictures.append(str(render_png(sim.model, sim.data, out / f"{task}__{hand}__lifted.png", camera="side")))
     by_hand = {
         h: dict(grasped=sum(r["grasped"] for r in results if r["hand"] == h),
                 lifted=sum(r["lifted"] for r in results if r["hand"] == h),

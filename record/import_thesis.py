@@ -21,7 +21,7 @@ from __future__ import annotations
 import re
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +31,7 @@ from mjx_scenes.frames import (
     HAND_REST_QUAT,
     axis_angle_quat,
     quat_conj,
+    quat_mean,
     quat_mul,
     quat_normalize,
     quat_rotate,
@@ -101,13 +102,6 @@ def _phi_p(rows: np.ndarray) -> np.ndarray:
     return unity_pos_to_mujoco(rows[:, DELTA_P])
 
 
-def mean_quat(qs: np.ndarray) -> np.ndarray:
-    """Average rotation (Markley): principal eigenvector of sum q qᵀ, sign with w >= 0."""
-    w, v = np.linalg.eigh(qs.T @ qs)
-    q = v[:, np.argmax(w)]
-    return q if q[0] >= 0 else -q
-
-
 def _real_reach(raw: _Raw) -> np.ndarray:
     rows = raw.reach.rows
     return rows[1:] if len(rows) and not rows[0].any() else rows
@@ -156,11 +150,11 @@ def infer_frames(samples: FrameSamples, task_name: str, hand_start: tuple[float,
         return {"object": ident, "target": ident}, np.asarray(task.target_pos, dtype=float)
     start = np.broadcast_to(np.asarray(hand_start, dtype=float), samples.first.shape)
     q_o = quat_mul(quat_conj(start), samples.first)  # the hand at its usual start orientation
-    q_t = mean_quat(quat_mul(q_o, quat_conj(samples.q_rel)))
+    q_t = quat_mean(quat_mul(q_o, quat_conj(samples.q_rel)))
     c_tgt = quat_mul(quat_conj(np.asarray(task.target_quat, dtype=float)), q_t)
     q_o_given_t = quat_mul(np.broadcast_to(quat_conj(np.asarray(task.object_quat, dtype=float)), samples.q_rel.shape),
                            quat_mul(np.broadcast_to(q_t, samples.q_rel.shape), samples.q_rel))
-    c_obj = mean_quat(q_o_given_t)
+    c_obj = quat_mean(q_o_given_t)
     anchor = np.asarray(task.object_pos, dtype=float) + np.median(samples.t_minus_o, axis=0)
     return {"object": c_obj, "target": c_tgt}, anchor
 
@@ -315,7 +309,3 @@ def import_thesis(folder: str | Path, out: str | Path, task: str, hand: str = "s
     report.anchor = anchor.round(6).tolist()
     report.seconds = round(time.perf_counter() - t0, 2)
     return report
-
-
-def report_dict(r: ImportReport) -> dict[str, Any]:
-    return asdict(r)

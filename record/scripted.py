@@ -7,7 +7,9 @@ MJX (the parity test). The later scripted demonstrator grows from here.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from typing import Callable
 
 import mujoco
 import numpy as np
@@ -36,17 +38,19 @@ class Plan:
     phases: list[str]  # one label per command
 
 
-def pinch_center(scene: Scene, closure_channels: np.ndarray, width: float) -> tuple[np.ndarray, float]:
+@functools.lru_cache(maxsize=256)
+def pinch_center(scene: Scene, closure_channels: tuple[float, ...], width: float) -> tuple[np.ndarray, float]:
     """Hand-frame midpoint of thumb and index tips at the closure where their gap is `width`.
 
-    Found by forward kinematics of the hand alone, so it adapts to every hand model.
+    Found by forward kinematics of the hand alone, so it adapts to every hand model; cached,
+    since every plan of a scene asks the same question.
     """
     m = scene.model
     d = mujoco.MjData(m)
     thumb, index = (mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{f}_tip") for f in FINGERS[:2])
     best = (np.inf, np.zeros(3), 0.0)
     for s in np.linspace(0.0, 1.0, 41):
-        d.qpos[scene.finger_qpos] = joint_targets(closure_channels * s, scene.cmap)
+        d.qpos[scene.finger_qpos] = joint_targets(np.asarray(closure_channels) * s, scene.cmap)
         mujoco.mj_kinematics(m, d)
         hp, hq = d.xpos[scene.hand_body], d.xquat[scene.hand_body]
         t = quat_rotate(quat_conj(hq), d.site_xpos[thumb] - hp)
@@ -82,7 +86,7 @@ def plan_grasp_and_place(scene: Scene, obj_pos: np.ndarray, obj_quat: np.ndarray
     q_yaw = quat_mul(np.asarray(obj_quat), quat_conj(np.asarray(task.object_quat)))
     wrist_quat = quat_mul(q_yaw, np.asarray(g.wrist_quat))
     close = np.asarray(g.close, dtype=float)
-    center, _ = pinch_center(scene, close, g.width + g.margin)
+    center, _ = pinch_center(scene, tuple(g.close), g.width + g.margin)
     point = np.asarray(obj_pos) + quat_rotate(np.asarray(obj_quat), np.asarray(g.point))
     wrist_grasp = point - quat_rotate(wrist_quat, center)
     up = np.array([0.0, 0.0, 1.0])
@@ -139,8 +143,12 @@ class ScriptResult:
     steps: int
 
 
-def run_plan(sim: CpuSim, plan: Plan, cfg: ScriptConfig = ScriptConfig()) -> ScriptResult:
-    """Execute a plan in CPU MuJoCo and summarise what the rules and the goal said."""
+def run_plan(sim: CpuSim, plan: Plan, cfg: ScriptConfig = ScriptConfig(),
+             on_step: Callable[[int, str], None] | None = None) -> ScriptResult:
+    """Execute a plan in CPU MuJoCo and summarise what the rules and the goal said.
+
+    on_step(k, phase) is called after each control step (e.g. to take a picture).
+    """
     spawn_pos, _ = sim.object_pose()
     grasp_step = release_step = -1
     lifted = False
@@ -152,6 +160,8 @@ def run_plan(sim: CpuSim, plan: Plan, cfg: ScriptConfig = ScriptConfig()) -> Scr
             fingers = [f for f, t in zip(FINGERS, sim.state.frozen) if t]
         if rep.released and release_step < 0:
             release_step = k
+        if on_step is not None:
+            on_step(k, phase)
         if phase == "lift" and bool(sim.state.held):
             lifted |= bool(sim.object_pose()[0][2] - spawn_pos[2] >= cfg.lift_success_height)
         if rep.numerical_failure:
