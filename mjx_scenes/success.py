@@ -24,7 +24,7 @@ class GoalCheck(NamedTuple):
     released: Any
     touching_target: Any
     fell_off: Any
-    position_error: Any  # metres, object origin to the goal (target frame)
+    position_error: Any  # metres, the object's goal centre to the goal (target frame)
     tilt_deg: Any
 
 
@@ -51,7 +51,8 @@ def check_goal(
     g = task.goal
     tgt_pos = xp.asarray(task.target_pos)
     tgt_quat = xp.asarray(task.target_quat)
-    rel = quat_rotate(quat_conj(tgt_quat, xp), obj_pos - tgt_pos, xp)
+    center = obj_pos + quat_rotate(obj_quat, xp.broadcast_to(xp.asarray(g.center), obj_quat.shape[:-1] + (3,)), xp)
+    rel = quat_rotate(quat_conj(tgt_quat, xp), center - tgt_pos, xp)
     err = rel - xp.asarray(g.pos)
     in_position = xp.all(xp.abs(err) <= xp.asarray(g.pos_tol), axis=-1)
     axis_world = quat_rotate(obj_quat, xp.broadcast_to(xp.asarray(g.axis), obj_quat.shape[:-1] + (3,)), xp)

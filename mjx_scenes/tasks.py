@@ -10,11 +10,17 @@ meshes (cylindrical objects are 20-gon prisms, because MJX has no cylinder-box p
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .frames import HAND_REST_QUAT, IDENTITY_QUAT, axis_angle_quat
+from .frames import (
+    HAND_REST_QUAT,
+    IDENTITY_QUAT,
+    axis_angle_quat,
+    quat_mul,
+    quat_rotate,
+)
 
 TABLE_TOP_Z = 0.75
 TABLE_HALF = (1.0, 0.5, 0.375)  # x, y, z half sizes; the top at TABLE_TOP_Z
@@ -41,7 +47,8 @@ class Part:
 class Goal:
     """Success tolerances, all in the target frame (metres, degrees, m/s, rad/s).
 
-    The object's origin must lie in pos ± pos_tol; the angle between the object's local
+    The object's `center` (a point in the object frame: its body centre, which a fit moves away from
+    the pivot) must lie in pos ± pos_tol; the angle between the object's local
     `axis` and world +z must lie in [min_tilt_deg, max_tilt_deg] (sign-free if
     `axis_either_way`, e.g. a flat knife may lie on either face); the object must be at
     rest, released, and touching the target.
@@ -56,6 +63,7 @@ class Goal:
     max_lin_speed: float = 0.05
     max_ang_speed: float = 0.5
     need_target_contact: bool = True
+    center: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -97,6 +105,66 @@ class TaskSpec:
     spawn_yaw_deg: float = 0.0  # default ±; rotation studies pass their own
     object_friction: float = 1.0
     notes: str = ""
+    fit: Fit | None = None  # how object_parts were fitted to the thesis data (None: as designed)
+
+
+@dataclass(frozen=True)
+class Fit:
+    """How an object's parts were fitted to a dataset (record/fit_geometry.py): scale about the
+    object origin, turn by `yaw_deg` about z, then shift (object frame, metres)."""
+
+    shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_deg: float = 0.0
+    scale: float = 1.0
+
+    def point(self, p: tuple[float, ...]) -> tuple[float, float, float]:
+        qz = axis_angle_quat(np.array([0.0, 0.0, 1.0]), np.deg2rad(self.yaw_deg))
+        return tuple(float(v) for v in (quat_rotate(qz, np.asarray(p) * self.scale) + np.asarray(self.shift)).round(5))
+
+    def parts(self, parts: tuple[Part, ...]) -> tuple[Part, ...]:
+        qz = axis_angle_quat(np.array([0.0, 0.0, 1.0]), np.deg2rad(self.yaw_deg))
+        return tuple(replace(p, size=tuple(float(v) * self.scale for v in p.size), pos=self.point(p.pos),
+                             quat=tuple(float(v) for v in quat_mul(qz, np.asarray(p.quat)).round(7)))
+                     for p in parts)
+
+
+def lowest_z(parts: tuple[Part, ...]) -> float:
+    """The lowest point of the parts in the object frame (exact for every part kind; prisms as cylinders)."""
+    out = np.inf
+    for p in parts:
+        r = quat_rotate(np.asarray(p.quat), np.eye(3))[:, 2]  # z component of each local axis
+        s = p.size
+        if p.kind == "box":
+            dz = float(np.abs(r) @ np.asarray(s[:3]))
+        elif p.kind == "capsule":
+            dz = s[0] + abs(r[0]) * s[1]
+        elif p.kind == "sphere":
+            dz = s[0]
+        else:  # prism: radius s[0], half height s[1] along local z
+            dz = abs(r[2]) * s[1] + np.sqrt(max(0.0, 1.0 - r[2] ** 2)) * s[0]
+        out = min(out, p.pos[2] - dz)
+    return float(out)
+
+
+def apply_fit(spec: TaskSpec, fit: Fit, target_xy_shift: tuple[float, float], rest_height: float,
+              turn_target: bool = False) -> TaskSpec:
+    """The task with its object's parts fitted, resting on the table, its goal judged at the moved body
+    centre, its scripted grasp moved with the parts and its target shifted to where the demonstrators
+    released (Unity target frame = world axes). rest_height: the unfitted centre's height above the
+    surface it rests on at the goal (scaled with the object). turn_target: the target turns with the
+    object's yaw (a square peg and its hole).
+    """
+    parts = fit.parts(spec.object_parts)
+    obj = (spec.object_pos[0], spec.object_pos[1], TABLE_TOP_Z - lowest_z(parts))
+    g = spec.goal
+    goal = replace(g, center=fit.point((0.0, 0.0, 0.0)),
+                   pos=(g.pos[0], g.pos[1], g.pos[2] + (fit.scale - 1.0) * rest_height))
+    grasp = replace(spec.grasp, point=fit.point(spec.grasp.point), width=spec.grasp.width * fit.scale,
+                    margin=spec.grasp.margin * fit.scale)
+    tgt = (spec.target_pos[0] + target_xy_shift[0], spec.target_pos[1] + target_xy_shift[1], spec.target_pos[2])
+    tq = _q((0.0, 0.0, 1.0), fit.yaw_deg) if turn_target else spec.target_quat
+    return replace(spec, object_parts=parts, object_pos=obj, goal=goal, grasp=grasp, target_pos=tgt,
+                   target_quat=tq, fit=fit)
 
 
 def _q(axis: tuple[float, float, float], deg: float) -> tuple[float, float, float, float]:
@@ -127,7 +195,7 @@ def _hammer() -> TaskSpec:
     # The shelf: a board 0.17 m above the table on two side panels, its origin at table level.
     tgt = (obj[0] - 0.09, obj[1] + 0.33, TABLE_TOP_Z)
     board_z = 0.16
-    return TaskSpec(
+    spec = TaskSpec(
         name="hammer_shelf", object_name="hammer", target_name="shelf",
         object_parts=(
             Part("handle", "capsule", (0.012, 0.11), (-0.02, 0.0, 0.0), rgba=WOOD),
@@ -146,12 +214,16 @@ def _hammer() -> TaskSpec:
         hand_start_offset=(0.096, -0.163, 0.160),
         notes="hammer lying flat, handle along x; shelf ~0.33 m behind (§1.7 hammerShelf)",
     )
+    # Fitted (record fit-geometry on the 200 hammerShelf demos): our hand's thumb and index meet
+    # a handle 1.8x thicker and longer than designed; kinematic grasp agreement 22% -> 91%.
+    # The hammers were released a median (+0.018, +0.017) m off our shelf centre.
+    return apply_fit(spec, Fit((0.0, 0.0, 0.0), 0.0, 1.8), (0.0177, 0.0173), rest_height=0.015)
 
 
 def _bottle() -> TaskSpec:
     obj = _station(0.0, -0.08, 0.11)
     tgt = (obj[0] + 0.005, obj[1] + 0.30, TABLE_TOP_Z)
-    return TaskSpec(
+    spec = TaskSpec(
         name="bottle_base", object_name="bottle", target_name="base",
         object_parts=(
             Part("body", "prism", (0.033, 0.09), (0.0, 0.0, -0.02), rgba=BLUE),
@@ -166,6 +238,9 @@ def _bottle() -> TaskSpec:
         hand_start_offset=(0.121, -0.178, 0.044),
         notes="bottle 0.22 m tall, origin at mid height; thin square base 0.30 m behind",
     )
+    # Fitted (bottlePlace, 200 demos): the grasp-row tips lie 0.12-0.15 m below and 0.06 m beside the
+    # Unity pivot, so the body sits there; agreement 0% -> 58%. The body centres were released (+0.053, -0.006) m off the Unity base origin's design spot.
+    return apply_fit(spec, Fit((0.06, 0.014, -0.066), 0.0, 1.0), (0.0533, -0.0064), rest_height=0.11)
 
 
 def _can() -> TaskSpec:
@@ -173,7 +248,7 @@ def _can() -> TaskSpec:
     tgt = (obj[0] + 0.07, obj[1] + 0.29, TABLE_TOP_Z)
     wall_h, t = 0.07, 0.006
     inner = (0.09, 0.055)
-    return TaskSpec(
+    spec = TaskSpec(
         name="can_box", object_name="can", target_name="box",
         object_parts=(Part("body", "prism", (0.033, 0.06), rgba=RED),),
         object_mass=0.3, object_pos=obj, object_quat=IDENTITY_QUAT,
@@ -192,12 +267,14 @@ def _can() -> TaskSpec:
         hand_start_offset=(0.102, -0.209, 0.088),
         notes="can 0.12 m tall must end on its side inside an open box",
     )
+    # Fitted (canDrop, 200 demos): agreement 0% -> 66%; can centres released (+0.038, -0.006) m off.
+    return apply_fit(spec, Fit((0.085, 0.015, -0.05), 0.0, 0.9), (0.0378, -0.0055), rest_height=0.033)
 
 
 def _knife() -> TaskSpec:
     obj = _station(0.0, -0.08, 0.01)
     tgt = (obj[0] - 0.001, obj[1] + 0.28, TABLE_TOP_Z)
-    return TaskSpec(
+    spec = TaskSpec(
         name="knife_base", object_name="knife", target_name="base",
         object_parts=(
             Part("handle", "box", (0.05, 0.013, 0.01), (-0.06, 0.0, 0.0), rgba=(0.15, 0.15, 0.15, 1.0)),
@@ -211,12 +288,14 @@ def _knife() -> TaskSpec:
         hand_start_offset=(0.108, -0.203, 0.147),
         notes="knife lying flat along x; rectangular base 0.28 m behind",
     )
+    # Fitted (knifePlace, 200 demos): agreement 50% -> 75%; knife centres released (+0.082, -0.014) m off.
+    return apply_fit(spec, Fit((0.085, -0.01, 0.005), 0.0, 0.9), (0.0817, -0.0143), rest_height=0.01)
 
 
 def _mug() -> TaskSpec:
     obj = _station(0.0, 0.15, 0.05)
     tgt = (obj[0] + 0.015, obj[1] - 0.267, TABLE_TOP_Z)
-    return TaskSpec(
+    spec = TaskSpec(
         name="mug_base", object_name="mug", target_name="base",
         object_parts=(
             Part("body", "prism", (0.04, 0.05), rgba=GREEN),
@@ -230,14 +309,20 @@ def _mug() -> TaskSpec:
         hand_start_offset=(0.033, -0.447, 0.100),
         notes="mug 0.10 m tall; its base is in front of it (towards the user), §1.7",
     )
+    # Fitted (mugPlace, 200 demos): thumb and index ~0.125 m apart at the grasp: a mug 1.5x wider, its
+    # handle turned 90 deg; agreement 0% -> 80%; mug centres released (+0.065, -0.006) m off.
+    return apply_fit(spec, Fit((0.05, 0.008, -0.046), 90.0, 1.5), (0.0646, -0.0061), rest_height=0.05)
+
+
+CUBE_FIT = Fit((-0.01, -0.01, 0.014), 45.0, 1.375)
 
 
 def _cube() -> TaskSpec:
     obj = _station(0.0, -0.08, 0.02)
     tgt = (obj[0] + 0.042, obj[1] + 0.32, TABLE_TOP_Z)
-    hole, wall, floor_t, h = 0.026, 0.04, 0.01, 0.05
+    hole, wall, floor_t, h = 0.02 * CUBE_FIT.scale + 0.006, 0.04, 0.01, 0.05
     outer = hole + wall
-    return TaskSpec(
+    spec = TaskSpec(
         name="cube_slot", object_name="cube", target_name="slot",
         object_parts=(Part("body", "box", (0.02, 0.02, 0.02), rgba=RED),),
         object_mass=0.05, object_pos=obj, object_quat=IDENTITY_QUAT,
@@ -254,6 +339,10 @@ def _cube() -> TaskSpec:
         hand_start_offset=(-0.029, -0.211, 0.129),
         notes="4 cm cube into a blind square hole (52 mm) of a block 0.32 m behind",
     )
+    # Fitted (cubeFit, 200 demos): a 5.5 cm cube (the thesis' Cube prefab is 5 cm) turned 45 deg,
+    # agreement 42% -> 68%; the slot turns with it and sits where the cubes were released,
+    # (-0.013, +0.060) m off. (Unbounded, the search grows the cube to 8 cm for 77%: rejected.)
+    return apply_fit(spec, CUBE_FIT, (-0.0132, 0.0597), rest_height=0.02, turn_target=True)
 
 
 TASKS: dict[str, TaskSpec] = {t.name: t for t in (_hammer(), _bottle(), _can(), _knife(), _mug(), _cube())}

@@ -6,8 +6,8 @@ the object was when the hand opened, both over the whole set (never one demo).
   least one other tip there, and not earlier.
 * Release: the first manip row where the channels of the thumb, index and middle fingers (the
   usual frozen set) have dropped more than 1000 below their value at the grasp (the thesis' rule
-  with that set assumed); the object's carried position then, in the target frame, against our
-  task's goal position.
+  with that set assumed); the carried object's goal centre (Goal.center) then, in the Unity target
+  frame, against our task's goal position.
 """
 
 from __future__ import annotations
@@ -58,7 +58,8 @@ def fit_report(path: str) -> dict[str, Any]:
         if len(drop):
             r = g + 1 + int(drop[0])
             release_rows.append(r - g)
-            release_rel.append(quat_rotate(quat_conj(demo.target_quat[r]), demo.object_pos[r] - demo.target_pos[r]))
+            center = demo.object_pos[r] + quat_rotate(demo.object_quat[r], np.asarray(scene.task.goal.center))
+            release_rel.append(quat_rotate(quat_conj(demo.target_quat[r]), center - demo.target_pos[r]))
     task = scene.task
     our_goal_rel = (np.asarray(task.target_pos) + np.asarray(task.goal.pos) - ds.load(0).target_pos[0]).round(4)
     return dict(

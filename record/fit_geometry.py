@@ -1,0 +1,150 @@
+"""Fit a task's object geometry to a dataset: where must the object's surface be so that our hand,
+driven through the recorded reach rows, touches it with the thumb and another fingertip at the
+recorded grasp row (and not long before)?
+
+Kinematics only (no physics): every reach row's fingertip positions are computed once in the
+object's frame, then a grid over a rigid shift (dx, dy, dz), a yaw of the parts about the object
+origin and a uniform size scale is scored by the fraction of demos whose predicted first grasp lies
+within ±2 rows of the recorded one, over the whole set (never one demo). The release rows give
+the target shift: where, in the target's frame, the objects were when the hand opened.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from mjx_scenes.frames import quat_conj, quat_rotate
+from mjx_scenes.hands import FINGERS, joint_targets
+from mjx_scenes.scene import make_scene
+from mjx_scenes.tasks import Fit, Part, lowest_z
+
+from .dataset import Dataset
+from .fit_report import fit_report
+
+AGREEMENT_ROWS = 2
+SHIFTS = np.arange(-0.08, 0.0801, 0.02)
+FINE = np.arange(-0.01, 0.0101, 0.005)
+YAWS_DEG = (0.0, 45.0, 90.0, 135.0)
+SCALES = (0.6, 0.8, 1.0, 1.25, 1.5, 1.8)
+
+
+@dataclass(frozen=True)
+class TipTracks:
+    """Fingertip positions over each grasped demo's reach rows, in the object's frame at spawn."""
+
+    tips: list[np.ndarray]  # per demo (rows, 5, 3)
+    grasp_rows: np.ndarray  # per demo: the recorded grasp row (index of the last reach row)
+    tip_radius: float
+
+
+def tip_tracks(path: str) -> TipTracks:
+    ds = Dataset(path)
+    scene = make_scene(ds.manifest.task, ds.manifest.hand)
+    m, d = scene.model, mujoco.MjData(scene.model)
+    hq = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")]
+    sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{f}_tip") for f in FINGERS]
+    tips, rows = [], []
+    for demo in ds:
+        g = demo.grasp_row - 1
+        if g < 0:
+            continue
+        qi = quat_conj(demo.object_quat[0])
+        track = np.full((g + 1, len(FINGERS), 3), np.inf)
+        for r in range(g + 1):
+            d.qpos[hq:hq + 3], d.qpos[hq + 3:hq + 7] = demo.hand_pos[r], demo.hand_quat[r]
+            d.qpos[scene.finger_qpos] = joint_targets(demo.channels[r], scene.cmap)
+            mujoco.mj_kinematics(m, d)
+            for k, s in enumerate(sites):
+                if s >= 0:
+                    track[r, k] = quat_rotate(qi, d.site_xpos[s] - demo.object_pos[0])
+        tips.append(track)
+        rows.append(g)
+    return TipTracks(tips, np.array(rows), scene.hand.tip_radius)
+
+
+def part_distance(points: np.ndarray, part: Part) -> np.ndarray:
+    """Signed distance from points (..., 3) in the object frame to one part (prisms as cylinders)."""
+    local = quat_rotate(quat_conj(np.asarray(part.quat)), points - np.asarray(part.pos))
+    s = part.size
+    if part.kind == "sphere":
+        return np.linalg.norm(local, axis=-1) - s[0]
+    if part.kind == "capsule":
+        x = np.clip(local[..., 0], -s[1], s[1])
+        return np.linalg.norm(local - np.stack([x, 0 * x, 0 * x], -1), axis=-1) - s[0]
+    if part.kind == "box":
+        q = np.abs(local) - np.asarray(s[:3])
+        return np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(-1), 0.0)
+    if part.kind == "prism":
+        q = np.stack([np.linalg.norm(local[..., :2], axis=-1) - s[0], np.abs(local[..., 2]) - s[1]], -1)
+        return np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(-1), 0.0)
+    raise ValueError(f"unknown part kind {part.kind!r}")
+
+
+def predicted_grasp_rows(tracks: TipTracks, parts: tuple[Part, ...], margin: float = 0.0) -> np.ndarray:
+    """Per demo, the first reach row where the thumb and another tip touch the parts (-1: never)."""
+    flat = np.concatenate(tracks.tips)  # (sum rows, 5, 3)
+    dist = np.min([part_distance(flat, p) for p in parts], axis=0)
+    touch = dist <= tracks.tip_radius + margin
+    fires = touch[:, 0] & touch[:, 1:].any(-1)
+    out, start = np.full(len(tracks.tips), -1), 0
+    for i, t in enumerate(tracks.tips):
+        hit = np.flatnonzero(fires[start:start + len(t)])
+        out[i] = hit[0] if len(hit) else -1
+        start += len(t)
+    return out
+
+
+def agreement(tracks: TipTracks, parts: tuple[Part, ...]) -> float:
+    pred = predicted_grasp_rows(tracks, parts)
+    return float(np.mean((pred >= 0) & (np.abs(pred - tracks.grasp_rows) <= AGREEMENT_ROWS)))
+
+
+def fit_object(tracks: TipTracks, parts: tuple[Part, ...]) -> dict[str, Any]:
+    """Grid search (coarse, then fine around the best) of shift, yaw and scale; ties keep the smaller change."""
+    def search(shifts_xyz, yaws, scales):
+        best = (-1.0, None)
+        for (dx, dy, dz), yaw, sc in itertools.product(shifts_xyz, yaws, scales):
+            cand = Fit((dx, dy, dz), yaw, sc).parts(parts)
+            a = agreement(tracks, cand)
+            cost = abs(dx) + abs(dy) + abs(dz) + abs(sc - 1.0) * 0.01 + yaw * 1e-5
+            if a > best[0] + 1e-9 or (abs(a - best[0]) <= 1e-9 and cost < best[1][0]):
+                best = (a, (cost, (dx, dy, dz), yaw, sc))
+        return best
+
+    a0 = agreement(tracks, parts)
+    _, (_, shift, yaw, sc) = search(itertools.product(SHIFTS, SHIFTS, SHIFTS), YAWS_DEG, SCALES)
+    fine = [tuple(np.array(shift) + np.array(f)) for f in itertools.product(FINE, FINE, FINE)]
+    a2, (_, shift, yaw, sc2) = search(fine, (yaw,), tuple(sc * f for f in (0.9, 1.0, 1.1)))
+    finer = [tuple(np.array(shift) + np.array(f)) for f in itertools.product(FINE / 2.5, FINE / 2.5, FINE / 2.5)]
+    a2, (_, shift, yaw, sc2) = search(finer, (yaw,), (sc2,))
+    fitted = Fit(tuple(shift), yaw, float(sc2)).parts(parts)
+    return dict(agreement_before=round(a0, 4), agreement_after=round(a2, 4), shift=[round(float(v), 4) for v in shift],
+                yaw_deg=yaw, scale=round(float(sc2), 4), parts=fitted)
+
+
+def fit_geometry(path: str) -> dict[str, Any]:
+    """The fitted object parts and the target shift for one dataset, with the evidence numbers."""
+    ds = Dataset(path)
+    scene = make_scene(ds.manifest.task, ds.manifest.hand)
+    tracks = tip_tracks(path)
+    obj = fit_object(tracks, scene.task.object_parts)
+    rep = fit_report(path)
+    rel = rep["object_at_release_target_frame"]
+    target_shift = None
+    if rel is not None:
+        goal = np.asarray(rep["our_goal_in_unity_target_frame"])
+        target_shift = [round(float(v), 4) for v in (np.asarray(rel["median"][:2]) - goal[:2])]
+    return dict(dataset=str(path), task=ds.manifest.task, demos=len(tracks.tips),
+                **{k: v for k, v in obj.items() if k != "parts"}, parts=[p.__dict__ for p in obj["parts"]],
+                lowest_point_object_frame=round(lowest_z(obj["parts"]), 4), target_xy_shift=target_shift)
+
+
+def format_fit_geometry(r: dict[str, Any]) -> str:
+    return (f"{r['task']}: {r['demos']} grasped demos; kinematic grasp agreement (±{AGREEMENT_ROWS} rows) "
+            f"{r['agreement_before']:.0%} -> {r['agreement_after']:.0%} with shift {r['shift']} m, yaw {r['yaw_deg']}°, "
+            f"scale {r['scale']}; lowest point {r['lowest_point_object_frame']} m; target xy shift {r['target_xy_shift']}")
