@@ -11,7 +11,13 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from .control import Command, glove_targets, object_touches_target, rules_step, wrist_joint_targets
+from .control import (
+    Command,
+    glove_targets,
+    object_touches_target,
+    rules_step,
+    wrist_joint_targets,
+)
 from .frames import HAND_REST_QUAT
 from .rules import GraspState, RuleEvents, initial_grasp_state
 from .scene import Scene
@@ -36,8 +42,11 @@ def home_command(scene: Scene) -> Command:
 class CpuSim:
     """A CPU MuJoCo environment: reset to a spawn, then `control_step(command)` every 0.2 s."""
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: Scene, pin_until_grasp: bool = False):
+        """pin_until_grasp: the object cannot be pushed before the grasp (open-loop replays of human
+        demos, whose hand our hand model only approximates, would otherwise knock it away)."""
         self.scene = scene
+        self.pin_until_grasp = pin_until_grasp
         self.model = copy.copy(scene.model)  # owns its eq_data (the per-env grasp weld)
         self.data = mujoco.MjData(self.model)
         self.reset()
@@ -50,6 +59,7 @@ class CpuSim:
         if obj_quat is not None:
             d.qpos[s.object_qpos[3:]] = obj_quat
         d.eq_active[s.grasp_weld] = 0
+        self._pin = d.qpos[s.object_qpos].copy()
         self.state: GraspState = initial_grasp_state(len(s.finger_actuators))
         self.numerical_failure = False
         self.substeps = 0
@@ -84,6 +94,9 @@ class CpuSim:
         d.eq_active[s.grasp_weld] = bool(self.state.held)
         m.eq_data[s.grasp_weld, 3:10] = self.state.weld_relpose
         mujoco.mj_step(m, d)
+        if self.pin_until_grasp and not bool(self.state.held) and not bool(self.state.released):
+            d.qpos[s.object_qpos] = self._pin  # immovable until the grasp (replay assumption)
+            d.qvel[s.object_qvel] = 0.0
         self.substeps += 1
         if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             self.numerical_failure = True

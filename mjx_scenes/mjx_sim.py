@@ -17,7 +17,13 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from .control import Command, glove_targets, object_touches_target, rules_step, wrist_joint_targets
+from .control import (
+    Command,
+    glove_targets,
+    object_touches_target,
+    rules_step,
+    wrist_joint_targets,
+)
 from .rules import GraspState, initial_grasp_state
 from .scene import Scene
 from .success import GoalCheck, check_goal

@@ -6,6 +6,9 @@
   export         a dataset -> the thesis text format, robomimic HDF5 or LeRobot v3
   replay         drive our VE open loop through a dataset's demos (CPU MuJoCo)
   fit-report     where fingertips touched at the grasp and where objects were released (fitting evidence)
+  fit-geometry   search the shift/yaw/scale of a task's object that best explains a dataset's grasps
+  synth          the scripted virtual demonstrator through the glove emulator + recorder
+  session        record with a glove: a person (/dev/ttyUSB0) or headless (emulate:SCRIPT, direct:SCRIPT)
 """
 
 from __future__ import annotations
@@ -54,10 +57,37 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("dataset")
     rep.add_argument("--demo", type=int, action="append", help="demo index (repeatable); default all")
     rep.add_argument("--video", default=None, help="render the replayed demos into this MP4 file")
+    rep.add_argument("--viewer", action="store_true", help="watch the replay in mujoco's viewer, in real time")
+    rep.add_argument("--pin-until-grasp", action="store_true",
+                     help="the object cannot be pushed before the grasp (isolates our hand model's differences)")
     rep.add_argument("--json", action="store_true")
     fit = sub.add_parser("fit-report", help="grasp and release statistics of a dataset, for fitting the VE")
     fit.add_argument("dataset")
     fit.add_argument("--json", action="store_true")
+    fg = sub.add_parser("fit-geometry", help="fit a task's object geometry to a dataset (kinematic grasp agreement)")
+    fg.add_argument("dataset")
+    fg.add_argument("--json", action="store_true")
+    syn = sub.add_parser("synth", help="synthetic demonstrations through the glove emulator and the recorder")
+    syn.add_argument("--task", required=True)
+    syn.add_argument("-n", type=int, default=200)
+    syn.add_argument("--haptic", choices=("on", "off"), default="on")
+    syn.add_argument("--seed", type=int, default=0)
+    syn.add_argument("--hand", default="skeletal")
+    syn.add_argument("--link", default="emulate", help="emulate (serial pty, default) or direct (no serial link)")
+    syn.add_argument("--workers", type=int, default=1, help="processes (each with its own emulator)")
+    syn.add_argument("--save-scripts", default=None, help="folder for each demo's glove script (.npz)")
+    syn.add_argument("-o", "--out", required=True)
+    syn.add_argument("--json", action="store_true")
+    ses = sub.add_parser("session", help="record demonstrations with a glove")
+    ses.add_argument("--task", required=True)
+    ses.add_argument("--glove", required=True, help="serial device, emulate:SCRIPT or direct:SCRIPT")
+    ses.add_argument("--no-haptics", action="store_true")
+    ses.add_argument("--hand", default="skeletal")
+    ses.add_argument("--calibration", default=None, help="a calibration JSON (default: the thesis' constants)")
+    ses.add_argument("-n", "--demos", type=int, default=1)
+    ses.add_argument("--viewer", action="store_true", help="open mujoco's viewer (keys W/S, A/D, Q/E move the wrist)")
+    ses.add_argument("-o", "--out", required=True)
+    ses.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
 
     if args.command == "demo":
@@ -77,6 +107,14 @@ def main(argv: list[str] | None = None) -> int:
             s = fit_report(args.dataset)
             _print(s, args.json, format_fit_report(s))
             return 0
+        if args.command == "fit-geometry":
+            from .fit_geometry import fit_geometry, format_fit_geometry
+
+            s = fit_geometry(args.dataset)
+            _print(s, args.json, format_fit_geometry(s))
+            return 0
+        if args.command in ("synth", "session"):
+            return _record(args)
         if args.command == "export":
             from .export import export_hdf5, export_lerobot, export_thesis
 
@@ -92,6 +130,29 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 1
     return 2
+
+
+def _record(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    from .session import close_cached_links, run_session, run_synth
+
+    if args.command == "synth":
+        s = run_synth(args.task, args.n, args.out, haptic=args.haptic == "on", seed=args.seed, hand=args.hand,
+                      link=args.link, workers=args.workers, scripts_dir=args.save_scripts, progress=not args.json)
+        close_cached_links()
+    else:
+        from .calibration import THESIS_CALIBRATION, Calibration
+
+        cal = Calibration.load(args.calibration) if args.calibration else THESIS_CALIBRATION
+        s = run_session(args.task, args.glove, args.out, haptic=not args.no_haptics, hand=args.hand,
+                        demos=args.demos, calibration=cal, viewer=args.viewer)
+    d = asdict(s) | {"success_rate": round(s.success_rate, 4)}
+    text = (f"{args.command} {s.task} ({s.hand}, haptics {'on' if s.haptic else 'off'}): {s.demos_written} demos"
+            f" written to {s.out} in {s.seconds} s; success {100 * s.success_rate:.1f} %, grasped {s.grasped};"
+            f" ended by {s.ended_by}; {s.stopped_because}" + (f"; glove {s.glove}" if s.glove else ""))
+    _print(d, args.json, text)
+    return 0 if s.stopped_because in ("done",) else 3
 
 
 def _demo(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
@@ -153,8 +214,10 @@ def _replay(args: argparse.Namespace) -> int:
             return 1
     from .replay import replay_dataset
 
-    s = replay_dataset(args.dataset, args.demo, progress=not args.json, video=args.video)
-    lines = [f"{s['dataset']} ({s['task']}, {s['hand']}): {s['demos']} demos replayed in {s['seconds']} s,"
+    s = replay_dataset(args.dataset, args.demo, progress=not args.json, video=args.video, viewer=args.viewer,
+                       pin_until_grasp=args.pin_until_grasp)
+    lines = [f"{s['dataset']} ({s['task']}, {s['hand']}): {s['demos']} demos replayed in {s['seconds']} s"
+             f"{' (object pinned until the grasp)' if s['pin_until_grasp'] else ''},"
              f" {s['excluded_never_grasped_in_thesis']} never grasped in the thesis (excluded)",
              f"grasp within ±2 rows of the recorded grasp: {100 * s['grasp_agreement']:.1f} %;"
              f" grasped at all {100 * s['grasped']:.1f} %; released {100 * s['released']:.1f} %;"

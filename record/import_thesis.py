@@ -40,8 +40,23 @@ from mjx_scenes.frames import (
 )
 from mjx_scenes.tasks import get_task
 
-from .dataset import PHASE_MANIP, PHASE_REACH, TOUCH_UNKNOWN, Dataset, DatasetError, Demo
-from .thesis_format import CHANNELS, DELTA_P, FLAG, QUAT_XYZW, ThesisFile, ThesisFormatError, read_thesis_file
+from .dataset import (
+    PHASE_MANIP,
+    PHASE_REACH,
+    TOUCH_UNKNOWN,
+    Dataset,
+    DatasetError,
+    Demo,
+)
+from .thesis_format import (
+    CHANNELS,
+    DELTA_P,
+    FLAG,
+    QUAT_XYZW,
+    ThesisFile,
+    ThesisFormatError,
+    read_thesis_file,
+)
 
 _NAME = re.compile(r"^(reach|manip)(\d+)\.txt$")
 THESIS_CALIBRATION = dict(
@@ -206,6 +221,7 @@ def build_demo(raw: _Raw, task_name: str, frames: dict[str, np.ndarray], anchor:
     manip = raw.manip.rows if raw.manip is not None else np.zeros((0, 21))
     q_tgt = quat_mul(np.asarray(task.target_quat, dtype=float), frames["target"])  # Unity target in our axes
     tr = _transition(raw)
+    dz = 0.0
     if tr is None:
         p_obj = np.asarray(task.object_pos, dtype=float)
         q_obj_unity = quat_mul(np.asarray(task.object_quat, dtype=float), frames["object"])
@@ -213,6 +229,11 @@ def build_demo(raw: _Raw, task_name: str, frames: dict[str, np.ndarray], anchor:
     else:
         q_rel, t_minus_o = tr
         p_obj = anchor - t_minus_o
+        # The object rests on the table: its reconstructed height carries the hand's motion between
+        # the last reach and first manip rows (up to ~2 cm, §1.7), so the resting height replaces it
+        # (the reach rows move with it: Δp, and so the round trip, is unchanged).
+        dz = float(p_obj[2] - task.object_pos[2])
+        p_obj = np.array([p_obj[0], p_obj[1], task.object_pos[2]])
         q_obj_unity = quat_mul(q_tgt, q_rel)
     q_obj = quat_mul(q_obj_unity, quat_conj(frames["object"]))
 
@@ -239,6 +260,7 @@ def build_demo(raw: _Raw, task_name: str, frames: dict[str, np.ndarray], anchor:
         info=dict(source_number=raw.number, reach_file=Path(raw.reach.path).name,
                   manip_file=Path(raw.manip.path).name if raw.manip else None,
                   spawn_pos=p_obj.tolist(), spawn_quat=q_obj.tolist(), notes=sorted(set(notes)),
+                  spawn_z_reconstructed_minus_rest=round(dz, 5),
                   object_pose_while_held="carried with the hand (not recorded by the thesis)"),
     )
 

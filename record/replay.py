@@ -60,7 +60,26 @@ class _Video:
         self.renderer.close()
 
 
-def replay_demo(sim: CpuSim, demo: Demo, name: str = "", video: _Video | None = None) -> ReplayResult:
+class _Viewer:
+    """mujoco's passive viewer, synced once per control step at real time."""
+
+    def __init__(self, sim: CpuSim):
+        import mujoco.viewer
+
+        self.sim, self.period = sim, sim.scene.config.control_period
+        self.handle = mujoco.viewer.launch_passive(sim.model, sim.data)
+        self.t = time.perf_counter()
+
+    def frame(self) -> None:
+        self.handle.sync()
+        self.t += self.period
+        time.sleep(max(0.0, self.t - time.perf_counter()))
+
+    def close(self) -> None:
+        self.handle.close()
+
+
+def replay_demo(sim: CpuSim, demo: Demo, name: str = "", video: _Video | _Viewer | None = None) -> ReplayResult:
     from mjx_scenes.hands import FINGERS
 
     sim.reset(np.asarray(demo.info["spawn_pos"]), np.asarray(demo.info["spawn_quat"]))
@@ -83,7 +102,9 @@ def replay_demo(sim: CpuSim, demo: Demo, name: str = "", video: _Video | None = 
         if video is not None:
             video.frame()
     goal = sim.goal()
-    rec = demo.grasp_row
+    # The recorded grasp row is the flagged last reach row (the grasp fired while the hand moved
+    # there); -1 when the thesis never grasped.
+    rec = demo.grasp_row - 1 if demo.grasp_row > 0 else -1
     if sim.numerical_failure:
         outcome = "numerical"
     elif bool(goal.success):
@@ -107,7 +128,7 @@ def replay_demo(sim: CpuSim, demo: Demo, name: str = "", video: _Video | None = 
 
 
 def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = True,
-                   video: str | None = None) -> dict[str, Any]:
+                   video: str | None = None, viewer: bool = False, pin_until_grasp: bool = False) -> dict[str, Any]:
     """Replay demos (all by default) and summarise as the issue's replay table row.
 
     video: an MP4 path; the replayed demos are rendered into it one after another (CPU MuJoCo).
@@ -117,10 +138,10 @@ def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = T
     t0 = time.perf_counter()
     ds = Dataset(path)
     scene = make_scene(ds.manifest.task, ds.manifest.hand, SceneConfig(control_period=ds.manifest.sample_period))
-    sim = CpuSim(scene)
+    sim = CpuSim(scene, pin_until_grasp=pin_until_grasp)
     idx = list(range(len(ds))) if demos is None else demos
     results = []
-    vid = _Video(sim, video) if video else None
+    vid = _Video(sim, video) if video else (_Viewer(sim) if viewer else None)
     try:
         for i in tqdm(idx, desc="replay", unit="demo", disable=not progress):
             entry = ds.manifest.demos[i]
@@ -135,6 +156,7 @@ def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = T
         outcomes[r.outcome] = outcomes.get(r.outcome, 0) + 1
     return dict(
         dataset=str(path), task=ds.manifest.task, hand=ds.manifest.hand, demos=len(results),
+        pin_until_grasp=pin_until_grasp,
         excluded_never_grasped_in_thesis=len(results) - len(counted),
         grasp_agreement=round(sum(r.grasp_agrees for r in counted) / n, 4),
         grasped=round(sum(r.grasp_row >= 0 for r in counted) / n, 4),

@@ -114,6 +114,7 @@ def plan_grasp_and_place(scene: Scene, obj_pos: np.ndarray, obj_quat: np.ndarray
         rel_quat = quat_mul(quat_conj(wrist_quat), np.asarray(obj_quat))
         goal_quat = quat_mul(np.asarray(g.place_rotation), np.asarray(obj_quat))
         goal_pos = np.asarray(task.target_pos) + quat_rotate(np.asarray(task.target_quat), np.asarray(task.goal.pos))
+        goal_pos = goal_pos - quat_rotate(goal_quat, np.asarray(task.goal.center))  # the goal is the centre's
         w_quat = quat_mul(goal_quat, quat_conj(rel_quat))
         w_pos = goal_pos + 0.01 * up - quat_rotate(w_quat, rel_pos)
         go(Command(w_pos + g.approach_height * up, w_quat, close), "carry")
