@@ -66,7 +66,7 @@ def check_goal(
     )
     released = ~xp.asarray(held)
     contact_ok = xp.asarray(touching_target) | (not g.need_target_contact)
-    fell = fell_off_table(obj_pos, xp)
+    fell = fell_off_table(center, xp)
     success = in_position & orientation_ok & at_rest & released & contact_ok & ~fell
     return GoalCheck(success, in_position, orientation_ok, at_rest, released, xp.asarray(touching_target), fell,
                      xp.linalg.norm(err, axis=-1), tilt)

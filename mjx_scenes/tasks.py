@@ -184,6 +184,9 @@ PINCH = (700.0, 700.0, 800.0, 800.0, 800.0, 800.0, 300.0, 300.0, 200.0, 200.0, 9
 WRAP = (900.0, 900.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 500.0)
 
 PALM_DOWN = HAND_REST_QUAT  # fingers +y, thumb -x, palm -z (the rig's rest pose)
+# Palm down, turned 90 deg about z (fingers -x): the pinch then closes across a handle lying along x.
+PALM_DOWN_TURNED = tuple(float(v) for v in quat_mul(axis_angle_quat(np.array([0.0, 0.0, 1.0]), np.pi / 2),
+                                                    np.asarray(HAND_REST_QUAT)))
 
 
 def _station(x: float, y: float, z_above_table: float) -> tuple[float, float, float]:
@@ -210,7 +213,7 @@ def _hammer() -> TaskSpec:
         target_pos=tgt, target_quat=IDENTITY_QUAT,
         goal=Goal(pos=(0.0, 0.0, board_z + 0.01 + 0.015), pos_tol=(0.17, 0.08, 0.02), max_tilt_deg=30.0,
                   axis_either_way=True),
-        grasp=ScriptedGrasp(point=(-0.03, 0.0, 0.005), width=0.024, wrist_quat=PALM_DOWN, close=PINCH),
+        grasp=ScriptedGrasp(point=(-0.03, 0.0, 0.005), width=0.024, wrist_quat=PALM_DOWN_TURNED, close=PINCH, margin=0.015),
         hand_start_offset=(0.096, -0.163, 0.160),
         notes="hammer lying flat, handle along x; shelf ~0.33 m behind (§1.7 hammerShelf)",
     )

@@ -141,7 +141,7 @@ class Recorder:
         sim, task = self.sim, self.scene.task
         sim.reset(spawn_pos, spawn_quat)
         self.glove.begin_demo()
-        wrist_pos = np.asarray(spawn_pos, float) + np.asarray(task.hand_start_offset)
+        wrist_pos = np.add(task.object_pos, task.hand_start_offset)  # the rig does not move with the spawn (§1.6)
         rows: dict[str, list] = {k: [] for k in ("hand_pos", "hand_quat", "object_pos", "object_quat", "target_pos",
                                                 "target_quat", "channels", "phase", "touch", "flag")}
         grasp_row = release_row = -1

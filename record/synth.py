@@ -50,6 +50,7 @@ class SynthConfig:
     nohap_closure_sd: float = 0.15
     max_pause_steps: int = 2
     retries: int = 1
+    release_spread: float = -0.6  # closure when letting go (negative = wider than the calibrated open hand)
 
 
 def min_jerk(s: float) -> float:
@@ -71,7 +72,7 @@ class Demonstrator:
         self.grasp_pos = np.asarray(ends["descend"].wrist_pos) + aim
         self.grasp_quat = np.asarray(ends["descend"].wrist_quat)
         via = np.asarray(ends["approach"].wrist_pos) + aim + np.r_[rng.normal(0, cfg.via_jitter, 2), 0.0]
-        self.start_pos = np.asarray(spawn_pos, float) + np.asarray(task.hand_start_offset)
+        self.start_pos = np.add(task.object_pos, task.hand_start_offset)
         self.close = np.asarray(task.grasp.close, float)
         self.wrist_cmd = self.start_pos.copy()  # mirrors the recorder's keyboard integration
         self.closure = np.zeros(5)
@@ -143,7 +144,9 @@ class Demonstrator:
             elif done:
                 self.stage = "release"
         elif self.stage == "release":
-            self.closure[:] = 0.0
+            # Spread the hand wide: the channels go below the calibrated open value (as 30 % of the
+            # thesis' values do), so even a grasp caught with the fingers barely closed is released.
+            self.closure[:] = cfg.release_spread
             self.stage = "retreat"
             self._go(self._pos + np.array([0.0, 0.0, 0.08]), self._quat, 2)
         elif self.stage == "retreat" and done:

@@ -45,7 +45,7 @@ def test_emulated_session_equals_the_script_fed_directly(synth_cube, tmp_path):
     root, _ = synth_cube
     script = root / "scripts" / "script_00000.npz"
     em = run_session("cube_slot", f"emulate:{script}", str(tmp_path / "em"))
-    di = run_session("cube_slot", f"direct:{script}", str(tmp_path / "di"))
+    run_session("cube_slot", f"direct:{script}", str(tmp_path / "di"))
     a, b = Dataset(tmp_path / "em").load(0), Dataset(tmp_path / "di").load(0)
     for name in FIELDS:
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
