@@ -171,6 +171,8 @@ def _q(axis: tuple[float, float, float], deg: float) -> tuple[float, float, floa
     return tuple(float(v) for v in axis_angle_quat(np.array(axis, dtype=float), np.deg2rad(deg)))
 
 
+_UP = (0.7071068, 0.0, 0.7071068, 0.0)  # a capsule's local x turned to world z
+
 WOOD = (0.55, 0.38, 0.22, 1.0)
 STEEL = (0.62, 0.64, 0.68, 1.0)
 WHITE = (0.93, 0.93, 0.93, 1.0)
@@ -229,8 +231,12 @@ def _bottle() -> TaskSpec:
     spec = TaskSpec(
         name="bottle_base", object_name="bottle", target_name="base",
         object_parts=(
-            Part("body", "prism", (0.033, 0.09), (0.0, 0.0, -0.02), rgba=BLUE),
-            Part("neck", "prism", (0.015, 0.02), (0.0, 0.0, 0.09), rgba=BLUE),
+            # Upright capsules on a square foot: MJX collides capsules analytically with the tips,
+            # phalanges, table and targets (its convex-mesh prisms tipped the tall bottle over in
+            # batched runs); the foot gives box-box support, its bottom level with the body's.
+            Part("body", "capsule", (0.033, 0.057), (0.0, 0.0, -0.02), _UP, rgba=BLUE),
+            Part("foot", "box", (0.022, 0.022, 0.012), (0.0, 0.0, -0.098), rgba=BLUE),
+            Part("neck", "capsule", (0.015, 0.012), (0.0, 0.0, 0.083), _UP, rgba=BLUE),
         ),
         object_mass=0.3, object_pos=obj, object_quat=IDENTITY_QUAT,
         target_parts=(Part("plate", "box", (0.06, 0.06, 0.005), (0.0, 0.0, 0.005), rgba=WHITE),),
@@ -253,7 +259,8 @@ def _can() -> TaskSpec:
     inner = (0.09, 0.055)
     spec = TaskSpec(
         name="can_box", object_name="can", target_name="box",
-        object_parts=(Part("body", "prism", (0.033, 0.06), rgba=RED),),
+        object_parts=(Part("body", "prism", (0.033, 0.06), rgba=RED),
+                      Part("foot", "box", (0.022, 0.022, 0.004), (0.0, 0.0, -0.056), rgba=RED)),
         object_mass=0.3, object_pos=obj, object_quat=IDENTITY_QUAT,
         target_parts=(
             Part("floor", "box", (inner[0] + t, inner[1] + t, t / 2), (0.0, 0.0, t / 2), rgba=WOOD),
@@ -302,6 +309,7 @@ def _mug() -> TaskSpec:
         name="mug_base", object_name="mug", target_name="base",
         object_parts=(
             Part("body", "prism", (0.04, 0.05), rgba=GREEN),
+            Part("foot", "box", (0.027, 0.027, 0.004), (0.0, 0.0, -0.046), rgba=GREEN),
             Part("handle", "capsule", (0.008, 0.025), (0.052, 0.0, 0.0), _q((0.0, 1.0, 0.0), 90.0), rgba=GREEN),
         ),
         object_mass=0.25, object_pos=obj, object_quat=IDENTITY_QUAT,

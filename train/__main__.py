@@ -1,0 +1,104 @@
+"""`python -m train ...`: train the two-phase nets (or a baseline) on a dataset; sweeps.
+
+  python -m train --data DIR --config thesis --workdir W [--set model.hidden=128 ...] [--resume]
+  python -m train sweep --data DIR [--data DIR2 ...] --configs thesis,mlp1 --seeds 0,1 --workdir ROOT
+  multi-host: add --coordinator HOST:PORT --num-processes N --process-id I to every process
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import asdict
+from pathlib import Path
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (repeatable)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run from its last checkpoint")
+    p.add_argument("--coordinator", default=None, help="multi-host: address of process 0 (host:port)")
+    p.add_argument("--num-processes", type=int, default=1)
+    p.add_argument("--process-id", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+
+
+def _distributed(args: argparse.Namespace) -> None:
+    if args.coordinator:
+        import jax
+
+        if jax.config.jax_platforms in (None, "", "cpu") or "cpu" in str(jax.config.jax_platforms):
+            jax.config.update("jax_cpu_collectives_implementation", "gloo")
+        jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+
+
+def _format(s: dict) -> str:
+    lines = [f"{s['data']}: {s['demos']} demos (train {s['split']['train']}, valid {s['split']['valid']},"
+             f" test {s['split']['test']}); {s['devices']} {s['backend']} device(s), {s['processes']} process(es);"
+             f" {s['seconds']} s",
+             f"{'net':6s}{'epochs':>7s}{'best':>6s}{'stopped':>11s}{'train MSE':>11s}{'valid MSE':>11s}{'test MSE':>10s}"
+             f"{'steps/s':>9s}{'time s':>8s}{'ch rmse':>9s}{'pos mm':>8s}{'rot deg':>8s}"]
+    for name, r in s["nets"].items():
+        e = r["one_step_test"]
+        lines.append(f"{name:6s}{r['epochs']:>7d}{r['best_epoch']:>6d}{r['stopped']:>11s}{r['final_train_loss']:>11.2e}"
+                     f"{r['best_valid_loss']:>11.2e}{r['test_loss']:>10.2e}{r['steps_per_s']:>9.1f}{r['seconds']:>8.1f}"
+                     f"{e.get('channels_rmse', float('nan')):>9.1f}{e.get('position_rmse_mm', float('nan')):>8.1f}"
+                     f"{e.get('rotation_mean_deg', float('nan')):>8.2f}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    from .experiment import PRESETS, override, run_experiment
+
+    if argv and argv[0] == "sweep":
+        p = argparse.ArgumentParser(prog="python -m train sweep")
+        p.add_argument("--data", action="append", required=True)
+        p.add_argument("--configs", default="thesis")
+        p.add_argument("--seeds", default="0")
+        p.add_argument("--workdir", required=True)
+        _common(p)
+        args = p.parse_args(argv[1:])
+        _distributed(args)
+        rows = []
+        for data in args.data:
+            for name in args.configs.split(","):
+                for seed in (int(v) for v in args.seeds.split(",")):
+                    cfg = override(PRESETS[name], args.set + [f"seed={seed}"])
+                    wd = Path(args.workdir) / Path(data).name / name / f"seed{seed}"
+                    done = wd / "summary.json"
+                    if done.exists() and not args.resume:
+                        s = json.loads(done.read_text())  # a finished condition is not redone
+                    else:
+                        s = run_experiment(data, cfg, str(wd), resume=args.resume, progress=not args.json)
+                    rows.append(dict(data=data, config=name, seed=seed, workdir=str(wd), nets=s["nets"]))
+        out = dict(runs=rows)
+        if args.json:
+            print(json.dumps(out, indent=1, default=str))
+        else:
+            for r in rows:
+                nets = ", ".join(f"{n}: valid {v['best_valid_loss']:.2e} test {v['test_loss']:.2e}" for n, v in r["nets"].items())
+                print(f"{Path(r['data']).name:16s} {r['config']:12s} seed {r['seed']}: {nets}")
+        return 0
+
+    p = argparse.ArgumentParser(prog="python -m train", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", required=True, help="a dataset folder (record's format)")
+    p.add_argument("--config", default="thesis", choices=sorted(PRESETS))
+    p.add_argument("--workdir", required=True)
+    _common(p)
+    args = p.parse_args(argv)
+    _distributed(args)
+    try:
+        cfg = override(PRESETS[args.config], args.set)
+        s = run_experiment(args.data, cfg, args.workdir, resume=args.resume, progress=not args.json)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    if args.process_id == 0:
+        print(json.dumps(s, indent=1, default=str) if args.json else _format(s))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,170 @@
+"""One training experiment: a dataset, a config, a workdir -> both nets (reach, manip) or one
+(no phase split), checkpoints, metrics, the resolved config and a summary with one-step test errors.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+import typing
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import orbax.checkpoint as ocp
+
+from .data import N_FEATURES, PHASE_STARTS, WINDOW, Scaler, fingerprint, load_sequences, phase_data, split
+from .loop import OptimConfig, Trainer
+from .models import ModelConfig, build, predict
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    convention: str = "thesis"  # or "object" (Δp in the reference frame, relative rotation)
+    phase_start: str = "shifted"  # (a) reach, (b) repeat, (c) shifted
+    phase_split: bool = True  # False: one LSTM over whole demos (a baseline)
+    seed: int = 0
+    n_test: int = 20  # per 200 demos (the thesis' 180/20); scaled for other sizes
+    n_valid: int = 18
+
+
+PRESETS: dict[str, ExperimentConfig] = {
+    "thesis": ExperimentConfig(),
+    "small": ExperimentConfig(model=ModelConfig(hidden=64), optim=OptimConfig(batch_size=128, max_epochs=60, patience=6)),
+    "mlp1": ExperimentConfig(model=ModelConfig(kind="mlp1", hidden=256, layers=2)),
+    "mlp5": ExperimentConfig(model=ModelConfig(kind="mlp5", hidden=256, layers=2)),
+    "bc_rnn": ExperimentConfig(model=ModelConfig(kind="bc_rnn", hidden=400, layers=2)),
+    "bc_rnn_gmm": ExperimentConfig(model=ModelConfig(kind="bc_rnn", hidden=400, layers=2, gmm_modes=5)),
+    "single_lstm": ExperimentConfig(phase_split=False),
+}
+
+
+def override(cfg: Any, assignments: list[str]) -> Any:
+    """`a.b=value` overrides on nested frozen dataclasses, values parsed by the field's type."""
+    for a in assignments:
+        key, _, text = a.partition("=")
+        if not _:
+            raise ValueError(f"override {a!r}: expected key=value")
+        cfg = _set(cfg, key.split("."), text)
+    return cfg
+
+
+def _set(obj: Any, path: list[str], text: str) -> Any:
+    names = {f.name: f for f in dataclasses.fields(obj)}
+    if path[0] not in names:
+        raise ValueError(f"unknown config key {path[0]!r}; one of {', '.join(names)}")
+    cur = getattr(obj, path[0])
+    if len(path) > 1:
+        return dataclasses.replace(obj, **{path[0]: _set(cur, path[1:], text)})
+    hint = typing.get_type_hints(type(obj))[path[0]]
+    if hint is bool:
+        val: Any = text.lower() in ("1", "true", "yes", "on")
+    else:
+        val = hint(text)
+    return dataclasses.replace(obj, **{path[0]: val})
+
+
+def config_from_json(d: dict) -> ExperimentConfig:
+    return ExperimentConfig(model=ModelConfig(**d["model"]), optim=OptimConfig(**d["optim"]),
+                            **{k: v for k, v in d.items() if k not in ("model", "optim")})
+
+
+def _split_sizes(cfg: ExperimentConfig, n: int) -> tuple[int, int]:
+    if n >= 200:
+        return cfg.n_test, cfg.n_valid
+    return max(1, round(n * cfg.n_test / 200)), max(1, round(n * cfg.n_valid / 200))
+
+
+def one_step_errors(pred: np.ndarray, true: np.ndarray) -> dict[str, float]:
+    """Per feature group, unscaled: channel RMSE (glove units), position RMSE (mm), rotation (deg)."""
+    if len(true) == 0:
+        return {}
+    q_p = pred[:, 16:20] / np.maximum(np.linalg.norm(pred[:, 16:20], axis=1, keepdims=True), 1e-9)
+    dot = np.clip(np.abs(np.sum(q_p * true[:, 16:20], axis=1)), 0.0, 1.0)
+    return dict(channels_rmse=round(float(np.sqrt(np.mean((pred[:, :13] - true[:, :13]) ** 2))), 3),
+                position_rmse_mm=round(float(1000 * np.sqrt(np.mean((pred[:, 13:16] - true[:, 13:16]) ** 2))), 3),
+                rotation_mean_deg=round(float(np.degrees(2 * np.arccos(dot)).mean()), 3))
+
+
+def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool = False,
+                   progress: bool = True) -> dict[str, Any]:
+    if cfg.phase_start not in PHASE_STARTS:
+        raise ValueError(f"phase_start {cfg.phase_start!r}: choose one of {', '.join(PHASE_STARTS)}")
+    t0 = time.perf_counter()
+    wd = Path(workdir)
+    wd.mkdir(parents=True, exist_ok=True)
+    fp = fingerprint(data)
+    cfg_path = wd / "config.json"
+    resolved = dict(asdict(cfg), data=str(data), data_fingerprint=fp)
+    if resume and cfg_path.exists():
+        old = json.loads(cfg_path.read_text())
+        if old.get("data_fingerprint") != fp or {k: v for k, v in old.items() if k != "data"} != \
+                {k: v for k, v in resolved.items() if k != "data"}:
+            raise ValueError(f"{cfg_path}: --resume with a different config or dataset than the run it resumes")
+    if jax.process_index() == 0:
+        cfg_path.write_text(json.dumps(resolved, indent=1))
+    seqs = load_sequences(data, cfg.convention)
+    n_test, n_valid = _split_sizes(cfg, len(seqs))
+    tr, va, te = split(len(seqs), n_test, n_valid, cfg.seed)
+    parts = dict(train=tr, valid=va, test=te)
+    nets = ("reach", "manip") if cfg.phase_split else ("all",)
+    out: dict[str, Any] = dict(data=str(data), workdir=str(wd), devices=jax.device_count(), processes=jax.process_count(),
+                               backend=jax.default_backend(), demos=len(seqs), split=dict(train=len(tr), valid=len(va), test=len(te)),
+                               test_demos=[seqs[i].name for i in te], config=asdict(cfg), nets={})
+    for net in nets:
+        pdata = phase_data(seqs, parts, net, cfg.phase_start)
+        trainer = Trainer(net, cfg.model, cfg.optim, pdata, cfg.seed, wd, progress)
+        params, res = trainer.fit(resume=resume)
+        pred_fn = jax.jit(trainer.predict_fn())
+        xt = pdata.x["test"]
+        pred = np.concatenate([np.asarray(pred_fn(params, jnp.asarray(xt[i:i + 4096]))) for i in range(0, len(xt), 4096)]) \
+            if len(xt) else np.zeros((0, N_FEATURES))
+        errs = one_step_errors(pdata.scaler.unscale(pred), pdata.scaler.unscale(pdata.y["test"]))
+        if len(xt):
+            errs["mse_scaled"] = float(np.mean((pred - pdata.y["test"]) ** 2))
+        test_loss = trainer.valid_loss(params, "test")
+        meta = dict(net=net, model=asdict(cfg.model), scaler=pdata.scaler.to_json(), convention=cfg.convention,
+                    phase_start=cfg.phase_start, data_fingerprint=fp, window=WINDOW)
+        if jax.process_index() == 0:
+            (wd / f"model_{net}.json").write_text(json.dumps(meta, indent=1))
+        r = asdict(res)
+        r.pop("history")
+        out["nets"][net] = dict(r, test_loss=test_loss, test_windows=int(len(xt)), one_step_test=errs)
+    out["seconds"] = round(time.perf_counter() - t0, 2)
+    if jax.process_index() == 0:
+        (wd / "summary.json").write_text(json.dumps(out, indent=1))
+    return out
+
+
+@dataclass
+class TrainedNet:
+    """A trained net as the evaluator needs it: pure apply, its scaler and conventions."""
+
+    net: str
+    model_cfg: ModelConfig
+    params: Any
+    scaler: Scaler
+    convention: str
+    phase_start: str
+
+    def predict_scaled(self, windows: jnp.ndarray) -> jnp.ndarray:
+        return predict(self.model_cfg, build(self.model_cfg).apply(self.params, windows))
+
+
+def load_trained(workdir: str | Path, net: str) -> TrainedNet:
+    wd = Path(workdir)
+    meta_path = wd / f"model_{net}.json"
+    if not meta_path.exists():
+        raise FileNotFoundError(f"{meta_path}: no trained {net!r} net in {wd}")
+    meta = json.loads(meta_path.read_text())
+    mcfg = ModelConfig(**meta["model"])
+    abstract = build(mcfg).init(jax.random.PRNGKey(0), jnp.zeros((1, WINDOW, N_FEATURES), jnp.float32))
+    mgr = ocp.CheckpointManager(wd / "checkpoints" / net / "best")
+    params = mgr.restore(mgr.latest_step(), args=ocp.args.StandardRestore(abstract))
+    return TrainedNet(net, mcfg, params, Scaler.from_json(meta["scaler"]), meta["convention"], meta["phase_start"])

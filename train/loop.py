@@ -1,0 +1,205 @@
+"""Training one net: optax Adam, minibatches sharded over every device (data parallel, parameters
+replicated), validation each epoch, early stopping on a plateau, orbax checkpoints (last and best)
+after every epoch so that `resume` continues exactly where a killed run stopped.
+
+Determinism: the parameters come from the seed; epoch e's minibatch order from (seed, net, e);
+nothing depends on wall time, so a resumed run ends with the same parameters as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import orbax.checkpoint as ocp
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from .data import N_FEATURES, WINDOW, PhaseData
+from .models import ModelConfig, build, per_example_loss, predict
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    lr: float = 1e-3
+    batch_size: int = 256
+    max_epochs: int = 200
+    patience: int = 10  # epochs without a validation improvement of min_delta before stopping
+    min_delta: float = 1e-6
+
+
+@dataclass
+class NetResult:
+    net: str
+    epochs: int
+    best_epoch: int
+    best_valid_loss: float
+    final_train_loss: float
+    stopped: str  # plateau / max_epochs
+    seconds: float
+    steps: int
+    steps_per_s: float
+    windows_train: int
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+
+def device_mesh() -> Mesh:
+    return Mesh(np.asarray(jax.devices()), ("data",))
+
+
+class Trainer:
+    """Trains one net on one PhaseData; state is a plain pytree so orbax saves and restores it."""
+
+    def __init__(self, net: str, model_cfg: ModelConfig, opt: OptimConfig, data: PhaseData, seed: int,
+                 workdir: Path, progress: bool = True):
+        self.net, self.model_cfg, self.opt, self.data, self.seed = net, model_cfg, opt, data, seed
+        self.workdir, self.progress = Path(workdir), progress
+        self.model = build(model_cfg)
+        self.tx = optax.adam(opt.lr)
+        self.mesh = device_mesh()
+        n_dev = self.mesh.devices.size
+        self.batch = max(n_dev, (opt.batch_size // n_dev) * n_dev)
+        self.repl = NamedSharding(self.mesh, PartitionSpec())
+        self.shard = NamedSharding(self.mesh, PartitionSpec("data"))
+        self._step = jax.jit(self._train_step, donate_argnums=(0,))
+        self._eval = jax.jit(self._eval_step)
+
+    # ---- pure steps ----------------------------------------------------------------------
+    def _train_step(self, state: dict, x: jnp.ndarray, y: jnp.ndarray, w: jnp.ndarray) -> tuple[dict, jnp.ndarray]:
+        def loss(params):
+            per = per_example_loss(self.model_cfg, self.model.apply(params, x), y)
+            return jnp.sum(per * w) / jnp.maximum(jnp.sum(w), 1.0)
+
+        val, grads = jax.value_and_grad(loss)(state["params"])
+        updates, opt_state = self.tx.update(grads, state["opt_state"], state["params"])
+        return dict(state, params=optax.apply_updates(state["params"], updates), opt_state=opt_state), val
+
+    def _eval_step(self, params: Any, x: jnp.ndarray, y: jnp.ndarray, w: jnp.ndarray) -> jnp.ndarray:
+        return jnp.sum(per_example_loss(self.model_cfg, self.model.apply(params, x), y) * w)
+
+    # ---- state ---------------------------------------------------------------------------
+    def init_state(self) -> dict:
+        key = jax.random.fold_in(jax.random.PRNGKey(self.seed), sum(map(ord, self.net)))
+        params = self.model.init(key, jnp.zeros((1, WINDOW, N_FEATURES), jnp.float32))
+        state = dict(params=params, opt_state=self.tx.init(params), epoch=jnp.asarray(0), best_loss=jnp.asarray(np.inf),
+                     best_epoch=jnp.asarray(-1), bad_epochs=jnp.asarray(0))
+        return jax.device_put(state, self.repl)
+
+    def _put(self, a: np.ndarray) -> jax.Array:
+        """A global batch from this process' rows of it (multi-host: each process holds its slice)."""
+        n_proc, pid = jax.process_count(), jax.process_index()
+        local = a.shape[0] // n_proc
+        return jax.make_array_from_process_local_data(self.shard, a[pid * local:(pid + 1) * local], a.shape)
+
+    def _batches(self, x: np.ndarray, y: np.ndarray, order: np.ndarray):
+        b = self.batch
+        for i in range(0, len(order), b):
+            idx = order[i:i + b]
+            w = np.ones(b, np.float32)
+            if len(idx) < b:  # the last, partial batch: padded, padding weighted 0
+                w[len(idx):] = 0.0
+                idx = np.concatenate([idx, np.zeros(b - len(idx), dtype=idx.dtype)])
+            yield self._put(x[idx]), self._put(y[idx]), self._put(w)
+
+    def valid_loss(self, params: Any, split: str = "valid") -> float:
+        x, y = self.data.x[split], self.data.y[split]
+        if len(x) == 0:
+            return float("nan")
+        total = sum(float(self._eval(params, bx, by, bw)) for bx, by, bw in self._batches(x, y, np.arange(len(x))))
+        return total / len(x)
+
+    # ---- run -----------------------------------------------------------------------------
+    def fit(self, resume: bool = False) -> tuple[dict, NetResult]:
+        from tqdm import tqdm
+
+        x, y = self.data.x["train"], self.data.y["train"]
+        if len(x) == 0:
+            raise ValueError(f"net {self.net!r}: no training windows (demos too short or never grasped)")
+        ck = self.workdir / "checkpoints" / self.net
+        opts = ocp.CheckpointManagerOptions(max_to_keep=1, create=True)
+        last = ocp.CheckpointManager(ck / "last", options=opts)
+        best = ocp.CheckpointManager(ck / "best", options=opts)
+        state = self.init_state()
+        metrics_path = self.workdir / f"metrics_{self.net}.jsonl"
+        history: list[dict[str, Any]] = []
+        if resume and last.latest_step() is not None:
+            state = last.restore(last.latest_step(), args=ocp.args.StandardRestore(state))
+            if metrics_path.exists():  # keep the epochs the checkpoint covers
+                done = int(state["epoch"])
+                history = [r for r in map(json.loads, metrics_path.read_text().splitlines()) if r["epoch"] < done]
+        elif metrics_path.exists():
+            metrics_path.unlink()
+        metrics_path.write_text("".join(json.dumps(r) + "\n" for r in history))
+        tb = _tensorboard(self.workdir / "tensorboard" / self.net)
+        t0, steps0 = time.perf_counter(), 0
+        stopped = "max_epochs"
+        bar = tqdm(total=self.opt.max_epochs, initial=int(state["epoch"]), desc=f"train {self.net}", unit="epoch",
+                   disable=not self.progress or jax.process_index() != 0)
+        while int(state["epoch"]) < self.opt.max_epochs:
+            if int(state["bad_epochs"]) >= self.opt.patience:
+                stopped = "plateau"
+                break
+            epoch = int(state["epoch"])
+            order = np.random.default_rng([self.seed, sum(map(ord, self.net)), epoch]).permutation(len(x))
+            te = time.perf_counter()
+            losses = []
+            for bx, by, bw in self._batches(x, y, order):
+                state, loss = self._step(state, bx, by, bw)
+                losses.append(loss)  # kept on the device: no host sync per step
+            steps0 += len(losses)
+            train_loss = float(jnp.mean(jnp.stack(losses)))
+            vl = self.valid_loss(state["params"])
+            improved = vl < float(state["best_loss"]) - self.opt.min_delta
+            state = dict(state, epoch=jnp.asarray(epoch + 1),
+                         best_loss=jnp.asarray(vl if improved else float(state["best_loss"])),
+                         best_epoch=jnp.asarray(epoch if improved else int(state["best_epoch"])),
+                         bad_epochs=jnp.asarray(0 if improved else int(state["bad_epochs"]) + 1))
+            state = jax.device_put(state, self.repl)
+            last.save(epoch + 1, args=ocp.args.StandardSave(state))
+            if improved:
+                best.save(epoch + 1, args=ocp.args.StandardSave(state["params"]))
+            last.wait_until_finished()
+            best.wait_until_finished()
+            rec = dict(net=self.net, epoch=epoch, train_loss=train_loss, valid_loss=vl, seconds=round(time.perf_counter() - te, 4))
+            history.append(rec)
+            if jax.process_index() == 0:
+                with open(metrics_path, "a") as f:
+                    f.write(json.dumps(rec) + "\n")
+                if tb is not None:
+                    tb.add_scalar("loss/train", train_loss, epoch)
+                    tb.add_scalar("loss/valid", vl, epoch)
+            bar.set_postfix(train=f"{train_loss:.2e}", valid=f"{vl:.2e}")
+            bar.update(1)
+        else:
+            stopped = "plateau" if int(state["bad_epochs"]) >= self.opt.patience else "max_epochs"
+        bar.close()
+        if tb is not None:
+            tb.close()
+        seconds = time.perf_counter() - t0
+        best_params = best.restore(best.latest_step(), args=ocp.args.StandardRestore(state["params"]))
+        res = NetResult(self.net, int(state["epoch"]), int(state["best_epoch"]), float(state["best_loss"]),
+                        history[-1]["train_loss"] if history else float("nan"), stopped, round(seconds, 2), steps0,
+                        round(steps0 / max(seconds, 1e-9), 2), int(len(x)), history)
+        return best_params, res
+
+    def predict_fn(self):
+        """jit-able (params, windows scaled) -> next iteration scaled."""
+        model, cfg = self.model, self.model_cfg
+        return lambda params, w: predict(cfg, model.apply(params, w))
+
+
+def _tensorboard(path: Path):
+    if jax.process_index() != 0:
+        return None
+    from tensorboardX import SummaryWriter
+
+    return SummaryWriter(str(path))
+
+
+__all__ = ["NetResult", "OptimConfig", "Trainer", "asdict", "device_mesh"]
