@@ -37,6 +37,12 @@ def fell_off_table(obj_pos: Any, xp: Any = np) -> Any:
     return below | outside
 
 
+def goal_origin(task: TaskSpec, obj_quat: Any) -> np.ndarray:
+    """Where the object's origin is when its goal centre sits on the goal, at orientation obj_quat."""
+    c = np.asarray(task.target_pos) + quat_rotate(np.asarray(task.target_quat), np.asarray(task.goal.pos))
+    return c - quat_rotate(np.asarray(obj_quat), np.asarray(task.goal.center))
+
+
 def check_goal(
     task: TaskSpec,
     obj_pos: Any,

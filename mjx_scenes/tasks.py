@@ -231,21 +231,22 @@ def _bottle() -> TaskSpec:
     spec = TaskSpec(
         name="bottle_base", object_name="bottle", target_name="base",
         object_parts=(
-            # Upright capsules on a square foot: MJX collides capsules analytically with the tips,
+            # An upright capsule on a square foot: MJX collides capsules analytically with the tips,
             # phalanges, table and targets (its convex-mesh prisms tipped the tall bottle over in
-            # batched runs); the foot gives box-box support, its bottom level with the body's.
-            Part("body", "capsule", (0.033, 0.057), (0.0, 0.0, -0.02), _UP, rgba=BLUE),
+            # batched runs); the foot gives box-box support, its bottom level with the body's. The
+            # grasp rows fix the body's middle; its top stays below the rig's start pose (the demos
+            # start with the hand 4.4 cm above the Unity pivot, clear of the bottle), so no neck.
+            Part("body", "capsule", (0.033, 0.045), (0.0, 0.0, -0.03), _UP, rgba=BLUE),
             Part("foot", "box", (0.022, 0.022, 0.012), (0.0, 0.0, -0.098), rgba=BLUE),
-            Part("neck", "capsule", (0.015, 0.012), (0.0, 0.0, 0.083), _UP, rgba=BLUE),
         ),
         object_mass=0.3, object_pos=obj, object_quat=IDENTITY_QUAT,
         target_parts=(Part("plate", "box", (0.06, 0.06, 0.005), (0.0, 0.0, 0.005), rgba=WHITE),),
         target_pos=tgt, target_quat=IDENTITY_QUAT,
         goal=Goal(pos=(0.0, 0.0, 0.01 + 0.11), pos_tol=(0.05, 0.05, 0.015), max_tilt_deg=15.0),
-        grasp=ScriptedGrasp(point=(0.0, 0.0, 0.06), width=0.066, wrist_quat=PALM_DOWN, close=PINCH,
+        grasp=ScriptedGrasp(point=(0.0, 0.0, 0.0), width=0.066, wrist_quat=PALM_DOWN, close=PINCH,
                             approach_height=0.12),
         hand_start_offset=(0.121, -0.178, 0.044),
-        notes="bottle 0.22 m tall, origin at mid height; thin square base 0.30 m behind",
+        notes="bottle 0.158 m tall (fitted: its pivot near the top); thin square base 0.30 m behind",
     )
     # Fitted (bottlePlace, 200 demos): the grasp-row tips lie 0.12-0.15 m below and 0.06 m beside the
     # Unity pivot, so the body sits there; agreement 0% -> 58%. The body centres were released (+0.053, -0.006) m off the Unity base origin's design spot.
@@ -259,8 +260,8 @@ def _can() -> TaskSpec:
     inner = (0.09, 0.055)
     spec = TaskSpec(
         name="can_box", object_name="can", target_name="box",
-        object_parts=(Part("body", "prism", (0.033, 0.06), rgba=RED),
-                      Part("foot", "box", (0.022, 0.022, 0.004), (0.0, 0.0, -0.056), rgba=RED)),
+        object_parts=(Part("body", "capsule", (0.033, 0.027), (0.0, 0.0, 0.0), _UP, rgba=RED),  # as the bottle
+                      Part("foot", "box", (0.022, 0.022, 0.012), (0.0, 0.0, -0.048), rgba=RED)),
         object_mass=0.3, object_pos=obj, object_quat=IDENTITY_QUAT,
         target_parts=(
             Part("floor", "box", (inner[0] + t, inner[1] + t, t / 2), (0.0, 0.0, t / 2), rgba=WOOD),

@@ -19,6 +19,7 @@ from mjx_scenes.cpu_sim import CpuSim, home_command
 from mjx_scenes.frames import quat_conj, quat_mul, quat_normalize, quat_rotate
 from mjx_scenes.hands import FINGERS, joint_targets
 from mjx_scenes.scene import Scene
+from mjx_scenes.success import goal_origin
 
 
 @dataclass(frozen=True)
@@ -113,8 +114,7 @@ def plan_grasp_and_place(scene: Scene, obj_pos: np.ndarray, obj_quat: np.ndarray
         rel_pos = quat_rotate(quat_conj(wrist_quat), np.asarray(obj_pos) - wrist_grasp)
         rel_quat = quat_mul(quat_conj(wrist_quat), np.asarray(obj_quat))
         goal_quat = quat_mul(np.asarray(g.place_rotation), np.asarray(obj_quat))
-        goal_pos = np.asarray(task.target_pos) + quat_rotate(np.asarray(task.target_quat), np.asarray(task.goal.pos))
-        goal_pos = goal_pos - quat_rotate(goal_quat, np.asarray(task.goal.center))  # the goal is the centre's
+        goal_pos = goal_origin(task, goal_quat)
         w_quat = quat_mul(goal_quat, quat_conj(rel_quat))
         w_pos = goal_pos + 0.01 * up - quat_rotate(w_quat, rel_pos)
         go(Command(w_pos + g.approach_height * up, w_quat, close), "carry")

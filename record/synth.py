@@ -25,6 +25,7 @@ from mjx_scenes.frames import (
 )
 from mjx_scenes.scene import Scene
 from mjx_scenes.spawn import sample_spawn_np
+from mjx_scenes.success import goal_origin
 
 from .calibration import THESIS_CALIBRATION, Calibration
 from .glove_emulator import GloveFrame
@@ -226,8 +227,7 @@ class Demonstrator:
         rel_p, rel_q = quat_rotate(quat_conj(hq), op - hp), quat_mul(quat_conj(hq), oq)
         goal_q = quat_mul(np.asarray(task.grasp.place_rotation), np.asarray(oq))
         goal_q = quat_normalize(goal_q)
-        goal_c = np.asarray(task.target_pos) + quat_rotate(np.asarray(task.target_quat), np.asarray(task.goal.pos))
-        goal_o = goal_c - quat_rotate(goal_q, np.asarray(task.goal.center))
+        goal_o = goal_origin(task, goal_q)
         w_q = quat_mul(goal_q, quat_conj(rel_q))
         w_p = goal_o + np.array([0.0, 0.0, 0.012]) - quat_rotate(w_q, rel_p)
         up = np.array([0.0, 0.0, task.grasp.approach_height])

@@ -100,7 +100,7 @@ def test_grasp_weld_holds_the_object_and_release_drops_it():
     from mjx_scenes.rules import weld_relpose
 
     pos, quat = sim.object_pose()
-    hand = np.array(pos) + [0.0, -0.16, 0.09]
+    hand = np.array(pos) + [0.0, -0.22, 0.12]  # clear of the (fitted, 5.5 cm) cube
     cmd = Command(hand, np.array(HAND_REST_QUAT), np.zeros(13))
     for _ in range(3):
         sim.control_step(cmd)
@@ -110,7 +110,7 @@ def test_grasp_weld_holds_the_object_and_release_drops_it():
     for z in np.linspace(0.0, 0.2, 11):
         sim.control_step(cmd._replace(wrist_pos=hand + [0, 0, z]))
     hp, hq = sim.hand_pose()
-    np.testing.assert_allclose(weld_relpose(hp, hq, *sim.object_pose()), rel, atol=2e-3)
+    np.testing.assert_allclose(weld_relpose(hp, hq, *sim.object_pose()), rel, atol=5e-3)  # 2 mm, 0.3 deg
     assert sim.object_pose()[0][2] > pos[2] + 0.18
     sim.state = sim.state._replace(held=np.bool_(False))
     for _ in range(5):

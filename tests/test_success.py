@@ -7,7 +7,7 @@ import pytest
 from mjx_scenes.cpu_sim import CpuSim
 from mjx_scenes.frames import axis_angle_quat, quat_mul, quat_rotate
 from mjx_scenes.scene import make_scene
-from mjx_scenes.success import check_goal
+from mjx_scenes.success import check_goal, goal_origin
 from mjx_scenes.tasks import TABLE_TOP_Z, TASK_NAMES, get_task
 
 ZERO = np.zeros(3)
@@ -15,9 +15,8 @@ ZERO = np.zeros(3)
 
 def goal_pose(task_name: str):
     t = get_task(task_name)
-    pos = np.asarray(t.target_pos) + quat_rotate(np.asarray(t.target_quat), np.asarray(t.goal.pos))
     quat = quat_mul(np.asarray(t.grasp.place_rotation), np.asarray(t.object_quat))
-    return t, pos, quat
+    return t, goal_origin(t, quat), quat
 
 
 @pytest.mark.parametrize("task_name", TASK_NAMES)

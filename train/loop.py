@@ -87,9 +87,12 @@ class Trainer:
     def init_state(self) -> dict:
         key = jax.random.fold_in(jax.random.PRNGKey(self.seed), sum(map(ord, self.net)))
         params = self.model.init(key, jnp.zeros((1, WINDOW, N_FEATURES), jnp.float32))
-        state = dict(params=params, opt_state=self.tx.init(params), epoch=jnp.asarray(0), best_loss=jnp.asarray(np.inf),
-                     best_epoch=jnp.asarray(-1), bad_epochs=jnp.asarray(0))
-        return jax.device_put(state, self.repl)
+        return jax.device_put(dict(params=params, opt_state=self.tx.init(params)), self.repl)
+
+    @staticmethod
+    def init_meta() -> dict:
+        """Host-side bookkeeping, saved with the checkpoint (plain numpy: the same on every process)."""
+        return dict(epoch=np.asarray(0), best_loss=np.asarray(np.inf), best_epoch=np.asarray(-1), bad_epochs=np.asarray(0))
 
     def _put(self, a: np.ndarray) -> jax.Array:
         """A global batch from this process' rows of it (multi-host: each process holds its slice)."""
@@ -111,7 +114,7 @@ class Trainer:
         x, y = self.data.x[split], self.data.y[split]
         if len(x) == 0:
             return float("nan")
-        total = sum(float(self._eval(params, bx, by, bw)) for bx, by, bw in self._batches(x, y, np.arange(len(x))))
+        total = sum(float(_host(self._eval(params, bx, by, bw))) for bx, by, bw in self._batches(x, y, np.arange(len(x))))
         return total / len(x)
 
     # ---- run -----------------------------------------------------------------------------
@@ -122,16 +125,17 @@ class Trainer:
         if len(x) == 0:
             raise ValueError(f"net {self.net!r}: no training windows (demos too short or never grasped)")
         ck = self.workdir / "checkpoints" / self.net
-        opts = ocp.CheckpointManagerOptions(max_to_keep=1, create=True)
+        opts = ocp.CheckpointManagerOptions(max_to_keep=1, create=True, enable_async_checkpointing=False)
         last = ocp.CheckpointManager(ck / "last", options=opts)
         best = ocp.CheckpointManager(ck / "best", options=opts)
-        state = self.init_state()
+        state, meta = self.init_state(), self.init_meta()
         metrics_path = self.workdir / f"metrics_{self.net}.jsonl"
         history: list[dict[str, Any]] = []
         if resume and last.latest_step() is not None:
-            state = last.restore(last.latest_step(), args=ocp.args.StandardRestore(state))
+            ck_state = last.restore(last.latest_step(), args=ocp.args.StandardRestore(dict(train=state, meta=meta)))
+            state, meta = ck_state["train"], {k: np.asarray(v) for k, v in ck_state["meta"].items()}
             if metrics_path.exists():  # keep the epochs the checkpoint covers
-                done = int(state["epoch"])
+                done = int(meta["epoch"])
                 history = [r for r in map(json.loads, metrics_path.read_text().splitlines()) if r["epoch"] < done]
         elif metrics_path.exists():
             metrics_path.unlink()
@@ -139,13 +143,13 @@ class Trainer:
         tb = _tensorboard(self.workdir / "tensorboard" / self.net)
         t0, steps0 = time.perf_counter(), 0
         stopped = "max_epochs"
-        bar = tqdm(total=self.opt.max_epochs, initial=int(state["epoch"]), desc=f"train {self.net}", unit="epoch",
+        bar = tqdm(total=self.opt.max_epochs, initial=int(meta["epoch"]), desc=f"train {self.net}", unit="epoch",
                    disable=not self.progress or jax.process_index() != 0)
-        while int(state["epoch"]) < self.opt.max_epochs:
-            if int(state["bad_epochs"]) >= self.opt.patience:
+        while int(meta["epoch"]) < self.opt.max_epochs:
+            if int(meta["bad_epochs"]) >= self.opt.patience:
                 stopped = "plateau"
                 break
-            epoch = int(state["epoch"])
+            epoch = int(meta["epoch"])
             order = np.random.default_rng([self.seed, sum(map(ord, self.net)), epoch]).permutation(len(x))
             te = time.perf_counter()
             losses = []
@@ -153,15 +157,13 @@ class Trainer:
                 state, loss = self._step(state, bx, by, bw)
                 losses.append(loss)  # kept on the device: no host sync per step
             steps0 += len(losses)
-            train_loss = float(jnp.mean(jnp.stack(losses)))
+            train_loss = float(np.mean([_host(v) for v in losses]))
             vl = self.valid_loss(state["params"])
-            improved = vl < float(state["best_loss"]) - self.opt.min_delta
-            state = dict(state, epoch=jnp.asarray(epoch + 1),
-                         best_loss=jnp.asarray(vl if improved else float(state["best_loss"])),
-                         best_epoch=jnp.asarray(epoch if improved else int(state["best_epoch"])),
-                         bad_epochs=jnp.asarray(0 if improved else int(state["bad_epochs"]) + 1))
-            state = jax.device_put(state, self.repl)
-            last.save(epoch + 1, args=ocp.args.StandardSave(state))
+            improved = vl < float(meta["best_loss"]) - self.opt.min_delta
+            meta = dict(epoch=np.asarray(epoch + 1), best_loss=np.asarray(vl if improved else float(meta["best_loss"])),
+                        best_epoch=np.asarray(epoch if improved else int(meta["best_epoch"])),
+                        bad_epochs=np.asarray(0 if improved else int(meta["bad_epochs"]) + 1))
+            last.save(epoch + 1, args=ocp.args.StandardSave(dict(train=state, meta=meta)))
             if improved:
                 best.save(epoch + 1, args=ocp.args.StandardSave(state["params"]))
             last.wait_until_finished()
@@ -177,13 +179,13 @@ class Trainer:
             bar.set_postfix(train=f"{train_loss:.2e}", valid=f"{vl:.2e}")
             bar.update(1)
         else:
-            stopped = "plateau" if int(state["bad_epochs"]) >= self.opt.patience else "max_epochs"
+            stopped = "plateau" if int(meta["bad_epochs"]) >= self.opt.patience else "max_epochs"
         bar.close()
         if tb is not None:
             tb.close()
         seconds = time.perf_counter() - t0
         best_params = best.restore(best.latest_step(), args=ocp.args.StandardRestore(state["params"]))
-        res = NetResult(self.net, int(state["epoch"]), int(state["best_epoch"]), float(state["best_loss"]),
+        res = NetResult(self.net, int(meta["epoch"]), int(meta["best_epoch"]), float(meta["best_loss"]),
                         history[-1]["train_loss"] if history else float("nan"), stopped, round(seconds, 2), steps0,
                         round(steps0 / max(seconds, 1e-9), 2), int(len(x)), history)
         return best_params, res
@@ -192,6 +194,11 @@ class Trainer:
         """jit-able (params, windows scaled) -> next iteration scaled."""
         model, cfg = self.model, self.model_cfg
         return lambda params, w: predict(cfg, model.apply(params, w))
+
+
+def _host(x: jax.Array) -> np.ndarray:
+    """A replicated value on this host (multi-process arrays are not fully addressable)."""
+    return np.asarray(x.addressable_data(0))
 
 
 def _tensorboard(path: Path):

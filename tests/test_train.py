@@ -1,0 +1,189 @@
+"""Training on real thesis demonstrations (cubeFit): windows, phase starts, models, and the
+determinism guarantees: resume after kill -9, 4 virtual devices and 2 processes equal one device."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import orbax.checkpoint as ocp
+import pytest
+
+from record.import_thesis import import_thesis
+from train.data import POSE, WINDOW, load_sequences, manip_prefix, phase_data, split, windows
+from train.experiment import PRESETS, load_trained, override, run_experiment
+from train.models import MODEL_KINDS, ModelConfig, build, per_example_loss, predict
+
+from .paths import thesis_demos
+
+REPO = Path(__file__).resolve().parents[1]
+TINY = ["model.hidden=16", "optim.max_epochs=3", "optim.batch_size=128"]
+
+
+@pytest.fixture(scope="module")
+def cube(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("train") / "cube"
+    import_thesis(thesis_demos() / "cubeFit", out, "cube_slot", progress=False)
+    return out
+
+
+def _train_cmd(data: Path, wd: Path, *extra: str) -> list[str]:
+    cmd = [sys.executable, "-m", "train", "--data", str(data), "--config", "small", "--workdir", str(wd), "--json"]
+    for s in TINY:
+        cmd += ["--set", s]
+    return cmd + list(extra)
+
+
+def _env(**kw: str) -> dict[str, str]:
+    return dict(os.environ, JAX_PLATFORMS="cpu", PJRT_NPROC="8", **kw)
+
+
+def _metrics(wd: Path, net: str) -> list[dict]:
+    return [json.loads(line) for line in (wd / f"metrics_{net}.jsonl").read_text().splitlines()]
+
+
+def test_split_is_the_thesis_180_20_and_reproducible():
+    tr, va, te = split(200, 20, 18, seed=0)
+    assert len(te) == 20 and len(tr) + len(va) == 180
+    assert not set(tr) & set(te) and not set(va) & set(te)
+    assert np.array_equal(te, split(200, 20, 18, seed=0)[2]) and not np.array_equal(te, split(200, 20, 18, seed=1)[2])
+
+
+def test_windows_and_the_three_phase_starts(cube):
+    seqs = load_sequences(cube)
+    s = next(q for q in seqs if q.grasp_row > 12)
+    x, y = windows([s], "reach")
+    assert x.shape == (len(s.reach) - WINDOW, WINDOW, 20) and np.array_equal(x[0], s.reach[:WINDOW])
+    assert np.array_equal(y[0], s.reach[WINDOW])
+    a, b, c = (manip_prefix(s, k) for k in ("reach", "repeat", "shifted"))
+    assert np.array_equal(a, s.reach[-9:])
+    assert np.array_equal(b, np.repeat(s.manip[:1], 9, axis=0))
+    # (c) removes the jump of reference: its last row has the first manip row's pose, fingers as reached
+    np.testing.assert_allclose(c[-1, POSE], s.manip[0, POSE])
+    np.testing.assert_array_equal(c[:, :13], s.reach[-9:, :13])
+    xm, ym = windows([s], "manip", "shifted")
+    assert len(xm) == len(s.manip) - 1 and np.array_equal(xm[0, -1], s.manip[0]) and np.array_equal(ym[0], s.manip[1])
+
+
+def test_scaler_is_fitted_on_the_training_demos_only(cube):
+    seqs = load_sequences(cube)
+    tr, va, te = split(len(seqs), 20, 18, 0)
+    pd = phase_data(seqs, dict(train=tr, valid=va, test=te), "reach", "shifted")
+    assert pd.x["train"].min() >= -1e-6 and pd.x["train"].max() <= 1 + 1e-6
+    raw = np.concatenate([seqs[i].reach for i in tr])
+    np.testing.assert_allclose(pd.scaler.lo, raw.min(0), rtol=1e-6)
+
+
+@pytest.mark.parametrize("kind", MODEL_KINDS)
+def test_every_model_maps_a_window_to_the_next_iteration_inside_scan(kind):
+    cfg = ModelConfig(kind=kind, hidden=8, layers=2 if kind == "bc_rnn" else 1, gmm_modes=5 if kind == "bc_rnn" else 0)
+    model = build(cfg)
+    x = jax.random.uniform(jax.random.PRNGKey(0), (3, WINDOW, 20))
+    params = model.init(jax.random.PRNGKey(1), x)
+
+    def step(win, _):
+        nxt = predict(cfg, model.apply(params, win))
+        return jnp.concatenate([win[:, 1:], nxt[:, None]], axis=1), nxt
+
+    _, outs = jax.jit(lambda w: jax.lax.scan(step, w, None, length=4))(x)
+    assert outs.shape == (4, 3, 20) and bool(jnp.all(jnp.isfinite(outs)))
+    loss = per_example_loss(cfg, model.apply(params, x), x[:, -1])
+    assert loss.shape == (3,) and bool(jnp.all(jnp.isfinite(loss)))
+
+
+def test_overrides_and_their_errors():
+    cfg = override(PRESETS["thesis"], ["model.hidden=32", "optim.lr=0.01", "phase_split=false"])
+    assert cfg.model.hidden == 32 and cfg.optim.lr == 0.01 and cfg.phase_split is False
+    with pytest.raises(ValueError, match="unknown config key 'hiden'"):
+        override(cfg, ["model.hiden=3"])
+
+
+def test_experiment_trains_both_nets_and_reloads_them(cube, tmp_path):
+    cfg = override(PRESETS["small"], TINY)
+    s = run_experiment(str(cube), cfg, str(tmp_path / "wd"), progress=False)
+    assert set(s["nets"]) == {"reach", "manip"} and s["split"]["test"] == 20
+    for net, r in s["nets"].items():
+        assert r["epochs"] == 3 and np.isfinite(r["best_valid_loss"]) and r["one_step_test"]["position_rmse_mm"] > 0
+        hist = _metrics(tmp_path / "wd", net)
+        assert hist[-1]["train_loss"] < hist[0]["train_loss"]  # it learns
+        t = load_trained(tmp_path / "wd", net)
+        assert t.predict_scaled(jnp.zeros((2, WINDOW, 20))).shape == (2, 20)
+    assert (tmp_path / "wd" / "tensorboard" / "reach").exists()
+
+
+def test_resume_after_kill_9_equals_an_uninterrupted_run(cube, tmp_path):
+    ref, cut = tmp_path / "ref", tmp_path / "cut"
+    subprocess.run(_train_cmd(cube, ref, "--set", "optim.max_epochs=6"), env=_env(), check=True, capture_output=True)
+    p = subprocess.Popen(_train_cmd(cube, cut, "--set", "optim.max_epochs=6"), env=_env(),
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline, log = time.monotonic() + 300, cut / "metrics_reach.jsonl"
+    while time.monotonic() < deadline and (not log.exists() or len(log.read_text().splitlines()) < 2):
+        time.sleep(0.05)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    assert not (cut / "summary.json").exists()
+    subprocess.run(_train_cmd(cube, cut, "--set", "optim.max_epochs=6", "--resume"), env=_env(), check=True,
+                   capture_output=True)
+    for net in ("reach", "manip"):
+        a, b = load_trained(ref, net).params, load_trained(cut, net).params
+        for u, v in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+            np.testing.assert_array_equal(np.asarray(u), np.asarray(v))
+        last = [ocp.CheckpointManager(w / "checkpoints" / net / "last").latest_step() for w in (ref, cut)]
+        assert last[0] == last[1] == 6
+        assert [r["valid_loss"] for r in _metrics(ref, net)] == [r["valid_loss"] for r in _metrics(cut, net)]
+
+
+def test_four_virtual_devices_give_the_single_device_loss_curve(cube, tmp_path):
+    one, four = tmp_path / "one", tmp_path / "four"
+    subprocess.run(_train_cmd(cube, one), env=_env(), check=True, capture_output=True)
+    r = subprocess.run(_train_cmd(cube, four), env=_env(XLA_FLAGS="--xla_force_host_platform_device_count=4"),
+                       check=True, capture_output=True, text=True)
+    assert json.loads(r.stdout)["devices"] == 4
+    for net in ("reach", "manip"):
+        a, b = _metrics(one, net), _metrics(four, net)
+        np.testing.assert_allclose([m["train_loss"] for m in a], [m["train_loss"] for m in b], rtol=1e-5)
+        np.testing.assert_allclose([m["valid_loss"] for m in a], [m["valid_loss"] for m in b], rtol=1e-5)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+def test_two_processes_train_one_model_together(cube, tmp_path):
+    one, two = tmp_path / "one", tmp_path / "two"
+    subprocess.run(_train_cmd(cube, one), env=_env(), check=True, capture_output=True)
+    port = _free_port()
+    procs = [subprocess.Popen(_train_cmd(cube, two, "--coordinator", f"localhost:{port}", "--num-processes", "2",
+                                         "--process-id", str(i)), env=_env(), stdout=subprocess.PIPE,
+                              stderr=subprocess.DEVNULL, text=True) for i in range(2)]
+    outs = [p.communicate(timeout=600)[0] for p in procs]
+    assert all(p.returncode == 0 for p in procs)
+    s = json.loads(outs[0][outs[0].index("{\n"):])  # gloo logs its connections on stdout first
+    assert s["processes"] == 2 and s["devices"] == 2
+    for net in ("reach", "manip"):
+        a, b = _metrics(one, net), _metrics(two, net)
+        np.testing.assert_allclose([m["valid_loss"] for m in a], [m["valid_loss"] for m in b], rtol=1e-5)
+
+
+def test_sweep_does_not_redo_a_finished_condition(cube, tmp_path):
+    cmd = [sys.executable, "-m", "train", "sweep", "--data", str(cube), "--configs", "small,mlp1", "--seeds", "0",
+           "--workdir", str(tmp_path), "--json"]
+    for s in TINY:
+        cmd += ["--set", s]
+    r1 = json.loads(subprocess.run(cmd, env=_env(), check=True, capture_output=True, text=True).stdout)
+    assert len(r1["runs"]) == 2
+    done = tmp_path / "cube" / "small" / "seed0" / "summary.json"
+    t = done.stat().st_mtime_ns
+    r2 = json.loads(subprocess.run(cmd, env=_env(), check=True, capture_output=True, text=True).stdout)
+    assert done.stat().st_mtime_ns == t and r2["runs"][0]["nets"] == r1["runs"][0]["nets"]
