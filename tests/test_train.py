@@ -19,7 +19,15 @@ import orbax.checkpoint as ocp
 import pytest
 
 from record.import_thesis import import_thesis
-from train.data import POSE, WINDOW, load_sequences, manip_prefix, phase_data, split, windows
+from train.data import (
+    POSE,
+    WINDOW,
+    load_sequences,
+    manip_prefix,
+    phase_data,
+    split,
+    windows,
+)
 from train.experiment import PRESETS, load_trained, override, run_experiment
 from train.models import MODEL_KINDS, ModelConfig, build, per_example_loss, predict
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import asdict
 from pathlib import Path
 
 
@@ -56,22 +55,27 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument("--data", action="append", required=True)
         p.add_argument("--configs", default="thesis")
         p.add_argument("--seeds", default="0")
+        p.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2",
+                       help="sweep a config key over values (repeatable: the product is run)")
         p.add_argument("--workdir", required=True)
         _common(p)
         args = p.parse_args(argv[1:])
         _distributed(args)
+        import itertools
+
+        grid = [[f"{k}={v}" for v in vals.split(",")] for k, _, vals in (g.partition("=") for g in args.grid)]
         rows = []
-        for data in args.data:
-            for name in args.configs.split(","):
-                for seed in (int(v) for v in args.seeds.split(",")):
-                    cfg = override(PRESETS[name], args.set + [f"seed={seed}"])
-                    wd = Path(args.workdir) / Path(data).name / name / f"seed{seed}"
-                    done = wd / "summary.json"
-                    if done.exists() and not args.resume:
-                        s = json.loads(done.read_text())  # a finished condition is not redone
-                    else:
-                        s = run_experiment(data, cfg, str(wd), resume=args.resume, progress=not args.json)
-                    rows.append(dict(data=data, config=name, seed=seed, workdir=str(wd), nets=s["nets"]))
+        for data, name, point, seed in itertools.product(args.data, args.configs.split(","), itertools.product(*grid),
+                                                         [int(v) for v in args.seeds.split(",")]):
+            cfg = override(PRESETS[name], args.set + list(point) + [f"seed={seed}"])
+            cond = name + "".join(f"_{a.replace('=', '-')}" for a in point)
+            wd = Path(args.workdir) / Path(data).name / cond / f"seed{seed}"
+            done = wd / "summary.json"
+            if done.exists() and not args.resume:
+                s = json.loads(done.read_text())  # a finished condition is not redone
+            else:
+                s = run_experiment(data, cfg, str(wd), resume=args.resume, progress=not args.json)
+            rows.append(dict(data=data, config=cond, seed=seed, workdir=str(wd), nets=s["nets"]))
         out = dict(runs=rows)
         if args.json:
             print(json.dumps(out, indent=1, default=str))

@@ -17,7 +17,16 @@ import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
-from .data import N_FEATURES, PHASE_STARTS, WINDOW, Scaler, fingerprint, load_sequences, phase_data, split
+from .data import (
+    N_FEATURES,
+    PHASE_STARTS,
+    WINDOW,
+    Scaler,
+    fingerprint,
+    load_sequences,
+    phase_data,
+    split,
+)
 from .loop import OptimConfig, Trainer
 from .models import ModelConfig, build, predict
 
