@@ -40,17 +40,37 @@ def iteration(demo: Demo, convention: str = "thesis", unity_frames: dict[str, An
     if convention not in CONVENTIONS:
         raise ValueError(f"unknown feature convention {convention!r}; choose one of {', '.join(CONVENTIONS)}")
     p_ref, q_ref = reference_pose(demo)
+    frames = unity_frames or {}
+    c_obj = np.asarray(frames.get("object", IDENTITY), dtype=float)
+    c_tgt = np.asarray(frames.get("target", IDENTITY), dtype=float)
+    c = np.where((demo.phase == PHASE_MANIP)[:, None], c_tgt, c_obj)
+    return iteration_from_poses(demo.channels, demo.hand_pos, demo.hand_quat, p_ref, q_ref, c, convention)
+
+
+def iteration_from_poses(channels: Any, hand_pos: Any, hand_quat: Any, ref_pos: Any, ref_quat: Any, c_ref: Any,
+                         convention: str, xp: Any = np) -> Any:
+    """The iteration of one hand pose against one reference (any leading axes; numpy or jax).
+
+    c_ref: the reference's Unity model frame (identity for the object convention or synthetic data).
+    """
     if convention == "thesis":
-        frames = unity_frames or {}
-        c_obj = np.asarray(frames.get("object", IDENTITY), dtype=float)
-        c_tgt = np.asarray(frames.get("target", IDENTITY), dtype=float)
-        c = np.where((demo.phase == PHASE_MANIP)[:, None], c_tgt, c_obj)
-        dp = p_ref - demo.hand_pos
-        q = quat_mul(demo.hand_quat, quat_mul(q_ref, c))
+        dp = ref_pos - hand_pos
+        q = quat_mul(hand_quat, quat_mul(ref_quat, c_ref, xp), xp)
     else:
-        dp = quat_rotate(quat_conj(q_ref), p_ref - demo.hand_pos)
-        q = quat_mul(quat_conj(q_ref), demo.hand_quat)
-    return np.concatenate([demo.channels, dp, q], axis=1)
+        dp = quat_rotate(quat_conj(ref_quat, xp), ref_pos - hand_pos, xp)
+        q = quat_mul(quat_conj(ref_quat, xp), hand_quat, xp)
+    return xp.concatenate([channels, dp, q], axis=-1)
+
+
+def hand_pose_from_iteration(it: Any, ref_pos: Any, ref_quat: Any, c_ref: Any, convention: str,
+                             xp: Any = np) -> tuple[Any, Any]:
+    """Inverse of `iteration_from_poses` on the pose part: the world wrist pose an iteration asks for
+    (the thesis' replay: q_hand = q_rec ⊗ q_ref⁻¹, p_hand = p_ref - Δp). The quaternion is normalised."""
+    dp, q = it[..., 13:16], it[..., 16:20]
+    q = q / xp.maximum(xp.linalg.norm(q, axis=-1, keepdims=True), 1e-9)
+    if convention == "thesis":
+        return ref_pos - dp, quat_mul(q, quat_conj(quat_mul(ref_quat, c_ref, xp), xp), xp)
+    return ref_pos - quat_rotate(ref_quat, dp, xp), quat_mul(ref_quat, q, xp)
 
 
 def to_unity(it: np.ndarray) -> np.ndarray:

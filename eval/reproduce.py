@@ -1,0 +1,195 @@
+"""Closed-loop reproductions: the trained reach / manipulation nets drive the hand, B environments at
+once in MJX (one jitted program), or one at a time in CPU MuJoCo (the reference, same policy code).
+
+Per control step (the thesis' online loop): both nets predict the next iteration from each env's
+window, chosen by its phase; the prediction is unscaled and turned into a world wrist target
+through the env's current reference (the object before the grasp, the target's start pose after);
+the physics runs 0.2 s with the grasp rules every substep; the measured iteration (the pose the
+hand reached, the channels the net asked for, as the thesis fed back) joins the window. At the
+grasp the manipulation net's window is built by the configured phase start. At the end the task
+predicate gives the outcome.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from mjx_scenes.control import Command
+from mjx_scenes.cpu_sim import CpuSim
+from mjx_scenes.mjx_sim import EnvState, MjxSim
+from mjx_scenes.scene import Scene
+from record.dataset import Dataset
+from record.iteration import hand_pose_from_iteration, iteration_from_poses
+from train.data import POSE
+from train.experiment import TrainedNet, load_trained
+
+IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+OUTCOMES = ("success", "never_grasped", "never_released", "dropped", "misplaced", "fell_off", "numerical")
+
+
+@dataclass(frozen=True)
+class Policy:
+    """Both nets and the frames their iterations are expressed in."""
+
+    reach: TrainedNet
+    manip: TrainedNet
+    convention: str
+    phase_start: str
+    c_obj: np.ndarray  # Unity model frame of the object (thesis convention), else identity
+    c_tgt: np.ndarray
+    target_pos: np.ndarray  # the manipulation reference: the target's start pose in the data's frame
+    target_quat: np.ndarray
+
+
+def load_policy(workdir: str, data: str) -> Policy:
+    reach, manip = load_trained(workdir, "reach"), load_trained(workdir, "manip")
+    ds = Dataset(data)
+    frames = ds.manifest.provenance.get("unity_frames") or {}
+    thesis = reach.convention == "thesis"
+    d0 = ds.load(0)
+    return Policy(reach, manip, reach.convention, manip.phase_start,
+                  np.asarray(frames.get("object", IDENTITY), float) if thesis else IDENTITY,
+                  np.asarray(frames.get("target", IDENTITY), float) if thesis else IDENTITY,
+                  d0.target_pos[0].copy(), d0.target_quat[0].copy())
+
+
+def _predict(net: TrainedNet, win: Any) -> Any:
+    s = net.scaler
+    return s.unscale(net.predict_scaled(s.scale(win[None], jnp).astype(jnp.float32))[0], jnp)
+
+
+def phase_start_window(win: Any, it_reach: Any, it_manip: Any, strategy: str, xp: Any = jnp) -> Any:
+    """The manipulation net's first window at the grasp: 9 prefix rows + the first manip iteration."""
+    reach_rows = xp.concatenate([win[2:], it_reach[None]], axis=0)  # the last 9 reach iterations
+    if strategy == "repeat":
+        pre = xp.broadcast_to(it_manip, reach_rows.shape)
+    elif strategy == "shifted":
+        shift = xp.zeros(20).at[POSE].set((it_manip - it_reach)[POSE]) if xp is jnp else \
+            np.concatenate([np.zeros(13), (it_manip - it_reach)[POSE]])
+        pre = reach_rows + shift
+    else:
+        pre = reach_rows
+    return xp.concatenate([pre, it_manip[None]], axis=0)
+
+
+class ReproLog(NamedTuple):
+    grasped: Any
+    released: Any
+    phase: Any
+    obj_pos: Any
+    hand_pos: Any
+
+
+class BatchedReproduction:
+    """B reproductions in MJX: `run(obj_pos, obj_quat, windows)` -> final state and per-step logs."""
+
+    def __init__(self, scene: Scene, policy: Policy, horizon: int):
+        if scene.mocap_id < 0:
+            raise ValueError("the batched evaluator drives a mocap wrist (SceneConfig(wrist='mocap'))")
+        self.scene, self.policy, self.horizon = scene, policy, horizon
+        self.sim = MjxSim(scene)
+        m = scene.model
+        self.hand_qpos = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")])
+        self.run = jax.jit(jax.vmap(self._run))
+        self.goal = self.sim.goal
+
+    def _reset(self, obj_pos: Any, obj_quat: Any, win: Any) -> EnvState:
+        p = self.policy
+        env = self.sim._reset(obj_pos, obj_quat)
+        hp, hq = hand_pose_from_iteration(win[-1], obj_pos, obj_quat, jnp.asarray(p.c_obj), p.convention, jnp)
+        d = env.data
+        a = self.hand_qpos
+        qpos = d.qpos.at[a:a + 3].set(hp).at[a + 3:a + 7].set(hq)
+        d = d.replace(qpos=qpos, mocap_pos=d.mocap_pos.at[self.scene.mocap_id].set(hp),
+                      mocap_quat=d.mocap_quat.at[self.scene.mocap_id].set(hq))
+        return env._replace(data=d)
+
+    def _run(self, obj_pos: Any, obj_quat: Any, win0: Any) -> tuple[EnvState, ReproLog]:
+        p, s = self.policy, self.scene
+        c_obj, c_tgt = jnp.asarray(p.c_obj), jnp.asarray(p.c_tgt)
+        t_pos, t_quat = jnp.asarray(p.target_pos), jnp.asarray(p.target_quat)
+        env = self._reset(obj_pos, obj_quat, win0)
+
+        def step(carry, _):
+            env, win, phase = carry
+            d = env.data
+            o_pos, o_quat = d.qpos[s.object_qpos[:3]], d.qpos[s.object_qpos[3:]]
+            it = jnp.where(phase, _predict(p.manip, win), _predict(p.reach, win))
+            ref_pos = jnp.where(phase, t_pos, o_pos)
+            ref_quat = jnp.where(phase, t_quat, o_quat)
+            c = jnp.where(phase, c_tgt, c_obj)
+            hp, hq = hand_pose_from_iteration(it, ref_pos, ref_quat, c, p.convention, jnp)
+            env, log = self.sim._control_step(env, Command(hp, hq, it[:13]))
+            switch = log.grasped & ~phase
+            o_pos, o_quat = log.obj_pos, log.obj_quat
+            it_r = iteration_from_poses(it[:13], log.hand_pos, log.hand_quat, o_pos, o_quat, c_obj, p.convention, jnp)
+            it_m = iteration_from_poses(it[:13], log.hand_pos, log.hand_quat, t_pos, t_quat, c_tgt, p.convention, jnp)
+            new_phase = phase | switch
+            normal = jnp.concatenate([win[1:], jnp.where(new_phase, it_m, it_r)[None]], axis=0)
+            win = jnp.where(switch, phase_start_window(win, it_r, it_m, p.phase_start), normal)
+            return (env, win, new_phase), ReproLog(log.grasped, log.released, new_phase, o_pos, log.hand_pos)
+
+        (env, _, _), logs = jax.lax.scan(step, (env, win0.astype(jnp.float32), jnp.asarray(False)), None,
+                                         length=self.horizon)
+        return env, logs
+
+
+def cpu_reproduction(sim: CpuSim, policy: Policy, obj_pos: np.ndarray, obj_quat: np.ndarray, win0: np.ndarray,
+                     horizon: int, predict: dict[str, Any]) -> dict[str, Any]:
+    """One reproduction in CPU MuJoCo with the same policy arithmetic (the reference evaluator)."""
+    p, s = policy, sim.scene
+    sim.reset(obj_pos, obj_quat)
+    m, d = sim.model, sim.data
+    a = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")])
+    hp, hq = hand_pose_from_iteration(win0[-1], obj_pos, obj_quat, p.c_obj, p.convention)
+    d.qpos[a:a + 3], d.qpos[a + 3:a + 7] = hp, hq
+    d.mocap_pos[s.mocap_id], d.mocap_quat[s.mocap_id] = hp, hq
+    mujoco.mj_forward(m, d)
+    win, phase = win0.astype(np.float32), False
+    grasp_step = release_step = -1
+    for k in range(horizon):
+        o_pos, o_quat = sim.object_pose()
+        it = np.asarray(predict["manip" if phase else "reach"](jnp.asarray(win)), dtype=np.float64)
+        ref = (p.target_pos, p.target_quat, p.c_tgt) if phase else (o_pos, o_quat, p.c_obj)
+        hp, hq = hand_pose_from_iteration(it, *ref, p.convention)
+        rep = sim.control_step(Command(hp, hq, it[:13]))
+        hp, hq = sim.hand_pose()
+        o_pos, o_quat = sim.object_pose()
+        it_r = iteration_from_poses(it[:13], hp, hq, o_pos, o_quat, p.c_obj, p.convention)
+        it_m = iteration_from_poses(it[:13], hp, hq, p.target_pos, p.target_quat, p.c_tgt, p.convention)
+        switch = rep.grasped and not phase
+        if rep.grasped and grasp_step < 0:
+            grasp_step = k
+        if rep.released and release_step < 0:
+            release_step = k
+        if switch:
+            win = phase_start_window(win, it_r, it_m, p.phase_start, np).astype(np.float32)
+            phase = True
+        else:
+            win = np.concatenate([win[1:], (it_m if phase else it_r)[None]]).astype(np.float32)
+        if rep.numerical_failure:
+            break
+    g = sim.goal()
+    return dict(grasp_step=grasp_step, release_step=release_step, goal=g, numerical=sim.numerical_failure)
+
+
+def outcome(success: bool, grasped: bool, released: bool, touching: bool, fell: bool, numerical: bool) -> str:
+    if numerical:
+        return "numerical"
+    if success:
+        return "success"
+    if not grasped:
+        return "never_grasped"
+    if fell:
+        return "fell_off"
+    if not released:
+        return "never_released"
+    if not touching:
+        return "dropped"
+    return "misplaced"

@@ -1,0 +1,64 @@
+"""Closed-loop reproductions with nets trained on real thesis data (cubeFit), MJX on CPU, small batches."""
+
+from __future__ import annotations
+
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from eval.metrics import wilson
+from eval.run import _REPROS, EvalConfig, evaluate, start_windows
+from record.import_thesis import import_thesis
+from train.experiment import PRESETS, override, run_experiment
+
+from .paths import thesis_demos
+
+CFG = EvalConfig(n=3, batch=3, horizon=20, seed=0)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    root = tmp_path_factory.mktemp("eval")
+    data = root / "cube"
+    import_thesis(thesis_demos() / "cubeFit", data, "cube_slot", progress=False)
+    cfg = override(PRESETS["small"], ["model.hidden=16", "optim.max_epochs=3"])
+    run_experiment(str(data), cfg, str(root / "run"), progress=False)
+    return root
+
+
+def test_wilson_interval_known_values():
+    lo, hi = wilson(10, 20)
+    assert lo == pytest.approx(0.2993, abs=1e-3) and hi == pytest.approx(0.7007, abs=1e-3)
+    assert wilson(0, 20)[0] == 0.0 and wilson(0, 20)[1] == pytest.approx(0.1611, abs=1e-3)
+    assert wilson(0, 0) == (0.0, 1.0)
+
+
+def test_batched_reproductions_write_records_and_agree_with_cpu_mujoco(trained, tmp_path):
+    s = evaluate(str(trained / "run"), str(trained / "cube"), CFG, out=str(tmp_path / "res"), progress=False,
+                 cpu_reference=3)
+    assert s["n"] == 3 and sum(s["outcomes"].values()) == 3
+    assert s["wilson95"][0] <= s["success_rate"] <= s["wilson95"][1]
+    table = pq.read_table(tmp_path / "res" / "records.parquet").to_pylist()
+    assert [r["env"] for r in table] == [0, 1, 2] and all(r["start_demo"].startswith("demo_") for r in table)
+    assert json.loads((tmp_path / "res" / "summary.json").read_text())["n"] == 3
+    # the same spawns, policy and seeds in CPU MuJoCo: outcomes agree env by env (float32 vs float64
+    # physics may split one borderline env of three)
+    assert s["cpu_reference"]["n"] == 3 and s["cpu_reference"]["agreement"] >= 2 / 3, s["cpu_reference"]
+
+
+def test_a_non_finite_env_is_isolated_and_flagged(trained):
+    evaluate(str(trained / "run"), str(trained / "cube"), CFG, progress=False)  # the compiled program, reused
+    repro = next(v for k, v in _REPROS.items() if k[3] == CFG.horizon)
+    names = json.loads((trained / "run" / "summary.json").read_text())["test_demos"]
+    wins, _ = start_windows(str(trained / "cube"), names, "thesis")
+    pos = np.tile(np.asarray(repro.scene.task.object_pos, np.float32), (3, 1))
+    quat = np.tile(np.array([1.0, 0, 0, 0], np.float32), (3, 1))
+    pos[1, 0] = np.nan  # a planted bad env
+    env, logs = repro.run(jnp.asarray(pos), jnp.asarray(quat), jnp.asarray(wins[:1].repeat(3, 0)))
+    failed = np.asarray(env.numerical_failure)
+    assert failed.tolist() == [False, True, False]
+    qpos = np.asarray(env.data.qpos)
+    assert np.all(np.isfinite(qpos[[0, 2]]))
