@@ -236,8 +236,33 @@ def test_fit_report_locates_the_cube_between_thumb_and_index(imported):
     assert r["released"] > 150 and r["never_grasped"] == 0
 
 
+# Per task, real demos that succeed open loop in the fitted VE (from the full replay table of the
+# issue note; `pin` = the object immovable until the grasp). A regression here means the VE, the
+# rules or the importer moved away from what made these human demonstrations work.
+SUCCEEDING = {
+    "hammer_shelf": (False, ["demo_00002", "demo_00003"]), "bottle_base": (False, ["demo_00004", "demo_00009"]),
+    "can_box": (False, ["demo_00009", "demo_00013"]), "knife_base": (False, ["demo_00002", "demo_00005"]),
+    "mug_base": (True, ["demo_00006", "demo_00009"]), "cube_slot": (False, ["demo_00056", "demo_00143"]),
+}
+
+
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("task", sorted(SUCCEEDING))
+def test_replay_succeeds_on_real_demos_of_every_task(imported, task):
+    from record.dataset import Dataset
+    from record.replay import replay_dataset
+
+    root, _ = imported
+    pin, names = SUCCEEDING[task]
+    idx = [Dataset(root / task).names().index(n) for n in names]
+    s = replay_dataset(str(root / task), demos=idx, progress=False, pin_until_grasp=pin)
+    for r in s["per_demo"]:
+        assert r["success"] and r["outcome"] == "success", r
+        assert r["grasp_row"] >= 0 and r["release_row"] > r["grasp_row"]
+
+
 def test_replay_of_real_demos_reports_grasp_and_outcome(imported):
-    """Open loop in our (not yet fitted) VE: the rules fire on real human commands; the report is complete."""
+    """Open loop in our VE: the rules fire on real human commands; the report is complete."""
     from record.replay import replay_dataset
 
     root, _ = imported
