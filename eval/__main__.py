@@ -1,4 +1,6 @@
-"""`python -m eval ...`: closed-loop evaluation of trained nets.
+"""`python -m eval ...`: closed-loop evaluation of trained nets, and the main job.
+
+  python -m eval pipeline [--task cube_slot] [--demos 40] [--reproductions 16] [--out outputs/pipeline]
 
   python -m eval reproduce --workdir RUN --data DATA [--n 1024] [--batch 256] [--horizon 100]
                            [--yaw 10] [--seed 0] [--out results/DIR] [--json]
@@ -26,7 +28,24 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--out", default=None)
     r.add_argument("--cpu-reference", type=int, default=0, help="also run the first K spawns in CPU MuJoCo")
     r.add_argument("--json", action="store_true")
+    pl = sub.add_parser("pipeline", help="the main job: scenes -> record -> train -> eval on built-in defaults")
+    pl.add_argument("--task", default="cube_slot")
+    pl.add_argument("--demos", type=int, default=40)
+    pl.add_argument("--epochs", type=int, default=40)
+    pl.add_argument("--reproductions", type=int, default=16)
+    pl.add_argument("--seed", type=int, default=0)
+    pl.add_argument("--out", default="outputs/pipeline")
+    pl.add_argument("--no-pictures", action="store_true")
+    pl.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
+    if args.command == "pipeline":
+        from .pipeline import PipelineConfig, format_pipeline, run_pipeline
+
+        s = run_pipeline(PipelineConfig(task=args.task, demos=args.demos, epochs=args.epochs,
+                                        reproductions=args.reproductions, seed=args.seed, out=args.out,
+                                        pictures=not args.no_pictures), progress=not args.json)
+        print(json.dumps(s, indent=1) if args.json else format_pipeline(s))
+        return 0
     from .run import EvalConfig, evaluate
 
     try:

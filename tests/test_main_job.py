@@ -38,3 +38,19 @@ def test_demo_rejects_unknown_names(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "record", "demo", "--tasks", "hammer", "--no-render",
                            "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "unknown task 'hammer'" in proc.stderr
+
+
+@pytest.mark.timeout(900)
+def test_pipeline_runs_scenes_record_train_eval_end_to_end(tmp_path):
+    """`make demo` = python -m eval pipeline: every stage runs and hands its output to the next."""
+    out = tmp_path / "pipe"
+    proc = subprocess.run([sys.executable, "-m", "eval", "pipeline", "--demos", "12", "--epochs", "4",
+                           "--reproductions", "4", "--no-pictures", "--out", str(out), "--json"],
+                          capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    s = json.loads(proc.stdout)
+    st = s["stages"]
+    assert st["scenes"]["placed"] >= 5 and st["record"]["demos"] == 12 and st["record"]["successes"] >= 10
+    assert set(st["train"]["nets"]) == {"reach", "manip"}
+    assert st["eval"]["n"] == 4 and sum(st["eval"]["outcomes"].values()) == 4
+    assert (out / "eval" / "records.parquet").exists() and (out / "run" / "checkpoints" / "manip" / "best").exists()

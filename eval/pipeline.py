@@ -1,0 +1,101 @@
+"""The main job, end to end on built-in defaults: scenes -> record -> train -> eval.
+
+1. every scene built and the scripted grasp-and-place of each task (record.demo, pictures);
+2. synthetic demonstrations of one task through the glove emulator and the recorder (record synth);
+3. both nets trained on them, a small LSTM on CPU (train);
+4. closed-loop reproductions of the trained pair in MJX from held-out starts (eval reproduce).
+
+`python -m eval pipeline [--task cube_slot] [--demos 40] [--reproductions 16] [--out outputs/pipeline]`
+writes each stage's output under --out and one summary.json. Sizes are small so it runs on a laptop;
+the flags scale it up.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    task: str = "cube_slot"
+    demos: int = 40
+    epochs: int = 40
+    hidden: int = 64
+    reproductions: int = 16
+    horizon: int = 60
+    seed: int = 0
+    out: str = "outputs/pipeline"
+    pictures: bool = True
+
+
+def run_pipeline(cfg: PipelineConfig, progress: bool = True) -> dict[str, Any]:
+    from mjx_scenes.gl import choose_gl_backend
+
+    gl = choose_gl_backend()  # before anything imports mujoco
+    from record.demo import DemoConfig, run_demo
+    from record.session import close_cached_links, run_synth
+    from train.experiment import PRESETS, override, run_experiment
+
+    from .run import EvalConfig, evaluate
+
+    t0 = time.perf_counter()
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    stages: dict[str, Any] = {}
+
+    t = time.perf_counter()
+    demo = run_demo(DemoConfig(hands=("skeletal",), out_dir=str(out / "scenes"), render=cfg.pictures and gl != "none",
+                               gl_backend=gl))
+    stages["scenes"] = dict(seconds=round(time.perf_counter() - t, 2), placed=sum(r["success"] for r in demo["results"]),
+                            tasks=len(demo["results"]), gl_backend=gl, pictures=len(demo["pictures"]))
+
+    t = time.perf_counter()
+    data = out / "data" / cfg.task
+    if data.exists():
+        shutil.rmtree(data)  # a fresh dataset each run: the job is reproducible from the seed
+    syn = run_synth(cfg.task, cfg.demos, str(data), haptic=True, seed=cfg.seed, progress=progress)
+    close_cached_links()
+    stages["record"] = dict(seconds=round(time.perf_counter() - t, 2), demos=syn.demos_written, successes=syn.successes,
+                            dataset=str(data))
+
+    t = time.perf_counter()
+    tcfg = override(PRESETS["small"], [f"model.hidden={cfg.hidden}", f"optim.max_epochs={cfg.epochs}", f"seed={cfg.seed}"])
+    run = out / "run"
+    if run.exists():
+        shutil.rmtree(run)
+    tr = run_experiment(str(data), tcfg, str(run), progress=progress)
+    stages["train"] = dict(seconds=round(time.perf_counter() - t, 2), workdir=str(run), nets={
+        n: dict(epochs=r["epochs"], valid_mse=r["best_valid_loss"], test_mse=r["test_loss"]) for n, r in tr["nets"].items()})
+
+    t = time.perf_counter()
+    ev = evaluate(str(run), str(data), EvalConfig(n=cfg.reproductions, batch=cfg.reproductions, horizon=cfg.horizon,
+                                                  seed=cfg.seed), out=str(out / "eval"), progress=progress)
+    ev.pop("records")
+    stages["eval"] = dict(seconds=round(time.perf_counter() - t, 2), **{k: ev[k] for k in (
+        "n", "successes", "success_rate", "wilson95", "outcomes", "compile_s", "backend")})
+    summary = dict(job="pipeline", config=asdict(cfg), stages=stages, seconds=round(time.perf_counter() - t0, 2))
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def format_pipeline(s: dict[str, Any]) -> str:
+    st = s["stages"]
+    e = st["eval"]
+    lines = [
+        f"main job: scenes -> record -> train -> eval ({s['seconds']} s); outputs in {s['config']['out']}",
+        f"  scenes: scripted grasp-and-place placed {st['scenes']['placed']}/{st['scenes']['tasks']} tasks"
+        f" (skeletal hand), pictures via {st['scenes']['gl_backend']} ({st['scenes']['seconds']} s)",
+        f"  record: {st['record']['demos']} synthetic {s['config']['task']} demos through the glove emulator,"
+        f" {st['record']['successes']} successful ({st['record']['seconds']} s)",
+        "  train:  " + "; ".join(f"{n} net {v['epochs']} epochs, valid MSE {v['valid_mse']:.2e}"
+                                 for n, v in st["train"]["nets"].items()) + f" ({st['train']['seconds']} s)",
+        f"  eval:   {e['successes']}/{e['n']} closed-loop reproductions succeeded ({100 * e['success_rate']:.0f} %,"
+        f" 95 % CI {100 * e['wilson95'][0]:.0f}-{100 * e['wilson95'][1]:.0f} %), outcomes {e['outcomes']}"
+        f" ({st['eval']['seconds']} s, MJX on {e['backend']})",
+    ]
+    return "\n".join(lines)
