@@ -66,7 +66,13 @@ def main(argv: list[str] | None = None) -> int:
     fit.add_argument("--json", action="store_true")
     fg = sub.add_parser("fit-geometry", help="fit a task's object geometry to a dataset (kinematic grasp agreement)")
     fg.add_argument("dataset")
+    fg.add_argument("--no-search", action="store_true", help="only score the task table's current geometry")
     fg.add_argument("--json", action="store_true")
+    fa = sub.add_parser("fit-all", help="re-run the fit evidence on the six shared thesis sets (import, report, geometry)")
+    fa.add_argument("folder", nargs="?", default="../shared/thesis-demos")
+    fa.add_argument("-o", "--out", default="outputs/fit")
+    fa.add_argument("--search", action="store_true", help="re-search shift/yaw/scale (minutes per task)")
+    fa.add_argument("--json", action="store_true")
     syn = sub.add_parser("synth", help="synthetic demonstrations through the glove emulator and the recorder")
     syn.add_argument("--task", required=True)
     syn.add_argument("-n", type=int, default=200)
@@ -110,9 +116,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "fit-geometry":
             from .fit_geometry import fit_geometry, format_fit_geometry
 
-            s = fit_geometry(args.dataset)
+            s = fit_geometry(args.dataset, search=not args.no_search)
             _print(s, args.json, format_fit_geometry(s))
             return 0
+        if args.command == "fit-all":
+            return _fit_all(args)
         if args.command in ("synth", "session"):
             return _record(args)
         if args.command == "export":
@@ -130,6 +138,32 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 1
     return 2
+
+
+THESIS_SETS = {"hammer_shelf": "hammerShelf", "bottle_base": "bottlePlace", "can_box": "canDrop",
+               "knife_base": "knifePlace", "mug_base": "mugPlace", "cube_slot": "cubeFit"}
+
+
+def _fit_all(args: argparse.Namespace) -> int:
+    """The fit evidence of the task table, from the raw thesis folders (the issue's fit script)."""
+    import shutil
+    from pathlib import Path
+
+    from .fit_geometry import fit_geometry, format_fit_geometry
+    from .fit_report import fit_report, format_fit_report
+    from .import_thesis import import_thesis
+
+    out, rows, text = Path(args.out), {}, []
+    for task, folder in THESIS_SETS.items():
+        ds = out / task
+        if ds.exists():
+            shutil.rmtree(ds)
+        import_thesis(Path(args.folder) / folder, ds, task, haptic=True, progress=False)
+        rep, geo = fit_report(str(ds)), fit_geometry(str(ds), search=args.search)
+        rows[task] = dict(report=rep, geometry=geo)
+        text += [format_fit_report(rep), format_fit_geometry(geo), ""]
+    _print(rows, args.json, "\n".join(text))
+    return 0
 
 
 def _record(args: argparse.Namespace) -> int:

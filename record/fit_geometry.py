@@ -127,12 +127,20 @@ def fit_object(tracks: TipTracks, parts: tuple[Part, ...]) -> dict[str, Any]:
                 yaw_deg=yaw, scale=round(float(sc2), 4), parts=fitted)
 
 
-def fit_geometry(path: str) -> dict[str, Any]:
-    """The fitted object parts and the target shift for one dataset, with the evidence numbers."""
+def fit_geometry(path: str, search: bool = True) -> dict[str, Any]:
+    """The fitted object parts and the target shift for one dataset, with the evidence numbers.
+
+    search=False only scores the task table's current geometry (a quick re-check of a fit).
+    """
     ds = Dataset(path)
     scene = make_scene(ds.manifest.task, ds.manifest.hand)
     tracks = tip_tracks(path)
-    obj = fit_object(tracks, scene.task.object_parts)
+    if search:
+        obj = fit_object(tracks, scene.task.object_parts)
+    else:
+        a = round(agreement(tracks, scene.task.object_parts), 4)
+        obj = dict(agreement_before=a, agreement_after=a, shift=[0.0, 0.0, 0.0], yaw_deg=0.0, scale=1.0,
+                   parts=scene.task.object_parts)
     rep = fit_report(path)
     rel = rep["object_at_release_target_frame"]
     target_shift = None
