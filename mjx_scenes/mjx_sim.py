@@ -9,13 +9,17 @@ the weld needs no recompile. An env whose state turns non-finite is frozen and f
 
 from __future__ import annotations
 
+import contextlib
+import sys
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
+
+with contextlib.redirect_stdout(sys.stderr):  # mujoco-mjx prints its optional-backend probes on stdout,
+    from mujoco import mjx  # which would break every command's --json output
 
 from .control import (
     Command,

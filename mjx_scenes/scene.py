@@ -48,7 +48,9 @@ class Scene:
     @property
     def n_slots(self) -> int:
         """MJX contact slots this scene allocates."""
-        from mujoco import mjx
+        from .mjx_sim import (
+            mjx,  # imported there with its stdout chatter sent to stderr
+        )
 
         return int(mjx.make_data(mjx.put_model(self.model))._impl.contact.dist.shape[0])
 
