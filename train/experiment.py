@@ -174,6 +174,6 @@ def load_trained(workdir: str | Path, net: str) -> TrainedNet:
     meta = json.loads(meta_path.read_text())
     mcfg = ModelConfig(**meta["model"])
     abstract = build(mcfg).init(jax.random.PRNGKey(0), jnp.zeros((1, WINDOW, N_FEATURES), jnp.float32))
-    mgr = ocp.CheckpointManager(wd / "checkpoints" / net / "best")
+    mgr = ocp.CheckpointManager((wd / "checkpoints" / net / "best").resolve())
     params = mgr.restore(mgr.latest_step(), args=ocp.args.StandardRestore(abstract))
     return TrainedNet(net, mcfg, params, Scaler.from_json(meta["scaler"]), meta["convention"], meta["phase_start"])

@@ -124,7 +124,7 @@ class Trainer:
         x, y = self.data.x["train"], self.data.y["train"]
         if len(x) == 0:
             raise ValueError(f"net {self.net!r}: no training windows (demos too short or never grasped)")
-        ck = self.workdir / "checkpoints" / self.net
+        ck = (self.workdir / "checkpoints" / self.net).resolve()  # orbax wants absolute paths
         opts = ocp.CheckpointManagerOptions(max_to_keep=1, create=True, enable_async_checkpointing=False)
         last = ocp.CheckpointManager(ck / "last", options=opts)
         best = ocp.CheckpointManager(ck / "best", options=opts)
