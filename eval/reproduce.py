@@ -30,7 +30,6 @@ from train.data import POSE
 from train.experiment import TrainedNet, load_trained
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
-OUTCOMES = ("success", "never_grasped", "never_released", "dropped", "misplaced", "fell_off", "numerical")
 
 
 @dataclass(frozen=True)
@@ -70,9 +69,7 @@ def phase_start_window(win: Any, it_reach: Any, it_manip: Any, strategy: str, xp
     if strategy == "repeat":
         pre = xp.broadcast_to(it_manip, reach_rows.shape)
     elif strategy == "shifted":
-        shift = xp.zeros(20).at[POSE].set((it_manip - it_reach)[POSE]) if xp is jnp else \
-            np.concatenate([np.zeros(13), (it_manip - it_reach)[POSE]])
-        pre = reach_rows + shift
+        pre = reach_rows + xp.concatenate([xp.zeros(13), (it_manip - it_reach)[POSE]])
     else:
         pre = reach_rows
     return xp.concatenate([pre, it_manip[None]], axis=0)

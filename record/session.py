@@ -181,21 +181,13 @@ def _demo_info(out: Any, haptic: bool) -> Demo:
 
 def _worker(task: str, hand: str, cfg: SynthConfig, seed: int, indices: list[int], link_spec: str,
             scripts_dir: str | None) -> list[tuple[int, Demo, str]]:
-    scene = make_scene(task, hand)
-    spawns = demo_spawns(scene, max(indices) + 1, seed)
-    link = _Link(link_spec)
-    rec = Recorder(scene, link.input, THESIS_CALIBRATION, RecorderConfig(haptics=cfg.haptic))
-    out = []
+    """A process' share of the demos: the same per-demo path as the serial run, its own link."""
+    cache: dict[str, Any] = {}
     try:
-        for i in indices:
-            rng = np.random.default_rng([seed, i])
-            res, script = synth_demo(rec, link, spawns[0][i], spawns[1][i], cfg, rng)
-            if scripts_dir:
-                script.save(Path(scripts_dir) / f"script_{i:05d}.npz")
-            out.append((i, _demo_info(res, cfg.haptic), res.ended_by))
+        return [r for i in indices for r in _serial_one(task, hand, cfg, seed, i, link_spec, scripts_dir, cache)]
     finally:
-        link.close()
-    return out
+        if "link" in cache:
+            cache["link"].close()
 
 
 def run_synth(task: str, n: int, out: str, haptic: bool = True, seed: int = 0, hand: str = "skeletal",

@@ -30,7 +30,7 @@ from mjx_scenes.success import goal_origin
 from .calibration import THESIS_CALIBRATION, Calibration
 from .glove_emulator import GloveFrame
 from .recorder import KEY_SPEED, Keys
-from .scripted import ScriptConfig, pinch_center, plan_grasp_and_place
+from .scripted import ScriptConfig, plan_grasp_and_place
 
 # Channels driven by each finger's closure (thumb, index, middle, ring, little); 12 = abduction mean.
 FINGER_CHANNELS = ((0, 1, 10, 11), (2, 3), (4, 5), (6, 7), (8, 9))
@@ -84,6 +84,7 @@ class Demonstrator:
         self.retries_left = cfg.retries
         self.stage = "reach"
         self.segments: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]] = []
+        self._seg_k = 0  # steps done in the current segment
         self._quat = np.asarray(HAND_REST_QUAT)
         self._pos = self.start_pos.copy()
         self._go(via, self.grasp_quat)
@@ -100,7 +101,6 @@ class Demonstrator:
         n = max(min_steps, int(np.ceil(1.875 * d / self.speed / self.period)), int(np.ceil(ang / 90.0 / self.period)))
         self.segments.append((p0.copy(), np.asarray(pos, float).copy(), q0.copy(), np.asarray(quat, float).copy(), n))
         self._pos, self._quat = np.asarray(pos, float).copy(), np.asarray(quat, float).copy()
-        self._seg_k = getattr(self, "_seg_k", 0)
 
     def _advance(self) -> tuple[np.ndarray, np.ndarray, bool]:
         """The desired wrist pose for this step; True when no segment is left."""
@@ -241,5 +241,3 @@ def demo_spawns(scene: Scene, n: int, seed: int, yaw_deg: float | None = None) -
     """n spawns from the task's distribution, reproducible from the seed."""
     return sample_spawn_np(np.random.default_rng(seed), scene.task, n, yaw_range_deg=yaw_deg)
 
-
-__all__ = ["Demonstrator", "SynthConfig", "demo_spawns", "min_jerk", "pinch_center"]

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -208,5 +208,3 @@ def _tensorboard(path: Path):
 
     return SummaryWriter(str(path))
 
-
-__all__ = ["NetResult", "OptimConfig", "Trainer", "asdict", "device_mesh"]
