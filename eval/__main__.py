@@ -2,8 +2,15 @@
 
   python -m eval pipeline [--task cube_slot] [--demos 40] [--reproductions 16] [--out outputs/pipeline]
 
-  python -m eval reproduce --workdir RUN --data DATA [--n 1024] [--batch 256] [--horizon 100]
-                           [--yaw 10] [--seed 0] [--out results/DIR] [--json]
+  python -m eval reproduce --workdir RUN [--data DATA] [--n 1024] [--batch 256] [--horizon 100]
+                           [--yaw 10] [--spawn uniform|grid] [--seed 0] [--out DIR] [--render 4]
+                           [--cpu-reference 32] [--json]
+
+  python -m eval sweep --run [LABEL=]RUN[@DATA] [--run ...] [--yaw 0,5,10,15,20,30] [--seeds 0]
+                       [--n 4096] [--batch 1024] --out DIR [--json]
+      resumable: a condition whose folder holds summary.json is read back, not redone
+
+  multi-host (reproduce, sweep): add --coordinator HOST:PORT --num-processes N --process-id I
 """
 
 from __future__ import annotations
@@ -12,6 +19,35 @@ import argparse
 import json
 import sys
 
+from train import distributed
+
+
+def _eval_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--n", type=int, default=64, help="reproductions (per condition)")
+    p.add_argument("--batch", type=int, default=64, help="envs per jitted chunk, sharded over the devices")
+    p.add_argument("--horizon", type=int, default=100, help="control steps (0.2 s each)")
+    p.add_argument("--pos-range", type=float, default=None, help="spawn position range ± in m (default the task's)")
+    p.add_argument("--spawn", choices=("uniform", "grid"), default="uniform")
+    p.add_argument("--render", type=int, default=0, help="MP4s of the first K envs (needs --out)")
+    p.add_argument("--cpu-reference", type=int, default=0, help="also run the first K spawns in CPU MuJoCo")
+    distributed.add_flags(p)
+    p.add_argument("--json", action="store_true")
+
+
+def _format_reproduce(s: dict) -> str:
+    lines = [f"{s['task']} ({s['hand']}): {s['successes']}/{s['n']} = {100 * s['success_rate']:.1f} % success"
+             f" [95 % {100 * s['wilson95'][0]:.1f}, {100 * s['wilson95'][1]:.1f}]; outcomes {s['outcomes']};"
+             f" {s['seconds']} s ({s['compile_s']} s compile, {s['reproductions_per_s']} reproductions/s,"
+             f" {s['devices']} {s['backend']} device(s))"]
+    if "cpu_reference" in s:
+        c = s["cpu_reference"]
+        lines.append(f"CPU MuJoCo reference on the first {c['n']} spawns: success {100 * c['success_rate']:.1f} %"
+                     f" [{100 * c['wilson95'][0]:.1f}, {100 * c['wilson95'][1]:.1f}], per-env outcome agreement"
+                     f" {100 * c['agreement']:.1f} % ({c['seconds']} s)")
+    for v in s.get("videos", []):
+        lines.append(f"video: {v}")
+    return "\n".join(lines)
+
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m eval", description=__doc__,
@@ -19,15 +55,17 @@ def main(argv: list[str] | None = None) -> int:
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("reproduce", help="batched closed-loop reproductions in MJX")
     r.add_argument("--workdir", required=True, help="a training workdir (python -m train)")
-    r.add_argument("--data", required=True, help="the dataset it was trained on (start windows, frames)")
-    r.add_argument("--n", type=int, default=64)
-    r.add_argument("--batch", type=int, default=64)
-    r.add_argument("--horizon", type=int, default=100)
-    r.add_argument("--yaw", type=float, default=0.0)
+    r.add_argument("--data", default=None, help="the dataset (start windows, frames); default: the one it was trained on")
+    r.add_argument("--yaw", type=float, default=0.0, help="spawn yaw range ± in degrees")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--out", default=None)
-    r.add_argument("--cpu-reference", type=int, default=0, help="also run the first K spawns in CPU MuJoCo")
-    r.add_argument("--json", action="store_true")
+    _eval_flags(r)
+    sw = sub.add_parser("sweep", help="a grid of conditions (runs x yaw ranges x seeds), resumable, with a plot")
+    sw.add_argument("--run", action="append", required=True, metavar="[LABEL=]WORKDIR[@DATA]")
+    sw.add_argument("--yaw", default="0", help="comma-separated spawn yaw ranges ± (deg), e.g. 0,5,10,15,20,30")
+    sw.add_argument("--seeds", default="0")
+    sw.add_argument("--out", required=True)
+    _eval_flags(sw)
     pl = sub.add_parser("pipeline", help="the main job: scenes -> record -> train -> eval on built-in defaults")
     pl.add_argument("--task", default="cube_slot")
     pl.add_argument("--demos", type=int, default=40)
@@ -46,26 +84,38 @@ def main(argv: list[str] | None = None) -> int:
                                         pictures=not args.no_pictures), progress=not args.json)
         print(json.dumps(s, indent=1) if args.json else format_pipeline(s))
         return 0
+    from mjx_scenes.gl import choose_gl_backend
+
+    choose_gl_backend()  # before mujoco is imported (--render)
+    distributed.initialize(args)
+    import jax
+
     from .run import EvalConfig, evaluate
 
     try:
-        s = evaluate(args.workdir, args.data, EvalConfig(args.n, args.batch, args.horizon, args.yaw, None, args.seed),
-                     args.out, progress=not args.json, cpu_reference=args.cpu_reference)
+        if args.command == "sweep":
+            from .sweep import conditions, format_sweep, parse_run, run_sweep
+
+            base = EvalConfig(args.n, args.batch, args.horizon, 0.0, args.pos_range, 0, args.spawn)
+            conds = conditions([parse_run(t) for t in args.run], [float(v) for v in args.yaw.split(",")],
+                               [int(v) for v in args.seeds.split(",")])
+            s = run_sweep(conds, base, args.out, progress=not args.json, render=args.render,
+                          cpu_reference=args.cpu_reference)
+            text = format_sweep(s)
+        else:
+            from .sweep import parse_run
+
+            run = parse_run(args.workdir, args.data)
+            s = evaluate(run.workdir, run.data, EvalConfig(args.n, args.batch, args.horizon, args.yaw, args.pos_range,
+                                                           args.seed, args.spawn),
+                         args.out, progress=not args.json, cpu_reference=args.cpu_reference, render=args.render)
+            s.pop("records")
+            text = _format_reproduce(s)
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
-    s.pop("records")
-    if args.json:
-        print(json.dumps(s, indent=1))
-    else:
-        print(f"{s['task']} ({s['hand']}): {s['successes']}/{s['n']} = {100 * s['success_rate']:.1f} % success"
-              f" [95 % {100 * s['wilson95'][0]:.1f}, {100 * s['wilson95'][1]:.1f}]; outcomes {s['outcomes']};"
-              f" {s['seconds']} s ({s['compile_s']} s compile, {s['reproductions_per_s']} reproductions/s, {s['backend']})")
-        if "cpu_reference" in s:
-            c = s["cpu_reference"]
-            print(f"CPU MuJoCo reference on the first {c['n']} spawns: success {100 * c['success_rate']:.1f} %"
-                  f" [{100 * c['wilson95'][0]:.1f}, {100 * c['wilson95'][1]:.1f}], per-env outcome agreement"
-                  f" {100 * c['agreement']:.1f} % ({c['seconds']} s)")
+    if jax.process_index() == 0:
+        print(json.dumps(s, indent=1) if args.json else text)
     return 0
 
 

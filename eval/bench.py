@@ -1,4 +1,10 @@
-"""Benchmarks (not tests): `python -m eval.bench scenes [--json] [--batch 64] ...`.
+"""Benchmarks (not tests): `python -m eval.bench scenes|reproduce [--json] ...`.
+
+`reproduce` measures the evaluator itself, with a trained pair: full closed-loop reproductions/s and
+env-steps/s of the batched MJX program (both LSTMs in the loop) at several B, the CPU MuJoCo reference
+(same policy code, one process) and its ideal scaling to every host core, an N-reproduction run in
+chunks (`--full`), and physics alone (MJX `jit(vmap(scan(step)))` vs `mujoco.rollout` on all host
+threads, from the same held-object state).
 
 `scenes` measures, per task: CPU MuJoCo steps/s with the skeletal hand (physics + the
 shared rules, along the scripted grasp-and-place), MJX steps/s at the given batch
@@ -163,6 +169,171 @@ def format_scenes(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def bench_physics(task: str, hand: str, batches: list[int], steps: int, threads: int) -> list[dict[str, Any]]:
+    """Physics alone from one state (the object grasped and lifted, contacts active): MJX vs
+    `mujoco.rollout` with `threads` threads, the same number of env-steps."""
+    import jax
+    import mujoco
+    from mujoco import rollout
+
+    from mjx_scenes.cpu_sim import CpuSim
+    from mjx_scenes.mjx_sim import mjx
+    from mjx_scenes.scene import make_scene
+    from record.scripted import ScriptConfig, plan_grasp_and_place
+
+    scene = make_scene(task, hand)
+    sim = CpuSim(scene)
+    p, q = np.asarray(scene.task.object_pos), np.asarray(scene.task.object_quat)
+    sim.reset(p, q)
+    for cmd in plan_grasp_and_place(scene, p, q, ScriptConfig(place=False)).commands:
+        sim.control_step(cmd)
+    m, d = sim.model, sim.data
+    S = mujoco.mjtState
+    spec, uspec = S.mjSTATE_FULLPHYSICS, (S.mjSTATE_CTRL | S.mjSTATE_MOCAP_POS | S.mjSTATE_MOCAP_QUAT
+                                          | S.mjSTATE_EQ_ACTIVE)
+    state, user = np.empty(mujoco.mj_stateSize(m, spec)), np.empty(mujoco.mj_stateSize(m, uspec))
+    mujoco.mj_getState(m, d, state, spec)
+    mujoco.mj_getState(m, d, user, uspec)  # held constant: the wrist target, the closed fingers, the weld
+    control = user[None, None]
+    datas = [mujoco.MjData(m) for _ in range(threads)]
+    mx, dx = mjx.put_model(m), mjx.put_data(m, d)
+
+    def roll(dd: Any) -> Any:
+        return jax.lax.scan(lambda c, _: (mjx.step(mx, c), None), dd, None, length=steps)[0]
+
+    run = jax.jit(jax.vmap(roll))
+    rows = []
+    for b in batches:
+        init = np.tile(state, (b, 1))
+        rollout.rollout(m, datas, init[:threads], control, control_spec=uspec, nstep=2)  # pool warm-up
+        t0 = time.perf_counter()
+        st, _ = rollout.rollout(m, datas, init, control, control_spec=uspec, nstep=steps)
+        cpu_s = time.perf_counter() - t0
+        batch = jax.tree.map(lambda x: jax.numpy.broadcast_to(x, (b,) + x.shape), dx)
+        t0 = time.perf_counter()
+        exe = run.lower(batch).compile()
+        comp = time.perf_counter() - t0
+        jax.block_until_ready(exe(batch))
+        t0 = time.perf_counter()
+        out = exe(batch)
+        jax.block_until_ready(out)
+        mjx_s = time.perf_counter() - t0
+        n = b * steps
+        rows.append(dict(task=task, batch=b, steps=steps, mjx_compile_s=round(comp, 2), mjx_steps_per_s=round(n / mjx_s),
+                         rollout_threads=threads, rollout_steps_per_s=round(n / cpu_s),
+                         mjx_over_rollout=round(cpu_s / mjx_s, 3),
+                         mjx_finite=bool(np.isfinite(np.asarray(out.qpos)).all()),
+                         object_z_drift_mm=dict(rollout=round(1000 * float(np.abs(st[:, -1, 1 + scene.object_qpos[2]]
+                                                                              - d.qpos[scene.object_qpos[2]]).max()), 2),
+                                                mjx=round(1000 * float(np.abs(np.asarray(out.qpos)[:, scene.object_qpos[2]]
+                                                                              - d.qpos[scene.object_qpos[2]]).max()), 2))))
+        print(f"  physics {task} B={b}: MJX {rows[-1]['mjx_steps_per_s']} steps/s, rollout x{threads}"
+              f" {rows[-1]['rollout_steps_per_s']} steps/s", file=sys.stderr)
+    return rows
+
+
+def run_reproduce(args: argparse.Namespace) -> dict[str, Any]:
+    import os
+
+    import jax
+    import jax.numpy as jnp
+
+    from mjx_scenes.cpu_sim import CpuSim
+    from mjx_scenes.scene import make_scene
+    from record.dataset import Dataset
+
+    from .reproduce import _predict, cpu_reproduction, load_policy, policy_arrays
+    from .run import EvalConfig, reproduction_for, run_batches, spawns, start_windows
+    from .sweep import parse_run
+
+    run = parse_run(args.workdir, args.data)
+    policy = load_policy(run.workdir, run.data)
+    scene = make_scene(Dataset(run.data).manifest.task, args.hand or Dataset(run.data).manifest.hand)
+    test = json.loads((Path(run.workdir) / "summary.json").read_text())["test_demos"]
+    wins, _ = start_windows(run.data, test, policy.convention)
+    repro = reproduction_for(scene, policy, args.horizon)
+    arrays = policy_arrays(policy)
+    cores = os.cpu_count() or 1
+    steps_per_repro = args.horizon * scene.control_period_steps
+    res: dict[str, Any] = dict(benchmark="reproduce", task=scene.task.name, workdir=run.workdir, horizon=args.horizon,
+                               physics_steps_per_reproduction=steps_per_repro, host_cores=cores,
+                               machine=dict(platform=platform.platform(), jax=jax.__version__,
+                                            backend=jax.default_backend(), devices=[str(d) for d in jax.devices()]),
+                               mjx=[], cpu=None, full=None, physics=[], complete=False)
+
+    def save() -> None:
+        if args.out:
+            Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.out).write_text(json.dumps(res, indent=2))
+
+    for b in [int(x) for x in args.batch.split(",")]:
+        pos, quat = spawns(scene, EvalConfig(n=b, seed=args.seed))
+        st = np.arange(b) % len(wins)
+        run_batches(repro, arrays, pos, quat, wins[st], b, progress=False)  # compile + warm
+        r = run_batches(repro, arrays, pos, quat, wins[st], b, progress=False)
+        run_s = float(r["run_s"])
+        res["mjx"].append(dict(batch=b, compile_s=round(float(repro.compile_s[max(repro.compile_s, key=lambda k: k[0][0][0])]), 2)
+                               if repro.compile_s else None, run_s=round(run_s, 3),
+                               reproductions_per_s=round(b / run_s, 2), env_steps_per_s=round(b * steps_per_repro / run_s),
+                               success_rate=round(float(np.mean(r["success"])), 4)))
+        print(f"  reproduce B={b}: {res['mjx'][-1]['reproductions_per_s']} reproductions/s", file=sys.stderr)
+        save()
+    if args.full:
+        b = max(int(x) for x in args.batch.split(","))
+        pos, quat = spawns(scene, EvalConfig(n=args.full, seed=args.seed))
+        st = np.arange(args.full) % len(wins)
+        r = run_batches(repro, arrays, pos, quat, wins[st], b, progress=False)
+        res["full"] = dict(n=args.full, batch=b, run_s=round(float(r["run_s"]), 2),
+                           reproductions_per_s=round(args.full / float(r["run_s"]), 2))
+        save()
+    if args.cpu_envs:
+        sim = CpuSim(scene)
+        predict = {"reach": jax.jit(lambda w: _predict(policy.reach, w)), "manip": jax.jit(lambda w: _predict(policy.manip, w))}
+        pos, quat = spawns(scene, EvalConfig(n=args.cpu_envs + 1, seed=args.seed))
+        cpu_reproduction(sim, policy, pos[0].astype(float), quat[0].astype(float), wins[0], 2, predict)  # compile nets
+        t0 = time.perf_counter()
+        for i in range(args.cpu_envs):
+            cpu_reproduction(sim, policy, pos[i].astype(float), quat[i].astype(float), wins[i % len(wins)],
+                             args.horizon, predict)
+        sec = time.perf_counter() - t0
+        per_core = args.cpu_envs / sec
+        res["cpu"] = dict(envs=args.cpu_envs, seconds=round(sec, 2), reproductions_per_s_one_core=round(per_core, 4),
+                          env_steps_per_s_one_core=round(per_core * steps_per_repro),
+                          reproductions_per_s_all_cores_ideal=round(per_core * cores, 3))
+        best = max((r["reproductions_per_s"] for r in res["mjx"]), default=0.0)
+        res["mjx_over_cpu_all_cores"] = round(best / (per_core * cores), 2)
+        res["mjx_over_cpu_one_core"] = round(best / per_core, 2)
+        save()
+    if args.physics_batch:
+        res["physics"] = bench_physics(scene.task.name, scene.hand.name, [int(x) for x in args.physics_batch.split(",")],
+                                       args.physics_steps, args.threads or cores)
+    res["complete"] = True
+    save()
+    return res
+
+
+def format_reproduce(r: dict[str, Any]) -> str:
+    m = r["machine"]
+    lines = [f"{r['task']}: closed-loop reproductions of {r['horizon']} control steps ({r['physics_steps_per_reproduction']}"
+             f" physics steps each); jax {m['jax']} on {m['backend']} ({len(m['devices'])} device(s)), {r['host_cores']} host cores",
+             f"  {'MJX batch':>10s}{'compile s':>11s}{'run s':>9s}{'repro/s':>10s}{'env-steps/s':>13s}{'success':>9s}"]
+    for row in r["mjx"]:
+        lines.append(f"  {row['batch']:>10d}{row['compile_s'] or 0:>11.1f}{row['run_s']:>9.2f}{row['reproductions_per_s']:>10.1f}"
+                     f"{row['env_steps_per_s']:>13d}{100 * row['success_rate']:>8.1f}%")
+    if r["full"]:
+        f = r["full"]
+        lines.append(f"  {f['n']} reproductions in chunks of {f['batch']}: {f['run_s']} s ({f['reproductions_per_s']} /s)")
+    if r["cpu"]:
+        c = r["cpu"]
+        lines.append(f"  CPU MuJoCo reference: {c['reproductions_per_s_one_core']} reproductions/s on one core"
+                     f" ({c['env_steps_per_s_one_core']} env-steps/s), x{r['host_cores']} cores ideal"
+                     f" {c['reproductions_per_s_all_cores_ideal']}/s; MJX best / all cores = {r['mjx_over_cpu_all_cores']}x")
+    for row in r["physics"]:
+        lines.append(f"  physics alone B={row['batch']}: MJX {row['mjx_steps_per_s']} steps/s vs mujoco.rollout"
+                     f" x{row['rollout_threads']} threads {row['rollout_steps_per_s']} steps/s = {row['mjx_over_rollout']}x")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m eval.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -178,7 +349,29 @@ def main(argv: list[str] | None = None) -> int:
     sc.add_argument("--seed", type=int, default=0)
     sc.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
     sc.add_argument("--out", default=None, help="also write the JSON here")
+    rp = sub.add_parser("reproduce", help="closed-loop reproductions/s (MJX vs CPU MuJoCo), physics alone")
+    rp.add_argument("--workdir", required=True, help="a trained pair (python -m train)")
+    rp.add_argument("--data", default=None)
+    rp.add_argument("--hand", default=None)
+    rp.add_argument("--batch", default="64", help="comma-separated MJX batch sizes")
+    rp.add_argument("--horizon", type=int, default=100)
+    rp.add_argument("--full", type=int, default=0, help="also N reproductions in chunks of the largest batch")
+    rp.add_argument("--cpu-envs", type=int, default=2, help="CPU MuJoCo reference reproductions to time")
+    rp.add_argument("--physics-batch", default="", help="comma-separated batch sizes for physics alone")
+    rp.add_argument("--physics-steps", type=int, default=100)
+    rp.add_argument("--threads", type=int, default=0, help="mujoco.rollout threads (default: every core)")
+    rp.add_argument("--seed", type=int, default=0)
+    rp.add_argument("--json", action="store_true")
+    rp.add_argument("--out", default=None)
     args = parser.parse_args(argv)
+    if args.command == "reproduce":
+        try:
+            result = run_reproduce(args)
+        except (ValueError, FileNotFoundError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 1
+        print(json.dumps(result, indent=2) if args.json else format_reproduce(result))
+        return 0
     from mjx_scenes.hands import get_hand
     from mjx_scenes.tasks import get_task
 

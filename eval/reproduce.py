@@ -28,6 +28,7 @@ from record.dataset import Dataset
 from record.iteration import hand_pose_from_iteration, iteration_from_poses
 from train.data import POSE
 from train.experiment import TrainedNet, load_trained
+from train.models import ModelConfig, build, predict
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
@@ -58,9 +59,38 @@ def load_policy(workdir: str, data: str) -> Policy:
                   d0.target_pos[0].copy(), d0.target_quat[0].copy())
 
 
+class PolicyArrays(NamedTuple):
+    """The numbers of a trained pair, passed to the jitted program as arguments (not baked in as
+    constants), so every run of one architecture on one scene shares one compile."""
+
+    reach: Any  # flax params
+    manip: Any
+    reach_lo: Any
+    reach_span: Any
+    manip_lo: Any
+    manip_span: Any
+    c_obj: Any
+    c_tgt: Any
+    target_pos: Any
+    target_quat: Any
+
+
+def policy_arrays(p: Policy) -> PolicyArrays:
+    f = lambda x: np.asarray(x, np.float32)  # noqa: E731
+    return PolicyArrays(p.reach.params, p.manip.params, f(p.reach.scaler.lo), f(p.reach.scaler.span),
+                        f(p.manip.scaler.lo), f(p.manip.scaler.span), f(p.c_obj), f(p.c_tgt), f(p.target_pos),
+                        f(p.target_quat))
+
+
+def predict_next(cfg: ModelConfig, params: Any, lo: Any, span: Any, win: Any) -> Any:
+    """One window (10, 20) -> the next iteration, unscaled (the Scaler's arithmetic, traceable)."""
+    x = ((win - lo) / span)[None].astype(jnp.float32)
+    return predict(cfg, build(cfg).apply(params, x))[0] * span + lo
+
+
 def _predict(net: TrainedNet, win: Any) -> Any:
     s = net.scaler
-    return s.unscale(net.predict_scaled(s.scale(win[None], jnp).astype(jnp.float32))[0], jnp)
+    return predict_next(net.model_cfg, net.params, jnp.asarray(s.lo), jnp.asarray(s.span), win)
 
 
 def phase_start_window(win: Any, it_reach: Any, it_manip: Any, strategy: str, xp: Any = jnp) -> Any:
@@ -81,60 +111,85 @@ class ReproLog(NamedTuple):
     phase: Any
     obj_pos: Any
     hand_pos: Any
+    qpos: Any  # the whole state per control step: a CPU MuJoCo replay renders it (eval render)
 
 
 class BatchedReproduction:
-    """B reproductions in MJX: `run(obj_pos, obj_quat, windows)` -> final state and per-step logs."""
+    """B reproductions in MJX: `run(arrays, obj_pos, obj_quat, windows)` -> final state, per-step logs and
+    the goal check.
 
-    def __init__(self, scene: Scene, policy: Policy, horizon: int):
+    One instance (one compile) per scene, pair of architectures, convention, phase start and horizon;
+    the trained numbers come in as `PolicyArrays`."""
+
+    def __init__(self, scene: Scene, reach_cfg: ModelConfig, manip_cfg: ModelConfig, convention: str,
+                 phase_start: str, horizon: int):
         if scene.mocap_id < 0:
             raise ValueError("the batched evaluator drives a mocap wrist (SceneConfig(wrist='mocap'))")
-        self.scene, self.policy, self.horizon = scene, policy, horizon
+        self.scene, self.horizon = scene, horizon
+        self.reach_cfg, self.manip_cfg, self.convention, self.phase_start = reach_cfg, manip_cfg, convention, phase_start
         self.sim = MjxSim(scene)
         m = scene.model
         self.hand_qpos = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")])
-        self.run = jax.jit(jax.vmap(self._run))
-        self.goal = self.sim.goal
+        self.run = jax.jit(jax.vmap(self._run_and_judge, in_axes=(None, 0, 0, 0)))
+        self._compiled: dict[Any, Any] = {}
+        self.compile_s: dict[Any, float] = {}
 
-    def _reset(self, obj_pos: Any, obj_quat: Any, win: Any) -> EnvState:
-        p = self.policy
+    def compiled(self, *args: Any) -> Any:
+        """`run` compiled ahead of time for these argument shapes and shardings (timed in compile_s),
+        so a chunk's wall time is all run time."""
+        import time
+
+        key = tuple((x.shape, str(getattr(x, "sharding", None))) for x in args[1:])
+        if key not in self._compiled:
+            t0 = time.perf_counter()
+            self._compiled[key] = self.run.lower(*args).compile()
+            self.compile_s[key] = time.perf_counter() - t0
+        return self._compiled[key]
+
+    def _reset(self, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win: Any) -> EnvState:
         env = self.sim._reset(obj_pos, obj_quat)
-        hp, hq = hand_pose_from_iteration(win[-1], obj_pos, obj_quat, jnp.asarray(p.c_obj), p.convention, jnp)
+        hp, hq = hand_pose_from_iteration(win[-1], obj_pos, obj_quat, a.c_obj, self.convention, jnp)
         d = env.data
-        a = self.hand_qpos
-        qpos = d.qpos.at[a:a + 3].set(hp).at[a + 3:a + 7].set(hq)
+        i = self.hand_qpos
+        qpos = d.qpos.at[i:i + 3].set(hp).at[i + 3:i + 7].set(hq)
         d = d.replace(qpos=qpos, mocap_pos=d.mocap_pos.at[self.scene.mocap_id].set(hp),
                       mocap_quat=d.mocap_quat.at[self.scene.mocap_id].set(hq))
         return env._replace(data=d)
 
-    def _run(self, obj_pos: Any, obj_quat: Any, win0: Any) -> tuple[EnvState, ReproLog]:
-        p, s = self.policy, self.scene
-        c_obj, c_tgt = jnp.asarray(p.c_obj), jnp.asarray(p.c_tgt)
-        t_pos, t_quat = jnp.asarray(p.target_pos), jnp.asarray(p.target_quat)
-        env = self._reset(obj_pos, obj_quat, win0)
+    def _run(self, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win0: Any) -> tuple[EnvState, ReproLog]:
+        s, conv = self.scene, self.convention
+        env = self._reset(a, obj_pos, obj_quat, win0)
 
         def step(carry, _):
             env, win, phase = carry
             d = env.data
             o_pos, o_quat = d.qpos[s.object_qpos[:3]], d.qpos[s.object_qpos[3:]]
-            it = jnp.where(phase, _predict(p.manip, win), _predict(p.reach, win))
-            ref_pos = jnp.where(phase, t_pos, o_pos)
-            ref_quat = jnp.where(phase, t_quat, o_quat)
-            c = jnp.where(phase, c_tgt, c_obj)
-            hp, hq = hand_pose_from_iteration(it, ref_pos, ref_quat, c, p.convention, jnp)
+            it = jnp.where(phase, predict_next(self.manip_cfg, a.manip, a.manip_lo, a.manip_span, win),
+                           predict_next(self.reach_cfg, a.reach, a.reach_lo, a.reach_span, win))
+            ref_pos = jnp.where(phase, a.target_pos, o_pos)
+            ref_quat = jnp.where(phase, a.target_quat, o_quat)
+            c = jnp.where(phase, a.c_tgt, a.c_obj)
+            hp, hq = hand_pose_from_iteration(it, ref_pos, ref_quat, c, conv, jnp)
             env, log = self.sim._control_step(env, Command(hp, hq, it[:13]))
             switch = log.grasped & ~phase
             o_pos, o_quat = log.obj_pos, log.obj_quat
-            it_r = iteration_from_poses(it[:13], log.hand_pos, log.hand_quat, o_pos, o_quat, c_obj, p.convention, jnp)
-            it_m = iteration_from_poses(it[:13], log.hand_pos, log.hand_quat, t_pos, t_quat, c_tgt, p.convention, jnp)
+            it_r = iteration_from_poses(it[:13], log.hand_pos, log.hand_quat, o_pos, o_quat, a.c_obj, conv, jnp)
+            it_m = iteration_from_poses(it[:13], log.hand_pos, log.hand_quat, a.target_pos, a.target_quat, a.c_tgt,
+                                        conv, jnp)
             new_phase = phase | switch
             normal = jnp.concatenate([win[1:], jnp.where(new_phase, it_m, it_r)[None]], axis=0)
-            win = jnp.where(switch, phase_start_window(win, it_r, it_m, p.phase_start), normal)
-            return (env, win, new_phase), ReproLog(log.grasped, log.released, new_phase, o_pos, log.hand_pos)
+            win = jnp.where(switch, phase_start_window(win, it_r, it_m, self.phase_start), normal)
+            return (env, win, new_phase), ReproLog(log.grasped, log.released, new_phase, o_pos, log.hand_pos,
+                                                   env.data.qpos)
 
         (env, _, _), logs = jax.lax.scan(step, (env, win0.astype(jnp.float32), jnp.asarray(False)), None,
                                          length=self.horizon)
         return env, logs
+
+    def _run_and_judge(self, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win0: Any) -> tuple[EnvState, ReproLog, Any]:
+        """The reproduction and the task predicate at its end, one program."""
+        env, logs = self._run(a, obj_pos, obj_quat, win0)
+        return env, logs, self.sim._goal(env)
 
 
 def cpu_reproduction(sim: CpuSim, policy: Policy, obj_pos: np.ndarray, obj_quat: np.ndarray, win0: np.ndarray,

@@ -1,9 +1,12 @@
-"""`python -m eval reproduce`: N closed-loop reproductions of a trained pair, in MJX chunks of B, with
-per-env records (parquet) and a summary (success with a 95 % Wilson interval, outcomes)."""
+"""`python -m eval reproduce`: N closed-loop reproductions of a trained pair, in MJX chunks of B sharded
+over every device (and every host under jax.distributed), with per-env records (parquet) and a summary
+(success with a 95 % Wilson interval, outcomes); optionally the CPU MuJoCo reference on the same spawns
+and MP4s of a few envs."""
 
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections import Counter
 from dataclasses import asdict, dataclass
@@ -13,28 +16,52 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import NamedSharding
+from jax.sharding import PartitionSpec as P
 
-from mjx_scenes.scene import make_scene
-from mjx_scenes.spawn import sample_spawn
+from mjx_scenes.scene import Scene, make_scene
+from mjx_scenes.spawn import grid_samples, sample_spawn, spawn_pose
 from record.dataset import Dataset
 from record.iteration import iteration
 from train.data import WINDOW
 
 from .metrics import wilson
-from .reproduce import BatchedReproduction, Policy, load_policy, outcome
+from .reproduce import BatchedReproduction, Policy, PolicyArrays, load_policy, outcome, policy_arrays
 
 
 @dataclass(frozen=True)
 class EvalConfig:
     n: int = 64  # reproductions
-    batch: int = 64  # envs per jitted chunk
+    batch: int = 64  # envs per jitted chunk (rounded up to a multiple of the device count)
     horizon: int = 100  # control steps (20 s at 5 Hz)
     yaw_deg: float = 0.0  # spawn yaw range ±
     pos_range: float | None = None  # spawn position range ± (default: the task's 0.1 m)
     seed: int = 0
+    spawn: str = "uniform"  # or "grid" (a fixed lattice over the same ranges)
 
 
 _REPROS: dict[tuple, BatchedReproduction] = {}
+
+
+def reproduction_for(scene: Scene, policy: Policy, horizon: int) -> BatchedReproduction:
+    """One compiled program per scene, architecture pair, convention, phase start and horizon in this
+    process: runs that differ only in trained numbers (seeds, datasets) share it."""
+    key = (scene.task.name, scene.hand.name, policy.reach.model_cfg, policy.manip.model_cfg, policy.convention,
+           policy.phase_start, horizon)
+    if key not in _REPROS:
+        _REPROS[key] = BatchedReproduction(scene, policy.reach.model_cfg, policy.manip.model_cfg, policy.convention,
+                                           policy.phase_start, horizon)
+    return _REPROS[key]
+
+
+def spawns(scene: Scene, cfg: EvalConfig) -> tuple[np.ndarray, np.ndarray]:
+    if cfg.spawn == "grid":
+        pos, quat = spawn_pose(scene.task, grid_samples(cfg.n), cfg.yaw_deg, cfg.pos_range)
+    elif cfg.spawn == "uniform":
+        pos, quat = sample_spawn(jax.random.PRNGKey(cfg.seed), scene.task, cfg.n, cfg.yaw_deg, cfg.pos_range)
+    else:
+        raise ValueError(f"spawn {cfg.spawn!r}: choose uniform or grid")
+    return np.asarray(pos, np.float32), np.asarray(quat, np.float32)
 
 
 def start_windows(data: str, names: list[str], convention: str) -> tuple[np.ndarray, list[str]]:
@@ -53,74 +80,150 @@ def start_windows(data: str, names: list[str], convention: str) -> tuple[np.ndar
     return np.stack(wins).astype(np.float32), used
 
 
-def evaluate(workdir: str, data: str, cfg: EvalConfig, out: str | None = None, progress: bool = True,
-             hand: str | None = None, cpu_reference: int = 0) -> dict[str, Any]:
-    """cpu_reference: also run the first k spawns in CPU MuJoCo (same policy code) and compare outcomes."""
+def env_mesh() -> jax.sharding.Mesh:
+    return jax.make_mesh((jax.device_count(),), ("env",), axis_types=(jax.sharding.AxisType.Auto,))
+
+
+def _global(x: np.ndarray, sharding: NamedSharding) -> jax.Array:
+    """A host array every process holds in full -> a global array laid out by `sharding`."""
+    return jax.make_array_from_callback(x.shape, sharding, lambda idx: x[idx])
+
+
+def _host(x: jax.Array) -> np.ndarray:
+    if x.is_fully_addressable:
+        return np.asarray(x)
+    from jax.experimental import multihost_utils
+
+    return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+
+
+def run_batches(repro: BatchedReproduction, arrays: PolicyArrays, pos: np.ndarray, quat: np.ndarray,
+                wins: np.ndarray, batch: int, keep_qpos: int = 0, progress: bool = True,
+                desc: str = "reproduce") -> dict[str, np.ndarray]:
+    """All N envs in chunks of `batch` (padded to the compiled size, sharded over the env axis of
+    every device): per-env end results as host arrays, the first `keep_qpos` envs' state logs too."""
     from tqdm import tqdm
 
+    mesh = env_mesh()
+    env_sh, rep_sh = NamedSharding(mesh, P("env")), NamedSharding(mesh, P())
+    ndev = jax.device_count()
+    batch = ndev * math.ceil(batch / ndev)
+    arr = jax.tree.map(lambda x: _global(np.asarray(x), rep_sh), arrays)
+    n = len(pos)
+    out: dict[str, list] = {k: [] for k in ("grasp_step", "release_step", "success", "position_error", "tilt_deg",
+                                            "touching_target", "fell_off", "numerical", "qpos")}
+    compiled_before = sum(repro.compile_s.values())
+    t0 = time.perf_counter()
+    bar = tqdm(total=n, desc=desc, unit="env", disable=not progress or jax.process_index() != 0)
+    for a in range(0, n, batch):
+        idx = np.arange(a, min(n, a + batch))
+        pad = np.resize(idx, batch)  # every chunk has the compiled size
+        args = (arr, _global(pos[pad], env_sh), _global(quat[pad], env_sh), _global(wins[pad], env_sh))
+        env, logs, goal = repro.compiled(*args)(*args)
+        k = len(idx)
+        grasped, released = _host(logs.grasped)[:k], _host(logs.released)[:k]
+        out["grasp_step"].append(np.where(grasped.any(1), grasped.argmax(1), -1))
+        out["release_step"].append(np.where(released.any(1), released.argmax(1), -1))
+        for f in ("success", "position_error", "tilt_deg", "touching_target", "fell_off"):
+            out[f].append(_host(getattr(goal, f))[:k])
+        out["numerical"].append(_host(env.numerical_failure)[:k])
+        want = max(0, min(keep_qpos - a, k))
+        if want:
+            out["qpos"].append(_host(logs.qpos)[:want])
+        bar.update(k)
+    bar.close()
+    res = {f: np.concatenate(v) for f, v in out.items() if v}
+    res["compile_s"] = np.asarray(sum(repro.compile_s.values()) - compiled_before)
+    res["run_s"] = np.asarray(time.perf_counter() - t0 - res["compile_s"])  # chunks run, results on the host
+    return res
+
+
+def evaluate(workdir: str, data: str, cfg: EvalConfig, out: str | None = None, progress: bool = True,
+             hand: str | None = None, cpu_reference: int = 0, render: int = 0) -> dict[str, Any]:
+    """cpu_reference: also run the first k spawns in CPU MuJoCo (same policy code) and compare outcomes.
+    render: MP4s of the first k envs (CPU MuJoCo replaying the MJX states) under `out`."""
     t0 = time.perf_counter()
     summary_path = Path(workdir) / "summary.json"
+    if not summary_path.exists():
+        raise FileNotFoundError(f"{summary_path}: not a finished training workdir (python -m train)")
     test_names = json.loads(summary_path.read_text())["test_demos"]
     policy: Policy = load_policy(workdir, data)
     ds = Dataset(data)
     scene = make_scene(ds.manifest.task, hand or ds.manifest.hand)
     wins, used = start_windows(data, test_names, policy.convention)
-    pos, quat = sample_spawn(jax.random.PRNGKey(cfg.seed), scene.task, cfg.n, cfg.yaw_deg, cfg.pos_range)
-    pos, quat = np.asarray(pos, np.float32), np.asarray(quat, np.float32)
+    pos, quat = spawns(scene, cfg)
     starts = np.arange(cfg.n) % len(wins)
-    key = (str(Path(workdir).resolve()), scene.task.name, scene.hand.name, cfg.horizon)
-    if key not in _REPROS:  # one jitted program per trained pair, scene and horizon in this process
-        _REPROS[key] = BatchedReproduction(scene, policy, cfg.horizon)
-    repro = _REPROS[key]
+    repro = reproduction_for(scene, policy, cfg.horizon)
+    r = run_batches(repro, policy_arrays(policy), pos, quat, wins[starts], cfg.batch,
+                    keep_qpos=render if out else 0, progress=progress, desc=f"reproduce {scene.task.name}")
+    compile_s, run_s = float(r["compile_s"]), float(r["run_s"])
     records: list[dict[str, Any]] = []
-    compile_s = None
-    bar = tqdm(total=cfg.n, desc=f"reproduce {scene.task.name}", unit="env", disable=not progress)
-    for a in range(0, cfg.n, cfg.batch):
-        idx = np.arange(a, min(cfg.n, a + cfg.batch))
-        pad = np.resize(idx, cfg.batch)  # every chunk has the compiled size
-        tc = time.perf_counter()
-        env, logs = repro.run(jnp.asarray(pos[pad]), jnp.asarray(quat[pad]), jnp.asarray(wins[starts[pad]]))
-        goal = repro.goal(env)
-        jax.block_until_ready(goal.success)
-        if compile_s is None:
-            compile_s = time.perf_counter() - tc
-        g = jax.tree.map(np.asarray, goal)
-        grasped, released = np.asarray(logs.grasped), np.asarray(logs.released)
-        failed = np.asarray(env.numerical_failure)
-        for j, i in enumerate(idx):
-            gs = int(np.argmax(grasped[j])) if grasped[j].any() else -1
-            rs = int(np.argmax(released[j])) if released[j].any() else -1
-            records.append(dict(env=int(i), spawn_x=float(pos[i, 0]), spawn_y=float(pos[i, 1]),
-                                spawn_yaw_deg=float(np.degrees(2 * np.arctan2(quat[i, 3], quat[i, 0]))),
-                                start_demo=used[starts[i]], grasp_step=gs, release_step=rs,
-                                position_error=float(g.position_error[j]), tilt_deg=float(g.tilt_deg[j]),
-                                outcome=outcome(bool(g.success[j]), gs >= 0, rs >= 0, bool(g.touching_target[j]),
-                                                bool(g.fell_off[j]), bool(failed[j]))))
-        bar.update(len(idx))
-    bar.close()
+    for i in range(cfg.n):
+        gs, rs = int(r["grasp_step"][i]), int(r["release_step"][i])
+        records.append(dict(env=i, spawn_x=float(pos[i, 0]), spawn_y=float(pos[i, 1]),
+                            spawn_yaw_deg=float(np.degrees(2 * np.arctan2(quat[i, 3], quat[i, 0]))),
+                            start_demo=used[starts[i]], grasp_step=gs, release_step=rs,
+                            position_error=float(r["position_error"][i]), tilt_deg=float(r["tilt_deg"][i]),
+                            outcome=outcome(bool(r["success"][i]), gs >= 0, rs >= 0, bool(r["touching_target"][i]),
+                                            bool(r["fell_off"][i]), bool(r["numerical"][i]))))
     seconds = time.perf_counter() - t0
-    n_ok = sum(r["outcome"] == "success" for r in records)
-    lo, hi = wilson(n_ok, len(records))
-    res = dict(task=scene.task.name, hand=scene.hand.name, workdir=str(workdir), data=str(data), config=asdict(cfg),
-               n=len(records), successes=n_ok, success_rate=round(n_ok / max(1, len(records)), 4),
-               wilson95=[round(lo, 4), round(hi, 4)], outcomes=dict(Counter(r["outcome"] for r in records)),
+    res = summarize(records)
+    res.update(task=scene.task.name, hand=scene.hand.name, workdir=str(workdir), data=str(data), config=asdict(cfg),
                start_demos=len(used), phase_start=policy.phase_start, convention=policy.convention,
-               backend=jax.default_backend(), seconds=round(seconds, 2), compile_s=round(compile_s or 0.0, 2),
-               reproductions_per_s=round(len(records) / max(seconds - (compile_s or 0.0), 1e-9), 2))
+               model=policy.reach.model_cfg.kind, backend=jax.default_backend(), devices=jax.device_count(),
+               processes=jax.process_count(), seconds=round(seconds, 2), compile_s=round(compile_s, 2),
+               run_s=round(run_s, 3), reproductions_per_s=round(len(records) / max(run_s, 1e-9), 2),
+               env_steps_per_s=round(len(records) * cfg.horizon * scene.control_period_steps / max(run_s, 1e-9), 1))
     if cpu_reference:
         res["cpu_reference"] = _cpu_reference(scene, policy, pos, quat, wins[starts], records, cfg, cpu_reference)
-    if out:
+    if out and jax.process_index() == 0:
         o = Path(out)
         o.mkdir(parents=True, exist_ok=True)
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
-        tmp = o / ".records.parquet.tmp"
-        pq.write_table(pa.Table.from_pylist(records), tmp)
-        tmp.replace(o / "records.parquet")
-        (o / "summary.json").write_text(json.dumps(res, indent=1))
+        if render:
+            res["videos"] = render_envs(scene, r["qpos"], o, [rec["outcome"] for rec in records])
+        write_records(records, o / "records.parquet")
+        tmp = o / ".summary.json.tmp"
+        tmp.write_text(json.dumps(res, indent=1))
+        tmp.replace(o / "summary.json")  # last: a summary on disk means the condition is complete
     res["records"] = records
     return res
+
+
+def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
+    n = len(records)
+    n_ok = sum(r["outcome"] == "success" for r in records)
+    lo, hi = wilson(n_ok, n)
+    return dict(n=n, successes=n_ok, success_rate=round(n_ok / max(1, n), 4), wilson95=[round(lo, 4), round(hi, 4)],
+                outcomes=dict(Counter(r["outcome"] for r in records)))
+
+
+def write_records(records: list[dict[str, Any]], path: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    tmp = path.with_name("." + path.name + ".tmp")
+    pq.write_table(pa.Table.from_pylist(records), tmp)
+    tmp.replace(path)
+
+
+def render_envs(scene: Scene, qpos: np.ndarray, out: Path, outcomes: list[str]) -> list[str]:
+    """CPU MuJoCo replays the states MJX reached, one frame per control step, into env_<i>.mp4."""
+    import mujoco
+
+    from mjx_scenes.render import Mp4Writer
+
+    m, d = scene.model, mujoco.MjData(scene.model)
+    paths = []
+    for i, traj in enumerate(qpos):
+        p = out / f"env_{i:04d}_{outcomes[i]}.mp4"
+        w = Mp4Writer(m, d, p, fps=int(round(1.0 / scene.config.control_period)))
+        for q in traj:
+            d.qpos[:] = q
+            mujoco.mj_forward(m, d)
+            w.frame()
+        w.close()
+        paths.append(str(p))
+    return paths
 
 
 def _cpu_reference(scene, policy: Policy, pos, quat, wins, records, cfg: EvalConfig, k: int) -> dict[str, Any]:
@@ -142,4 +245,5 @@ def _cpu_reference(scene, policy: Policy, pos, quat, wins, records, cfg: EvalCon
     ok = sum(c == "success" for c in cpu)
     lo, hi = wilson(ok, n)
     return dict(n=n, outcomes=cpu, agreement=round(agree / max(1, n), 4), success_rate=round(ok / max(1, n), 4),
-                wilson95=[round(lo, 4), round(hi, 4)], seconds=round(time.perf_counter() - t0, 2))
+                wilson95=[round(lo, 4), round(hi, 4)], seconds=round(time.perf_counter() - t0, 2),
+                reproductions_per_s=round(n / max(time.perf_counter() - t0, 1e-9), 3))

@@ -41,3 +41,14 @@ def sample_spawn_np(rng: np.random.Generator, task: TaskSpec, n: int, yaw_range_
                     pos_range: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """n spawns from a numpy Generator."""
     return spawn_pose(task, rng.uniform(-1.0, 1.0, size=(n, 3)), yaw_range_deg, pos_range, xp=np)
+
+
+def grid_samples(n: int) -> np.ndarray:
+    """n samples in [-1, 1]^3 on a fixed lattice (x, y on a near-square grid, yaw cycled over an
+    odd count of evenly spaced values, 0 among them): a spawn set with no sampling noise."""
+    k = max(1, int(np.ceil(np.sqrt(n))))
+    axis = np.linspace(-1.0, 1.0, k) if k > 1 else np.zeros(1)
+    xy = np.stack(np.meshgrid(axis, axis, indexing="ij"), -1).reshape(-1, 2)[:n]
+    n_yaw = min(n, 5)
+    yaw = np.linspace(-1.0, 1.0, n_yaw) if n_yaw > 1 else np.zeros(1)
+    return np.concatenate([xy, yaw[np.arange(n) % len(yaw)][:, None]], axis=1)

@@ -17,6 +17,7 @@ from mjx_scenes.builder import SceneConfig
 from mjx_scenes.control import Command
 from mjx_scenes.cpu_sim import CpuSim
 from mjx_scenes.scene import make_scene
+from mjx_scenes.render import Mp4Writer
 
 from .dataset import Dataset, Demo
 
@@ -39,25 +40,8 @@ class ReplayResult:
     fingers_at_grasp: list[str]
 
 
-class _Video:
-    """Frames of the replay, one per control step, written to MP4 (imageio's bundled ffmpeg)."""
-
-    def __init__(self, sim: CpuSim, path: str, camera: str = "side", size: tuple[int, int] = (640, 480)):
-        import imageio.v2 as imageio
-        import mujoco
-
-        self.sim, self.camera = sim, camera
-        self.renderer = mujoco.Renderer(sim.model, height=size[1], width=size[0])
-        self.writer = imageio.get_writer(path, fps=int(round(1.0 / sim.scene.config.control_period)),
-                                         codec="libx264", macro_block_size=16)
-
-    def frame(self) -> None:
-        self.renderer.update_scene(self.sim.data, camera=self.camera)
-        self.writer.append_data(self.renderer.render())
-
-    def close(self) -> None:
-        self.writer.close()
-        self.renderer.close()
+def _video(sim: CpuSim, path: str) -> Mp4Writer:
+    return Mp4Writer(sim.model, sim.data, path, fps=int(round(1.0 / sim.scene.config.control_period)))
 
 
 class _Viewer:
@@ -79,7 +63,7 @@ class _Viewer:
         self.handle.close()
 
 
-def replay_demo(sim: CpuSim, demo: Demo, name: str = "", video: _Video | _Viewer | None = None) -> ReplayResult:
+def replay_demo(sim: CpuSim, demo: Demo, name: str = "", video: Mp4Writer | _Viewer | None = None) -> ReplayResult:
     from mjx_scenes.hands import FINGERS
 
     sim.reset(np.asarray(demo.info["spawn_pos"]), np.asarray(demo.info["spawn_quat"]))
@@ -141,7 +125,7 @@ def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = T
     sim = CpuSim(scene, pin_until_grasp=pin_until_grasp)
     idx = list(range(len(ds))) if demos is None else demos
     results = []
-    vid = _Video(sim, video) if video else (_Viewer(sim) if viewer else None)
+    vid = _video(sim, video) if video else (_Viewer(sim) if viewer else None)
     try:
         for i in tqdm(idx, desc="replay", unit="demo", disable=not progress):
             entry = ds.manifest.demos[i]

@@ -10,6 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from eval.metrics import wilson
+from eval.reproduce import load_policy, policy_arrays
 from eval.run import _REPROS, EvalConfig, evaluate, start_windows
 from record.import_thesis import import_thesis
 from train.experiment import PRESETS, override, run_experiment
@@ -51,13 +52,14 @@ def test_batched_reproductions_write_records_and_agree_with_cpu_mujoco(trained, 
 
 def test_a_non_finite_env_is_isolated_and_flagged(trained):
     evaluate(str(trained / "run"), str(trained / "cube"), CFG, progress=False)  # the compiled program, reused
-    repro = next(v for k, v in _REPROS.items() if k[3] == CFG.horizon)
+    repro = next(v for k, v in _REPROS.items() if k[-1] == CFG.horizon)
+    arrays = policy_arrays(load_policy(str(trained / "run"), str(trained / "cube")))
     names = json.loads((trained / "run" / "summary.json").read_text())["test_demos"]
     wins, _ = start_windows(str(trained / "cube"), names, "thesis")
     pos = np.tile(np.asarray(repro.scene.task.object_pos, np.float32), (3, 1))
     quat = np.tile(np.array([1.0, 0, 0, 0], np.float32), (3, 1))
     pos[1, 0] = np.nan  # a planted bad env
-    env, logs = repro.run(jnp.asarray(pos), jnp.asarray(quat), jnp.asarray(wins[:1].repeat(3, 0)))
+    env, logs, _ = repro.run(arrays, jnp.asarray(pos), jnp.asarray(quat), jnp.asarray(wins[:1].repeat(3, 0)))
     failed = np.asarray(env.numerical_failure)
     assert failed.tolist() == [False, True, False]
     qpos = np.asarray(env.data.qpos)

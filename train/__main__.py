@@ -12,23 +12,14 @@ import json
 import sys
 from pathlib import Path
 
+from . import distributed
+
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (repeatable)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run from its last checkpoint")
-    p.add_argument("--coordinator", default=None, help="multi-host: address of process 0 (host:port)")
-    p.add_argument("--num-processes", type=int, default=1)
-    p.add_argument("--process-id", type=int, default=0)
+    distributed.add_flags(p)
     p.add_argument("--json", action="store_true")
-
-
-def _distributed(args: argparse.Namespace) -> None:
-    if args.coordinator:
-        import jax
-
-        if jax.config.jax_platforms in (None, "", "cpu") or "cpu" in str(jax.config.jax_platforms):
-            jax.config.update("jax_cpu_collectives_implementation", "gloo")
-        jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
 
 
 def _format(s: dict) -> str:
@@ -60,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument("--workdir", required=True)
         _common(p)
         args = p.parse_args(argv[1:])
-        _distributed(args)
+        distributed.initialize(args)
         import itertools
 
         grid = [[f"{k}={v}" for v in vals.split(",")] for k, _, vals in (g.partition("=") for g in args.grid)]
@@ -92,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workdir", required=True)
     _common(p)
     args = p.parse_args(argv)
-    _distributed(args)
+    distributed.initialize(args)
     try:
         cfg = override(PRESETS[args.config], args.set)
         s = run_experiment(args.data, cfg, args.workdir, resume=args.resume, progress=not args.json)

@@ -1,0 +1,154 @@
+"""`python -m eval sweep`: a grid of evaluation conditions in one command, resumable.
+
+A condition is (trained run, spawn yaw range, seed). Runs stand for whatever was trained apart: the
+six tasks, haptic vs no-haptic datasets, baselines, phase-start strategies, feature conventions; each
+run is a training workdir with an optional label. Every condition writes its own folder
+(records.parquet, then summary.json last), so after an interruption the finished ones are read back,
+not redone. The sweep writes sweep.json (one row per condition) and sweep.png (success vs condition
+with 95 % Wilson intervals). Spawns depend only on the task and seed, so two runs of one task meet
+the same spawns.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import jax
+
+from .run import EvalConfig, evaluate
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    label: str
+    workdir: str
+    data: str
+
+
+@dataclass(frozen=True)
+class Condition:
+    run: RunSpec
+    yaw_deg: float
+    seed: int
+
+    @property
+    def key(self) -> str:
+        return f"{self.run.label}__yaw{self.yaw_deg:g}__seed{self.seed}"
+
+
+def parse_run(text: str, data: str | None = None) -> RunSpec:
+    """`[LABEL=]WORKDIR[@DATA]`; the dataset defaults to the one the run was trained on."""
+    label, _, rest = text.rpartition("=") if "=" in text else ("", "", text)
+    workdir, _, d = rest.partition("@")
+    summary = Path(workdir) / "summary.json"
+    if not summary.exists():
+        raise FileNotFoundError(f"{summary}: --run {text!r} is not a finished training workdir (python -m train)")
+    trained = json.loads(summary.read_text())
+    if not label:
+        p = Path(workdir).resolve().parts
+        label = "_".join(p[-3:]) if len(p) >= 3 else p[-1]
+    if not re.fullmatch(r"[A-Za-z0-9_.+-]+", label):
+        raise ValueError(f"--run {text!r}: label {label!r} may hold only letters, digits and _ . + -")
+    return RunSpec(label, workdir, d or data or trained["data"])
+
+
+def conditions(runs: list[RunSpec], yaws: list[float], seeds: list[int]) -> list[Condition]:
+    labels = [r.label for r in runs]
+    dup = {x for x in labels if labels.count(x) > 1}
+    if dup:
+        raise ValueError(f"two runs share the label(s) {sorted(dup)}: give each --run LABEL=WORKDIR")
+    return [Condition(r, y, s) for r in runs for y in yaws for s in seeds]
+
+
+def run_sweep(conds: list[Condition], base: EvalConfig, out: str, progress: bool = True, render: int = 0,
+              cpu_reference: int = 0) -> dict[str, Any]:
+    root = Path(out)
+    root.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    rows = []
+    for i, c in enumerate(conds):
+        folder = root / c.key
+        done = folder / "summary.json"
+        if done.exists():
+            s, ran = json.loads(done.read_text()), False  # finished before an interruption: not redone
+        else:
+            cfg = replace(base, yaw_deg=c.yaw_deg, seed=c.seed)
+            if progress and jax.process_index() == 0:
+                print(f"[{i + 1}/{len(conds)}] {c.key}", flush=True)
+            s = evaluate(c.run.workdir, c.run.data, cfg, out=str(folder), progress=progress, render=render,
+                         cpu_reference=cpu_reference)
+            s.pop("records")
+            ran = True
+        rows.append(dict(key=c.key, label=c.run.label, workdir=c.run.workdir, data=c.run.data, yaw_deg=c.yaw_deg,
+                         seed=c.seed, ran_now=ran, **{k: s.get(k) for k in (
+                             "task", "convention", "phase_start", "model", "n", "successes", "success_rate", "wilson95",
+                             "outcomes", "seconds", "compile_s", "reproductions_per_s", "backend", "devices")},
+                         cpu_agreement=(s.get("cpu_reference") or {}).get("agreement")))
+    res = dict(out=str(root), config=asdict(base), conditions=len(rows), ran_now=sum(r["ran_now"] for r in rows),
+               seconds=round(time.perf_counter() - t0, 2), rows=rows)
+    if jax.process_index() == 0:
+        res["plot"] = str(plot_sweep(rows, root / "sweep.png"))
+        tmp = root / ".sweep.json.tmp"
+        tmp.write_text(json.dumps(res, indent=1))
+        tmp.replace(root / "sweep.json")
+    return res
+
+
+def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
+    """Success vs yaw range per run (lines) when the sweep has several yaws, else one bar per run;
+    95 % Wilson intervals as error bars."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    yaws = sorted({r["yaw_deg"] for r in rows})
+    labels = list(dict.fromkeys(r["label"] for r in rows))
+    fig, ax = plt.subplots(figsize=(max(5.0, 0.8 * len(labels) + 3) if len(yaws) == 1 else 6.5, 4.0))
+    for j, lab in enumerate(labels):
+        rs = sorted((r for r in rows if r["label"] == lab), key=lambda r: r["yaw_deg"])
+        pooled = {}
+        for r in rs:  # seeds of one condition pooled
+            a = pooled.setdefault(r["yaw_deg"], [0, 0])
+            a[0] += r["successes"]
+            a[1] += r["n"]
+        from .metrics import wilson
+
+        xs = list(pooled)
+        p = [100 * k / max(1, n) for k, n in pooled.values()]
+        ci = [wilson(k, n) for k, n in pooled.values()]
+        err = [[pi - 100 * lo for pi, (lo, _) in zip(p, ci)], [100 * hi - pi for pi, (_, hi) in zip(p, ci)]]
+        if len(yaws) > 1:
+            ax.errorbar(xs, p, yerr=err, marker="o", capsize=3, label=lab)
+        else:
+            ax.bar(j, p[0], yerr=[[err[0][0]], [err[1][0]]], capsize=4)
+    if len(yaws) > 1:
+        ax.set_xlabel("spawn yaw range ± (deg)")
+        ax.legend(fontsize=7)
+    else:
+        ax.set_xticks(range(len(labels)), labels, rotation=30, ha="right", fontsize=7)
+    ax.set_ylabel("success (%) with 95 % Wilson interval")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+def format_sweep(s: dict[str, Any]) -> str:
+    lines = [f"sweep: {s['conditions']} conditions ({s['ran_now']} run now, the rest read back) in {s['seconds']} s;"
+             f" {s['out']}/sweep.json, plot {s.get('plot')}",
+             f"{'condition':44s}{'task':>14s}{'conv':>8s}{'n':>7s}{'success':>9s}{'95 % CI':>15s}  outcomes"]
+    for r in s["rows"]:
+        lo, hi = r["wilson95"]
+        lines.append(f"{r['key'][:44]:44s}{r['task']:>14s}{r['convention']:>8s}{r['n']:>7d}{100 * r['success_rate']:>8.1f}%"
+                     f"{f'{100 * lo:.1f}-{100 * hi:.1f}':>15s}  {r['outcomes']}")
+    return "\n".join(lines)
