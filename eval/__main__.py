@@ -30,6 +30,8 @@ def _eval_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--spawn", choices=("uniform", "grid"), default="uniform")
     p.add_argument("--render", type=int, default=0, help="MP4s of the first K envs (needs --out)")
     p.add_argument("--cpu-reference", type=int, default=0, help="also run the first K spawns in CPU MuJoCo")
+    p.add_argument("--trajectories", type=int, default=0,
+                   help="save the first K envs' states and the nearest-spawn demo (trajectories.npz, needs --out)")
     distributed.add_flags(p)
     p.add_argument("--json", action="store_true")
 
@@ -100,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
             conds = conditions([parse_run(t) for t in args.run], [float(v) for v in args.yaw.split(",")],
                                [int(v) for v in args.seeds.split(",")])
             s = run_sweep(conds, base, args.out, progress=not args.json, render=args.render,
-                          cpu_reference=args.cpu_reference)
+                          cpu_reference=args.cpu_reference, trajectories=args.trajectories)
             text = format_sweep(s)
         else:
             from .sweep import parse_run
@@ -108,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
             run = parse_run(args.workdir, args.data)
             s = evaluate(run.workdir, run.data, EvalConfig(args.n, args.batch, args.horizon, args.yaw, args.pos_range,
                                                            args.seed, args.spawn),
-                         args.out, progress=not args.json, cpu_reference=args.cpu_reference, render=args.render)
+                         args.out, progress=not args.json, cpu_reference=args.cpu_reference, render=args.render,
+                         trajectories=args.trajectories)
             s.pop("records")
             text = _format_reproduce(s)
     except (ValueError, FileNotFoundError) as e:

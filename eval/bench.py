@@ -236,7 +236,6 @@ def run_reproduce(args: argparse.Namespace) -> dict[str, Any]:
     import os
 
     import jax
-    import jax.numpy as jnp
 
     from mjx_scenes.cpu_sim import CpuSim
     from mjx_scenes.scene import make_scene

@@ -122,12 +122,12 @@ class BatchedReproduction:
     the trained numbers come in as `PolicyArrays`."""
 
     def __init__(self, scene: Scene, reach_cfg: ModelConfig, manip_cfg: ModelConfig, convention: str,
-                 phase_start: str, horizon: int):
+                 phase_start: str, horizon: int, sharding: Any = None):
         if scene.mocap_id < 0:
             raise ValueError("the batched evaluator drives a mocap wrist (SceneConfig(wrist='mocap'))")
         self.scene, self.horizon = scene, horizon
         self.reach_cfg, self.manip_cfg, self.convention, self.phase_start = reach_cfg, manip_cfg, convention, phase_start
-        self.sim = MjxSim(scene)
+        self.sim = MjxSim(scene, sharding)
         m = scene.model
         self.hand_qpos = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")])
         self.run = jax.jit(jax.vmap(self._run_and_judge, in_axes=(None, 0, 0, 0)))

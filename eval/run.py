@@ -14,7 +14,6 @@ from pathlib import Path
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
@@ -50,7 +49,7 @@ def reproduction_for(scene: Scene, policy: Policy, horizon: int) -> BatchedRepro
            policy.phase_start, horizon)
     if key not in _REPROS:
         _REPROS[key] = BatchedReproduction(scene, policy.reach.model_cfg, policy.manip.model_cfg, policy.convention,
-                                           policy.phase_start, horizon)
+                                           policy.phase_start, horizon, NamedSharding(env_mesh(), P()))
     return _REPROS[key]
 
 
@@ -139,9 +138,11 @@ def run_batches(repro: BatchedReproduction, arrays: PolicyArrays, pos: np.ndarra
 
 
 def evaluate(workdir: str, data: str, cfg: EvalConfig, out: str | None = None, progress: bool = True,
-             hand: str | None = None, cpu_reference: int = 0, render: int = 0) -> dict[str, Any]:
+             hand: str | None = None, cpu_reference: int = 0, render: int = 0, trajectories: int = 0) -> dict[str, Any]:
     """cpu_reference: also run the first k spawns in CPU MuJoCo (same policy code) and compare outcomes.
-    render: MP4s of the first k envs (CPU MuJoCo replaying the MJX states) under `out`."""
+    render: MP4s of the first k envs (CPU MuJoCo replaying the MJX states) under `out`.
+    trajectories: the first k envs' states per control step, with the recorded demo of the nearest
+    spawn beside each, in `out`/trajectories.npz (a human demo vs a reproduction, the thesis' Fig 5.4)."""
     t0 = time.perf_counter()
     summary_path = Path(workdir) / "summary.json"
     if not summary_path.exists():
@@ -155,7 +156,7 @@ def evaluate(workdir: str, data: str, cfg: EvalConfig, out: str | None = None, p
     starts = np.arange(cfg.n) % len(wins)
     repro = reproduction_for(scene, policy, cfg.horizon)
     r = run_batches(repro, policy_arrays(policy), pos, quat, wins[starts], cfg.batch,
-                    keep_qpos=render if out else 0, progress=progress, desc=f"reproduce {scene.task.name}")
+                    keep_qpos=max(render, trajectories) if out else 0, progress=progress, desc=f"reproduce {scene.task.name}")
     compile_s, run_s = float(r["compile_s"]), float(r["run_s"])
     records: list[dict[str, Any]] = []
     for i in range(cfg.n):
@@ -180,7 +181,9 @@ def evaluate(workdir: str, data: str, cfg: EvalConfig, out: str | None = None, p
         o = Path(out)
         o.mkdir(parents=True, exist_ok=True)
         if render:
-            res["videos"] = render_envs(scene, r["qpos"], o, [rec["outcome"] for rec in records])
+            res["videos"] = render_envs(scene, r["qpos"][:render], o, [rec["outcome"] for rec in records])
+        if trajectories:
+            save_trajectories(o / "trajectories.npz", scene, ds, r["qpos"][:trajectories], pos, records)
         write_records(records, o / "records.parquet")
         tmp = o / ".summary.json.tmp"
         tmp.write_text(json.dumps(res, indent=1))
@@ -203,6 +206,30 @@ def write_records(records: list[dict[str, Any]], path: Path) -> None:
 
     tmp = path.with_name("." + path.name + ".tmp")
     pq.write_table(pa.Table.from_pylist(records), tmp)
+    tmp.replace(path)
+
+
+def save_trajectories(path: Path, scene: Scene, ds: Dataset, qpos: np.ndarray, pos: np.ndarray,
+                      records: list[dict[str, Any]]) -> None:
+    import mujoco
+
+    m = scene.model
+    hand = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")])
+    demos = [ds.load(i) for i in range(len(ds))]
+    starts = np.stack([d.object_pos[0] for d in demos])
+    k = len(qpos)
+    near = [int(np.argmin(np.linalg.norm(starts[:, :2] - pos[i, :2], axis=1))) for i in range(k)]
+    length = max(len(demos[j]) for j in near) if k else 0
+    d_hand = np.full((k, length, 3), np.nan)
+    d_obj = np.full((k, length, 3), np.nan)
+    for i, j in enumerate(near):
+        n = len(demos[j])
+        d_hand[i, :n], d_obj[i, :n] = demos[j].hand_pos, demos[j].object_pos
+    tmp = path.with_name(".trajectories.tmp.npz")
+    np.savez_compressed(tmp, qpos=qpos, hand_qpos=hand, object_qpos=np.asarray(scene.object_qpos), spawn=pos[:k],
+                        outcome=np.array([r["outcome"] for r in records[:k]]),
+                        demo=np.array([ds.names()[j] for j in near]),
+                        demo_hand_pos=d_hand, demo_object_pos=d_obj, control_period=scene.config.control_period)
     tmp.replace(path)
 
 
@@ -234,16 +261,20 @@ def _cpu_reference(scene, policy: Policy, pos, quat, wins, records, cfg: EvalCon
     sim = CpuSim(scene)
     predict = {"reach": jax.jit(lambda w: _predict(policy.reach, w)), "manip": jax.jit(lambda w: _predict(policy.manip, w))}
     t0 = time.perf_counter()
-    cpu = []
+    cpu, steps = [], []
     for i in range(min(k, len(records))):
         r = cpu_reproduction(sim, policy, pos[i].astype(float), quat[i].astype(float), wins[i], cfg.horizon, predict)
         g = r["goal"]
         cpu.append(outcome(bool(g.success), r["grasp_step"] >= 0, r["release_step"] >= 0, bool(g.touching_target),
                            bool(g.fell_off), r["numerical"]))
+        steps.append(r["grasp_step"])
     n = len(cpu)
     agree = sum(c == rec["outcome"] for c, rec in zip(cpu, records))
+    grasp_agree = sum((a < 0) == (rec["grasp_step"] < 0) and abs(a - rec["grasp_step"]) <= 1
+                      for a, rec in zip(steps, records))
     ok = sum(c == "success" for c in cpu)
     lo, hi = wilson(ok, n)
-    return dict(n=n, outcomes=cpu, agreement=round(agree / max(1, n), 4), success_rate=round(ok / max(1, n), 4),
+    return dict(n=n, outcomes=cpu, grasp_steps=steps, agreement=round(agree / max(1, n), 4),
+                grasp_step_agreement=round(grasp_agree / max(1, n), 4), success_rate=round(ok / max(1, n), 4),
                 wilson95=[round(lo, 4), round(hi, 4)], seconds=round(time.perf_counter() - t0, 2),
                 reproductions_per_s=round(n / max(time.perf_counter() - t0, 1e-9), 3))

@@ -66,7 +66,7 @@ def conditions(runs: list[RunSpec], yaws: list[float], seeds: list[int]) -> list
 
 
 def run_sweep(conds: list[Condition], base: EvalConfig, out: str, progress: bool = True, render: int = 0,
-              cpu_reference: int = 0) -> dict[str, Any]:
+              cpu_reference: int = 0, trajectories: int = 0) -> dict[str, Any]:
     root = Path(out)
     root.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -81,7 +81,7 @@ def run_sweep(conds: list[Condition], base: EvalConfig, out: str, progress: bool
             if progress and jax.process_index() == 0:
                 print(f"[{i + 1}/{len(conds)}] {c.key}", flush=True)
             s = evaluate(c.run.workdir, c.run.data, cfg, out=str(folder), progress=progress, render=render,
-                         cpu_reference=cpu_reference)
+                         cpu_reference=cpu_reference, trajectories=trajectories)
             s.pop("records")
             ran = True
         rows.append(dict(key=c.key, label=c.run.label, workdir=c.run.workdir, data=c.run.data, yaw_deg=c.yaw_deg,

@@ -60,7 +60,9 @@ def _contacts(d: Any) -> tuple[Any, Any]:
 class MjxSim:
     """Batched MJX twin of `CpuSim` for one scene."""
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: Scene, sharding: Any = None):
+        """sharding: where the model and home state live (a replicated sharding over a device mesh
+        when the env batch is split over several devices); default the default device."""
         self.scene = scene
         self.mx = mjx.put_model(scene.model)
         # The home state is computed once on the CPU (no forward pass to compile); a reset only
@@ -69,6 +71,8 @@ class MjxSim:
         mujoco.mj_resetDataKeyframe(scene.model, d, scene.home_key)
         mujoco.mj_forward(scene.model, d)
         self._home = mjx.put_data(scene.model, d)
+        if sharding is not None:
+            self.mx, self._home = jax.device_put((self.mx, self._home), sharding)
         self.reset = jax.jit(jax.vmap(self._reset))
         self.rollout = jax.jit(jax.vmap(self._rollout))
         self.goal = jax.jit(jax.vmap(self._goal))

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
+import time
 
 import jax.numpy as jnp
 import numpy as np
@@ -15,7 +19,7 @@ from eval.run import _REPROS, EvalConfig, evaluate, start_windows
 from record.import_thesis import import_thesis
 from train.experiment import PRESETS, override, run_experiment
 
-from .paths import thesis_demos
+from .paths import REPO, thesis_demos
 
 CFG = EvalConfig(n=3, batch=3, horizon=20, seed=0)
 
@@ -64,3 +68,42 @@ def test_a_non_finite_env_is_isolated_and_flagged(trained):
     assert failed.tolist() == [False, True, False]
     qpos = np.asarray(env.data.qpos)
     assert np.all(np.isfinite(qpos[[0, 2]]))
+
+
+def _sweep_cmd(run, out, yaws: str) -> list[str]:
+    return [sys.executable, "-m", "eval", "sweep", "--run", f"cube={run}", "--yaw", yaws, "--n", str(CFG.n),
+            "--batch", str(CFG.batch), "--horizon", str(CFG.horizon), "--out", str(out), "--json"]
+
+
+def _two_devices() -> dict[str, str]:
+    return dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu",
+                JAX_COMPILATION_CACHE_DIR=str(REPO / ".jax_cache"), PYTHONPATH=str(REPO))
+
+
+def test_sweep_on_two_devices_resumes_after_kill_and_matches_one_device(trained, tmp_path):
+    """A sweep killed (SIGKILL) after its first condition: the rerun reads the finished ones back and
+    runs only the rest; the env batch sharded over 2 virtual devices gives the 1-device outcomes."""
+    run, out = trained / "run", tmp_path / "sweep"
+    p = subprocess.Popen(_sweep_cmd(run, out, "0,10,20,30"), env=_two_devices(), stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL, cwd=REPO)
+    first = out / "cube__yaw0__seed0" / "summary.json"
+    deadline = time.time() + 600
+    while not first.exists() and p.poll() is None and time.time() < deadline:
+        time.sleep(0.02)
+    p.kill()
+    p.wait()
+    assert first.exists(), "the sweep never finished its first condition"
+    done_before = {c.name for c in out.iterdir() if (c / "summary.json").exists()}
+    assert 1 <= len(done_before) < 4 and not (out / "sweep.json").exists()
+    stamp = first.stat().st_mtime_ns
+    r = subprocess.run(_sweep_cmd(run, out, "0,10,20,30"), env=_two_devices(), capture_output=True, text=True,
+                       cwd=REPO, check=True)
+    s = json.loads(r.stdout)
+    assert s["conditions"] == 4 and s["ran_now"] == 4 - len(done_before)
+    assert {row["key"] for row in s["rows"] if not row["ran_now"]} == done_before
+    assert first.stat().st_mtime_ns == stamp and (out / "sweep.png").stat().st_size > 0
+    assert all(row["devices"] == 2 and row["n"] == CFG.n for row in s["rows"])
+    # the same spawns, seeds and nets on one device (this process): the same per-env results
+    one = evaluate(str(run), str(trained / "cube"), CFG, progress=False)["records"]
+    two = pq.read_table(out / "cube__yaw0__seed0" / "records.parquet").to_pylist()
+    assert [(r["outcome"], r["grasp_step"]) for r in one] == [(r["outcome"], r["grasp_step"]) for r in two]
