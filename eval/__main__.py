@@ -10,6 +10,9 @@
                        [--n 4096] [--batch 1024] --out DIR [--json]
       resumable: a condition whose folder holds summary.json is read back, not redone
 
+  python -m eval grasp-quality [DATASET ...] [--results DIR ...] [--mu 0.5] [--edges 4] [--free] [--json]
+      force closure and the Ferrari-Canny epsilon at the grasp: replayed demos, or an evaluation's records
+
   multi-host (reproduce, sweep): add --coordinator HOST:PORT --num-processes N --process-id I
 """
 
@@ -68,6 +71,14 @@ def main(argv: list[str] | None = None) -> int:
     sw.add_argument("--seeds", default="0")
     sw.add_argument("--out", required=True)
     _eval_flags(sw)
+    gq = sub.add_parser("grasp-quality", help="force closure and epsilon at the grasp, for datasets or results")
+    gq.add_argument("datasets", nargs="*", help="dataset folders (replayed in CPU MuJoCo up to the grasp)")
+    gq.add_argument("--results", action="append", default=[], help="a reproduce or sweep output folder")
+    gq.add_argument("--mu", type=float, default=0.5)
+    gq.add_argument("--edges", type=int, default=4)
+    gq.add_argument("--free", action="store_true", help="replay with the object free (default: pinned until the grasp)")
+    gq.add_argument("--demos", type=int, default=0, help="only the first N demos of each dataset")
+    gq.add_argument("--json", action="store_true")
     pl = sub.add_parser("pipeline", help="the main job: scenes -> record -> train -> eval on built-in defaults")
     pl.add_argument("--task", default="cube_slot")
     pl.add_argument("--demos", type=int, default=40)
@@ -85,6 +96,17 @@ def main(argv: list[str] | None = None) -> int:
                                         reproductions=args.reproductions, seed=args.seed, out=args.out,
                                         pictures=not args.no_pictures), progress=not args.json)
         print(json.dumps(s, indent=1) if args.json else format_pipeline(s))
+        return 0
+    if args.command == "grasp-quality":
+        from .grasp_report import format_grasp_report, grasp_report
+
+        try:
+            s = grasp_report(args.datasets, args.results, args.mu, args.edges, not args.free, args.demos,
+                             progress=not args.json)
+        except (ValueError, FileNotFoundError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 1
+        print(json.dumps(s, indent=1) if args.json else format_grasp_report(s))
         return 0
     from mjx_scenes.gl import choose_gl_backend
 

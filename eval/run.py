@@ -24,6 +24,8 @@ from record.dataset import Dataset
 from record.iteration import iteration
 from train.data import WINDOW
 
+from .grasp_contacts import batch_snaps, object_radius, snap_closure
+from .grasp_quality import summarize_closures
 from .metrics import wilson
 from .reproduce import BatchedReproduction, Policy, PolicyArrays, load_policy, outcome, policy_arrays
 
@@ -110,7 +112,7 @@ def run_batches(repro: BatchedReproduction, arrays: PolicyArrays, pos: np.ndarra
     arr = jax.tree.map(lambda x: _global(np.asarray(x), rep_sh), arrays)
     n = len(pos)
     out: dict[str, list] = {k: [] for k in ("grasp_step", "release_step", "success", "position_error", "tilt_deg",
-                                            "touching_target", "fell_off", "numerical", "qpos")}
+                                            "touching_target", "fell_off", "numerical", "qpos", "snap")}
     compiled_before = sum(repro.compile_s.values())
     t0 = time.perf_counter()
     bar = tqdm(total=n, desc=desc, unit="env", disable=not progress or jax.process_index() != 0)
@@ -126,12 +128,15 @@ def run_batches(repro: BatchedReproduction, arrays: PolicyArrays, pos: np.ndarra
         for f in ("success", "position_error", "tilt_deg", "touching_target", "fell_off"):
             out[f].append(_host(getattr(goal, f))[:k])
         out["numerical"].append(_host(env.numerical_failure)[:k])
+        out["snap"].append(jax.tree.map(lambda x: _host(x)[:k], env.snap))
         want = max(0, min(keep_qpos - a, k))
         if want:
             out["qpos"].append(_host(logs.qpos)[:want])
         bar.update(k)
     bar.close()
+    snaps = out.pop("snap")
     res = {f: np.concatenate(v) for f, v in out.items() if v}
+    res["snap"] = jax.tree.map(lambda *x: np.concatenate(x), *snaps) if snaps else None
     res["compile_s"] = np.asarray(sum(repro.compile_s.values()) - compiled_before)
     res["run_s"] = np.asarray(time.perf_counter() - t0 - res["compile_s"])  # chunks run, results on the host
     return res
@@ -158,6 +163,10 @@ def evaluate(workdir: str, data: str, cfg: EvalConfig, out: str | None = None, p
     r = run_batches(repro, policy_arrays(policy), pos, quat, wins[starts], cfg.batch,
                     keep_qpos=max(render, trajectories) if out else 0, progress=progress, desc=f"reproduce {scene.task.name}")
     compile_s, run_s = float(r["compile_s"]), float(r["run_s"])
+    tq = time.perf_counter()
+    radius = object_radius(scene)
+    quality = [snap_closure(scene, sn, radius=radius) for sn in batch_snaps(r["snap"], cfg.n)]
+    quality_s = time.perf_counter() - tq
     records: list[dict[str, Any]] = []
     for i in range(cfg.n):
         gs, rs = int(r["grasp_step"][i]), int(r["release_step"][i])
@@ -165,10 +174,15 @@ def evaluate(workdir: str, data: str, cfg: EvalConfig, out: str | None = None, p
                             spawn_yaw_deg=float(np.degrees(2 * np.arctan2(quat[i, 3], quat[i, 0]))),
                             start_demo=used[starts[i]], grasp_step=gs, release_step=rs,
                             position_error=float(r["position_error"][i]), tilt_deg=float(r["tilt_deg"][i]),
+                            grasp_contacts=quality[i][1], force_closure=quality[i][0].force_closure,
+                            epsilon=quality[i][0].epsilon, hull_volume=quality[i][0].volume,
                             outcome=outcome(bool(r["success"][i]), gs >= 0, rs >= 0, bool(r["touching_target"][i]),
                                             bool(r["fell_off"][i]), bool(r["numerical"][i]))))
     seconds = time.perf_counter() - t0
     res = summarize(records)
+    grasped = [q for q, rec in zip(quality, records) if rec["grasp_step"] >= 0]
+    res["grasp_quality"] = dict(summarize_closures([q[0] for q in grasped]), mu=0.5, edges=4,
+                                torque_scale=round(1.0 / radius, 3), seconds=round(quality_s, 3))
     res.update(task=scene.task.name, hand=scene.hand.name, workdir=str(workdir), data=str(data), config=asdict(cfg),
                start_demos=len(used), phase_start=policy.phase_start, convention=policy.convention,
                model=policy.reach.model_cfg.kind, backend=jax.default_backend(), devices=jax.device_count(),

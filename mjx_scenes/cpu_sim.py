@@ -63,6 +63,7 @@ class CpuSim:
         self.state: GraspState = initial_grasp_state(len(s.finger_actuators))
         self.numerical_failure = False
         self.substeps = 0
+        self.grasp_snap: dict[str, np.ndarray] | None = None  # the contacts the grasp fired on (world)
         mujoco.mj_forward(m, d)
 
     def contacts(self) -> tuple[np.ndarray, np.ndarray]:
@@ -85,6 +86,11 @@ class CpuSim:
         self.state, finger_targets, events = rules_step(s, self.state, command, targets, geom, dist,
                                                         self.hand_pose(), self.object_pose(),
                                                         d.qpos[s.finger_qpos], np)
+        if events.grasped and self.grasp_snap is None:
+            c, n = d.contact, d.ncon
+            self.grasp_snap = dict(pos=np.array(c.pos[:n]), normal=np.array(c.frame[:n, :3]), geom=np.array(c.geom[:n]),
+                                   dist=np.array(c.dist[:n]), com=d.xipos[s.object_body].copy(),
+                                   rot=d.ximat[s.object_body].reshape(3, 3).copy())
         d.ctrl[s.finger_actuators] = finger_targets
         if s.mocap_id >= 0:
             d.mocap_pos[s.mocap_id] = command.wrist_pos

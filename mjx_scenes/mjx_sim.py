@@ -33,10 +33,30 @@ from .scene import Scene
 from .success import GoalCheck, check_goal
 
 
+class ContactSnap(NamedTuple):
+    """The contacts the grasp rule saw when the grasp fired (world frame), with the object's centre of
+    mass and orientation then: what grasp-quality measures need. valid is False until a grasp."""
+
+    pos: Any  # (S, 3)
+    normal: Any  # (S, 3), from geom[0] to geom[1]
+    geom: Any  # (S, 2)
+    dist: Any  # (S,)
+    com: Any  # (3,)
+    rot: Any  # (3, 3)
+    valid: Any  # bool
+
+
 class EnvState(NamedTuple):
     data: Any  # mjx.Data
     grasp: GraspState
     numerical_failure: Any  # bool
+    snap: ContactSnap
+
+
+def _snap_of(d: Any, object_body: int, valid: Any) -> ContactSnap:
+    c = d._impl.contact
+    return ContactSnap(c.pos, c.frame[:, 0], c.geom, c.dist, d.xipos[object_body], d.ximat[object_body].reshape(3, 3),
+                       valid)
 
 
 class StepLog(NamedTuple):
@@ -83,7 +103,8 @@ class MjxSim:
         s = self.scene
         qpos = self._home.qpos.at[s.object_qpos[:3]].set(obj_pos).at[s.object_qpos[3:]].set(obj_quat)
         d = self._home.replace(qpos=qpos)
-        return EnvState(d, initial_grasp_state(len(s.finger_actuators), jnp), jnp.asarray(False))
+        return EnvState(d, initial_grasp_state(len(s.finger_actuators), jnp), jnp.asarray(False),
+                        _snap_of(d, s.object_body, jnp.asarray(False)))
 
     def _substep(self, env: EnvState, command: Command, targets: Any) -> tuple[EnvState, Any]:
         s, d = self.scene, env.data
@@ -98,6 +119,9 @@ class MjxSim:
                           mocap_quat=d.mocap_quat.at[s.mocap_id].set(command.wrist_quat))
         else:
             ctrl = ctrl.at[s.wrist_actuators].set(wrist_joint_targets(command, d.qpos[s.wrist_qpos[3:]], jnp))
+        first = events.grasped & ~env.snap.valid
+        snap = jax.tree.map(lambda new, old: jnp.where(first, new, old), _snap_of(d, s.object_body, jnp.asarray(True)),
+                            env.snap)
         d = d.replace(ctrl=ctrl, eq_active=d.eq_active.at[s.grasp_weld].set(grasp.held))
         m = self.mx.replace(eq_data=self.mx.eq_data.at[s.grasp_weld, 3:10].set(grasp.weld_relpose))
         d_next = mjx.step(m, d)
@@ -106,7 +130,8 @@ class MjxSim:
         # A failed env keeps its last finite state and rule state.
         d_next = jax.tree.map(lambda new, old: jnp.where(failed, old, new), d_next, env.data)
         grasp = jax.tree.map(lambda new, old: jnp.where(failed, old, new), grasp, env.grasp)
-        return EnvState(d_next, grasp, failed), events
+        snap = jax.tree.map(lambda new, old: jnp.where(failed, old, new), snap, env.snap)
+        return EnvState(d_next, grasp, failed, snap), events
 
     def _control_step(self, env: EnvState, command: Command) -> tuple[EnvState, StepLog]:
         targets = glove_targets(self.scene, command, jnp)
