@@ -230,18 +230,3 @@ def cpu_reproduction(sim: CpuSim, policy: Policy, obj_pos: np.ndarray, obj_quat:
     g = sim.goal()
     return dict(grasp_step=grasp_step, release_step=release_step, goal=g, numerical=sim.numerical_failure)
 
-
-def outcome(success: bool, grasped: bool, released: bool, touching: bool, fell: bool, numerical: bool) -> str:
-    if numerical:
-        return "numerical"
-    if success:
-        return "success"
-    if not grasped:
-        return "never_grasped"
-    if fell:
-        return "fell_off"
-    if not released:
-        return "never_released"
-    if not touching:
-        return "dropped"
-    return "misplaced"

@@ -20,6 +20,7 @@ from jax.sharding import PartitionSpec as P
 
 from mjx_scenes.scene import Scene, make_scene
 from mjx_scenes.spawn import grid_samples, sample_spawn, spawn_pose
+from mjx_scenes.success import classify_outcome
 from record.dataset import Dataset
 from record.iteration import iteration
 from train.data import WINDOW
@@ -27,7 +28,7 @@ from train.data import WINDOW
 from .grasp_contacts import batch_snaps, object_radius, snap_closure
 from .grasp_quality import summarize_closures
 from .metrics import wilson
-from .reproduce import BatchedReproduction, Policy, PolicyArrays, load_policy, outcome, policy_arrays
+from .reproduce import BatchedReproduction, Policy, PolicyArrays, load_policy, policy_arrays
 
 
 @dataclass(frozen=True)
@@ -176,7 +177,7 @@ def evaluate(workdir: str, data: str, cfg: EvalConfig, out: str | None = None, p
                             position_error=float(r["position_error"][i]), tilt_deg=float(r["tilt_deg"][i]),
                             grasp_contacts=quality[i][1], force_closure=quality[i][0].force_closure,
                             epsilon=quality[i][0].epsilon, hull_volume=quality[i][0].volume,
-                            outcome=outcome(bool(r["success"][i]), gs >= 0, rs >= 0, bool(r["touching_target"][i]),
+                            outcome=classify_outcome(bool(r["success"][i]), gs >= 0, rs >= 0, bool(r["touching_target"][i]),
                                             bool(r["fell_off"][i]), bool(r["numerical"][i]))))
     seconds = time.perf_counter() - t0
     res = summarize(records)
@@ -279,7 +280,7 @@ def _cpu_reference(scene, policy: Policy, pos, quat, wins, records, cfg: EvalCon
     for i in range(min(k, len(records))):
         r = cpu_reproduction(sim, policy, pos[i].astype(float), quat[i].astype(float), wins[i], cfg.horizon, predict)
         g = r["goal"]
-        cpu.append(outcome(bool(g.success), r["grasp_step"] >= 0, r["release_step"] >= 0, bool(g.touching_target),
+        cpu.append(classify_outcome(bool(g.success), r["grasp_step"] >= 0, r["release_step"] >= 0, bool(g.touching_target),
                            bool(g.fell_off), r["numerical"]))
         steps.append(r["grasp_step"])
     n = len(cpu)

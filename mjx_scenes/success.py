@@ -76,3 +76,21 @@ def check_goal(
     success = in_position & orientation_ok & at_rest & released & contact_ok & ~fell
     return GoalCheck(success, in_position, orientation_ok, at_rest, released, xp.asarray(touching_target), fell,
                      xp.linalg.norm(err, axis=-1), tilt)
+
+
+def classify_outcome(success: bool, grasped: bool, released: bool, touching: bool, fell: bool,
+                     numerical: bool) -> str:
+    """One outcome per episode, the same words for replays, reproductions and reports."""
+    if numerical:
+        return "numerical"
+    if success:
+        return "success"
+    if not grasped:
+        return "never_grasped"
+    if fell:
+        return "fell_off"
+    if not released:
+        return "never_released"
+    if not touching:
+        return "dropped"
+    return "misplaced"

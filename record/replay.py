@@ -17,6 +17,7 @@ from mjx_scenes.builder import SceneConfig
 from mjx_scenes.control import Command
 from mjx_scenes.cpu_sim import CpuSim
 from mjx_scenes.scene import make_scene
+from mjx_scenes.success import classify_outcome
 from mjx_scenes.render import Mp4Writer
 
 from .dataset import Dataset, Demo
@@ -89,20 +90,8 @@ def replay_demo(sim: CpuSim, demo: Demo, name: str = "", video: Mp4Writer | _Vie
     # The recorded grasp row is the flagged last reach row (the grasp fired while the hand moved
     # there); -1 when the thesis never grasped.
     rec = demo.grasp_row - 1 if demo.grasp_row > 0 else -1
-    if sim.numerical_failure:
-        outcome = "numerical"
-    elif bool(goal.success):
-        outcome = "success"
-    elif grasp_row < 0:
-        outcome = "never_grasped"
-    elif bool(goal.fell_off):
-        outcome = "fell_off"
-    elif release_row < 0:
-        outcome = "never_released"
-    elif not bool(goal.touching_target):
-        outcome = "dropped"
-    else:
-        outcome = "misplaced"
+    outcome = classify_outcome(bool(goal.success), grasp_row >= 0, release_row >= 0, bool(goal.touching_target),
+                               bool(goal.fell_off), sim.numerical_failure)
     return ReplayResult(
         demo=name, rows=len(demo), recorded_grasp_row=rec, grasp_row=grasp_row, release_row=release_row,
         grasp_agrees=rec >= 0 and grasp_row >= 0 and abs(grasp_row - rec) <= GRASP_AGREEMENT_ROWS,
