@@ -2,13 +2,15 @@
 # How the GPU numbers in benchmarks/results were made, on the lent machine (see the README there):
 #   bash benchmarks/gpu.sh setup      install the carried wheels (.whl: mujoco, mjx; .whl_eval: flax, optax, orbax)
 #   bash benchmarks/gpu.sh bench      eval.bench reproduce + physics alone
-#   bash benchmarks/gpu.sh table|rotation|haptics   the sweeps
+#   bash benchmarks/gpu.sh table|rotation|haptics   the sweeps (resumable, in outputs/gpu_out)
+#   bash benchmarks/gpu.sh copy       the result files to $OUT (the device tool brings them back)
 # Inputs travel in carry: outputs/ds (imported thesis sets), outputs/syn (synthetic on/off sets),
 # outputs/gpu/tr (trained workdirs, best checkpoints only). Results go to $OUT.
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 JAX_COMPILATION_CACHE_DIR=$PWD/.jax_cache_gpu
 export XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_triton_gemm_any=true"
-OUT=${OUT:-outputs/gpu_out}
+RES=outputs/gpu_out  # kept between calls on a warm machine (sweeps resume); copied to $OUT by "copy"
+mkdir -p $RES
 N=${N:-4096}
 B=${B:-4096}
 TR=outputs/gpu/tr
@@ -19,14 +21,16 @@ setup)
   python3 -c "import jax, mujoco, flax, orbax.checkpoint; from mujoco import mjx; print(jax.__version__, jax.devices(), mujoco.__version__, flax.__version__)" ;;
 bench)
   python3 -m eval.bench reproduce --workdir $TR/cube_slot/small/seed0 --batch ${BATCHES:-1024,4096} --full ${FULL:-10240} \
-    --cpu-envs ${CPU_ENVS:-4} --physics-batch ${PHYS:-4096,16384} --out $OUT/bench_reproduce_gpu.json ;;
+    --cpu-envs ${CPU_ENVS:-4} --physics-batch ${PHYS:-4096,16384} --out $RES/bench_reproduce_gpu.json ;;
 table)
-  python3 -m eval sweep $(for t in $TASKS; do echo --run $t=$TR/$t/small/seed0; done) --n $N --batch $B --out $OUT/table --json > $OUT/table.json ;;
+  python3 -m eval sweep $(for t in $TASKS; do echo --run $t=$TR/$t/small/seed0; done) --n $N --batch $B --out $RES/table --json > $RES/table.json ;;
 rotation)
   python3 -m eval sweep $(for t in hammer_shelf cube_slot; do echo --run ${t}_thesis=$TR/$t/small/seed0 --run ${t}_object=$TR/$t/small_convention-object/seed0; done) \
-    --yaw 0,5,10,15,20,30 --n $N --batch $B --out $OUT/rotation --json > $OUT/rotation.json ;;
+    --yaw 0,5,10,15,20,30 --n $N --batch $B --out $RES/rotation --json > $RES/rotation.json ;;
 haptics)
   python3 -m eval sweep $(for t in hammer_shelf cube_slot; do for h in on off; do echo --run ${t}_haptic_$h=$TR/${t}_$h/small/seed0; done; done) \
-    --n $N --batch $B --out $OUT/haptics --json > $OUT/haptics.json ;;
-*) echo "usage: $0 setup|bench|table|rotation|haptics"; exit 2 ;;
+    --n $N --batch $B --out $RES/haptics --json > $RES/haptics.json ;;
+copy)
+  (cd $RES && find . \( -name "*.json" -o -name "*.png" -o -name "*.parquet" -o -name "*.npz" \) -print0 | tar --null -T - -cf - | tar -C "${OUT:?}" -xf -) ;;
+*) echo "usage: $0 setup|bench|table|rotation|haptics|copy"; exit 2 ;;
 esac

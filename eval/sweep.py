@@ -65,7 +65,8 @@ def conditions(runs: list[RunSpec], yaws: list[float], seeds: list[int]) -> list
     return [Condition(r, y, s) for r in runs for y in yaws for s in seeds]
 
 
-def run_sweep(conds: list[Condition], base: EvalConfig, out: str, progress: bool = True, render: int = 0,
+def run_sweep(conds: list[Condition], base: EvalConfig, out: str, progress: bool = True, hand: str | None = None,
+              render: int = 0,
               cpu_reference: int = 0, trajectories: int = 0) -> dict[str, Any]:
     root = Path(out)
     root.mkdir(parents=True, exist_ok=True)
@@ -74,13 +75,14 @@ def run_sweep(conds: list[Condition], base: EvalConfig, out: str, progress: bool
     for i, c in enumerate(conds):
         folder = root / c.key
         done = folder / "summary.json"
+        cfg = replace(base, yaw_deg=c.yaw_deg, seed=c.seed)
         if done.exists():
             s, ran = json.loads(done.read_text()), False  # finished before an interruption: not redone
+            _check_same(done, s, cfg, c, hand)
         else:
-            cfg = replace(base, yaw_deg=c.yaw_deg, seed=c.seed)
             if progress and jax.process_index() == 0:
                 print(f"[{i + 1}/{len(conds)}] {c.key}", flush=True)
-            s = evaluate(c.run.workdir, c.run.data, cfg, out=str(folder), progress=progress, render=render,
+            s = evaluate(c.run.workdir, c.run.data, cfg, out=str(folder), progress=progress, hand=hand, render=render,
                          cpu_reference=cpu_reference, trajectories=trajectories)
             s.pop("records")
             ran = True
@@ -97,6 +99,20 @@ def run_sweep(conds: list[Condition], base: EvalConfig, out: str, progress: bool
         tmp.write_text(json.dumps(res, indent=1))
         tmp.replace(root / "sweep.json")
     return res
+
+
+RESULT_KEYS = ("n", "horizon", "yaw_deg", "pos_range", "seed", "spawn")  # what changes the results (not batch)
+
+
+def _check_same(path: Path, s: dict[str, Any], cfg: EvalConfig, c: Condition, hand: str | None) -> None:
+    """A condition read back must be the one asked for: a sweep resumed with other settings into the
+    same folder would silently mix results."""
+    want = {k: getattr(cfg, k) for k in RESULT_KEYS}
+    got = {k: s["config"].get(k) for k in RESULT_KEYS}
+    if got != want or Path(s["workdir"]).resolve() != Path(c.run.workdir).resolve() or (hand and s["hand"] != hand):
+        diff = {k: (got[k], want[k]) for k in RESULT_KEYS if got[k] != want[k]}
+        raise ValueError(f"{path}: finished with other settings than this sweep asks for ({diff or 'run or hand'});"
+                         " give another --out")
 
 
 def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:

@@ -70,8 +70,8 @@ def test_a_non_finite_env_is_isolated_and_flagged(trained):
     assert np.all(np.isfinite(qpos[[0, 2]]))
 
 
-def _sweep_cmd(run, out, yaws: str) -> list[str]:
-    return [sys.executable, "-m", "eval", "sweep", "--run", f"cube={run}", "--yaw", yaws, "--n", str(CFG.n),
+def _sweep_cmd(run, out, yaws: str, n: int = CFG.n) -> list[str]:
+    return [sys.executable, "-m", "eval", "sweep", "--run", f"cube={run}", "--yaw", yaws, "--n", str(n),
             "--batch", str(CFG.batch), "--horizon", str(CFG.horizon), "--out", str(out), "--json"]
 
 
@@ -103,6 +103,9 @@ def test_sweep_on_two_devices_resumes_after_kill_and_matches_one_device(trained,
     assert {row["key"] for row in s["rows"] if not row["ran_now"]} == done_before
     assert first.stat().st_mtime_ns == stamp and (out / "sweep.png").stat().st_size > 0
     assert all(row["devices"] == 2 and row["n"] == CFG.n for row in s["rows"])
+    other = subprocess.run(_sweep_cmd(run, out, "0", n=CFG.n + 1), env=_two_devices(), capture_output=True, text=True,
+                           cwd=REPO)
+    assert other.returncode == 1 and "finished with other settings" in other.stderr  # never mixed into old results
     # the same spawns, seeds and nets on one device (this process): the same per-env results
     one = evaluate(str(run), str(trained / "cube"), CFG, progress=False)["records"]
     two = pq.read_table(out / "cube__yaw0__seed0" / "records.parquet").to_pylist()
