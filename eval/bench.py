@@ -333,6 +333,39 @@ def format_reproduce(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def run_grasp_quality(args: argparse.Namespace) -> dict[str, Any]:
+    """Time per 10,000 grasps: real contact sets (a dataset's demos replayed to the grasp), cycled to
+    `count` grasps, judged by Qhull (closure, epsilon, volume) and by the LP cross-check."""
+    from .grasp_contacts import dataset_grasp_quality
+    from .grasp_quality import grasp_closure, lp_closure, primitive_wrenches
+
+    rows = []
+    for data in args.data:
+        r = dataset_grasp_quality(data, demos=list(range(args.demos)), progress=False, keep_contacts=True)
+        sets = [c for c in r["contacts"] if len(c[0])]
+        if not sets:
+            raise ValueError(f"{data}: no demo of the first {args.demos} has contacts at its grasp")
+        t0 = time.perf_counter()
+        closed = sum(grasp_closure(p, n, np.zeros(3), torque_scale=r["torque_scale"]).force_closure
+                     for p, n in (sets[i % len(sets)] for i in range(args.count)))
+        hull_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        lp = sum(lp_closure(primitive_wrenches(p, n, np.zeros(3), torque_scale=r["torque_scale"]))
+                 for p, n in (sets[i % len(sets)] for i in range(args.count)))
+        lp_s = time.perf_counter() - t0
+        rows.append(dict(data=data, task=r["task"], contact_sets=len(sets), grasps=args.count,
+                         mean_contacts=round(float(np.mean([len(c[0]) for c in sets])), 2),
+                         qhull_s_per_10k=round(1e4 * hull_s / args.count, 2), lp_s_per_10k=round(1e4 * lp_s / args.count, 2),
+                         closure_qhull=closed, closure_lp=lp))
+        print(f"  {r['task']}: {rows[-1]['qhull_s_per_10k']} s per 10k (qhull), {rows[-1]['lp_s_per_10k']} s (LP)",
+              file=sys.stderr)
+    res = dict(benchmark="grasp-quality", machine=platform.platform(), rows=rows)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(res, indent=2))
+    return res
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m eval.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -362,7 +395,24 @@ def main(argv: list[str] | None = None) -> int:
     rp.add_argument("--seed", type=int, default=0)
     rp.add_argument("--json", action="store_true")
     rp.add_argument("--out", default=None)
+    gq = sub.add_parser("grasp-quality", help="time per 10,000 grasps (Qhull and LP) on real contact sets")
+    gq.add_argument("data", nargs="+", help="dataset folders (replayed to the grasp for their contacts)")
+    gq.add_argument("--demos", type=int, default=50)
+    gq.add_argument("--count", type=int, default=10000)
+    gq.add_argument("--json", action="store_true")
+    gq.add_argument("--out", default=None)
     args = parser.parse_args(argv)
+    if args.command == "grasp-quality":
+        try:
+            result = run_grasp_quality(args)
+        except (ValueError, FileNotFoundError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 1
+        print(json.dumps(result, indent=2) if args.json else "\n".join(
+            f"{r['task']:14s} {r['grasps']} grasps from {r['contact_sets']} contact sets ({r['mean_contacts']} contacts):"
+            f" qhull {r['qhull_s_per_10k']} s / 10k, LP {r['lp_s_per_10k']} s / 10k; closure {r['closure_qhull']} vs"
+            f" {r['closure_lp']}" for r in result["rows"]))
+        return 0
     if args.command == "reproduce":
         try:
             result = run_reproduce(args)

@@ -60,7 +60,8 @@ def snap_closure(scene: Scene, snap: dict[str, np.ndarray] | None, mu: float = T
 
 
 def dataset_grasp_quality(path: str, mu: float = THESIS_MU, k: int = THESIS_EDGES, pin_until_grasp: bool = True,
-                          demos: list[int] | None = None, progress: bool = True) -> dict[str, Any]:
+                          demos: list[int] | None = None, progress: bool = True, keep_contacts: bool = False
+                          ) -> dict[str, Any]:
     """Replay each demo in CPU MuJoCo up to its grasp and judge the contacts there: the rule's grasp
     if it fired by the recorded grasp row, else the contacts at the recorded grasp row itself."""
     from tqdm import tqdm
@@ -76,7 +77,7 @@ def dataset_grasp_quality(path: str, mu: float = THESIS_MU, k: int = THESIS_EDGE
     sim = CpuSim(scene, pin_until_grasp=pin_until_grasp)
     radius = object_radius(scene)
     idx = list(range(len(ds))) if demos is None else demos
-    rows, closures, judge_s = [], [], 0.0
+    rows, closures, judge_s, contacts = [], [], 0.0, []
     for i in tqdm(idx, desc=f"grasp quality {scene.task.name}", unit="demo", disable=not progress):
         d = ds.load(i)
         if d.grasp_row < 0:
@@ -93,13 +94,16 @@ def dataset_grasp_quality(path: str, mu: float = THESIS_MU, k: int = THESIS_EDGE
             snap, source = dict(pos=np.array(c.pos[:n]), normal=np.array(c.frame[:n, :3]), geom=np.array(c.geom[:n]),
                                 dist=np.array(c.dist[:n]), com=sim.data.xipos[scene.object_body].copy(),
                                 rot=sim.data.ximat[scene.object_body].reshape(3, 3).copy()), "recorded_row"
+        if keep_contacts:
+            contacts.append(object_frame_contacts(scene, snap))
         t0 = time.perf_counter()
         cl, m = snap_closure(scene, snap, mu, k, radius)
         judge_s += time.perf_counter() - t0
         closures.append(cl)
         rows.append(dict(demo=ds.names()[i], source=source, contacts=m, **asdict(cl)))
+    extra = dict(contacts=contacts) if keep_contacts else {}
     return dict(dataset=str(path), task=scene.task.name, haptic=ds.manifest.haptic, mu=mu, edges=k,
-                torque_scale=round(1.0 / radius, 3), pin_until_grasp=pin_until_grasp,
+                torque_scale=1.0 / radius, **extra, pin_until_grasp=pin_until_grasp,
                 from_rule=sum(r["source"] == "rule" for r in rows), **summarize_closures(closures),
                 judge_seconds_per_10k=round(1e4 * judge_s / max(1, len(rows)), 2), per_demo=rows)
 

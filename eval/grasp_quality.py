@@ -88,8 +88,11 @@ def hull_closure(w: np.ndarray, tol: float = 1e-9) -> Closure:
         return Closure(False, 0.0, 0.0, rank, dim, f"wrench set of rank {rank} < {dim}: a flat hull")
     try:
         hull = ConvexHull(w)
-    except QhullError as e:  # degenerate beyond the rank test (nearly flat)
-        return Closure(False, 0.0, 0.0, rank, dim, f"qhull: {str(e).splitlines()[0]}")
+    except QhullError:
+        try:  # near-duplicate wrenches (two contacts a fraction of a mm apart) break Qhull's merging:
+            hull = ConvexHull(w, qhull_options="QJ")  # joggle the input, Qhull's remedy for precision errors
+        except QhullError as e:
+            return Closure(False, 0.0, 0.0, rank, dim, f"qhull: {str(e).splitlines()[0]}")
     # facets: a.x + b <= 0 inside, |a| = 1, so -b is the origin's distance to each facet plane
     dist = -hull.equations[:, -1]
     eps = float(dist.min())

@@ -121,3 +121,14 @@ def test_thesis_qhull_file_round_trip_and_its_published_flaws(tmp_path):
     bad.write_text("6\n3\n0 0 0 0 0 0\n1 2 3 4 5 6\n")
     with pytest.raises(ValueError, match="bad.txt: the count line says 3 points, the file holds 2"):
         read_qhull_input(str(bad))
+
+
+def test_near_duplicate_contacts_do_not_break_qhull():
+    # two contacts a tenth of a millimetre apart (MuJoCo reports such pairs on box faces)
+    p, _ = _disc([0, 120, 240])
+    p = np.concatenate([p, np.zeros((3, 1))], 1)
+    p = np.concatenate([p, p[:1] + [0.0, 1e-4, 0.0]])
+    n = -p / np.linalg.norm(p, axis=1, keepdims=True)
+    w = primitive_wrenches(p, n, np.zeros(3), mu=0.5)
+    c = hull_closure(w)
+    assert c.force_closure and lp_closure(w) and c.epsilon > 0
