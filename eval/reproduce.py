@@ -12,7 +12,9 @@ predicate gives the outcome.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import jax
@@ -52,7 +54,9 @@ def load_policy(workdir: str, data: str) -> Policy:
     ds = Dataset(data)
     frames = ds.manifest.provenance.get("unity_frames") or {}
     thesis = reach.convention == "thesis"
-    d0 = ds.load(0)
+    # the target's start pose (fixed in every demo), read from a held-out demo: a dataset cut down to
+    # its test demos (what travels to a GPU machine) still serves
+    d0 = ds.load(json.loads((Path(workdir) / "summary.json").read_text())["test_demos"][0])
     return Policy(reach, manip, reach.convention, manip.phase_start,
                   np.asarray(frames.get("object", IDENTITY), float) if thesis else IDENTITY,
                   np.asarray(frames.get("target", IDENTITY), float) if thesis else IDENTITY,
