@@ -134,21 +134,35 @@ class BatchedReproduction:
         self.sim = MjxSim(scene, sharding)
         m = scene.model
         self.hand_qpos = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")])
-        self.run = jax.jit(jax.vmap(self._run_and_judge, in_axes=(None, 0, 0, 0)))
+        # The MJX model and home state enter the program as arguments, not closed-over constants: a
+        # constant may not span the devices of other processes (multi-host), an argument may.
+        self.consts = (self.sim.mx, self.sim._home)
+        self._jit = jax.jit(jax.vmap(self._run_with_consts, in_axes=(None, None, 0, 0, 0)))
         self._compiled: dict[Any, Any] = {}
         self.compile_s: dict[Any, float] = {}
 
-    def compiled(self, *args: Any) -> Any:
-        """`run` compiled ahead of time for these argument shapes and shardings (timed in compile_s),
-        so a chunk's wall time is all run time."""
+    def run(self, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win0: Any) -> tuple[EnvState, ReproLog, Any]:
+        return self._jit(self.consts, a, obj_pos, obj_quat, win0)
+
+    def execute(self, *args: Any) -> tuple[EnvState, ReproLog, Any]:
+        """`run` compiled ahead of time per argument shape and sharding (timed in compile_s), so a
+        chunk's wall time is all run time."""
         import time
 
         key = tuple((x.shape, str(getattr(x, "sharding", None))) for x in args[1:])
         if key not in self._compiled:
             t0 = time.perf_counter()
-            self._compiled[key] = self.run.lower(*args).compile()
+            self._compiled[key] = self._jit.lower(self.consts, *args).compile()
             self.compile_s[key] = time.perf_counter() - t0
-        return self._compiled[key]
+        return self._compiled[key](self.consts, *args)
+
+    def _run_with_consts(self, consts: tuple[Any, Any], *args: Any) -> tuple[EnvState, ReproLog, Any]:
+        saved = self.sim.mx, self.sim._home
+        self.sim.mx, self.sim._home = consts  # traced stand-ins while this program is traced
+        try:
+            return self._run_and_judge(*args)
+        finally:
+            self.sim.mx, self.sim._home = saved
 
     def _reset(self, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win: Any) -> EnvState:
         env = self.sim._reset(obj_pos, obj_quat)

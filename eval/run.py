@@ -121,7 +121,7 @@ def run_batches(repro: BatchedReproduction, arrays: PolicyArrays, pos: np.ndarra
         idx = np.arange(a, min(n, a + batch))
         pad = np.resize(idx, batch)  # every chunk has the compiled size
         args = (arr, _global(pos[pad], env_sh), _global(quat[pad], env_sh), _global(wins[pad], env_sh))
-        env, logs, goal = repro.compiled(*args)(*args)
+        env, logs, goal = repro.execute(*args)
         k = len(idx)
         grasped, released = _host(logs.grasped)[:k], _host(logs.released)[:k]
         out["grasp_step"].append(np.where(grasped.any(1), grasped.argmax(1), -1))

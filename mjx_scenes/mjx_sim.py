@@ -84,15 +84,18 @@ class MjxSim:
         """sharding: where the model and home state live (a replicated sharding over a device mesh
         when the env batch is split over several devices); default the default device."""
         self.scene = scene
-        self.mx = mjx.put_model(scene.model)
+        local = jax.local_devices()[0]  # this process's own device (jax.devices()[0] may be another host's)
+        self.mx = mjx.put_model(scene.model, device=local)
         # The home state is computed once on the CPU (no forward pass to compile); a reset only
         # moves the object, and the first physics step recomputes everything from qpos.
         d = mujoco.MjData(scene.model)
         mujoco.mj_resetDataKeyframe(scene.model, d, scene.home_key)
         mujoco.mj_forward(scene.model, d)
-        self._home = mjx.put_data(scene.model, d)
-        if sharding is not None:
-            self.mx, self._home = jax.device_put((self.mx, self._home), sharding)
+        self._home = mjx.put_data(scene.model, d, device=local)
+        if sharding is not None:  # every process holds the whole model: build the global copies locally
+            self.mx, self._home = jax.tree.map(
+                lambda x: jax.make_array_from_callback(np.shape(x), sharding, lambda i, x=x: np.asarray(x)[i]),
+                (self.mx, self._home))
         self.reset = jax.jit(jax.vmap(self._reset))
         self.rollout = jax.jit(jax.vmap(self._rollout))
         self.goal = jax.jit(jax.vmap(self._goal))

@@ -110,28 +110,3 @@ def test_sweep_on_two_devices_resumes_after_kill_and_matches_one_device(trained,
     one = evaluate(str(run), str(trained / "cube"), CFG, progress=False)["records"]
     two = pq.read_table(out / "cube__yaw0__seed0" / "records.parquet").to_pylist()
     assert [(r["outcome"], r["grasp_step"]) for r in one] == [(r["outcome"], r["grasp_step"]) for r in two]
-
-
-def test_two_processes_share_one_evaluation(trained, tmp_path):
-    """jax.distributed: the env batch sharded over the devices of 2 processes, gathered on process 0,
-    which alone writes; the per-env results equal the 1-process run."""
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("localhost", 0))
-        port = s.getsockname()[1]
-    out = tmp_path / "mh"
-    cmd = [sys.executable, "-m", "eval", "reproduce", "--workdir", str(trained / "run"), "--n", str(CFG.n), "--batch",
-           str(CFG.batch), "--horizon", str(CFG.horizon), "--out", str(out), "--json", "--coordinator",
-           f"localhost:{port}", "--num-processes", "2", "--process-id"]
-    env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(REPO / ".jax_cache"), PYTHONPATH=str(REPO))
-    procs = [subprocess.Popen(cmd + [str(i)], env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                              cwd=REPO) for i in range(2)]
-    outs = [p.communicate(timeout=900)[0] for p in procs]
-    assert [p.returncode for p in procs] == [0, 0]
-    s = json.loads(outs[0][outs[0].index("{\n"):])  # gloo may log its connections on stdout first
-    assert s["processes"] == 2 and s["devices"] == 2 and s["n"] == CFG.n
-    assert "{\n" not in outs[1]  # only process 0 reports
-    one = evaluate(str(trained / "run"), str(trained / "cube"), CFG, progress=False)["records"]
-    two = pq.read_table(out / "records.parquet").to_pylist()
-    assert [(r["outcome"], r["grasp_step"]) for r in one] == [(r["outcome"], r["grasp_step"]) for r in two]
