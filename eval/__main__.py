@@ -13,7 +13,7 @@
   python -m eval grasp-quality [DATASET ...] [--results DIR ...] [--mu 0.5] [--edges 4] [--free] [--json]
       force closure and the Ferrari-Canny epsilon at the grasp: replayed demos, or an evaluation's records
 
-  multi-host (reproduce, sweep): add --coordinator HOST:PORT --num-processes N --process-id I
+  multi-host (reproduce, sweep; not working yet, see README): --coordinator HOST:PORT --num-processes N --process-id I
 """
 
 from __future__ import annotations
