@@ -268,11 +268,10 @@ def run_reproduce(args: argparse.Namespace) -> dict[str, Any]:
     for b in [int(x) for x in args.batch.split(",")]:
         pos, quat = spawns(scene, EvalConfig(n=b, seed=args.seed))
         st = np.arange(b) % len(wins)
-        run_batches(repro, arrays, pos, quat, wins[st], b, progress=False)  # compile + warm
+        first = run_batches(repro, arrays, pos, quat, wins[st], b, progress=False)  # compile + warm
         r = run_batches(repro, arrays, pos, quat, wins[st], b, progress=False)
         run_s = float(r["run_s"])
-        res["mjx"].append(dict(batch=b, compile_s=round(float(repro.compile_s[max(repro.compile_s, key=lambda k: k[0][0][0])]), 2)
-                               if repro.compile_s else None, run_s=round(run_s, 3),
+        res["mjx"].append(dict(batch=b, compile_s=round(float(first["compile_s"]), 2), run_s=round(run_s, 3),
                                reproductions_per_s=round(b / run_s, 2), env_steps_per_s=round(b * steps_per_repro / run_s),
                                success_rate=round(float(np.mean(r["success"])), 4)))
         print(f"  reproduce B={b}: {res['mjx'][-1]['reproductions_per_s']} reproductions/s", file=sys.stderr)
@@ -331,6 +330,13 @@ def format_reproduce(r: dict[str, Any]) -> str:
         lines.append(f"  physics alone B={row['batch']}: MJX {row['mjx_steps_per_s']} steps/s vs mujoco.rollout"
                      f" x{row['rollout_threads']} threads {row['rollout_steps_per_s']} steps/s = {row['mjx_over_rollout']}x")
     return "\n".join(lines)
+
+
+def format_grasp_quality(r: dict[str, Any]) -> str:
+    return "\n".join(
+        f"{x['task']:14s} {x['grasps']} grasps from {x['contact_sets']} contact sets ({x['mean_contacts']} contacts):"
+        f" qhull {x['qhull_s_per_10k']} s / 10k, LP {x['lp_s_per_10k']} s / 10k; closure {x['closure_qhull']} vs"
+        f" {x['closure_lp']}" for x in r["rows"])
 
 
 def run_grasp_quality(args: argparse.Namespace) -> dict[str, Any]:
@@ -402,24 +408,15 @@ def main(argv: list[str] | None = None) -> int:
     gq.add_argument("--json", action="store_true")
     gq.add_argument("--out", default=None)
     args = parser.parse_args(argv)
-    if args.command == "grasp-quality":
+    if args.command in ("grasp-quality", "reproduce"):
+        run, fmt = (run_grasp_quality, format_grasp_quality) if args.command == "grasp-quality" else \
+            (run_reproduce, format_reproduce)
         try:
-            result = run_grasp_quality(args)
+            result = run(args)
         except (ValueError, FileNotFoundError) as e:
             print(f"error: {e}", file=sys.stderr)
             return 1
-        print(json.dumps(result, indent=2) if args.json else "\n".join(
-            f"{r['task']:14s} {r['grasps']} grasps from {r['contact_sets']} contact sets ({r['mean_contacts']} contacts):"
-            f" qhull {r['qhull_s_per_10k']} s / 10k, LP {r['lp_s_per_10k']} s / 10k; closure {r['closure_qhull']} vs"
-            f" {r['closure_lp']}" for r in result["rows"]))
-        return 0
-    if args.command == "reproduce":
-        try:
-            result = run_reproduce(args)
-        except (ValueError, FileNotFoundError) as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 1
-        print(json.dumps(result, indent=2) if args.json else format_reproduce(result))
+        print(json.dumps(result, indent=2) if args.json else fmt(result))
         return 0
     from mjx_scenes.hands import get_hand
     from mjx_scenes.tasks import get_task

@@ -90,10 +90,7 @@ def dataset_grasp_quality(path: str, mu: float = THESIS_MU, k: int = THESIS_EDGE
                 break
         snap, source = sim.grasp_snap, "rule"
         if snap is None:
-            c, n = sim.data.contact, sim.data.ncon
-            snap, source = dict(pos=np.array(c.pos[:n]), normal=np.array(c.frame[:n, :3]), geom=np.array(c.geom[:n]),
-                                dist=np.array(c.dist[:n]), com=sim.data.xipos[scene.object_body].copy(),
-                                rot=sim.data.ximat[scene.object_body].reshape(3, 3).copy()), "recorded_row"
+            snap, source = sim.contact_snapshot(), "recorded_row"
         if keep_contacts:
             contacts.append(object_frame_contacts(scene, snap))
         t0 = time.perf_counter()

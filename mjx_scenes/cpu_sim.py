@@ -70,6 +70,14 @@ class CpuSim:
         c = self.data.contact
         return np.asarray(c.geom).reshape(-1, 2), np.asarray(c.dist).reshape(-1)
 
+    def contact_snapshot(self) -> dict[str, np.ndarray]:
+        """The current contacts (world frame) and the object's centre of mass and orientation, the
+        CPU twin of MJX's ContactSnap (grasp-quality measures read either)."""
+        d, b = self.data, self.scene.object_body
+        c, n = d.contact, d.ncon
+        return dict(pos=np.array(c.pos[:n]), normal=np.array(c.frame[:n, :3]), geom=np.array(c.geom[:n]),
+                    dist=np.array(c.dist[:n]), com=d.xipos[b].copy(), rot=d.ximat[b].reshape(3, 3).copy())
+
     def hand_pose(self) -> tuple[np.ndarray, np.ndarray]:
         b = self.scene.hand_body
         return self.data.xpos[b].copy(), self.data.xquat[b].copy()
@@ -87,10 +95,7 @@ class CpuSim:
                                                         self.hand_pose(), self.object_pose(),
                                                         d.qpos[s.finger_qpos], np)
         if events.grasped and self.grasp_snap is None:
-            c, n = d.contact, d.ncon
-            self.grasp_snap = dict(pos=np.array(c.pos[:n]), normal=np.array(c.frame[:n, :3]), geom=np.array(c.geom[:n]),
-                                   dist=np.array(c.dist[:n]), com=d.xipos[s.object_body].copy(),
-                                   rot=d.ximat[s.object_body].reshape(3, 3).copy())
+            self.grasp_snap = self.contact_snapshot()
         d.ctrl[s.finger_actuators] = finger_targets
         if s.mocap_id >= 0:
             d.mocap_pos[s.mocap_id] = command.wrist_pos
