@@ -7,13 +7,13 @@
                            [--cpu-reference 32] [--json]
 
   python -m eval sweep --run [LABEL=]RUN[@DATA] [--run ...] [--yaw 0,5,10,15,20,30] [--seeds 0]
-                       [--n 4096] [--batch 1024] --out DIR [--json]
+                       [--n 4096] [--batch 1024] --out DIR [--finished-only] [--json]
       resumable: a condition whose folder holds summary.json is read back, not redone
 
   python -m eval grasp-quality [DATASET ...] [--results DIR ...] [--mu 0.5] [--edges 4] [--free] [--json]
       force closure and the Ferrari-Canny epsilon at the grasp: replayed demos, or an evaluation's records
 
-  multi-host (reproduce, sweep; not working yet, see README): --coordinator HOST:PORT --num-processes N --process-id I
+  multi-host (reproduce, sweep; the same command on every host): --coordinator HOST:PORT --num-processes N --process-id I
 """
 
 from __future__ import annotations
@@ -71,6 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     sw.add_argument("--yaw", default="0", help="comma-separated spawn yaw ranges ± (deg), e.g. 0,5,10,15,20,30")
     sw.add_argument("--seeds", default="0")
     sw.add_argument("--out", required=True)
+    sw.add_argument("--finished-only", action="store_true",
+                    help="run nothing: report the conditions already finished in --out, list the rest")
     _eval_flags(sw)
     gq = sub.add_parser("grasp-quality", help="force closure and epsilon at the grasp, for datasets or results")
     gq.add_argument("datasets", nargs="*", help="dataset folders (replayed in CPU MuJoCo up to the grasp)")
@@ -125,8 +127,9 @@ def main(argv: list[str] | None = None) -> int:
             conds = conditions([parse_run(t) for t in args.run], [float(v) for v in args.yaw.split(",")],
                                [int(v) for v in args.seeds.split(",")])
             s = run_sweep(conds, base, args.out, progress=not args.json, hand=args.hand, render=args.render,
-                          cpu_reference=args.cpu_reference, trajectories=args.trajectories)
-            text = format_sweep(s)
+                          cpu_reference=args.cpu_reference, trajectories=args.trajectories,
+                          finished_only=args.finished_only)
+            fmt = format_sweep  # process 0's rows: another host may hold none of a finished condition
         else:
             from .sweep import parse_run
 
@@ -137,12 +140,12 @@ def main(argv: list[str] | None = None) -> int:
                          render=args.render,
                          trajectories=args.trajectories)
             s.pop("records")
-            text = _format_reproduce(s)
+            fmt = _format_reproduce
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
     if jax.process_index() == 0:
-        print(json.dumps(s, indent=1) if args.json else text)
+        print(json.dumps(s, indent=1) if args.json else fmt(s))
     return 0
 
 

@@ -196,7 +196,8 @@ class BatchedReproduction:
                                         conv, jnp)
             new_phase = phase | switch
             normal = jnp.concatenate([win[1:], jnp.where(new_phase, it_m, it_r)[None]], axis=0)
-            win = jnp.where(switch, phase_start_window(win, it_r, it_m, self.phase_start), normal)
+            # The window stays float32 (the nets' input, as in the CPU reference) when physics is float64.
+            win = jnp.where(switch, phase_start_window(win, it_r, it_m, self.phase_start), normal).astype(win.dtype)
             return (env, win, new_phase), ReproLog(log.grasped, log.released, new_phase, o_pos, log.hand_pos,
                                                    env.data.qpos)
 

@@ -83,20 +83,48 @@ def start_windows(data: str, names: list[str], convention: str) -> tuple[np.ndar
 
 
 def env_mesh() -> jax.sharding.Mesh:
-    return jax.make_mesh((jax.device_count(),), ("env",), axis_types=(jax.sharding.AxisType.Auto,))
+    """This process's devices, one env axis. Under jax.distributed each process runs its own slice of
+    every chunk: a batch sharded across processes puts an all-reduce in every solver iteration of
+    mjx.step's while loops (the batched loop condition), and over gloo those deadlocked."""
+    return jax.make_mesh((jax.local_device_count(),), ("env",), axis_types=(jax.sharding.AxisType.Auto,),
+                         devices=jax.local_devices())
 
 
 def _global(x: np.ndarray, sharding: NamedSharding) -> jax.Array:
-    """A host array every process holds in full -> a global array laid out by `sharding`."""
     return jax.make_array_from_callback(x.shape, sharding, lambda idx: x[idx])
 
 
-def _host(x: jax.Array) -> np.ndarray:
-    if x.is_fully_addressable:
-        return np.asarray(x)
+def _gather_processes(tree: Any) -> Any:
+    """Every process's (b, ...) host arrays -> the (P b, ...) concatenation in process order, on every
+    process: the whole tree packed into one array, so one collective per chunk."""
+    if jax.process_count() == 1:
+        return tree
     from jax.experimental import multihost_utils
 
-    return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+    leaves, treedef = jax.tree.flatten(tree)
+    wide = np.float64  # integers and flags stay exact
+    flat = np.concatenate([np.asarray(x).reshape(len(x), -1).astype(wide) for x in leaves], axis=1)
+    flat = np.asarray(multihost_utils.process_allgather(flat, tiled=True))
+    out, at = [], 0
+    for x in leaves:
+        w = int(np.prod(x.shape[1:], dtype=np.int64))
+        out.append(flat[:, at:at + w].reshape((len(flat),) + x.shape[1:]).astype(x.dtype))
+        at += w
+    return jax.tree.unflatten(treedef, out)
+
+
+def process0_says(key: str, flag: bool) -> bool:
+    """Process 0's value of `flag` on every process (e.g. "this condition is finished": hosts need not
+    share a file system), through the coordinator's key-value store rather than a device collective:
+    with a collective here, gloo deadlocked on the next gather."""
+    if jax.process_count() == 1:
+        return flag
+    from jax._src import distributed
+
+    client, k = distributed.global_state.client, f"eval/process0_says/{key}"
+    if jax.process_index() == 0:
+        client.key_value_set(k, "1" if flag else "0")
+    return client.blocking_key_value_get(k, 3_600_000) == "1"
 
 
 def run_batches(repro: BatchedReproduction, arrays: PolicyArrays, pos: np.ndarray, quat: np.ndarray,
@@ -108,31 +136,35 @@ def run_batches(repro: BatchedReproduction, arrays: PolicyArrays, pos: np.ndarra
 
     mesh = env_mesh()
     env_sh, rep_sh = NamedSharding(mesh, P("env")), NamedSharding(mesh, P())
-    ndev = jax.device_count()
-    batch = ndev * math.ceil(batch / ndev)
+    nproc, pid, ldev = jax.process_count(), jax.process_index(), jax.local_device_count()
+    per = ldev * math.ceil(batch / (ldev * nproc))  # this process's envs per chunk (the compiled size)
+    batch = per * nproc
     arr = jax.tree.map(lambda x: _global(np.asarray(x), rep_sh), arrays)
     n = len(pos)
     out: dict[str, list] = {k: [] for k in ("grasp_step", "release_step", "success", "position_error", "tilt_deg",
                                             "touching_target", "fell_off", "numerical", "qpos", "snap")}
     compiled_before = sum(repro.compile_s.values())
     t0 = time.perf_counter()
-    bar = tqdm(total=n, desc=desc, unit="env", disable=not progress or jax.process_index() != 0)
+    bar = tqdm(total=n, desc=desc, unit="env", disable=not progress or pid != 0)
     for a in range(0, n, batch):
         idx = np.arange(a, min(n, a + batch))
-        pad = np.resize(idx, batch)  # every chunk has the compiled size
-        args = (arr, _global(pos[pad], env_sh), _global(quat[pad], env_sh), _global(wins[pad], env_sh))
+        mine = np.resize(idx, batch)[pid * per:(pid + 1) * per]  # every chunk has the compiled size
+        args = (arr, _global(pos[mine], env_sh), _global(quat[mine], env_sh), _global(wins[mine], env_sh))
         env, logs, goal = repro.execute(*args)
         k = len(idx)
-        grasped, released = _host(logs.grasped)[:k], _host(logs.released)[:k]
-        out["grasp_step"].append(np.where(grasped.any(1), grasped.argmax(1), -1))
-        out["release_step"].append(np.where(released.any(1), released.argmax(1), -1))
-        for f in ("success", "position_error", "tilt_deg", "touching_target", "fell_off"):
-            out[f].append(_host(getattr(goal, f))[:k])
-        out["numerical"].append(_host(env.numerical_failure)[:k])
-        out["snap"].append(jax.tree.map(lambda x: _host(x)[:k], env.snap))
         want = max(0, min(keep_qpos - a, k))
+        h = jax.tree.map(np.asarray, dict(grasped=logs.grasped, released=logs.released, goal=goal,
+                                          numerical=env.numerical_failure, snap=env.snap,
+                                          qpos=logs.qpos if want else None))
+        h = jax.tree.map(lambda x: x[:k], _gather_processes(h))
+        out["grasp_step"].append(np.where(h["grasped"].any(1), h["grasped"].argmax(1), -1))
+        out["release_step"].append(np.where(h["released"].any(1), h["released"].argmax(1), -1))
+        for f in ("success", "position_error", "tilt_deg", "touching_target", "fell_off"):
+            out[f].append(getattr(h["goal"], f))
+        out["numerical"].append(h["numerical"])
+        out["snap"].append(h["snap"])
         if want:
-            out["qpos"].append(_host(logs.qpos)[:want])
+            out["qpos"].append(h["qpos"][:want])
         bar.update(k)
     bar.close()
     snaps = out.pop("snap")

@@ -20,7 +20,7 @@ from typing import Any
 
 import jax
 
-from .run import EvalConfig, evaluate
+from .run import EvalConfig, evaluate, process0_says
 
 
 @dataclass(frozen=True)
@@ -67,18 +67,26 @@ def conditions(runs: list[RunSpec], yaws: list[float], seeds: list[int]) -> list
 
 def run_sweep(conds: list[Condition], base: EvalConfig, out: str, progress: bool = True, hand: str | None = None,
               render: int = 0,
-              cpu_reference: int = 0, trajectories: int = 0) -> dict[str, Any]:
+              cpu_reference: int = 0, trajectories: int = 0, finished_only: bool = False) -> dict[str, Any]:
+    """finished_only: run nothing; report (and plot) the conditions already finished in `out`, and list
+    the rest as missing (a sweep cut short, e.g. by a device time limit)."""
     root = Path(out)
     root.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    rows = []
+    rows: list[dict[str, Any]] = []
+    missing: list[str] = []
     for i, c in enumerate(conds):
         folder = root / c.key
         done = folder / "summary.json"
         cfg = replace(base, yaw_deg=c.yaw_deg, seed=c.seed)
-        if done.exists():
-            s, ran = json.loads(done.read_text()), False  # finished before an interruption: not redone
-            _check_same(done, s, cfg, c, hand)
+        if _finished(done):
+            ran = False  # finished before an interruption: not redone
+            s = json.loads(done.read_text()) if done.exists() else {}  # {}: another host's file system holds it
+            if s:
+                _check_same(done, s, cfg, c, hand)
+        elif finished_only:
+            missing.append(c.key)
+            continue
         else:
             if progress and jax.process_index() == 0:
                 print(f"[{i + 1}/{len(conds)}] {c.key}", flush=True)
@@ -92,13 +100,19 @@ def run_sweep(conds: list[Condition], base: EvalConfig, out: str, progress: bool
                              "outcomes", "seconds", "compile_s", "reproductions_per_s", "backend", "devices")},
                          cpu_agreement=(s.get("cpu_reference") or {}).get("agreement")))
     res = dict(out=str(root), config=asdict(base), conditions=len(rows), ran_now=sum(r["ran_now"] for r in rows),
-               seconds=round(time.perf_counter() - t0, 2), rows=rows)
-    if jax.process_index() == 0:
+               seconds=round(time.perf_counter() - t0, 2), rows=rows, missing=missing)
+    if jax.process_index() == 0 and rows:
         res["plot"] = str(plot_sweep(rows, root / "sweep.png"))
         tmp = root / ".sweep.json.tmp"
         tmp.write_text(json.dumps(res, indent=1))
         tmp.replace(root / "sweep.json")
     return res
+
+
+def _finished(done: Path) -> bool:
+    """Whether a condition is finished, as process 0 sees it: every process must run the same
+    conditions or their collectives never meet."""
+    return process0_says(f"finished/{done.parent.name}", done.exists())  # the condition key: the same on every host
 
 
 RESULT_KEYS = ("n", "horizon", "yaw_deg", "pos_range", "seed", "spawn")  # what changes the results (not batch)
@@ -167,4 +181,6 @@ def format_sweep(s: dict[str, Any]) -> str:
         lo, hi = r["wilson95"]
         lines.append(f"{r['key'][:44]:44s}{r['task']:>14s}{r['convention']:>8s}{r['n']:>7d}{100 * r['success_rate']:>8.1f}%"
                      f"{f'{100 * lo:.1f}-{100 * hi:.1f}':>15s}  {r['outcomes']}")
+    if s.get("missing"):
+        lines.append(f"not finished (not run: --finished-only): {', '.join(s['missing'])}")
     return "\n".join(lines)

@@ -127,14 +127,10 @@ class MjxSim:
                             env.snap)
         d = d.replace(ctrl=ctrl, eq_active=d.eq_active.at[s.grasp_weld].set(grasp.held))
         m = self.mx.replace(eq_data=self.mx.eq_data.at[s.grasp_weld, 3:10].set(grasp.weld_relpose))
-        d_next = mjx.step(m, d)
-        finite = jnp.all(jnp.isfinite(d_next.qpos)) & jnp.all(jnp.isfinite(d_next.qvel))
-        failed = env.numerical_failure | ~finite
-        # A failed env keeps its last finite state and rule state.
-        d_next = jax.tree.map(lambda new, old: jnp.where(failed, old, new), d_next, env.data)
-        grasp = jax.tree.map(lambda new, old: jnp.where(failed, old, new), grasp, env.grasp)
-        snap = jax.tree.map(lambda new, old: jnp.where(failed, old, new), snap, env.snap)
-        return EnvState(d_next, grasp, failed, snap), events
+        # The cast keeps the carry's types where mjx.step widens (contact indices are int64 under
+        # jax_enable_x64, int32 from put_data).
+        d_next = jax.tree.map(lambda new, old: new.astype(old.dtype), mjx.step(m, d), d)
+        return EnvState(d_next, grasp, env.numerical_failure, snap), events
 
     def _control_step(self, env: EnvState, command: Command) -> tuple[EnvState, StepLog]:
         targets = glove_targets(self.scene, command, jnp)
@@ -145,8 +141,15 @@ class MjxSim:
             return (env, grasped | ev.grasped, released | ev.released), ev.touch
 
         n = self.scene.control_period_steps
-        (env, grasped, released), touch = jax.lax.scan(body, (env, jnp.asarray(False), jnp.asarray(False)),
+        (out, grasped, released), touch = jax.lax.scan(body, (env, jnp.asarray(False), jnp.asarray(False)),
                                                        None, length=n)
+        # A non-finite env is failed from here on and keeps its state (physics and rules) from the
+        # start of this control step; envs are independent under vmap, so it poisons no other. Checked
+        # once per control step, not per substep: selecting the whole Data costs as much as a step.
+        finite = jnp.all(jnp.isfinite(out.data.qpos)) & jnp.all(jnp.isfinite(out.data.qvel))
+        failed = env.numerical_failure | ~finite
+        env = jax.tree.map(lambda new, old: jnp.where(failed, old, new), out, env)._replace(numerical_failure=failed)
+        grasped, released = grasped & ~failed, released & ~failed
         s, d = self.scene, env.data
         log = StepLog(grasped, released, touch[-1], env.grasp.held, d.qpos[s.object_qpos[:3]],
                       d.qpos[s.object_qpos[3:]], d.xpos[s.hand_body], d.xquat[s.hand_body])

@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import jax.numpy as jnp
 import numpy as np
@@ -103,10 +104,44 @@ def test_sweep_on_two_devices_resumes_after_kill_and_matches_one_device(trained,
     assert {row["key"] for row in s["rows"] if not row["ran_now"]} == done_before
     assert first.stat().st_mtime_ns == stamp and (out / "sweep.png").stat().st_size > 0
     assert all(row["devices"] == 2 and row["n"] == CFG.n for row in s["rows"])
+    report = subprocess.run(_sweep_cmd(run, out, "0,10,20,30,45") + ["--finished-only"], env=_two_devices(),
+                            capture_output=True, text=True, cwd=REPO, check=True)
+    s = json.loads(report.stdout)  # a sweep cut short, reported as it stands: nothing run, the rest listed
+    assert s["ran_now"] == 0 and len(s["rows"]) == 4 and s["missing"] == ["cube__yaw45__seed0"]
+    assert not (out / "cube__yaw45__seed0").exists()
     other = subprocess.run(_sweep_cmd(run, out, "0", n=CFG.n + 1), env=_two_devices(), capture_output=True, text=True,
                            cwd=REPO)
     assert other.returncode == 1 and "finished with other settings" in other.stderr  # never mixed into old results
     # the same spawns, seeds and nets on one device (this process): the same per-env results
     one = evaluate(str(run), str(trained / "cube"), CFG, progress=False)["records"]
     two = pq.read_table(out / "cube__yaw0__seed0" / "records.parquet").to_pylist()
+    assert [(r["outcome"], r["grasp_step"]) for r in one] == [(r["outcome"], r["grasp_step"]) for r in two]
+def test_two_processes_share_one_sweep(trained, tmp_path):
+    """jax.distributed over 2 processes, each with its own folder (as hosts without a shared file
+    system): process 0's folder already holds the yaw-0 condition, so both skip it on process 0's word
+    and run yaw 10 together, the env batch sharded over both; only process 0 writes and reports, and the
+    per-env results equal this process's 1-device run."""
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("localhost", 0))
+        port = sock.getsockname()[1]
+    run, outs = trained / "run", [tmp_path / "host0", tmp_path / "host1"]
+    evaluate(str(run), str(trained / "cube"), CFG, out=str(outs[0] / "cube__yaw0__seed0"), progress=False)
+    env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(REPO / ".jax_cache"), PYTHONPATH=str(REPO))
+    logs = [tmp_path / f"p{i}.log" for i in range(2)]
+    procs = [subprocess.Popen(_sweep_cmd(run, outs[i], "0,10") + ["--coordinator", f"localhost:{port}",
+                                                                  "--num-processes", "2", "--process-id", str(i)],
+                              env=env, stdout=logs[i].open("w"), stderr=subprocess.STDOUT, cwd=REPO)
+             for i in range(2)]  # files, not pipes: a process blocked on a full pipe would stall the other
+    codes = [p.wait(timeout=900) for p in procs]
+    text = [f.read_text() for f in logs]
+    assert codes == [0, 0], text
+    s = json.JSONDecoder().raw_decode(text[0][text[0].index("{\n"):])[0]  # after gloo's connection logs
+    assert s["conditions"] == 2 and s["ran_now"] == 1
+    assert [(r["key"], r["ran_now"], r["devices"]) for r in s["rows"]] == [("cube__yaw0__seed0", False, 1),
+                                                                          ("cube__yaw10__seed0", True, 2)]
+    assert '"conditions"' not in text[1] and not any(outs[1].rglob("*.parquet"))  # process 0 alone writes
+    one = evaluate(str(run), str(trained / "cube"), replace(CFG, yaw_deg=10.0), progress=False)["records"]
+    two = pq.read_table(outs[0] / "cube__yaw10__seed0" / "records.parquet").to_pylist()
     assert [(r["outcome"], r["grasp_step"]) for r in one] == [(r["outcome"], r["grasp_step"]) for r in two]
