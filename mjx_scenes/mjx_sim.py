@@ -145,7 +145,7 @@ class MjxSim:
                                                        None, length=n)
         # A non-finite env is failed from here on and keeps its state (physics and rules) from the
         # start of this control step; envs are independent under vmap, so it poisons no other. Checked
-        # once per control step, not per substep: selecting the whole Data 40 times a step is wasted work.
+        # once per control step, not per substep (measured on CPU, B = 32: 0.32 vs 0.35 reproductions/s, no gain).
         finite = jnp.all(jnp.isfinite(out.data.qpos)) & jnp.all(jnp.isfinite(out.data.qvel))
         failed = env.numerical_failure | ~finite
         env = jax.tree.map(lambda new, old: jnp.where(failed, old, new), out, env)._replace(numerical_failure=failed)
