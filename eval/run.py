@@ -91,7 +91,7 @@ def env_mesh() -> jax.sharding.Mesh:
 
 
 def _global(x: np.ndarray, sharding: NamedSharding) -> jax.Array:
-    return jax.make_array_from_callback(x.shape, sharding, lambda idx: x[idx])
+    return jax.device_put(x, sharding)  # this process's devices only (env_mesh)
 
 
 def _gather_processes(tree: Any) -> Any:
