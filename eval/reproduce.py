@@ -134,8 +134,10 @@ class BatchedReproduction:
         self.sim = MjxSim(scene, sharding)
         m = scene.model
         self.hand_qpos = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")])
-        # The MJX model and home state enter the program as arguments, not closed-over constants: a
-        # constant may not span the devices of other processes (multi-host), an argument may.
+        # The MJX model and home state enter the program as arguments, not as constants baked into the
+        # HLO. (This began as a multi-host fix; since each process runs on its own devices it is no
+        # longer needed for that. The attribute swap in _run_with_consts should become MjxSim
+        # functions that take the model as an argument.)
         self.consts = (self.sim.mx, self.sim._home)
         self._jit = jax.jit(jax.vmap(self._run_with_consts, in_axes=(None, None, 0, 0, 0)))
         self._compiled: dict[Any, Any] = {}
