@@ -31,6 +31,9 @@ def _eval_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--horizon", type=int, default=100, help="control steps (0.2 s each)")
     p.add_argument("--pos-range", type=float, default=None, help="spawn position range ± in m (default the task's)")
     p.add_argument("--spawn", choices=("uniform", "grid"), default="uniform")
+    p.add_argument("--wrist-max-speed", type=float, default=1.0,
+                   help="m/s the wrist may follow the nets' commands at (inf: snap to each, as the thesis)")
+    p.add_argument("--wrist-max-turn", type=float, default=360.0, help="deg/s, likewise for its orientation")
     p.add_argument("--hand", default=None, help="the hand model (default: the dataset's)")
     p.add_argument("--render", type=int, default=0, help="MP4s of the first K envs (needs --out)")
     p.add_argument("--cpu-reference", type=int, default=0, help="also run the first K spawns in CPU MuJoCo")
@@ -123,7 +126,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "sweep":
             from .sweep import conditions, format_sweep, parse_run, run_sweep
 
-            base = EvalConfig(args.n, args.batch, args.horizon, 0.0, args.pos_range, 0, args.spawn)
+            base = EvalConfig(args.n, args.batch, args.horizon, 0.0, args.pos_range, 0, args.spawn,
+                              args.wrist_max_speed, args.wrist_max_turn)
             conds = conditions([parse_run(t) for t in args.run], [float(v) for v in args.yaw.split(",")],
                                [int(v) for v in args.seeds.split(",")])
             s = run_sweep(conds, base, args.out, progress=not args.json, hand=args.hand, render=args.render,
@@ -135,7 +139,8 @@ def main(argv: list[str] | None = None) -> int:
 
             run = parse_run(args.workdir, args.data)
             s = evaluate(run.workdir, run.data, EvalConfig(args.n, args.batch, args.horizon, args.yaw, args.pos_range,
-                                                           args.seed, args.spawn),
+                                                           args.seed, args.spawn, args.wrist_max_speed,
+                                                           args.wrist_max_turn),
                          args.out, progress=not args.json, hand=args.hand, cpu_reference=args.cpu_reference,
                          render=args.render,
                          trajectories=args.trajectories)

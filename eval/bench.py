@@ -238,16 +238,15 @@ def run_reproduce(args: argparse.Namespace) -> dict[str, Any]:
     import jax
 
     from mjx_scenes.cpu_sim import CpuSim
-    from mjx_scenes.scene import make_scene
     from record.dataset import Dataset
 
     from .reproduce import _predict, cpu_reproduction, load_policy, policy_arrays
-    from .run import EvalConfig, reproduction_for, run_batches, spawns, start_windows
+    from .run import EvalConfig, eval_scene, reproduction_for, run_batches, spawns, start_windows
     from .sweep import parse_run
 
     run = parse_run(args.workdir, args.data)
     policy = load_policy(run.workdir, run.data)
-    scene = make_scene(Dataset(run.data).manifest.task, args.hand or Dataset(run.data).manifest.hand)
+    scene = eval_scene(Dataset(run.data).manifest.task, args.hand or Dataset(run.data).manifest.hand, EvalConfig())
     test = json.loads((Path(run.workdir) / "summary.json").read_text())["test_demos"]
     wins, _ = start_windows(run.data, test, policy.convention)
     repro = reproduction_for(scene, policy, args.horizon)

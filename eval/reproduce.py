@@ -24,7 +24,7 @@ import numpy as np
 
 from mjx_scenes.control import Command
 from mjx_scenes.cpu_sim import CpuSim
-from mjx_scenes.mjx_sim import EnvState, MjxSim
+from mjx_scenes.mjx_sim import EnvState, MjxSim, SimConsts
 from mjx_scenes.scene import Scene
 from record.dataset import Dataset
 from record.iteration import hand_pose_from_iteration, iteration_from_poses
@@ -134,12 +134,10 @@ class BatchedReproduction:
         self.sim = MjxSim(scene, sharding)
         m = scene.model
         self.hand_qpos = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")])
-        # The MJX model and home state enter the program as arguments, not as constants baked into the
-        # HLO. (This began as a multi-host fix; since each process runs on its own devices it is no
-        # longer needed for that. The attribute swap in _run_with_consts should become MjxSim
-        # functions that take the model as an argument.)
-        self.consts = (self.sim.mx, self.sim._home)
-        self._jit = jax.jit(jax.vmap(self._run_with_consts, in_axes=(None, None, 0, 0, 0)))
+        # The MJX model and home state are program arguments (MjxSim's SimConsts), not constants baked
+        # into the compiled program.
+        self.consts = self.sim.consts
+        self._jit = jax.jit(jax.vmap(self._run_and_judge, in_axes=(None, None, 0, 0, 0)))
         self._compiled: dict[Any, Any] = {}
         self.compile_s: dict[Any, float] = {}
 
@@ -158,16 +156,8 @@ class BatchedReproduction:
             self.compile_s[key] = time.perf_counter() - t0
         return self._compiled[key](self.consts, *args)
 
-    def _run_with_consts(self, consts: tuple[Any, Any], *args: Any) -> tuple[EnvState, ReproLog, Any]:
-        saved = self.sim.mx, self.sim._home
-        self.sim.mx, self.sim._home = consts  # traced stand-ins while this program is traced
-        try:
-            return self._run_and_judge(*args)
-        finally:
-            self.sim.mx, self.sim._home = saved
-
-    def _reset(self, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win: Any) -> EnvState:
-        env = self.sim._reset(obj_pos, obj_quat)
+    def _reset(self, c: SimConsts, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win: Any) -> EnvState:
+        env = self.sim._reset(c, obj_pos, obj_quat)
         hp, hq = hand_pose_from_iteration(win[-1], obj_pos, obj_quat, a.c_obj, self.convention, jnp)
         d = env.data
         i = self.hand_qpos
@@ -176,9 +166,9 @@ class BatchedReproduction:
                       mocap_quat=d.mocap_quat.at[self.scene.mocap_id].set(hq))
         return env._replace(data=d)
 
-    def _run(self, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win0: Any) -> tuple[EnvState, ReproLog]:
+    def _run(self, c: SimConsts, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win0: Any) -> tuple[EnvState, ReproLog]:
         s, conv = self.scene, self.convention
-        env = self._reset(a, obj_pos, obj_quat, win0)
+        env = self._reset(c, a, obj_pos, obj_quat, win0)
 
         def step(carry, _):
             env, win, phase = carry
@@ -188,9 +178,9 @@ class BatchedReproduction:
                            predict_next(self.reach_cfg, a.reach, a.reach_lo, a.reach_span, win))
             ref_pos = jnp.where(phase, a.target_pos, o_pos)
             ref_quat = jnp.where(phase, a.target_quat, o_quat)
-            c = jnp.where(phase, a.c_tgt, a.c_obj)
-            hp, hq = hand_pose_from_iteration(it, ref_pos, ref_quat, c, conv, jnp)
-            env, log = self.sim._control_step(env, Command(hp, hq, it[:13]))
+            c_ref = jnp.where(phase, a.c_tgt, a.c_obj)
+            hp, hq = hand_pose_from_iteration(it, ref_pos, ref_quat, c_ref, conv, jnp)
+            env, log = self.sim._control_step(c, env, Command(hp, hq, it[:13]))
             switch = log.grasped & ~phase
             o_pos, o_quat = log.obj_pos, log.obj_quat
             it_r = iteration_from_poses(it[:13], log.hand_pos, log.hand_quat, o_pos, o_quat, a.c_obj, conv, jnp)
@@ -207,9 +197,10 @@ class BatchedReproduction:
                                          length=self.horizon)
         return env, logs
 
-    def _run_and_judge(self, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win0: Any) -> tuple[EnvState, ReproLog, Any]:
+    def _run_and_judge(self, c: SimConsts, a: PolicyArrays, obj_pos: Any, obj_quat: Any,
+                       win0: Any) -> tuple[EnvState, ReproLog, Any]:
         """The reproduction and the task predicate at its end, one program."""
-        env, logs = self._run(a, obj_pos, obj_quat, win0)
+        env, logs = self._run(c, a, obj_pos, obj_quat, win0)
         return env, logs, self.sim._goal(env)
 
 

@@ -18,6 +18,7 @@ import numpy as np
 from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
 
+from mjx_scenes.builder import SceneConfig
 from mjx_scenes.scene import Scene, make_scene
 from mjx_scenes.spawn import grid_samples, sample_spawn, spawn_pose
 from mjx_scenes.success import classify_outcome
@@ -40,6 +41,17 @@ class EvalConfig:
     pos_range: float | None = None  # spawn position range ± (default: the task's 0.1 m)
     seed: int = 0
     spawn: str = "uniform"  # or "grid" (a fixed lattice over the same ranges)
+    # How fast the wrist may follow the policy's commands (mjx_scenes.control.wrist_waypoint). A net
+    # can command steps no human made (19 cm in one 0.2 s iteration); snapped to by the stiff wrist
+    # weld, they fling the object. inf snaps, as the thesis' replay (and the recorder) did.
+    wrist_max_speed: float = 1.0  # m/s; the human demos' 99th percentile is below 0.5
+    wrist_max_turn_deg: float = 360.0  # deg/s; theirs is below 200
+
+
+def eval_scene(task: str, hand: str, cfg: EvalConfig) -> Scene:
+    """The scene reproductions run in: the recorder's, with the evaluator's wrist speed limits."""
+    return make_scene(task, hand, SceneConfig(wrist_max_speed=float(cfg.wrist_max_speed),
+                                              wrist_max_angular_speed=float(np.radians(cfg.wrist_max_turn_deg))))
 
 
 _REPROS: dict[tuple, BatchedReproduction] = {}
@@ -188,7 +200,7 @@ def evaluate(workdir: str, data: str, cfg: EvalConfig, out: str | None = None, p
     test_names = json.loads(summary_path.read_text())["test_demos"]
     policy: Policy = load_policy(workdir, data)
     ds = Dataset(data)
-    scene = make_scene(ds.manifest.task, hand or ds.manifest.hand)
+    scene = eval_scene(ds.manifest.task, hand or ds.manifest.hand, cfg)
     wins, used = start_windows(data, test_names, policy.convention)
     pos, quat = spawns(scene, cfg)
     starts = np.arange(cfg.n) % len(wins)

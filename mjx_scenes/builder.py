@@ -47,6 +47,12 @@ class SceneConfig:
     wrist_kp_pos: float = 4000.0  # N/m, joints mode
     wrist_kp_rot: float = 60.0  # N m/rad, joints mode
     wrist_weld_solref: tuple[float, float] = (0.01, 1.0)  # mocap mode
+    # mocap mode: the wrist target moves from the last command towards the new one at no more than
+    # these speeds (control.wrist_waypoint). inf (the default: the recorder, human-demo replays)
+    # snaps it there at the period's start, as the thesis' replay set the hand's pose; the evaluator
+    # limits them (eval.run.EvalConfig), since a policy may command steps no human made.
+    wrist_max_speed: float = float("inf")  # m/s
+    wrist_max_angular_speed: float = float("inf")  # rad/s
     grasp_weld_solref: tuple[float, float] = (0.01, 1.0)
 
     def __post_init__(self) -> None:

@@ -11,6 +11,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from .frames import quat_angle, quat_conj, quat_mul, quat_slerp
 from .hands import joint_targets
 from .rules import GraspState, RuleEvents, mask_touch, pair_touch, update_grasp
 from .scene import Scene
@@ -47,6 +48,35 @@ def fingertip_touch(scene: Scene, contact_geom: Any, contact_dist: Any, xp: Any 
 def object_touches_target(scene: Scene, contact_geom: Any, contact_dist: Any, xp: Any = np) -> Any:
     return mask_touch(contact_geom, contact_dist, scene.object_geom_mask, scene.target_geom_mask,
                       scene.config.touch_distance, xp)
+
+
+def wrist_rate_limited(scene: Scene) -> bool:
+    """Whether control steps move the wrist target gradually (mocap mode with a finite speed limit);
+    joints mode's wrist servos are compliant already, and infinite limits snap."""
+    c = scene.config
+    return scene.mocap_id >= 0 and not (np.isinf(c.wrist_max_speed) and np.isinf(c.wrist_max_angular_speed))
+
+
+def wrist_waypoint(start_pos: Any, start_quat: Any, command: Command, elapsed: Any, max_speed: float,
+                   max_angular_speed: float, xp: Any = np) -> Command:
+    """The wrist target `elapsed` seconds into a control period: from the pose at the period's start
+    (the previous target) straight towards the command at no more than `max_speed` (m/s) and, along
+    the short arc (slerp), `max_angular_speed` (rad/s); there once it is reached.
+
+    The thesis set the hand's pose once per 0.2 s iteration (a teleport, harmless with kinematic
+    fingers). Here the hand is a body with contacts: a stiff weld snapping to a new target moves it
+    at metres per second (10 m/s for a 19 cm step of a policy at the release), which flung thin
+    objects (the knife) across the room and drove MJX to non-finite states. The human demos move at
+    most about 0.5 m/s and 200 deg/s (99th percentiles of the six shared sets), so the default limits
+    leave their replays all but unchanged. An infinite limit snaps, as before."""
+    delta = command.wrist_pos - start_pos
+    dist = xp.sqrt(xp.sum(delta * delta))
+    f_pos = max_speed * elapsed / xp.maximum(dist, 1e-9)
+    pos = xp.where(f_pos >= 1.0, command.wrist_pos, start_pos + f_pos * delta)  # exactly there once reached
+    angle = quat_angle(quat_mul(quat_conj(start_quat, xp), command.wrist_quat, xp), xp)
+    f_rot = max_angular_speed * elapsed / xp.maximum(angle, 1e-9)
+    quat = xp.where(f_rot >= 1.0, command.wrist_quat, quat_slerp(start_quat, command.wrist_quat, xp.minimum(f_rot, 1.0), xp))
+    return command._replace(wrist_pos=pos, wrist_quat=quat)
 
 
 def glove_targets(scene: Scene, command: Command, xp: Any = np) -> Any:

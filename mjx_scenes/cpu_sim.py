@@ -17,6 +17,8 @@ from .control import (
     object_touches_target,
     rules_step,
     wrist_joint_targets,
+    wrist_rate_limited,
+    wrist_waypoint,
 )
 from .frames import HAND_REST_QUAT
 from .rules import GraspState, RuleEvents, initial_grasp_state
@@ -118,11 +120,16 @@ class CpuSim:
         grasped = released = False
         touch_any = np.zeros(5, dtype=bool)
         ev = None
-        targets = glove_targets(self.scene, command, np)
-        for _ in range(n):
+        s, d = self.scene, self.data
+        targets = glove_targets(s, command, np)
+        cfg, dt, limited = s.config, float(s.model.opt.timestep), wrist_rate_limited(s)
+        start = (d.mocap_pos[s.mocap_id].copy(), d.mocap_quat[s.mocap_id].copy()) if limited else None
+        for k in range(n):
             if self.numerical_failure:
                 break
-            ev = self.substep(command, targets)
+            cmd = wrist_waypoint(*start, command, (k + 1) * dt, cfg.wrist_max_speed, cfg.wrist_max_angular_speed,
+                                 np) if limited else command
+            ev = self.substep(cmd, targets)
             grasped |= bool(ev.grasped)
             released |= bool(ev.released)
             touch_any |= np.asarray(ev.touch)

@@ -74,6 +74,20 @@ def quat_angle(q: Any, xp: Any = np) -> Any:
     return 2.0 * xp.arccos(w)
 
 
+def quat_slerp(a: Any, b: Any, t: Any, xp: Any = np) -> Any:
+    """The rotation a fraction t (0..1) of the way from unit quaternion a to b along the short arc, at
+    constant angular speed (nlerp where they nearly coincide, where the two agree)."""
+    dot = xp.sum(a * b, axis=-1, keepdims=True)
+    b = xp.where(dot < 0, -b, b)
+    dot = xp.clip(xp.abs(dot), 0.0, 1.0)
+    half = xp.arccos(dot)  # half the rotation angle between them
+    near = half < 1e-4
+    s = xp.sin(xp.where(near, 1.0, half))
+    wa = xp.where(near, 1.0 - t, xp.sin((1.0 - t) * half) / s)
+    wb = xp.where(near, t, xp.sin(t * half) / s)
+    return quat_normalize(wa * a + wb * b, xp)
+
+
 def quat_mean(qs: np.ndarray) -> np.ndarray:
     """Average rotation of unit quaternions (n, 4) (Markley): principal eigenvector of sum q qᵀ, w >= 0."""
     w, v = np.linalg.eigh(qs.T @ qs)

@@ -27,6 +27,8 @@ from .control import (
     object_touches_target,
     rules_step,
     wrist_joint_targets,
+    wrist_rate_limited,
+    wrist_waypoint,
 )
 from .rules import GraspState, initial_grasp_state
 from .scene import Scene
@@ -77,39 +79,56 @@ def _contacts(d: Any) -> tuple[Any, Any]:
     return c.geom, c.dist
 
 
+class SimConsts(NamedTuple):
+    """What the pure functions read besides the env state: the MJX model and the home state. Passed
+    as program arguments (not closed over), so they are not baked into the compiled program as
+    constants and a caller can place them (e.g. replicated over a device mesh)."""
+
+    model: Any  # mjx.Model
+    home: Any  # mjx.Data at the home keyframe
+
+
 class MjxSim:
-    """Batched MJX twin of `CpuSim` for one scene."""
+    """Batched MJX twin of `CpuSim` for one scene.
+
+    The underscored methods are pure per-env functions of (`SimConsts`, state, inputs); a caller that
+    builds its own program (eval's batched reproduction) composes them; `reset` / `rollout` / `goal`
+    are their jitted, vmapped forms over this instance's `consts`."""
 
     def __init__(self, scene: Scene, sharding: Any = None):
-        """sharding: where the model and home state live (a replicated sharding over a device mesh
-        when the env batch is split over several devices); default the default device."""
+        """sharding: where the model and home state live (e.g. replicated over this process's device
+        mesh when the env batch is split over several devices); default this process's first device."""
         self.scene = scene
-        local = jax.local_devices()[0]  # this process's own device (jax.devices()[0] may be another host's)
-        self.mx = mjx.put_model(scene.model, device=local)
         # The home state is computed once on the CPU (no forward pass to compile); a reset only
         # moves the object, and the first physics step recomputes everything from qpos.
         d = mujoco.MjData(scene.model)
         mujoco.mj_resetDataKeyframe(scene.model, d, scene.home_key)
         mujoco.mj_forward(scene.model, d)
-        self._home = mjx.put_data(scene.model, d, device=local)
-        if sharding is not None:  # every process holds the whole model: build the global copies locally
-            self.mx, self._home = jax.tree.map(
-                lambda x: jax.make_array_from_callback(np.shape(x), sharding, lambda i, x=x: np.asarray(x)[i]),
-                (self.mx, self._home))
-        self.reset = jax.jit(jax.vmap(self._reset))
-        self.rollout = jax.jit(jax.vmap(self._rollout))
+        local = jax.local_devices()[0]  # this process's own device (jax.devices()[0] may be another host's)
+        consts = SimConsts(mjx.put_model(scene.model, device=local), mjx.put_data(scene.model, d, device=local))
+        self.consts = consts if sharding is None else jax.device_put(consts, sharding)
+        self._reset_b = jax.jit(jax.vmap(self._reset, in_axes=(None, 0, 0)))
+        self._rollout_b = jax.jit(jax.vmap(self._rollout, in_axes=(None, 0, 0)))
         self.goal = jax.jit(jax.vmap(self._goal))
+
+    def reset(self, obj_pos: Any, obj_quat: Any) -> EnvState:
+        """(B, 3), (B, 4) object spawns -> B envs at the home state."""
+        return self._reset_b(self.consts, obj_pos, obj_quat)
+
+    def rollout(self, env: EnvState, commands: Command) -> tuple[EnvState, StepLog]:
+        """B envs driven by (B, T, ...) commands -> the final envs and (B, T, ...) logs."""
+        return self._rollout_b(self.consts, env, commands)
 
     # --- pure per-env functions (vmapped above) ---------------------------------
 
-    def _reset(self, obj_pos: Any, obj_quat: Any) -> EnvState:
+    def _reset(self, c: SimConsts, obj_pos: Any, obj_quat: Any) -> EnvState:
         s = self.scene
-        qpos = self._home.qpos.at[s.object_qpos[:3]].set(obj_pos).at[s.object_qpos[3:]].set(obj_quat)
-        d = self._home.replace(qpos=qpos)
+        qpos = c.home.qpos.at[s.object_qpos[:3]].set(obj_pos).at[s.object_qpos[3:]].set(obj_quat)
+        d = c.home.replace(qpos=qpos)
         return EnvState(d, initial_grasp_state(len(s.finger_actuators), jnp), jnp.asarray(False),
                         _snap_of(d, s.object_body, jnp.asarray(False)))
 
-    def _substep(self, env: EnvState, command: Command, targets: Any) -> tuple[EnvState, Any]:
+    def _substep(self, c: SimConsts, env: EnvState, command: Command, targets: Any) -> tuple[EnvState, Any]:
         s, d = self.scene, env.data
         geom, dist = _contacts(d)
         hand_pose = (d.xpos[s.hand_body], d.xquat[s.hand_body])
@@ -126,23 +145,28 @@ class MjxSim:
         snap = jax.tree.map(lambda new, old: jnp.where(first, new, old), _snap_of(d, s.object_body, jnp.asarray(True)),
                             env.snap)
         d = d.replace(ctrl=ctrl, eq_active=d.eq_active.at[s.grasp_weld].set(grasp.held))
-        m = self.mx.replace(eq_data=self.mx.eq_data.at[s.grasp_weld, 3:10].set(grasp.weld_relpose))
+        m = c.model.replace(eq_data=c.model.eq_data.at[s.grasp_weld, 3:10].set(grasp.weld_relpose))
         # The cast keeps the carry's types where mjx.step widens (contact indices are int64 under
         # jax_enable_x64, int32 from put_data).
         d_next = jax.tree.map(lambda new, old: new.astype(old.dtype), mjx.step(m, d), d)
         return EnvState(d_next, grasp, env.numerical_failure, snap), events
 
-    def _control_step(self, env: EnvState, command: Command) -> tuple[EnvState, StepLog]:
-        targets = glove_targets(self.scene, command, jnp)
+    def _control_step(self, c: SimConsts, env: EnvState, command: Command) -> tuple[EnvState, StepLog]:
+        s = self.scene
+        targets = glove_targets(s, command, jnp)
+        n = s.control_period_steps
+        cfg, dt, limited = s.config, float(s.model.opt.timestep), wrist_rate_limited(s)
+        start = (env.data.mocap_pos[s.mocap_id], env.data.mocap_quat[s.mocap_id]) if limited else None
 
-        def body(carry, _):
+        def body(carry, k):
             env, grasped, released = carry
-            env, ev = self._substep(env, command, targets)
+            cmd = wrist_waypoint(*start, command, (k + 1) * dt, cfg.wrist_max_speed, cfg.wrist_max_angular_speed,
+                                 jnp) if limited else command
+            env, ev = self._substep(c, env, cmd, targets)
             return (env, grasped | ev.grasped, released | ev.released), ev.touch
 
-        n = self.scene.control_period_steps
         (out, grasped, released), touch = jax.lax.scan(body, (env, jnp.asarray(False), jnp.asarray(False)),
-                                                       None, length=n)
+                                                       jnp.arange(n))
         # A non-finite env is failed from here on and keeps its state (physics and rules) from the
         # start of this control step; envs are independent under vmap, so it poisons no other. Checked
         # once per control step, not per substep (measured on CPU, B = 32: 0.32 vs 0.35 reproductions/s, no gain).
@@ -155,9 +179,9 @@ class MjxSim:
                       d.qpos[s.object_qpos[3:]], d.xpos[s.hand_body], d.xquat[s.hand_body])
         return env, log
 
-    def _rollout(self, env: EnvState, commands: Command) -> tuple[EnvState, StepLog]:
+    def _rollout(self, c: SimConsts, env: EnvState, commands: Command) -> tuple[EnvState, StepLog]:
         """commands: a Command of arrays with a leading time axis (T, ...); batched (B, T, ...) outside."""
-        return jax.lax.scan(self._control_step, env, commands)
+        return jax.lax.scan(lambda e, cmd: self._control_step(c, e, cmd), env, commands)
 
     def _goal(self, env: EnvState) -> GoalCheck:
         s, d = self.scene, env.data

@@ -116,3 +116,43 @@ def test_grasp_weld_holds_the_object_and_release_drops_it():
     for _ in range(5):
         sim.control_step(cmd._replace(wrist_pos=hand + [0, 0, 0.2]))
     assert sim.object_pose()[0][2] < pos[2] + 0.01
+
+
+def test_wrist_waypoint_follows_the_command_at_bounded_speed_on_the_short_arc():
+    from mjx_scenes.control import Command, wrist_waypoint
+    from mjx_scenes.frames import yaw_quat
+
+    p0, q0 = np.zeros(3), yaw_quat(0.0)
+    cmd = Command(np.array([0.16, 0.0, -0.12]), -yaw_quat(np.deg2rad(90.0)), np.zeros(13))  # 0.2 m; -q: same turn
+    mid = wrist_waypoint(p0, q0, cmd, 0.1, 1.0, np.pi / 4)
+    np.testing.assert_allclose(mid.wrist_pos, [0.08, 0.0, -0.06])  # 0.1 m after 0.1 s at 1 m/s
+    np.testing.assert_allclose(mid.wrist_quat, yaw_quat(np.deg2rad(4.5)), atol=1e-12)  # 45 deg/s x 0.1 s
+    end = wrist_waypoint(p0, q0, cmd, 0.3, 1.0, 2 * np.pi)  # 0.3 m and 108 deg: both reached
+    np.testing.assert_array_equal(end.wrist_pos, cmd.wrist_pos)  # reached, and held there
+    np.testing.assert_array_equal(end.wrist_quat, cmd.wrist_quat)  # the command itself, once reached
+    snap = wrist_waypoint(p0, q0, cmd, 0.005, float("inf"), float("inf"))
+    np.testing.assert_allclose(snap.wrist_pos, cmd.wrist_pos)
+
+
+@pytest.mark.parametrize("max_speed", [1.0, float("inf")])
+def test_hand_moves_at_the_commands_speed_not_the_welds(max_speed):
+    """A 0.2 m step of the command in one 0.2 s period: limited to 1 m/s, the hand is still moving at
+    about 1 m/s at the period's end; snapped to (the recorder's default), it got there within a few
+    substeps and is at rest."""
+    from mjx_scenes.control import Command
+    from mjx_scenes.frames import HAND_REST_QUAT
+
+    s = make_scene("cube_slot", "skeletal", SceneConfig(wrist_max_speed=max_speed))
+    sim = CpuSim(s)
+    start = np.add(s.task.object_pos, [0.0, -0.25, 0.15])
+    cmd = Command(start, np.array(HAND_REST_QUAT), np.zeros(13))
+    for _ in range(3):
+        sim.control_step(cmd)
+    sim.control_step(cmd._replace(wrist_pos=start + [0.0, 0.0, 0.2]))
+    dof = s.model.jnt_dofadr[mujoco.mj_name2id(s.model, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")]
+    speed = np.linalg.norm(sim.data.qvel[dof:dof + 3])  # the free joint's linear velocity (world)
+    lag = start[2] + 0.2 - sim.hand_pose()[0][2]
+    if np.isfinite(max_speed):  # the weld trails a moving target by about 2 solref time constants x speed (2 cm)
+        assert 0.8 < speed < 1.3 and 0.0 < lag < 0.03, (speed, lag)
+    else:
+        assert speed < 0.1 and abs(lag) < 0.005, (speed, lag)
