@@ -59,16 +59,16 @@ def wrist_rate_limited(scene: Scene) -> bool:
 
 def wrist_waypoint(start_pos: Any, start_quat: Any, command: Command, elapsed: Any, max_speed: float,
                    max_angular_speed: float, xp: Any = np) -> Command:
-    """The wrist target `elapsed` seconds into a control period: from the pose at the period's start
-    (the previous target) straight towards the command at no more than `max_speed` (m/s) and, along
-    the short arc (slerp), `max_angular_speed` (rad/s); there once it is reached.
+    """The wrist target `elapsed` seconds into a control period: from where the last period left the
+    target, straight towards the command at no more than `max_speed` (m/s) and, along the short arc
+    (slerp), `max_angular_speed` (rad/s); the command itself once it is reached.
 
     The thesis set the hand's pose once per 0.2 s iteration (a teleport, harmless with kinematic
     fingers). Here the hand is a body with contacts: a stiff weld snapping to a new target moves it
     at metres per second (10 m/s for a 19 cm step of a policy at the release), which flung thin
     objects (the knife) across the room and drove MJX to non-finite states. The human demos move at
-    most about 0.5 m/s and 200 deg/s (99th percentiles of the six shared sets), so the default limits
-    leave their replays all but unchanged. An infinite limit snaps, as before."""
+    most about 0.5 m/s and 200 deg/s (99th percentiles of the six shared sets); the evaluator's
+    limits are twice that. Infinite limits snap (the recorder's and the demo replays' default)."""
     delta = command.wrist_pos - start_pos
     dist = xp.sqrt(xp.sum(delta * delta))
     f_pos = max_speed * elapsed / xp.maximum(dist, 1e-9)
