@@ -255,6 +255,8 @@ def run_reproduce(args: argparse.Namespace) -> dict[str, Any]:
     steps_per_repro = args.horizon * scene.control_period_steps
     res: dict[str, Any] = dict(benchmark="reproduce", task=scene.task.name, workdir=run.workdir, horizon=args.horizon,
                                physics_steps_per_reproduction=steps_per_repro, host_cores=cores,
+                               wrist_max_speed=scene.config.wrist_max_speed,
+                               wrist_max_angular_speed=scene.config.wrist_max_angular_speed,
                                machine=dict(platform=platform.platform(), jax=jax.__version__,
                                             backend=jax.default_backend(), devices=[str(d) for d in jax.devices()]),
                                mjx=[], cpu=None, full=None, physics=[], complete=False)

@@ -50,6 +50,9 @@ class EvalConfig:
 
 def eval_scene(task: str, hand: str, cfg: EvalConfig) -> Scene:
     """The scene reproductions run in: the recorder's, with the evaluator's wrist speed limits."""
+    if not (cfg.wrist_max_speed > 0 and cfg.wrist_max_turn_deg > 0):  # also catches NaN
+        raise ValueError(f"wrist limits must be > 0 (inf snaps): speed {cfg.wrist_max_speed} m/s, "
+                         f"turn {cfg.wrist_max_turn_deg} deg/s")
     return make_scene(task, hand, SceneConfig(wrist_max_speed=float(cfg.wrist_max_speed),
                                               wrist_max_angular_speed=float(np.radians(cfg.wrist_max_turn_deg))))
 
@@ -58,10 +61,11 @@ _REPROS: dict[tuple, BatchedReproduction] = {}
 
 
 def reproduction_for(scene: Scene, policy: Policy, horizon: int) -> BatchedReproduction:
-    """One compiled program per scene, architecture pair, convention, phase start and horizon in this
-    process: runs that differ only in trained numbers (seeds, datasets) share it."""
-    key = (scene.task.name, scene.hand.name, policy.reach.model_cfg, policy.manip.model_cfg, policy.convention,
-           policy.phase_start, horizon)
+    """One compiled program per scene (task, hand, physics settings such as the wrist limits),
+    architecture pair, convention, phase start and horizon in this process: runs that differ only in
+    trained numbers (seeds, datasets) share it."""
+    key = (scene.task.name, scene.hand.name, scene.config, policy.reach.model_cfg, policy.manip.model_cfg,
+           policy.convention, policy.phase_start, horizon)
     if key not in _REPROS:
         _REPROS[key] = BatchedReproduction(scene, policy.reach.model_cfg, policy.manip.model_cfg, policy.convention,
                                            policy.phase_start, horizon, NamedSharding(env_mesh(), P()))

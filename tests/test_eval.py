@@ -55,6 +55,25 @@ def test_batched_reproductions_write_records_and_agree_with_cpu_mujoco(trained, 
     assert s["cpu_reference"]["n"] == 3 and s["cpu_reference"]["agreement"] >= 2 / 3, s["cpu_reference"]
 
 
+def test_wrist_limits_reach_the_scene_and_get_their_own_program(trained):
+    """The evaluator's wrist limits are physics: a run with other limits must not reuse a program
+    compiled for these (nothing is compiled here)."""
+    from eval.run import eval_scene, reproduction_for
+
+    limited = eval_scene("cube_slot", "skeletal", CFG)
+    assert limited.config.wrist_max_speed == 1.0 and limited.config.wrist_max_angular_speed == pytest.approx(2 * np.pi)
+    snapped = eval_scene("cube_slot", "skeletal", replace(CFG, wrist_max_speed=float("inf"),
+                                                          wrist_max_turn_deg=float("inf")))
+    assert np.isinf(snapped.config.wrist_max_speed)
+    policy = load_policy(str(trained / "run"), str(trained / "cube"))
+    assert reproduction_for(limited, policy, 7) is not reproduction_for(snapped, policy, 7)
+    assert reproduction_for(limited, policy, 7) is reproduction_for(eval_scene("cube_slot", "skeletal", CFG), policy, 7)
+    with pytest.raises(ValueError, match="wrist limits"):
+        eval_scene("cube_slot", "skeletal", replace(CFG, wrist_max_speed=0.0))
+    for k in [k for k in _REPROS if k[-1] == 7]:
+        del _REPROS[k]  # keep the other tests' "the one program of this horizon" lookups unambiguous
+
+
 def test_a_non_finite_env_is_isolated_and_flagged(trained):
     evaluate(str(trained / "run"), str(trained / "cube"), CFG, progress=False)  # the compiled program, reused
     repro = next(v for k, v in _REPROS.items() if k[-1] == CFG.horizon)
