@@ -72,7 +72,7 @@ def wrist_waypoint(start_pos: Any, start_quat: Any, command: Command, elapsed: A
     delta = command.wrist_pos - start_pos
     dist = xp.sqrt(xp.sum(delta * delta))
     f_pos = max_speed * elapsed / xp.maximum(dist, 1e-9)
-    pos = xp.where(f_pos >= 1.0, command.wrist_pos, start_pos + xp.minimum(f_pos, 1.0) * delta)  # exactly there once reached
+    pos = xp.where(f_pos >= 1.0, command.wrist_pos, start_pos + xp.minimum(f_pos, 1.0) * delta)  # exact once reached
     angle = quat_angle(quat_mul(quat_conj(start_quat, xp), command.wrist_quat, xp), xp)
     f_rot = max_angular_speed * elapsed / xp.maximum(angle, 1e-9)
     quat = xp.where(f_rot >= 1.0, command.wrist_quat, quat_slerp(start_quat, command.wrist_quat, xp.minimum(f_rot, 1.0), xp))
