@@ -2,7 +2,8 @@
 # How the GPU numbers in benchmarks/results were made, on the lent machine (see the README there):
 #   bash benchmarks/gpu.sh setup      install the carried wheels (.whl: mujoco, mjx; .whl_eval: flax, optax, orbax)
 #   bash benchmarks/gpu.sh bench      eval.bench reproduce + physics alone
-#   bash benchmarks/gpu.sh table|rotation|haptics   the sweeps (resumable, in outputs/gpu_out)
+#   bash benchmarks/gpu.sh table|rotation|haptics   the sweeps (resumable, in outputs/gpu_out);
+#                                     with N below B a sweep packs B/N conditions of one run per chunk
 #   bash benchmarks/gpu.sh copy       the result files to $OUT as results.tar (the device tool brings back
 #                                     8 files a call), and the compilation cache as jax_cache.tar when it fits
 # A later call can carry that cache back (.jax_cache_carry/jax_cache.tar): "setup" unpacks it, so the
@@ -30,8 +31,8 @@ bench)
 table)
   python3 -m eval sweep $(for t in $TASKS; do echo --run $t=$TR/$t/small/seed0@$DS/ds/$t; done) --n $N --batch $B --out $RES/table --json > $RES/table.json ;;
 rotation)
-  python3 -m eval sweep $(for t in hammer_shelf cube_slot; do echo --run ${t}_thesis=$TR/$t/small/seed0@$DS/ds/$t --run ${t}_object=$TR/$t/small_convention-object/seed0@$DS/ds/$t; done) \
-    --yaw 0,5,10,15,20,30 --n ${NROT:-$N} --batch ${BROT:-$B} --out $RES/rotation --json > $RES/rotation.json ;;
+  python3 -m eval sweep $(for t in ${ROT_TASKS:-hammer_shelf cube_slot}; do echo --run ${t}_thesis=$TR/$t/small/seed0@$DS/ds/$t --run ${t}_object=$TR/$t/small_convention-object/seed0@$DS/ds/$t; done) \
+    --yaw 0,5,10,15,20,30 --n ${NROT:-$N} --batch ${BROT:-$B} --out $RES/rotation --json > $RES/rotation_${ROT_TAG:-all}.json ;;
 haptics)
   python3 -m eval sweep $(for h in on off; do echo --run cube_slot_haptic_$h=outputs/gpu/tr/tr200/cube_slot_$h/small/seed0@$DS/syn200/cube_slot_$h \
       --run hammer_shelf_haptic_$h=$TR/hammer_shelf_$h/small/seed0@$DS/syn/hammer_shelf_$h; done) \

@@ -191,13 +191,28 @@ def run_batches(repro: BatchedReproduction, arrays: PolicyArrays, pos: np.ndarra
     return res
 
 
-def evaluate(workdir: str, data: str, cfg: EvalConfig, out: str | None = None, progress: bool = True,
-             hand: str | None = None, cpu_reference: int = 0, render: int = 0, trajectories: int = 0) -> dict[str, Any]:
-    """cpu_reference: also run the first k spawns in CPU MuJoCo (same policy code) and compare outcomes.
-    render: MP4s of the first k envs (CPU MuJoCo replaying the MJX states) under `out`.
-    trajectories: the first k envs' states per control step, with the recorded demo of the nearest
-    spawn beside each, in `out`/trajectories.npz (a human demo vs a reproduction, the thesis' Fig 5.4)."""
-    t0 = time.perf_counter()
+@dataclass
+class Prepared:
+    """One condition, ready to run: its policy, scene, spawns and start windows."""
+
+    cfg: EvalConfig
+    workdir: str
+    data: str
+    policy: Policy
+    ds: Dataset
+    scene: Scene
+    wins: np.ndarray  # (n, WINDOW, 20): each env's start window
+    used: list[str]  # the test demos the windows came from
+    starts: np.ndarray  # (n,): each env's index into `used`
+    pos: np.ndarray
+    quat: np.ndarray
+
+    @property
+    def repro(self) -> BatchedReproduction:
+        return reproduction_for(self.scene, self.policy, self.cfg.horizon)
+
+
+def prepare(workdir: str, data: str, cfg: EvalConfig, hand: str | None = None) -> Prepared:
     summary_path = Path(workdir) / "summary.json"
     if not summary_path.exists():
         raise FileNotFoundError(f"{summary_path}: not a finished training workdir (python -m train)")
@@ -208,9 +223,57 @@ def evaluate(workdir: str, data: str, cfg: EvalConfig, out: str | None = None, p
     wins, used = start_windows(data, test_names, policy.convention)
     pos, quat = spawns(scene, cfg)
     starts = np.arange(cfg.n) % len(wins)
-    repro = reproduction_for(scene, policy, cfg.horizon)
-    r = run_batches(repro, policy_arrays(policy), pos, quat, wins[starts], cfg.batch,
-                    keep_qpos=max(render, trajectories) if out else 0, progress=progress, desc=f"reproduce {scene.task.name}")
+    return Prepared(cfg, str(workdir), str(data), policy, ds, scene, wins[starts], used, starts, pos, quat)
+
+
+def evaluate(workdir: str, data: str, cfg: EvalConfig, out: str | None = None, progress: bool = True,
+             hand: str | None = None, cpu_reference: int = 0, render: int = 0, trajectories: int = 0) -> dict[str, Any]:
+    """cpu_reference: also run the first k spawns in CPU MuJoCo (same policy code) and compare outcomes.
+    render: MP4s of the first k envs (CPU MuJoCo replaying the MJX states) under `out`.
+    trajectories: the first k envs' states per control step, with the recorded demo of the nearest
+    spawn beside each, in `out`/trajectories.npz (a human demo vs a reproduction, the thesis' Fig 5.4)."""
+    t0 = time.perf_counter()
+    p = prepare(workdir, data, cfg, hand)
+    r = run_batches(p.repro, policy_arrays(p.policy), p.pos, p.quat, p.wins, cfg.batch,
+                    keep_qpos=max(render, trajectories) if out else 0, progress=progress,
+                    desc=f"reproduce {p.scene.task.name}")
+    return finish(p, r, time.perf_counter() - t0, out, cpu_reference, render, trajectories)
+
+
+def evaluate_packed(workdir: str, data: str, cfgs: list[EvalConfig], outs: list[str | None], progress: bool = True,
+                    hand: str | None = None) -> list[dict[str, Any]]:
+    """Several conditions of one trained run that differ only in their spawns (yaw range, seed) in one
+    stream of chunks: a sweep with n below the batch fills each chunk instead of running a part-empty
+    one per condition. Envs do not interact, so each condition gets the records it gets alone."""
+    t0 = time.perf_counter()
+    ps = [prepare(workdir, data, c, hand) for c in cfgs]
+    repro = ps[0].repro
+    if any(p.repro is not repro for p in ps) or len({c.batch for c in cfgs}) != 1:
+        raise ValueError("evaluate_packed: the conditions must share one compiled program and batch")
+    cat = lambda f: np.concatenate([getattr(p, f) for p in ps])  # noqa: E731
+    r = run_batches(repro, policy_arrays(ps[0].policy), cat("pos"), cat("quat"), cat("wins"), cfgs[0].batch,
+                    progress=progress, desc=f"reproduce {ps[0].scene.task.name} x{len(ps)}")
+    total = sum(c.n for c in cfgs)
+    res, at = [], 0
+    for p, out in zip(ps, outs):
+        n, share = p.cfg.n, p.cfg.n / total
+        part = {k: v[at:at + n] for k, v in r.items() if k not in ("snap", "compile_s", "run_s")}
+        part["snap"] = jax.tree.map(lambda x: x[at:at + n], r["snap"])  # noqa: B023
+        part["compile_s"] = r["compile_s"] if at == 0 else np.asarray(0.0)  # the program, compiled once
+        part["run_s"] = r["run_s"] * share  # the chunks' time, shared by env count
+        at += n
+        s = finish(p, part, (time.perf_counter() - t0) * share, out)  # its share of the wall time so far
+        s["packed_with"] = len(ps)
+        res.append(s)
+    return res
+
+
+def finish(p: Prepared, r: dict[str, Any], elapsed: float, out: str | None, cpu_reference: int = 0, render: int = 0,
+           trajectories: int = 0) -> dict[str, Any]:
+    """Per-env records and the summary of one condition's results (`elapsed`: seconds it took so far);
+    written to `out`, the summary last."""
+    t0 = time.perf_counter() - elapsed
+    cfg, scene, policy, pos, quat, used, starts = p.cfg, p.scene, p.policy, p.pos, p.quat, p.used, p.starts
     compile_s, run_s = float(r["compile_s"]), float(r["run_s"])
     tq = time.perf_counter()
     radius = object_radius(scene)
@@ -232,21 +295,21 @@ def evaluate(workdir: str, data: str, cfg: EvalConfig, out: str | None = None, p
     grasped = [q for q, rec in zip(quality, records) if rec["grasp_step"] >= 0]
     res["grasp_quality"] = dict(summarize_closures([q[0] for q in grasped]), mu=0.5, edges=4,
                                 torque_scale=round(1.0 / radius, 3), seconds=round(quality_s, 3))
-    res.update(task=scene.task.name, hand=scene.hand.name, workdir=str(workdir), data=str(data), config=asdict(cfg),
+    res.update(task=scene.task.name, hand=scene.hand.name, workdir=p.workdir, data=p.data, config=asdict(cfg),
                start_demos=len(used), phase_start=policy.phase_start, convention=policy.convention,
                model=policy.reach.model_cfg.kind, backend=jax.default_backend(), devices=jax.device_count(),
                processes=jax.process_count(), seconds=round(seconds, 2), compile_s=round(compile_s, 2),
                run_s=round(run_s, 3), reproductions_per_s=round(len(records) / max(run_s, 1e-9), 2),
                env_steps_per_s=round(len(records) * cfg.horizon * scene.control_period_steps / max(run_s, 1e-9), 1))
     if cpu_reference:
-        res["cpu_reference"] = _cpu_reference(scene, policy, pos, quat, wins[starts], records, cfg, cpu_reference)
+        res["cpu_reference"] = _cpu_reference(scene, policy, pos, quat, p.wins, records, cfg, cpu_reference)
     if out and jax.process_index() == 0:
         o = Path(out)
         o.mkdir(parents=True, exist_ok=True)
         if render:
             res["videos"] = render_envs(scene, r["qpos"][:render], o, [rec["outcome"] for rec in records])
         if trajectories:
-            save_trajectories(o / "trajectories.npz", scene, ds, r["qpos"][:trajectories], pos, records)
+            save_trajectories(o / "trajectories.npz", scene, p.ds, r["qpos"][:trajectories], pos, records)
         write_records(records, o / "records.parquet")
         tmp = o / ".summary.json.tmp"
         tmp.write_text(json.dumps(res, indent=1))

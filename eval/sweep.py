@@ -20,7 +20,7 @@ from typing import Any
 
 import jax
 
-from .run import EvalConfig, evaluate, process0_says
+from .run import EvalConfig, evaluate, evaluate_packed, process0_says
 
 
 @dataclass(frozen=True)
@@ -75,29 +75,46 @@ def run_sweep(conds: list[Condition], base: EvalConfig, out: str, progress: bool
     t0 = time.perf_counter()
     rows: list[dict[str, Any]] = []
     missing: list[str] = []
-    for i, c in enumerate(conds):
-        folder = root / c.key
-        done = folder / "summary.json"
-        cfg = replace(base, yaw_deg=c.yaw_deg, seed=c.seed)
-        if _finished(done):
-            ran = False  # finished before an interruption: not redone
+    summaries: dict[str, tuple[dict[str, Any], bool]] = {}  # key -> (summary, ran now)
+    pending: list[Condition] = []
+    for c in conds:
+        done = root / c.key / "summary.json"
+        if _finished(done):  # finished before an interruption: not redone
             s = json.loads(done.read_text()) if done.exists() else {}  # {}: another host's file system holds it
             if s:
-                _check_same(done, s, cfg, c, hand)
+                _check_same(done, s, _config(base, c), c, hand)
+            summaries[c.key] = (s, False)
         elif finished_only:
             missing.append(c.key)
-            continue
         else:
-            if progress and jax.process_index() == 0:
-                print(f"[{i + 1}/{len(conds)}] {c.key}", flush=True)
-            s = evaluate(c.run.workdir, c.run.data, cfg, out=str(folder), progress=progress, hand=hand, render=render,
-                         cpu_reference=cpu_reference, trajectories=trajectories)
+            pending.append(c)
+    packable = not (render or cpu_reference or trajectories)  # those keep per-condition extras
+    groups = pack(pending, base) if packable else [[c] for c in pending]
+    done_n = len(conds) - len(pending) - len(missing)
+    for g in groups:
+        if progress and jax.process_index() == 0:
+            keys = ", ".join(c.key for c in g)
+            print(f"[{done_n + 1}{f'-{done_n + len(g)}' if len(g) > 1 else ''}/{len(conds)}] {keys}", flush=True)
+        if len(g) == 1:
+            c = g[0]
+            ss = [evaluate(c.run.workdir, c.run.data, _config(base, c), out=str(root / c.key), progress=progress,
+                           hand=hand, render=render, cpu_reference=cpu_reference, trajectories=trajectories)]
+        else:
+            ss = evaluate_packed(g[0].run.workdir, g[0].run.data, [_config(base, c) for c in g],
+                                 [str(root / c.key) for c in g], progress=progress, hand=hand)
+        for c, s in zip(g, ss):
             s.pop("records")
-            ran = True
+            summaries[c.key] = (s, True)
+        done_n += len(g)
+    for c in conds:
+        if c.key not in summaries:
+            continue
+        s, ran = summaries[c.key]
         rows.append(dict(key=c.key, label=c.run.label, workdir=c.run.workdir, data=c.run.data, yaw_deg=c.yaw_deg,
                          seed=c.seed, ran_now=ran, **{k: s.get(k) for k in (
                              "task", "convention", "phase_start", "model", "n", "successes", "success_rate", "wilson95",
-                             "outcomes", "seconds", "compile_s", "reproductions_per_s", "backend", "devices")},
+                             "outcomes", "seconds", "compile_s", "reproductions_per_s", "backend", "devices",
+                             "packed_with")},
                          cpu_agreement=(s.get("cpu_reference") or {}).get("agreement")))
     res = dict(out=str(root), config=asdict(base), conditions=len(rows), ran_now=sum(r["ran_now"] for r in rows),
                seconds=round(time.perf_counter() - t0, 2), rows=rows, missing=missing)
@@ -107,6 +124,24 @@ def run_sweep(conds: list[Condition], base: EvalConfig, out: str, progress: bool
         tmp.write_text(json.dumps(res, indent=1))
         tmp.replace(root / "sweep.json")
     return res
+
+
+def _config(base: EvalConfig, c: Condition) -> EvalConfig:
+    return replace(base, yaw_deg=c.yaw_deg, seed=c.seed)
+
+
+def pack(pending: list[Condition], base: EvalConfig) -> list[list[Condition]]:
+    """Conditions of one run (differing in yaw or seed: the same compiled program and nets) grouped so
+    that a group's envs fill about one chunk: batch // n conditions each (1: nothing packed). A group
+    is the unit of resumption: its conditions finish together."""
+    per = max(1, base.batch // max(1, base.n))
+    groups: list[list[Condition]] = []
+    by_run: dict[RunSpec, list[Condition]] = {}
+    for c in pending:
+        by_run.setdefault(c.run, []).append(c)
+    for cs in by_run.values():
+        groups += [cs[i:i + per] for i in range(0, len(cs), per)]
+    return groups
 
 
 def _finished(done: Path) -> bool:

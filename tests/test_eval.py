@@ -135,6 +135,25 @@ def test_sweep_on_two_devices_resumes_after_kill_and_matches_one_device(trained,
     one = evaluate(str(run), str(trained / "cube"), CFG, progress=False)["records"]
     two = pq.read_table(out / "cube__yaw0__seed0" / "records.parquet").to_pylist()
     assert [(r["outcome"], r["grasp_step"]) for r in one] == [(r["outcome"], r["grasp_step"]) for r in two]
+def test_a_sweep_packs_conditions_into_one_chunk_and_gets_their_separate_results(trained, tmp_path):
+    """n below the batch: the sweep runs two yaw conditions of one run in one chunk of 2n envs; each
+    condition's records are those it gets alone (same spawns, start demos and outcomes)."""
+    from eval.sweep import conditions, parse_run, run_sweep
+
+    conds = conditions([parse_run(f"cube={trained / 'run'}")], [0.0, 10.0], [0])
+    s = run_sweep(conds, replace(CFG, batch=2 * CFG.n), str(tmp_path / "sweep"), progress=False)
+    assert s["ran_now"] == 2 and [r["packed_with"] for r in s["rows"]] == [2, 2]
+    keys = ("spawn_x", "spawn_y", "spawn_yaw_deg", "start_demo", "outcome", "grasp_step", "release_step")
+    for c in conds:
+        alone = evaluate(str(trained / "run"), str(trained / "cube"), replace(CFG, yaw_deg=c.yaw_deg),
+                         progress=False)["records"]
+        packed = pq.read_table(tmp_path / "sweep" / c.key / "records.parquet").to_pylist()
+        assert [tuple(r[k] for k in keys) for r in packed] == [tuple(r[k] for k in keys) for r in alone], c.key
+        assert np.allclose([r["position_error"] for r in packed], [r["position_error"] for r in alone], atol=1e-4)
+    assert len({r["spawn_yaw_deg"] for r in pq.read_table(tmp_path / "sweep" / conds[1].key / "records.parquet")
+                .to_pylist()}) == CFG.n  # yaw 10 spawns really are rotated, each its own way
+
+
 def test_two_processes_share_one_sweep(trained, tmp_path):
     """jax.distributed over 2 processes, each with its own folder (as hosts without a shared file
     system): process 0's folder already holds the yaw-0 condition, so both skip it on process 0's word
