@@ -8,7 +8,8 @@
 
   python -m eval sweep --run [LABEL=]RUN[@DATA] [--run ...] [--yaw 0,5,10,15,20,30] [--seeds 0]
                        [--n 4096] [--batch 1024] --out DIR [--finished-only] [--json]
-      resumable: a condition whose folder holds summary.json is read back, not redone
+      resumable: a condition whose folder holds summary.json is read back, not redone;
+      with n below the batch, batch // n conditions of one run share each chunk
 
   python -m eval grasp-quality [DATASET ...] [--results DIR ...] [--mu 0.5] [--edges 4] [--free] [--json]
       force closure and the Ferrari-Canny epsilon at the grasp: replayed demos, or an evaluation's records
