@@ -25,6 +25,8 @@ import sys
 
 from train import distributed
 
+from .flags import physics_flags, solver_overrides
+
 
 def _eval_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--n", type=int, default=64, help="reproductions (per condition)")
@@ -35,6 +37,7 @@ def _eval_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wrist-max-speed", type=float, default=1.0,
                    help="m/s the wrist may follow the nets' commands at (inf: snap to each, as the thesis)")
     p.add_argument("--wrist-max-turn", type=float, default=360.0, help="deg/s, likewise for its orientation")
+    physics_flags(p)
     p.add_argument("--hand", default=None, help="the hand model (default: the dataset's)")
     p.add_argument("--render", type=int, default=0, help="MP4s of the first K envs (needs --out)")
     p.add_argument("--cpu-reference", type=int, default=0, help="also run the first K spawns in CPU MuJoCo")
@@ -42,6 +45,14 @@ def _eval_flags(p: argparse.ArgumentParser) -> None:
                    help="save the first K envs' states and the nearest-spawn demo (trajectories.npz, needs --out)")
     distributed.add_flags(p)
     p.add_argument("--json", action="store_true")
+
+
+def eval_config(args: argparse.Namespace, **kw):
+    from .run import EvalConfig
+
+    return EvalConfig(n=args.n, batch=args.batch, horizon=args.horizon, pos_range=args.pos_range, spawn=args.spawn,
+                      wrist_max_speed=args.wrist_max_speed, wrist_max_turn_deg=args.wrist_max_turn,
+                      **solver_overrides(args), **kw)
 
 
 def _format_reproduce(s: dict) -> str:
@@ -121,14 +132,13 @@ def main(argv: list[str] | None = None) -> int:
     distributed.initialize(args)
     import jax
 
-    from .run import EvalConfig, evaluate
+    from .run import evaluate
 
     try:
         if args.command == "sweep":
             from .sweep import conditions, format_sweep, parse_run, run_sweep
 
-            base = EvalConfig(args.n, args.batch, args.horizon, 0.0, args.pos_range, 0, args.spawn,
-                              args.wrist_max_speed, args.wrist_max_turn)
+            base = eval_config(args)
             conds = conditions([parse_run(t) for t in args.run], [float(v) for v in args.yaw.split(",")],
                                [int(v) for v in args.seeds.split(",")])
             s = run_sweep(conds, base, args.out, progress=not args.json, hand=args.hand, render=args.render,
@@ -139,10 +149,7 @@ def main(argv: list[str] | None = None) -> int:
             from .sweep import parse_run
 
             run = parse_run(args.workdir, args.data)
-            s = evaluate(run.workdir, run.data, EvalConfig(args.n, args.batch, args.horizon, args.yaw, args.pos_range,
-                                                           args.seed, args.spawn, args.wrist_max_speed,
-                                                           args.wrist_max_turn),
-                         args.out, progress=not args.json, hand=args.hand, cpu_reference=args.cpu_reference,
+            s = evaluate(run.workdir, run.data, eval_config(args, yaw_deg=args.yaw, seed=args.seed), args.out, progress=not args.json, hand=args.hand, cpu_reference=args.cpu_reference,
                          render=args.render,
                          trajectories=args.trajectories)
             s.pop("records")

@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from .flags import physics_flags, solver_overrides
+
 
 def _plans(scene: Any, n: int, seed: int, steps: int) -> tuple[np.ndarray, np.ndarray, Any]:
     import jax
@@ -169,9 +171,11 @@ def format_scenes(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def bench_physics(task: str, hand: str, batches: list[int], steps: int, threads: int) -> list[dict[str, Any]]:
+def bench_physics(task: str, hand: str, batches: list[int], steps: int, threads: int,
+                  solver: Any = None) -> list[dict[str, Any]]:
     """Physics alone from one state (the object grasped and lifted, contacts active): MJX vs
-    `mujoco.rollout` with `threads` threads, the same number of env-steps."""
+    `mujoco.rollout` with `threads` threads, the same number of env-steps. solver: a SceneConfig
+    whose timestep and solver iterations to use (default the recorder's)."""
     import jax
     import mujoco
     from mujoco import rollout
@@ -181,7 +185,11 @@ def bench_physics(task: str, hand: str, batches: list[int], steps: int, threads:
     from mjx_scenes.scene import make_scene
     from record.scripted import ScriptConfig, plan_grasp_and_place
 
-    scene = make_scene(task, hand)
+    from mjx_scenes.builder import SceneConfig
+
+    solver = solver or SceneConfig()
+    scene = make_scene(task, hand, SceneConfig(timestep=solver.timestep, iterations=solver.iterations,
+                                               ls_iterations=solver.ls_iterations))
     sim = CpuSim(scene)
     p, q = np.asarray(scene.task.object_pos), np.asarray(scene.task.object_quat)
     sim.reset(p, q)
@@ -246,7 +254,8 @@ def run_reproduce(args: argparse.Namespace) -> dict[str, Any]:
 
     run = parse_run(args.workdir, args.data)
     policy = load_policy(run.workdir, run.data)
-    scene = eval_scene(Dataset(run.data).manifest.task, args.hand or Dataset(run.data).manifest.hand, EvalConfig())
+    scene = eval_scene(Dataset(run.data).manifest.task, args.hand or Dataset(run.data).manifest.hand,
+                       EvalConfig(**solver_overrides(args)))
     test = json.loads((Path(run.workdir) / "summary.json").read_text())["test_demos"]
     wins, _ = start_windows(run.data, test, policy.convention)
     repro = reproduction_for(scene, policy, args.horizon)
@@ -257,6 +266,8 @@ def run_reproduce(args: argparse.Namespace) -> dict[str, Any]:
                                physics_steps_per_reproduction=steps_per_repro, host_cores=cores,
                                wrist_max_speed=scene.config.wrist_max_speed,
                                wrist_max_angular_speed=scene.config.wrist_max_angular_speed,
+                               timestep=scene.config.timestep, solver_iterations=scene.config.iterations,
+                               ls_iterations=scene.config.ls_iterations,
                                machine=dict(platform=platform.platform(), jax=jax.__version__,
                                             backend=jax.default_backend(), devices=[str(d) for d in jax.devices()]),
                                mjx=[], cpu=None, full=None, physics=[], complete=False)
@@ -305,7 +316,7 @@ def run_reproduce(args: argparse.Namespace) -> dict[str, Any]:
         save()
     if args.physics_batch:
         res["physics"] = bench_physics(scene.task.name, scene.hand.name, [int(x) for x in args.physics_batch.split(",")],
-                                       args.physics_steps, args.threads or cores)
+                                       args.physics_steps, args.threads or cores, scene.config)
     res["complete"] = True
     save()
     return res
@@ -400,6 +411,7 @@ def main(argv: list[str] | None = None) -> int:
     rp.add_argument("--physics-steps", type=int, default=100)
     rp.add_argument("--threads", type=int, default=0, help="mujoco.rollout threads (default: every core)")
     rp.add_argument("--seed", type=int, default=0)
+    physics_flags(rp)
     rp.add_argument("--json", action="store_true")
     rp.add_argument("--out", default=None)
     gq = sub.add_parser("grasp-quality", help="time per 10,000 grasps (Qhull and LP) on real contact sets")

@@ -46,15 +46,29 @@ class EvalConfig:
     # weld, they fling the object. inf snaps, as the thesis' replay (and the recorder) did.
     wrist_max_speed: float = 1.0  # m/s; the human demos' 99th percentile is below 0.5
     wrist_max_turn_deg: float = 360.0  # deg/s; theirs is below 200
+    # The solver settings trade accuracy for speed (a GPU's cost is per physics step, and the batched
+    # solver loop runs until its slowest env converges); the defaults are the recorder's.
+    timestep: float = SceneConfig.timestep  # s; the control period (0.2 s) must be a whole number of them
+    solver_iterations: int = SceneConfig.iterations
+    ls_iterations: int = SceneConfig.ls_iterations
 
 
 def eval_scene(task: str, hand: str, cfg: EvalConfig) -> Scene:
-    """The scene reproductions run in: the recorder's, with the evaluator's wrist speed limits."""
+    """The scene reproductions run in: the recorder's, with the evaluator's wrist speed limits and
+    solver settings."""
     if not (cfg.wrist_max_speed > 0 and cfg.wrist_max_turn_deg > 0):  # also catches NaN
         raise ValueError(f"wrist limits must be > 0 (inf snaps): speed {cfg.wrist_max_speed} m/s, "
                          f"turn {cfg.wrist_max_turn_deg} deg/s")
+    period = SceneConfig.control_period
+    per = period / cfg.timestep if cfg.timestep > 0 else float("nan")
+    if not (per >= 1 and abs(per - round(per)) < 1e-6):
+        raise ValueError(f"timestep {cfg.timestep} s: must be > 0 and divide the control period ({period} s)")
+    if cfg.solver_iterations < 1 or cfg.ls_iterations < 1:
+        raise ValueError(f"solver iterations must be >= 1: {cfg.solver_iterations} (line search {cfg.ls_iterations})")
     return make_scene(task, hand, SceneConfig(wrist_max_speed=float(cfg.wrist_max_speed),
-                                              wrist_max_angular_speed=float(np.radians(cfg.wrist_max_turn_deg))))
+                                              wrist_max_angular_speed=float(np.radians(cfg.wrist_max_turn_deg)),
+                                              timestep=float(cfg.timestep), iterations=int(cfg.solver_iterations),
+                                              ls_iterations=int(cfg.ls_iterations)))
 
 
 _REPROS: dict[tuple, BatchedReproduction] = {}

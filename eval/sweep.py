@@ -150,14 +150,17 @@ def _finished(done: Path) -> bool:
     return process0_says(f"finished/{done.parent.name}", done.exists())  # the condition key: the same on every host
 
 
-RESULT_KEYS = ("n", "horizon", "yaw_deg", "pos_range", "seed", "spawn")  # what changes the results (not batch)
+# what changes the results (not batch); a key an older summary lacks had its default then
+RESULT_KEYS = ("n", "horizon", "yaw_deg", "pos_range", "seed", "spawn", "wrist_max_speed", "wrist_max_turn_deg",
+               "timestep", "solver_iterations", "ls_iterations")
 
 
 def _check_same(path: Path, s: dict[str, Any], cfg: EvalConfig, c: Condition, hand: str | None) -> None:
     """A condition read back must be the one asked for: a sweep resumed with other settings into the
     same folder would silently mix results."""
     want = {k: getattr(cfg, k) for k in RESULT_KEYS}
-    got = {k: s["config"].get(k) for k in RESULT_KEYS}
+    default = EvalConfig()
+    got = {k: s["config"].get(k, getattr(default, k)) for k in RESULT_KEYS}
     if got != want or Path(s["workdir"]).resolve() != Path(c.run.workdir).resolve() or (hand and s["hand"] != hand):
         diff = {k: (got[k], want[k]) for k in RESULT_KEYS if got[k] != want[k]}
         raise ValueError(f"{path}: finished with other settings than this sweep asks for ({diff or 'run or hand'});"

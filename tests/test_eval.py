@@ -74,6 +74,27 @@ def test_wrist_limits_reach_the_scene_and_get_their_own_program(trained):
         del _REPROS[k]  # keep the other tests' "the one program of this horizon" lookups unambiguous
 
 
+def test_solver_settings_reach_the_scene_are_checked_and_guard_a_resumed_sweep(tmp_path):
+    """Nothing is compiled here: the settings' path into the model, their errors, and a sweep folder
+    finished with other physics refused (one from before these settings existed read as defaults)."""
+    from eval.run import eval_scene
+    from eval.sweep import Condition, RunSpec, _check_same
+
+    fast = eval_scene("cube_slot", "skeletal", replace(CFG, timestep=0.01, solver_iterations=4, ls_iterations=6))
+    m = fast.model.opt
+    assert (m.timestep, m.iterations, m.ls_iterations, fast.control_period_steps) == (0.01, 4, 6, 20)
+    assert eval_scene("cube_slot", "skeletal", CFG).control_period_steps == 40
+    for bad in (dict(timestep=0.007), dict(timestep=0.0), dict(timestep=0.3), dict(solver_iterations=0)):
+        with pytest.raises(ValueError, match="timestep|iterations"):
+            eval_scene("cube_slot", "skeletal", replace(CFG, **bad))
+    c = Condition(RunSpec("cube", str(tmp_path), "data"), 0.0, 0)
+    old = dict(workdir=str(tmp_path), hand="skeletal", config=dict(n=3, horizon=20, yaw_deg=0.0, pos_range=None,
+                                                                    seed=0, spawn="uniform"))
+    _check_same(tmp_path / "summary.json", old, CFG, c, None)  # its defaults are this config's
+    with pytest.raises(ValueError, match="timestep"):
+        _check_same(tmp_path / "summary.json", old, replace(CFG, timestep=0.01), c, None)
+
+
 def test_a_non_finite_env_is_isolated_and_flagged(trained):
     evaluate(str(trained / "run"), str(trained / "cube"), CFG, progress=False)  # the compiled program, reused
     repro = next(v for k, v in _REPROS.items() if k[-1] == CFG.horizon)

@@ -1,0 +1,21 @@
+"""Command-line flags shared by `python -m eval` and `python -m eval.bench`. Nothing here imports
+mujoco: the GL backend is chosen before it is."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+SOLVER_FLAGS = ("timestep", "solver_iterations", "ls_iterations")  # eval.run.EvalConfig fields
+
+
+def physics_flags(p: argparse.ArgumentParser) -> None:
+    """The solver settings of eval.run.EvalConfig; left out, its defaults (the recorder's)."""
+    p.add_argument("--timestep", type=float, default=None, help="physics step, s (divides the 0.2 s period; default 0.005)")
+    p.add_argument("--solver-iterations", type=int, default=None, help="default 10")
+    p.add_argument("--ls-iterations", type=int, default=None, help="line-search iterations (default 10)")
+
+
+def solver_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The solver settings given on the command line, as EvalConfig keywords."""
+    return {k: getattr(args, k) for k in SOLVER_FLAGS if getattr(args, k) is not None}
