@@ -11,6 +11,10 @@
       resumable: a condition whose folder holds summary.json is read back, not redone;
       with n below the batch, batch // n conditions of one run share each chunk
 
+  python -m eval sensitivity --workdir RUN [--n 32] [--shifts 1e-6,1e-4,1e-3] [--out F] [--json]
+      per-env outcome agreement between the spawns and the same spawns moved by each shift: the
+      ceiling any per-env parity check (MJX vs CPU MuJoCo) can reach with these nets
+
   python -m eval grasp-quality [DATASET ...] [--results DIR ...] [--mu 0.5] [--edges 4] [--free] [--json]
       force closure and the Ferrari-Canny epsilon at the grasp: replayed demos, or an evaluation's records
 
@@ -22,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from train import distributed
 
@@ -89,6 +94,14 @@ def main(argv: list[str] | None = None) -> int:
     sw.add_argument("--finished-only", action="store_true",
                     help="run nothing: report the conditions already finished in --out, list the rest")
     _eval_flags(sw)
+    se = sub.add_parser("sensitivity", help="per-env outcome agreement when each spawn moves by a tiny shift")
+    se.add_argument("--workdir", required=True)
+    se.add_argument("--data", default=None)
+    se.add_argument("--yaw", type=float, default=0.0)
+    se.add_argument("--seed", type=int, default=0)
+    se.add_argument("--shifts", default="1e-6,1e-4,1e-3", help="comma-separated spawn shifts, m")
+    se.add_argument("--out", default=None, help="also write the JSON here")
+    _eval_flags(se)
     gq = sub.add_parser("grasp-quality", help="force closure and epsilon at the grasp, for datasets or results")
     gq.add_argument("datasets", nargs="*", help="dataset folders (replayed in CPU MuJoCo up to the grasp)")
     gq.add_argument("--results", action="append", default=[], help="a reproduce or sweep output folder")
@@ -145,6 +158,17 @@ def main(argv: list[str] | None = None) -> int:
                           cpu_reference=args.cpu_reference, trajectories=args.trajectories,
                           finished_only=args.finished_only)
             fmt = format_sweep  # process 0's rows: another host may hold none of a finished condition
+        elif args.command == "sensitivity":
+            from .sensitivity import format_sensitivity, outcome_sensitivity
+            from .sweep import parse_run
+
+            run = parse_run(args.workdir, args.data)
+            s = outcome_sensitivity(run.workdir, run.data, eval_config(args, yaw_deg=args.yaw, seed=args.seed),
+                                    [float(v) for v in args.shifts.split(",")], progress=not args.json, hand=args.hand)
+            if args.out:
+                Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+                Path(args.out).write_text(json.dumps(s, indent=1))
+            fmt = format_sensitivity
         else:
             from .sweep import parse_run
 

@@ -111,6 +111,19 @@ def test_a_non_finite_env_is_isolated_and_flagged(trained):
     assert np.all(np.isfinite(qpos[[0, 2]]))
 
 
+def test_outcome_sensitivity_is_exact_at_zero_shift_and_moves_every_spawn(trained):
+    """A zero shift reruns the very spawns: every outcome the same (the program is deterministic); a
+    5 cm shift is a different spawn set, reported in full."""
+    from eval.sensitivity import format_sensitivity, outcome_sensitivity
+
+    s = outcome_sensitivity(str(trained / "run"), str(trained / "cube"), CFG, [0.0, 0.05], progress=False)
+    zero, far = s["rows"]
+    assert zero["agreement"] == 1.0 and zero["grasp_step_agreement"] == 1.0 and zero["outcomes"] == s["nominal"]["outcomes"]
+    assert sum(far["outcomes"].values()) == CFG.n and 0.0 <= far["agreement"] <= 1.0
+    assert zero["moved_m"] == [0.0, 0.0] and far["moved_m"] == pytest.approx([0.05, 0.05], abs=1e-6)
+    assert "same outcome" in format_sensitivity(s)
+
+
 def _sweep_cmd(run, out, yaws: str, n: int = CFG.n) -> list[str]:
     return [sys.executable, "-m", "eval", "sweep", "--run", f"cube={run}", "--yaw", yaws, "--n", str(n),
             "--batch", str(CFG.batch), "--horizon", str(CFG.horizon), "--out", str(out), "--json"]
