@@ -173,9 +173,9 @@ def main(argv: list[str] | None = None) -> int:
             from .sweep import parse_run
 
             run = parse_run(args.workdir, args.data)
-            s = evaluate(run.workdir, run.data, eval_config(args, yaw_deg=args.yaw, seed=args.seed), args.out, progress=not args.json, hand=args.hand, cpu_reference=args.cpu_reference,
-                         render=args.render,
-                         trajectories=args.trajectories)
+            s = evaluate(run.workdir, run.data, eval_config(args, yaw_deg=args.yaw, seed=args.seed), args.out,
+                         progress=not args.json, hand=args.hand, cpu_reference=args.cpu_reference,
+                         render=args.render, trajectories=args.trajectories)
             s.pop("records")
             fmt = _format_reproduce
     except (ValueError, FileNotFoundError) as e:

@@ -172,7 +172,7 @@ def format_scenes(r: dict[str, Any]) -> str:
 
 
 def bench_physics(task: str, hand: str, batches: list[int], steps: int, threads: int,
-                  solver: Any = None) -> list[dict[str, Any]]:
+                  solver: "SceneConfig | None" = None) -> list[dict[str, Any]]:  # noqa: F821
     """Physics alone from one state (the object grasped and lifted, contacts active): MJX vs
     `mujoco.rollout` with `threads` threads, the same number of env-steps. solver: a SceneConfig
     whose timestep and solver iterations to use (default the recorder's)."""
@@ -180,12 +180,11 @@ def bench_physics(task: str, hand: str, batches: list[int], steps: int, threads:
     import mujoco
     from mujoco import rollout
 
+    from mjx_scenes.builder import SceneConfig
     from mjx_scenes.cpu_sim import CpuSim
     from mjx_scenes.mjx_sim import mjx
     from mjx_scenes.scene import make_scene
     from record.scripted import ScriptConfig, plan_grasp_and_place
-
-    from mjx_scenes.builder import SceneConfig
 
     solver = solver or SceneConfig()
     scene = make_scene(task, hand, SceneConfig(timestep=solver.timestep, iterations=solver.iterations,

@@ -43,7 +43,8 @@ def outcome_sensitivity(workdir: str, data: str, cfg: EvalConfig, shifts_m: list
                          for a, b in zip(nominal, moved))
         lo, hi = wilson(same, cfg.n)
         moved_by = np.linalg.norm(pos.astype(np.float64) - p.pos, axis=1)  # as the float32 spawns hold it
-        rows.append(dict(shift_m=delta, moved_m=[float(moved_by.min()), float(moved_by.max())], agreement=round(same / cfg.n, 4), wilson95=[round(lo, 4), round(hi, 4)],
+        rows.append(dict(shift_m=delta, moved_m=[float(moved_by.min()), float(moved_by.max())],
+                         agreement=round(same / cfg.n, 4), wilson95=[round(lo, 4), round(hi, 4)],
                          grasp_step_agreement=round(same_grasp / cfg.n, 4),
                          successes=sum(r["outcome"] == "success" for r in moved),
                          outcomes=dict(Counter(r["outcome"] for r in moved))))
