@@ -19,9 +19,29 @@ def _row(flag: str = "0", n: int = 21) -> list[str]:
     return (["500"] * 13 + ["0.1", "-0.2", "0.3", "0", "0.7071068", "0", "-0.7071068", flag])[:n]
 
 
+HAPTIC_SETS = ("hammerShelf", "bottlePlace", "canDrop", "knifePlace", "mugPlace", "cubeFit")
+
+
+def _sets() -> list[Path]:
+    """Every folder holding demo files, however deep (``iCub/hammer``): new sets may be added."""
+    return sorted({f.parent for f in thesis_demos().rglob("reach*.txt")})
+
+
+def test_shared_sets_pair_reach_and_manip_files():
+    sets = _sets()
+    names = {s.relative_to(thesis_demos()).as_posix() for s in sets}
+    assert set(HAPTIC_SETS) <= names, names
+    for s in sets:
+        reach = {f.name[5:] for f in s.glob("reach*.txt")}
+        manip = {f.name[5:] for f in s.glob("manip*.txt")}
+        assert reach == manip and reach, s
+    for name in HAPTIC_SETS:  # the six with-haptics sets hold the thesis' 200 demos each
+        assert len(list((thesis_demos() / name).glob("*.txt"))) == 400, name
+
+
 def test_every_shared_file_parses_and_round_trips_to_float32(tmp_path):
-    files = sorted(thesis_demos().glob("*/*.txt"))
-    assert len(files) == 2400
+    files = sorted(f for s in _sets() for f in s.glob("*.txt"))
+    assert len(files) >= 2400
     out = tmp_path / "x.txt"
     for f in files[::7]:  # a seventh of them keeps the test quick; the benchmark does all
         tf = read_thesis_file(f, expect_leading_zero=f.name.startswith("reach"))
@@ -33,7 +53,7 @@ def test_every_shared_file_parses_and_round_trips_to_float32(tmp_path):
 
 
 def test_reach_files_start_with_the_zero_row():
-    for f in sorted(thesis_demos().glob("*/reach1*.txt"))[:30]:
+    for f in sorted(f for s in _sets() for f in s.glob("reach1*.txt"))[::10]:
         assert not read_thesis_file(f).rows[0].any()
 
 
