@@ -31,12 +31,17 @@ from pathlib import Path
 from train import distributed
 
 from .flags import physics_flags, solver_overrides
+from .policies import POLICIES
 
 
 def _eval_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--n", type=int, default=64, help="reproductions (per condition)")
     p.add_argument("--batch", type=int, default=64, help="envs per jitted chunk, sharded over the devices")
-    p.add_argument("--horizon", type=int, default=100, help="control steps (0.2 s each)")
+    p.add_argument("--horizon", type=int, default=0,
+                   help="control steps (0.2 s each); 0 (default): 1.2 x the dataset's longest demo")
+    p.add_argument("--policy", choices=POLICIES, default=None,
+                   help="the closed loop (eval.policies): grounded (default where the manip net has a release "
+                        "head) or thesis (the thesis' loop, echoed channels, release by channel drift)")
     p.add_argument("--pos-range", type=float, default=None, help="spawn position range ± in m (default the task's)")
     p.add_argument("--spawn", choices=("uniform", "grid"), default="uniform")
     p.add_argument("--wrist-max-speed", type=float, default=1.0,
@@ -55,7 +60,8 @@ def _eval_flags(p: argparse.ArgumentParser) -> None:
 def eval_config(args: argparse.Namespace, **kw):
     from .run import EvalConfig
 
-    return EvalConfig(n=args.n, batch=args.batch, horizon=args.horizon, pos_range=args.pos_range, spawn=args.spawn,
+    return EvalConfig(n=args.n, batch=args.batch, horizon=args.horizon, policy=args.policy, pos_range=args.pos_range,
+                      spawn=args.spawn,
                       wrist_max_speed=args.wrist_max_speed, wrist_max_turn_deg=args.wrist_max_turn,
                       **solver_overrides(args), **kw)
 

@@ -247,7 +247,7 @@ def run_reproduce(args: argparse.Namespace) -> dict[str, Any]:
     from mjx_scenes.cpu_sim import CpuSim
     from record.dataset import Dataset
 
-    from .reproduce import _predict, cpu_reproduction, load_policy, policy_arrays
+    from .reproduce import cpu_policy_step, cpu_reproduction, load_policy, policy_arrays
     from .run import EvalConfig, eval_scene, reproduction_for, run_batches, spawns, start_windows
     from .sweep import parse_run
 
@@ -297,13 +297,13 @@ def run_reproduce(args: argparse.Namespace) -> dict[str, Any]:
         save()
     if args.cpu_envs:
         sim = CpuSim(scene)
-        predict = {"reach": jax.jit(lambda w: _predict(policy.reach, w)), "manip": jax.jit(lambda w: _predict(policy.manip, w))}
+        act = cpu_policy_step(policy)
         pos, quat = spawns(scene, EvalConfig(n=args.cpu_envs + 1, seed=args.seed))
-        cpu_reproduction(sim, policy, pos[0].astype(float), quat[0].astype(float), wins[0], 2, predict)  # compile nets
+        cpu_reproduction(sim, policy, pos[0].astype(float), quat[0].astype(float), wins[0], 2, act, arrays)  # compile
         t0 = time.perf_counter()
         for i in range(args.cpu_envs):
             cpu_reproduction(sim, policy, pos[i].astype(float), quat[i].astype(float), wins[i % len(wins)],
-                             args.horizon, predict)
+                             args.horizon, act, arrays)
         sec = time.perf_counter() - t0
         per_core = args.cpu_envs / sec
         res["cpu"] = dict(envs=args.cpu_envs, seconds=round(sec, 2), reproductions_per_s_one_core=round(per_core, 4),

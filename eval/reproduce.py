@@ -1,13 +1,10 @@
 """Closed-loop reproductions: the trained reach / manipulation nets drive the hand, B environments at
 once in MJX (one jitted program), or one at a time in CPU MuJoCo (the reference, same policy code).
 
-Per control step (the thesis' online loop): both nets predict the next iteration from each env's
-window, chosen by its phase; the prediction is unscaled and turned into a world wrist target
-through the env's current reference (the object before the grasp, the target's start pose after);
-the physics runs 0.2 s with the grasp rules every substep; the measured iteration (the pose the
-hand reached, the channels the net asked for, as the thesis fed back) joins the window. At the
-grasp the manipulation net's window is built by the configured phase start. At the end the task
-predicate gives the outcome.
+Per control step the policy (`eval.policies`: a function the evaluator takes, the thesis' loop or
+the grounded default) turns what the env measured into a command (wrist pose, 13 channels); the
+physics runs 0.2 s with the grasp rules every substep; the measurements go back to the policy. At
+the end the task predicate gives the outcome.
 """
 
 from __future__ import annotations
@@ -27,12 +24,10 @@ from mjx_scenes.cpu_sim import CpuSim
 from mjx_scenes.mjx_sim import EnvState, MjxSim, SimConsts
 from mjx_scenes.scene import Scene
 from record.dataset import Dataset
-from record.iteration import hand_pose_from_iteration, iteration_from_poses
-from train.data import POSE
+from record.iteration import IDENTITY, hand_pose_from_iteration
 from train.experiment import TrainedNet, load_trained
-from train.models import ModelConfig, build, predict
 
-IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+from .policies import Observation, PolicyFn, default_policy, make_policy, net_output
 
 
 @dataclass(frozen=True)
@@ -47,9 +42,12 @@ class Policy:
     c_tgt: np.ndarray
     target_pos: np.ndarray  # the manipulation reference: the target's start pose in the data's frame
     target_quat: np.ndarray
+    loop: PolicyFn  # the closed-loop policy function over these nets (eval.policies)
 
 
-def load_policy(workdir: str, data: str) -> Policy:
+def load_policy(workdir: str, data: str, loop: str | None = None) -> Policy:
+    """loop: "grounded" or "thesis"; None takes the grounded loop where the manip net has a release
+    head, else the thesis' loop."""
     reach, manip = load_trained(workdir, "reach"), load_trained(workdir, "manip")
     ds = Dataset(data)
     frames = ds.manifest.provenance.get("unity_frames") or {}
@@ -57,10 +55,12 @@ def load_policy(workdir: str, data: str) -> Policy:
     # the target's start pose (fixed in every demo), read from a held-out demo: a dataset cut down to
     # its test demos (what travels to a GPU machine) still serves
     d0 = ds.load(json.loads((Path(workdir) / "summary.json").read_text())["test_demos"][0])
+    fn = make_policy(loop or default_policy(manip.model_cfg), reach.model_cfg, manip.model_cfg, reach.convention,
+                     manip.phase_start)
     return Policy(reach, manip, reach.convention, manip.phase_start,
                   np.asarray(frames.get("object", IDENTITY), float) if thesis else IDENTITY,
                   np.asarray(frames.get("target", IDENTITY), float) if thesis else IDENTITY,
-                  d0.target_pos[0].copy(), d0.target_quat[0].copy())
+                  d0.target_pos[0].copy(), d0.target_quat[0].copy(), fn)
 
 
 class PolicyArrays(NamedTuple):
@@ -77,36 +77,26 @@ class PolicyArrays(NamedTuple):
     c_tgt: Any
     target_pos: Any
     target_quat: Any
+    reach_step: Any  # residual nets' step scale (ones for nets that predict the iteration itself)
+    manip_step: Any
 
 
 def policy_arrays(p: Policy) -> PolicyArrays:
     f = lambda x: np.asarray(x, np.float32)  # noqa: E731
     return PolicyArrays(p.reach.params, p.manip.params, f(p.reach.scaler.lo), f(p.reach.scaler.span),
                         f(p.manip.scaler.lo), f(p.manip.scaler.span), f(p.c_obj), f(p.c_tgt), f(p.target_pos),
-                        f(p.target_quat))
+                        f(p.target_quat), f(_step(p.reach)), f(_step(p.manip)))
 
 
-def predict_next(cfg: ModelConfig, params: Any, lo: Any, span: Any, win: Any) -> Any:
-    """One window (10, 20) -> the next iteration, unscaled (the Scaler's arithmetic, traceable)."""
-    x = ((win - lo) / span)[None].astype(jnp.float32)
-    return predict(cfg, build(cfg).apply(params, x))[0] * span + lo
+def _step(net: TrainedNet) -> np.ndarray:
+    return np.ones(len(net.scaler.lo)) if net.step_scale is None else net.step_scale
 
 
-def _predict(net: TrainedNet, win: Any) -> Any:
-    s = net.scaler
-    return predict_next(net.model_cfg, net.params, jnp.asarray(s.lo), jnp.asarray(s.span), win)
-
-
-def phase_start_window(win: Any, it_reach: Any, it_manip: Any, strategy: str, xp: Any = jnp) -> Any:
-    """The manipulation net's first window at the grasp: 9 prefix rows + the first manip iteration."""
-    reach_rows = xp.concatenate([win[2:], it_reach[None]], axis=0)  # the last 9 reach iterations
-    if strategy == "repeat":
-        pre = xp.broadcast_to(it_manip, reach_rows.shape)
-    elif strategy == "shifted":
-        pre = reach_rows + xp.concatenate([xp.zeros(13), (it_manip - it_reach)[POSE]])
-    else:
-        pre = reach_rows
-    return xp.concatenate([pre, it_manip[None]], axis=0)
+def predict_next(net: TrainedNet, win: Any) -> Any:
+    """One window (10, 20) -> the next iteration of a trained net, unscaled (teacher-forced checks)."""
+    sc = net.scaler
+    return net_output(net.model_cfg, net.params, jnp.asarray(sc.lo), jnp.asarray(sc.span), jnp.asarray(_step(net)),
+                      win)[0]
 
 
 class ReproLog(NamedTuple):
@@ -118,19 +108,27 @@ class ReproLog(NamedTuple):
     qpos: Any  # the whole state per control step: a CPU MuJoCo replay renders it (eval render)
 
 
+def start_observation(hand_pos: Any, hand_quat: Any, obj_pos: Any, obj_quat: Any, win0: Any, xp: Any = jnp) -> Observation:
+    f = xp.asarray(False)
+    return Observation(hand_pos, hand_quat, obj_pos, obj_quat, f, f, xp.zeros(5, bool), win0[-1, :13])
+
+
+def _f32(tree: Any) -> Any:
+    """The policy sees float32 (the nets' input), also when the physics runs in float64."""
+    return jax.tree.map(lambda x: x.astype(jnp.float32) if x.dtype.kind == "f" else x, tree)
+
+
 class BatchedReproduction:
     """B reproductions in MJX: `run(arrays, obj_pos, obj_quat, windows)` -> final state, per-step logs and
     the goal check.
 
-    One instance (one compile) per scene, pair of architectures, convention, phase start and horizon;
-    the trained numbers come in as `PolicyArrays`."""
+    One instance (one compile) per scene, policy (its family, architectures, convention, phase start)
+    and horizon; the trained numbers come in as `PolicyArrays`."""
 
-    def __init__(self, scene: Scene, reach_cfg: ModelConfig, manip_cfg: ModelConfig, convention: str,
-                 phase_start: str, horizon: int, sharding: Any = None):
+    def __init__(self, scene: Scene, policy: PolicyFn, horizon: int, sharding: Any = None):
         if scene.mocap_id < 0:
             raise ValueError("the batched evaluator drives a mocap wrist (SceneConfig(wrist='mocap'))")
-        self.scene, self.horizon = scene, horizon
-        self.reach_cfg, self.manip_cfg, self.convention, self.phase_start = reach_cfg, manip_cfg, convention, phase_start
+        self.scene, self.horizon, self.policy = scene, horizon, policy
         self.sim = MjxSim(scene, sharding)
         m = scene.model
         self.hand_qpos = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")])
@@ -156,45 +154,32 @@ class BatchedReproduction:
             self.compile_s[key] = time.perf_counter() - t0
         return self._compiled[key](self.consts, *args)
 
-    def _reset(self, c: SimConsts, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win: Any) -> EnvState:
+    def _reset(self, c: SimConsts, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win: Any) -> tuple[EnvState, Observation]:
         env = self.sim._reset(c, obj_pos, obj_quat)
-        hp, hq = hand_pose_from_iteration(win[-1], obj_pos, obj_quat, a.c_obj, self.convention, jnp)
+        hp, hq = hand_pose_from_iteration(win[-1], obj_pos, obj_quat, a.c_obj, self.policy.convention, jnp)
         d = env.data
         i = self.hand_qpos
         qpos = d.qpos.at[i:i + 3].set(hp).at[i + 3:i + 7].set(hq)
         d = d.replace(qpos=qpos, mocap_pos=d.mocap_pos.at[self.scene.mocap_id].set(hp),
                       mocap_quat=d.mocap_quat.at[self.scene.mocap_id].set(hq))
-        return env._replace(data=d)
+        return env._replace(data=d), start_observation(hp, hq, obj_pos, obj_quat, win)
 
     def _run(self, c: SimConsts, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win0: Any) -> tuple[EnvState, ReproLog]:
-        s, conv = self.scene, self.convention
-        env = self._reset(c, a, obj_pos, obj_quat, win0)
+        env, obs = self._reset(c, a, obj_pos, obj_quat, win0)
+        pol = self.policy
 
         def step(carry, _):
-            env, win, phase = carry
-            d = env.data
-            o_pos, o_quat = d.qpos[s.object_qpos[:3]], d.qpos[s.object_qpos[3:]]
-            it = jnp.where(phase, predict_next(self.manip_cfg, a.manip, a.manip_lo, a.manip_span, win),
-                           predict_next(self.reach_cfg, a.reach, a.reach_lo, a.reach_span, win))
-            ref_pos = jnp.where(phase, a.target_pos, o_pos)
-            ref_quat = jnp.where(phase, a.target_quat, o_quat)
-            c_ref = jnp.where(phase, a.c_tgt, a.c_obj)
-            hp, hq = hand_pose_from_iteration(it, ref_pos, ref_quat, c_ref, conv, jnp)
-            env, log = self.sim._control_step(c, env, Command(hp, hq, it[:13]))
-            switch = log.grasped & ~phase
-            o_pos, o_quat = log.obj_pos, log.obj_quat
-            it_r = iteration_from_poses(it[:13], log.hand_pos, log.hand_quat, o_pos, o_quat, a.c_obj, conv, jnp)
-            it_m = iteration_from_poses(it[:13], log.hand_pos, log.hand_quat, a.target_pos, a.target_quat, a.c_tgt,
-                                        conv, jnp)
-            new_phase = phase | switch
-            normal = jnp.concatenate([win[1:], jnp.where(new_phase, it_m, it_r)[None]], axis=0)
-            # The window stays float32 (the nets' input, as in the CPU reference) when physics is float64.
-            win = jnp.where(switch, phase_start_window(win, it_r, it_m, self.phase_start), normal).astype(win.dtype)
-            return (env, win, new_phase), ReproLog(log.grasped, log.released, new_phase, o_pos, log.hand_pos,
+            env, pc, obs, phase = carry
+            cmd, pc = pol.act(a, pc, obs)
+            env, log = self.sim._control_step(c, env, cmd)
+            obs = _f32(Observation(log.hand_pos, log.hand_quat, log.obj_pos, log.obj_quat, log.grasped, log.held,
+                                   log.touch, cmd.channels))
+            phase = phase | log.grasped
+            return (env, pc, obs, phase), ReproLog(log.grasped, log.released, phase, log.obj_pos, log.hand_pos,
                                                    env.data.qpos)
 
-        (env, _, _), logs = jax.lax.scan(step, (env, win0.astype(jnp.float32), jnp.asarray(False)), None,
-                                         length=self.horizon)
+        carry0 = (env, pol.init(a, win0), _f32(obs), jnp.asarray(False))
+        (env, _, _, _), logs = jax.lax.scan(step, carry0, None, length=self.horizon)
         return env, logs
 
     def _run_and_judge(self, c: SimConsts, a: PolicyArrays, obj_pos: Any, obj_quat: Any,
@@ -204,41 +189,41 @@ class BatchedReproduction:
         return env, logs, self.sim._goal(env)
 
 
+def cpu_policy_step(policy: Policy) -> Any:
+    """The policy's `act`, jitted for one env (the CPU reference's policy: the very same function)."""
+    return jax.jit(policy.loop.act)
+
+
 def cpu_reproduction(sim: CpuSim, policy: Policy, obj_pos: np.ndarray, obj_quat: np.ndarray, win0: np.ndarray,
-                     horizon: int, predict: dict[str, Any]) -> dict[str, Any]:
-    """One reproduction in CPU MuJoCo with the same policy arithmetic (the reference evaluator)."""
+                     horizon: int, act: Any, arrays: PolicyArrays | None = None) -> dict[str, Any]:
+    """One reproduction in CPU MuJoCo with the same policy function (the reference evaluator);
+    act: `cpu_policy_step(policy)` (jitted once, reused)."""
     p, s = policy, sim.scene
+    a = policy_arrays(p) if arrays is None else arrays
     sim.reset(obj_pos, obj_quat)
     m, d = sim.model, sim.data
-    a = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")])
+    qa = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")])
     hp, hq = hand_pose_from_iteration(win0[-1], obj_pos, obj_quat, p.c_obj, p.convention)
-    d.qpos[a:a + 3], d.qpos[a + 3:a + 7] = hp, hq
+    d.qpos[qa:qa + 3], d.qpos[qa + 3:qa + 7] = hp, hq
     d.mocap_pos[s.mocap_id], d.mocap_quat[s.mocap_id] = hp, hq
     mujoco.mj_forward(m, d)
-    win, phase = win0.astype(np.float32), False
+    f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
+    obs = start_observation(f32(hp), f32(hq), f32(obj_pos), f32(obj_quat), f32(win0), np)
+    carry = p.loop.init(a, jnp.asarray(win0, jnp.float32))
     grasp_step = release_step = -1
     for k in range(horizon):
-        o_pos, o_quat = sim.object_pose()
-        it = np.asarray(predict["manip" if phase else "reach"](jnp.asarray(win)), dtype=np.float64)
-        ref = (p.target_pos, p.target_quat, p.c_tgt) if phase else (o_pos, o_quat, p.c_obj)
-        hp, hq = hand_pose_from_iteration(it, *ref, p.convention)
-        rep = sim.control_step(Command(hp, hq, it[:13]))
+        cmd, carry = act(a, carry, obs)
+        cmd = Command(*(np.asarray(x, np.float64) for x in cmd))
+        rep = sim.control_step(cmd)
         hp, hq = sim.hand_pose()
         o_pos, o_quat = sim.object_pose()
-        it_r = iteration_from_poses(it[:13], hp, hq, o_pos, o_quat, p.c_obj, p.convention)
-        it_m = iteration_from_poses(it[:13], hp, hq, p.target_pos, p.target_quat, p.c_tgt, p.convention)
-        switch = rep.grasped and not phase
         if rep.grasped and grasp_step < 0:
             grasp_step = k
         if rep.released and release_step < 0:
             release_step = k
-        if switch:
-            win = phase_start_window(win, it_r, it_m, p.phase_start, np).astype(np.float32)
-            phase = True
-        else:
-            win = np.concatenate([win[1:], (it_m if phase else it_r)[None]]).astype(np.float32)
+        obs = Observation(f32(hp), f32(hq), f32(o_pos), f32(o_quat), np.bool_(rep.grasped), np.bool_(sim.state.held),
+                          np.asarray(rep.touch, bool), f32(cmd.channels))
         if rep.numerical_failure:
             break
     g = sim.goal()
     return dict(grasp_step=grasp_step, release_step=release_step, goal=g, numerical=sim.numerical_failure)
-

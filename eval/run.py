@@ -9,7 +9,7 @@ import json
 import math
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +36,10 @@ from .reproduce import BatchedReproduction, Policy, PolicyArrays, load_policy, p
 class EvalConfig:
     n: int = 64  # reproductions
     batch: int = 64  # envs per jitted chunk (rounded up to a multiple of the device count)
-    horizon: int = 100  # control steps (20 s at 5 Hz)
+    # control steps (0.2 s each); 0 = from the data: 1.2 x the longest demo, less the start window
+    # (a fixed 20 s cut a 28 s synthetic cube demo short of its release: a success was impossible)
+    horizon: int = 0
+    policy: str | None = None  # eval.policies: "grounded", "thesis"; None = grounded where the nets allow
     yaw_deg: float = 0.0  # spawn yaw range ±
     pos_range: float | None = None  # spawn position range ± (default: the task's 0.1 m)
     seed: int = 0
@@ -51,6 +54,13 @@ class EvalConfig:
     timestep: float = SceneConfig.timestep  # s; the control period (0.2 s) must be a whole number of them
     solver_iterations: int = SceneConfig.iterations
     ls_iterations: int = SceneConfig.ls_iterations
+
+
+def auto_horizon(data: str) -> int:
+    """Control steps that give every demo of the dataset's length room: 1.2 x the longest, less the
+    start window the reproduction begins with."""
+    lengths = [int(d.get("length", 0)) for d in Dataset(data).manifest.demos]
+    return max(WINDOW, math.ceil(1.2 * max(lengths, default=100)) - WINDOW)
 
 
 def eval_scene(task: str, hand: str, cfg: EvalConfig) -> Scene:
@@ -78,11 +88,9 @@ def reproduction_for(scene: Scene, policy: Policy, horizon: int) -> BatchedRepro
     """One compiled program per scene (task, hand, physics settings such as the wrist limits),
     architecture pair, convention, phase start and horizon in this process: runs that differ only in
     trained numbers (seeds, datasets) share it."""
-    key = (scene.task.name, scene.hand.name, scene.config, policy.reach.model_cfg, policy.manip.model_cfg,
-           policy.convention, policy.phase_start, horizon)
+    key = (scene.task.name, scene.hand.name, scene.config, policy.loop, horizon)
     if key not in _REPROS:
-        _REPROS[key] = BatchedReproduction(scene, policy.reach.model_cfg, policy.manip.model_cfg, policy.convention,
-                                           policy.phase_start, horizon, NamedSharding(env_mesh(), P()))
+        _REPROS[key] = BatchedReproduction(scene, policy.loop, horizon, NamedSharding(env_mesh(), P()))
     return _REPROS[key]
 
 
@@ -231,7 +239,9 @@ def prepare(workdir: str, data: str, cfg: EvalConfig, hand: str | None = None) -
     if not summary_path.exists():
         raise FileNotFoundError(f"{summary_path}: not a finished training workdir (python -m train)")
     test_names = json.loads(summary_path.read_text())["test_demos"]
-    policy: Policy = load_policy(workdir, data)
+    policy: Policy = load_policy(workdir, data, cfg.policy)
+    if cfg.horizon <= 0:
+        cfg = replace(cfg, horizon=auto_horizon(data))
     ds = Dataset(data)
     scene = eval_scene(ds.manifest.task, hand or ds.manifest.hand, cfg)
     wins, used = start_windows(data, test_names, policy.convention)
@@ -311,6 +321,7 @@ def finish(p: Prepared, r: dict[str, Any], elapsed: float, out: str | None, cpu_
                                 torque_scale=round(1.0 / radius, 3), seconds=round(quality_s, 3))
     res.update(task=scene.task.name, hand=scene.hand.name, workdir=p.workdir, data=p.data, config=asdict(cfg),
                start_demos=len(used), phase_start=policy.phase_start, convention=policy.convention,
+               policy=policy.loop.name,
                model=policy.reach.model_cfg.kind, backend=jax.default_backend(), devices=jax.device_count(),
                processes=jax.process_count(), seconds=round(seconds, 2), compile_s=round(compile_s, 2),
                run_s=round(run_s, 3), reproductions_per_s=round(len(records) / max(run_s, 1e-9), 2),
@@ -396,14 +407,14 @@ def render_envs(scene: Scene, qpos: np.ndarray, out: Path, outcomes: list[str]) 
 def _cpu_reference(scene, policy: Policy, pos, quat, wins, records, cfg: EvalConfig, k: int) -> dict[str, Any]:
     from mjx_scenes.cpu_sim import CpuSim
 
-    from .reproduce import _predict, cpu_reproduction
+    from .reproduce import cpu_policy_step, cpu_reproduction
 
     sim = CpuSim(scene)
-    predict = {"reach": jax.jit(lambda w: _predict(policy.reach, w)), "manip": jax.jit(lambda w: _predict(policy.manip, w))}
+    act, arrays = cpu_policy_step(policy), policy_arrays(policy)
     t0 = time.perf_counter()
     cpu, steps = [], []
     for i in range(min(k, len(records))):
-        r = cpu_reproduction(sim, policy, pos[i].astype(float), quat[i].astype(float), wins[i], cfg.horizon, predict)
+        r = cpu_reproduction(sim, policy, pos[i].astype(float), quat[i].astype(float), wins[i], cfg.horizon, act, arrays)
         g = r["goal"]
         cpu.append(classify_outcome(bool(g.success), r["grasp_step"] >= 0, r["release_step"] >= 0, bool(g.touching_target),
                            bool(g.fell_off), r["numerical"]))

@@ -152,7 +152,7 @@ def _finished(done: Path) -> bool:
 
 # what changes the results (not batch); a key an older summary lacks had its default then
 RESULT_KEYS = ("n", "horizon", "yaw_deg", "pos_range", "seed", "spawn", "wrist_max_speed", "wrist_max_turn_deg",
-               "timestep", "solver_iterations", "ls_iterations")
+               "timestep", "solver_iterations", "ls_iterations", "policy")
 
 
 def _check_same(path: Path, s: dict[str, Any], cfg: EvalConfig, c: Condition, hand: str | None) -> None:
@@ -161,6 +161,10 @@ def _check_same(path: Path, s: dict[str, Any], cfg: EvalConfig, c: Condition, ha
     want = {k: getattr(cfg, k) for k in RESULT_KEYS}
     default = EvalConfig()
     got = {k: s["config"].get(k, getattr(default, k)) for k in RESULT_KEYS}
+    if want["horizon"] <= 0:  # "from the data": compare with what it resolved to
+        want["horizon"] = got["horizon"]
+    if want["policy"] is None:  # the run's default loop
+        want["policy"] = got["policy"] = s.get("policy", got["policy"])
     if got != want or Path(s["workdir"]).resolve() != Path(c.run.workdir).resolve() or (hand and s["hand"] != hand):
         diff = {k: (got[k], want[k]) for k in RESULT_KEYS if got[k] != want[k]}
         raise ValueError(f"{path}: finished with other settings than this sweep asks for ({diff or 'run or hand'});"

@@ -20,11 +20,20 @@ from typing import Any
 import numpy as np
 
 from mjx_scenes.frames import mujoco_quat_to_unity, quat_conj, quat_mul, quat_rotate
+from mjx_scenes.hands import N_CHANNELS as _HAND_CHANNELS
 
 from .dataset import PHASE_MANIP, Demo
 
 CONVENTIONS = ("thesis", "object")
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+
+# The 20 values' layout: the one owner (train/ and eval/ import these, never the literals).
+N_CHANNELS = _HAND_CHANNELS  # 13 glove channels
+CHANNELS = slice(0, N_CHANNELS)
+DELTA_P = slice(N_CHANNELS, N_CHANNELS + 3)
+QUAT = slice(N_CHANNELS + 3, N_CHANNELS + 7)
+POSE = slice(N_CHANNELS, N_CHANNELS + 7)
+N_FEATURES = N_CHANNELS + 7
 
 
 def reference_pose(demo: Demo) -> tuple[np.ndarray, np.ndarray]:
@@ -66,7 +75,7 @@ def hand_pose_from_iteration(it: Any, ref_pos: Any, ref_quat: Any, c_ref: Any, c
                              xp: Any = np) -> tuple[Any, Any]:
     """Inverse of `iteration_from_poses` on the pose part: the world wrist pose an iteration asks for
     (the thesis' replay: q_hand = q_rec ⊗ q_ref⁻¹, p_hand = p_ref - Δp). The quaternion is normalised."""
-    dp, q = it[..., 13:16], it[..., 16:20]
+    dp, q = it[..., DELTA_P], it[..., QUAT]
     q = q / xp.maximum(xp.linalg.norm(q, axis=-1, keepdims=True), 1e-9)
     if convention == "thesis":
         return ref_pos - dp, quat_mul(q, quat_conj(quat_mul(ref_quat, c_ref, xp), xp), xp)
@@ -75,6 +84,6 @@ def hand_pose_from_iteration(it: Any, ref_pos: Any, ref_quat: Any, c_ref: Any, c
 
 def to_unity(it: np.ndarray) -> np.ndarray:
     """A "thesis" iteration (n, 20) in our frame -> the thesis' Unity values (Δp x, y, z; q x, y, z, w)."""
-    dp = it[:, 13:16][:, [0, 2, 1]]
-    q = mujoco_quat_to_unity(it[:, 16:20])
-    return np.concatenate([it[:, :13], dp, q], axis=1)
+    dp = it[:, DELTA_P][:, [0, 2, 1]]
+    q = mujoco_quat_to_unity(it[:, QUAT])
+    return np.concatenate([it[:, CHANNELS], dp, q], axis=1)

@@ -22,12 +22,11 @@ from typing import Any
 
 import numpy as np
 
+from mjx_scenes.rules import GraspRules, sum_sensors
 from record.dataset import Dataset
-from record.iteration import iteration
+from record.iteration import N_CHANNELS, N_FEATURES, POSE, iteration
 
 WINDOW = 10
-N_FEATURES = 20
-POSE = slice(13, 20)
 PHASE_STARTS = ("reach", "repeat", "shifted")
 
 
@@ -36,6 +35,7 @@ class DemoSeq:
     name: str
     rows: np.ndarray  # (n, 20) iterations
     grasp_row: int  # first manip row, -1 if never grasped
+    release_row: int = -1  # first row past the thesis' release (release_row_of), -1 if none
 
     @property
     def reach(self) -> np.ndarray:
@@ -76,6 +76,20 @@ class Scaler:
         return Scaler(np.asarray(d["lo"], np.float32), np.asarray(d["hi"], np.float32))
 
 
+def release_row_of(channels: np.ndarray, touch: np.ndarray, grasp_row: int,
+                   rules: GraspRules = GraspRules()) -> int:
+    """The first row at which the thesis' release rule holds: the channel sum of the fingers that
+    touched at the grasp (all five where the data have no touch flags, as the thesis files) more
+    than `release_drop` below its value at the grasp row. -1 if never (or never grasped)."""
+    if grasp_row < 0:
+        return -1
+    t = np.asarray(touch[grasp_row])
+    fingers = (t > 0) if (t >= 0).all() and (t > 0).any() else np.ones(5, bool)
+    s = sum_sensors(np.asarray(channels, float), fingers)
+    idx = np.flatnonzero(s[grasp_row:] < s[grasp_row] - rules.release_drop)
+    return int(grasp_row + idx[0]) if len(idx) else -1
+
+
 def load_sequences(path: str | Path, convention: str = "thesis", successful_only: bool = True) -> list[DemoSeq]:
     """Every demo as its 20-value iterations (synthetic demos marked failed are left out)."""
     ds = Dataset(path)
@@ -84,7 +98,8 @@ def load_sequences(path: str | Path, convention: str = "thesis", successful_only
     for entry, demo in zip(ds.manifest.demos, ds):
         if successful_only and demo.info.get("success") is False:
             continue
-        out.append(DemoSeq(entry["name"], iteration(demo, convention, frames).astype(np.float64), demo.grasp_row))
+        out.append(DemoSeq(entry["name"], iteration(demo, convention, frames).astype(np.float64), demo.grasp_row,
+                           release_row_of(demo.channels, demo.touch, demo.grasp_row)))
     return out
 
 
@@ -102,21 +117,35 @@ def split(n: int, n_test: int, n_valid: int, seed: int) -> tuple[np.ndarray, np.
     return np.sort(perm[n_test + n_valid:]), np.sort(perm[n_test:n_test + n_valid]), np.sort(perm[:n_test])
 
 
+def check_phase_start(strategy: str) -> None:
+    if strategy not in PHASE_STARTS:
+        raise ValueError(f"unknown phase-start strategy {strategy!r}; choose one of {', '.join(PHASE_STARTS)}")
+
+
+def prefix_from_reach(pre: Any, manip_first: Any, strategy: str, xp: Any = np) -> Any:
+    """The 9 rows placed before the first manip row, from the last 9 reach rows `pre` (the rows
+    before the grasp row) and the grasp row in the manip frame. The one owner of this rule: the
+    trainer builds its windows and the closed loop its switch window with it, so the net's first
+    manip window in the loop is the kind it learned from."""
+    check_phase_start(strategy)
+    if strategy == "repeat":
+        return xp.broadcast_to(manip_first, pre.shape) + 0 * pre
+    if strategy == "shifted":
+        shift = xp.concatenate([xp.zeros(N_CHANNELS), manip_first[POSE] - pre[-1][POSE]])
+        return pre + shift
+    return pre + 0
+
+
 def manip_prefix(seq: DemoSeq, strategy: str) -> np.ndarray:
     """The 9 rows placed before the first manip row (see the module docstring)."""
     reach, manip = seq.reach, seq.manip
-    if strategy == "repeat":
-        return np.repeat(manip[:1], WINDOW - 1, axis=0)
+    check_phase_start(strategy)
     pre = reach[-(WINDOW - 1):]
+    if len(pre) == 0:
+        pre = manip[:1]
     if len(pre) < WINDOW - 1:  # a very short reach: pad with its first row
         pre = np.concatenate([np.repeat(pre[:1], WINDOW - 1 - len(pre), axis=0), pre])
-    if strategy == "reach":
-        return pre.copy()
-    if strategy == "shifted":
-        out = pre.copy()
-        out[:, POSE] += manip[0, POSE] - reach[-1, POSE]
-        return out
-    raise ValueError(f"unknown phase-start strategy {strategy!r}; choose one of {', '.join(PHASE_STARTS)}")
+    return np.asarray(prefix_from_reach(pre, manip[0], strategy), dtype=float)
 
 
 def phase_rows(seq: DemoSeq, phase: str, strategy: str = "shifted") -> tuple[np.ndarray, int]:
@@ -134,7 +163,13 @@ def phase_rows(seq: DemoSeq, phase: str, strategy: str = "shifted") -> tuple[np.
 
 def windows(seqs: list[DemoSeq], phase: str, strategy: str = "shifted") -> tuple[np.ndarray, np.ndarray]:
     """(N, 10, 20) windows and (N, 20) next iterations, unscaled."""
-    xs, ys = [], []
+    x, y, _ = labelled_windows(seqs, phase, strategy)
+    return x, y
+
+
+def labelled_windows(seqs: list[DemoSeq], phase: str, strategy: str = "shifted") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`windows` and (N,) release labels: 1 where the next row is at or past the demo's release."""
+    xs, ys, ls = [], [], []
     for s in seqs:
         rows, first = phase_rows(s, phase, strategy)
         if len(rows) <= first:
@@ -142,9 +177,12 @@ def windows(seqs: list[DemoSeq], phase: str, strategy: str = "shifted") -> tuple
         idx = np.arange(first, len(rows))
         xs.append(np.stack([rows[i - WINDOW:i] for i in idx]))
         ys.append(rows[idx])
+        # the row index in the demo: manip sequences start WINDOW - 1 prefix rows before the grasp row
+        demo_row = idx + (s.grasp_row - (WINDOW - 1) if phase == "manip" else 0)
+        ls.append(((s.release_row >= 0) & (demo_row >= s.release_row)).astype(np.float32))
     if not xs:
-        return np.zeros((0, WINDOW, N_FEATURES)), np.zeros((0, N_FEATURES))
-    return np.concatenate(xs), np.concatenate(ys)
+        return np.zeros((0, WINDOW, N_FEATURES)), np.zeros((0, N_FEATURES)), np.zeros(0, np.float32)
+    return np.concatenate(xs), np.concatenate(ys), np.concatenate(ls)
 
 
 def scaler_rows(seqs: list[DemoSeq], phase: str) -> np.ndarray:
@@ -166,14 +204,46 @@ class PhaseData:
     scaler: Scaler
     x: dict[str, np.ndarray]
     y: dict[str, np.ndarray]
+    step_scale: np.ndarray | None = None  # (20,) residual nets: y is (next - last) / step_scale, scaled units
 
 
-def phase_data(seqs: list[DemoSeq], parts: dict[str, np.ndarray], phase: str, strategy: str) -> PhaseData:
+RESIDUAL = np.zeros(N_FEATURES, bool)
+RESIDUAL[POSE] = True  # the values a residual net predicts as a step (the channels stay absolute)
+
+
+def step_scale_of(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Per feature, the spread of one step (next row - last window row) over scaled training windows,
+    floored so that features that never move do not blow up; 1 where not residual."""
+    if len(x) == 0:
+        return np.ones(N_FEATURES, np.float32)
+    s = np.maximum((y[:, :N_FEATURES] - x[:, -1]).std(0), 1e-3)
+    return np.where(RESIDUAL, s, 1.0).astype(np.float32)
+
+
+def to_absolute(pred: Any, x: Any, step_scale: Any, xp: Any = np) -> Any:
+    """A net's scaled output -> the next iteration, scaled (residual values are a step from the
+    window's last row)."""
+    if step_scale is None:
+        return pred
+    return xp.where(xp.asarray(RESIDUAL), x[..., -1, :] + pred * step_scale, pred)
+
+
+def phase_data(seqs: list[DemoSeq], parts: dict[str, np.ndarray], phase: str, strategy: str,
+               release_head: bool = False, residual: bool = False) -> PhaseData:
+    """release_head: y gains a 21st column, the release label (unscaled 0/1). residual: y's 20
+    values are the step from the window's last row, in units of the training steps' spread."""
     train = [seqs[i] for i in parts["train"]]
     sc = Scaler.fit(scaler_rows(train, phase))
     x, y = {}, {}
     for name, idx in parts.items():
-        xi, yi = windows([seqs[i] for i in idx], phase, strategy)
+        xi, yi, li = labelled_windows([seqs[i] for i in idx], phase, strategy)
         x[name] = sc.scale(xi).astype(np.float32)
         y[name] = sc.scale(yi).astype(np.float32)
-    return PhaseData(sc, x, y)
+        if release_head:
+            y[name] = np.concatenate([y[name], li[:, None]], axis=1)
+    step = step_scale_of(x["train"], y["train"]) if residual else None
+    if residual:
+        for name in y:
+            y[name][:, :N_FEATURES] = np.where(RESIDUAL, (y[name][:, :N_FEATURES] - x[name][:, -1]) / step,
+                                               y[name][:, :N_FEATURES])
+    return PhaseData(sc, x, y, step)

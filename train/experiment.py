@@ -26,6 +26,7 @@ from .data import (
     load_sequences,
     phase_data,
     split,
+    to_absolute,
 )
 from .loop import OptimConfig, Trainer
 from .models import ModelConfig, build, predict
@@ -84,6 +85,11 @@ def config_from_json(d: dict) -> ExperimentConfig:
                             **{k: v for k, v in d.items() if k not in ("model", "optim")})
 
 
+def net_model(cfg: ExperimentConfig, net: str) -> ModelConfig:
+    """The model of one net: the release head belongs to the manipulation net alone."""
+    return dataclasses.replace(cfg.model, release_head=cfg.model.release_head and net == "manip")
+
+
 def _split_sizes(cfg: ExperimentConfig, n: int) -> tuple[int, int]:
     if n >= 200:
         return cfg.n_test, cfg.n_valid
@@ -127,18 +133,22 @@ def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool 
                                backend=jax.default_backend(), demos=len(seqs), split=dict(train=len(tr), valid=len(va), test=len(te)),
                                test_demos=[seqs[i].name for i in te], config=asdict(cfg), nets={})
     for net in nets:
-        pdata = phase_data(seqs, parts, net, cfg.phase_start)
-        trainer = Trainer(net, cfg.model, cfg.optim, pdata, cfg.seed, wd, progress)
+        mcfg = net_model(cfg, net)
+        pdata = phase_data(seqs, parts, net, cfg.phase_start, mcfg.release_head, mcfg.residual)
+        trainer = Trainer(net, mcfg, cfg.optim, pdata, cfg.seed, wd, progress)
         params, res = trainer.fit(resume=resume)
         pred_fn = jax.jit(trainer.predict_fn())
         xt = pdata.x["test"]
         pred = np.concatenate([np.asarray(pred_fn(params, jnp.asarray(xt[i:i + 4096]))) for i in range(0, len(xt), 4096)]) \
             if len(xt) else np.zeros((0, N_FEATURES))
-        errs = one_step_errors(pdata.scaler.unscale(pred), pdata.scaler.unscale(pdata.y["test"]))
+        pred = to_absolute(pred, xt, pdata.step_scale)
+        yt = to_absolute(pdata.y["test"][:, :N_FEATURES], xt, pdata.step_scale)
+        errs = one_step_errors(pdata.scaler.unscale(pred), pdata.scaler.unscale(yt))
         if len(xt):
-            errs["mse_scaled"] = float(np.mean((pred - pdata.y["test"]) ** 2))
+            errs["mse_scaled"] = float(np.mean((pred - yt) ** 2))
         test_loss = trainer.valid_loss(params, "test")
-        meta = dict(net=net, model=asdict(cfg.model), scaler=pdata.scaler.to_json(), convention=cfg.convention,
+        meta = dict(net=net, model=asdict(mcfg), scaler=pdata.scaler.to_json(), convention=cfg.convention,
+                    step_scale=None if pdata.step_scale is None else pdata.step_scale.tolist(),
                     phase_start=cfg.phase_start, data_fingerprint=fp, window=WINDOW)
         if jax.process_index() == 0:
             (wd / f"model_{net}.json").write_text(json.dumps(meta, indent=1))
@@ -161,9 +171,12 @@ class TrainedNet:
     scaler: Scaler
     convention: str
     phase_start: str
+    step_scale: np.ndarray | None = None  # residual nets (train.data.PhaseData.step_scale)
 
     def predict_scaled(self, windows: jnp.ndarray) -> jnp.ndarray:
-        return predict(self.model_cfg, build(self.model_cfg).apply(self.params, windows))
+        """Scaled windows (B, 10, 20) -> the next iterations, scaled (a residual net's step added)."""
+        out = predict(self.model_cfg, build(self.model_cfg).apply(self.params, windows))
+        return to_absolute(out, windows, None if self.step_scale is None else jnp.asarray(self.step_scale), jnp)
 
 
 def load_trained(workdir: str | Path, net: str) -> TrainedNet:
@@ -176,4 +189,6 @@ def load_trained(workdir: str | Path, net: str) -> TrainedNet:
     abstract = build(mcfg).init(jax.random.PRNGKey(0), jnp.zeros((1, WINDOW, N_FEATURES), jnp.float32))
     mgr = ocp.CheckpointManager((wd / "checkpoints" / net / "best").resolve())
     params = mgr.restore(mgr.latest_step(), args=ocp.args.StandardRestore(abstract))
-    return TrainedNet(net, mcfg, params, Scaler.from_json(meta["scaler"]), meta["convention"], meta["phase_start"])
+    step = meta.get("step_scale")
+    return TrainedNet(net, mcfg, params, Scaler.from_json(meta["scaler"]), meta["convention"], meta["phase_start"],
+                      None if step is None else np.asarray(step, np.float32))

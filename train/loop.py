@@ -21,7 +21,7 @@ import optax
 import orbax.checkpoint as ocp
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from .data import N_FEATURES, WINDOW, PhaseData
+from .data import N_FEATURES, RESIDUAL, WINDOW, PhaseData
 from .models import ModelConfig, build, per_example_loss, predict
 
 
@@ -32,6 +32,13 @@ class OptimConfig:
     max_epochs: int = 200
     patience: int = 10  # epochs without a validation improvement of min_delta before stopping
     min_delta: float = 1e-6
+    # Noise on the training windows (scaled units; the labels stay the demo's clean next row, as in
+    # DART): a closed loop feeds the nets their own slightly-off outputs, and a net trained only on
+    # clean windows echoes an offset with a gain above 1, so it compounds. Trained on perturbed
+    # windows it learns to pull back towards the demonstrations. Per window (an offset of every
+    # row, the drift a loop accumulates) and per value (jitter).
+    input_offset_noise: float = 0.0
+    input_noise: float = 0.0
 
 
 @dataclass
@@ -71,7 +78,16 @@ class Trainer:
         self._eval = jax.jit(self._eval_step)
 
     # ---- pure steps ----------------------------------------------------------------------
-    def _train_step(self, state: dict, x: jnp.ndarray, y: jnp.ndarray, w: jnp.ndarray) -> tuple[dict, jnp.ndarray]:
+    def _train_step(self, state: dict, x: jnp.ndarray, y: jnp.ndarray, w: jnp.ndarray,
+                    key: jnp.ndarray) -> tuple[dict, jnp.ndarray]:
+        if self.opt.input_offset_noise > 0 or self.opt.input_noise > 0:
+            k1, k2 = jax.random.split(key)
+            noise = (self.opt.input_offset_noise * jax.random.normal(k1, (x.shape[0], 1, x.shape[2]), x.dtype)
+                     + self.opt.input_noise * jax.random.normal(k2, x.shape, x.dtype))
+            x = x + noise
+            if self.data.step_scale is not None:  # a residual label is the step from the (now noisy) last row
+                y = y.at[:, :N_FEATURES].add(jnp.where(RESIDUAL, -noise[:, -1] / jnp.asarray(self.data.step_scale), 0.0))
+
         def loss(params):
             per = per_example_loss(self.model_cfg, self.model.apply(params, x), y)
             return jnp.sum(per * w) / jnp.maximum(jnp.sum(w), 1.0)
@@ -153,8 +169,9 @@ class Trainer:
             order = np.random.default_rng([self.seed, sum(map(ord, self.net)), epoch]).permutation(len(x))
             te = time.perf_counter()
             losses = []
-            for bx, by, bw in self._batches(x, y, order):
-                state, loss = self._step(state, bx, by, bw)
+            ekey = jax.random.fold_in(jax.random.PRNGKey(self.seed), epoch)  # reproducible, resume included
+            for i, (bx, by, bw) in enumerate(self._batches(x, y, order)):
+                state, loss = self._step(state, bx, by, bw, jax.random.fold_in(ekey, i))
                 losses.append(loss)  # kept on the device: no host sync per step
             steps0 += len(losses)
             train_loss = float(np.mean([_host(v) for v in losses]))

@@ -16,8 +16,10 @@ import jax
 import jax.numpy as jnp
 
 from .data import N_FEATURES
+from record.iteration import CHANNELS
 
 MODEL_KINDS = ("thesis_lstm", "mlp1", "mlp5", "bc_rnn")
+INPUTS = ("all", "pose")
 
 
 @dataclass(frozen=True)
@@ -27,16 +29,39 @@ class ModelConfig:
     layers: int = 1  # LSTM layers (bc_rnn: 2) or MLP hidden layers
     gmm_modes: int = 0  # bc_rnn: > 0 = Gaussian-mixture head trained by negative log-likelihood
     min_std: float = 1e-3
+    # One more output: the logit of "release now" (the demo's next row is past its release), trained
+    # by cross-entropy beside the iteration. The closed loop then opens the hand on a decision, not
+    # when the predicted channels happen to drift 1000 below the grip (the thesis' MSE release).
+    release_head: bool = False
+    # Predict the step to the next iteration (in units of the training steps' spread per feature,
+    # PhaseData.step_scale) instead of the next iteration itself. At 5 Hz a hand moving 9 cm/s
+    # changes its 20 values by a few % of their range per step: a net fitting absolute values by MSE
+    # learns "the same again" and loses the motion in the closed loop (the hand stalls while the
+    # fingers close); a residual net fits the motion at its own scale.
+    # (only the 7 pose values: the channels stay absolute, they hold still for most of a demo)
+    residual: bool = False
+    # "all" 20 values in, or "pose": the channels' own history is hidden from the net (zeroed), so
+    # the fingers close as a function of where the hand is, not of what the net said last: fed back
+    # in a closed loop, a channel echo with a gain above 1 compounds (+45 a step, grasping early).
+    inputs: str = "all"
+    release_weight: float = 0.1  # the cross-entropy's weight against the iteration loss
+
+
+def input_mask(inputs: str) -> jnp.ndarray:
+    if inputs not in INPUTS:
+        raise ValueError(f"unknown model inputs {inputs!r}; choose one of {', '.join(INPUTS)}")
+    return jnp.ones(N_FEATURES).at[CHANNELS].set(0.0 if inputs == "pose" else 1.0)
 
 
 class LSTMNet(nn.Module):
     hidden: int
     layers: int
     out: int
+    inputs: str = "all"
 
     @nn.compact
     def __call__(self, x: jnp.ndarray) -> jnp.ndarray:
-        h = x
+        h = x * input_mask(self.inputs)
         for i in range(self.layers):
             h = nn.RNN(nn.OptimizedLSTMCell(self.hidden), name=f"lstm{i}")(h)
         return nn.Dense(self.out, name="head")(h[:, -1])
@@ -47,10 +72,11 @@ class MLPNet(nn.Module):
     layers: int
     last: int
     out: int
+    inputs: str = "all"
 
     @nn.compact
     def __call__(self, x: jnp.ndarray) -> jnp.ndarray:
-        h = x[:, -self.last:].reshape(x.shape[0], -1)
+        h = (x * input_mask(self.inputs))[:, -self.last:].reshape(x.shape[0], -1)
         for i in range(self.layers):
             h = nn.relu(nn.Dense(self.hidden, name=f"dense{i}")(h))
         return nn.Dense(self.out, name="head")(h)
@@ -58,10 +84,11 @@ class MLPNet(nn.Module):
 
 def build(cfg: ModelConfig) -> nn.Module:
     out = N_FEATURES * cfg.gmm_modes * 2 + cfg.gmm_modes if cfg.gmm_modes else N_FEATURES
+    out += int(cfg.release_head)
     if cfg.kind in ("thesis_lstm", "bc_rnn"):
-        return LSTMNet(cfg.hidden, cfg.layers, out)
+        return LSTMNet(cfg.hidden, cfg.layers, out, cfg.inputs)
     if cfg.kind in ("mlp1", "mlp5"):
-        return MLPNet(cfg.hidden, cfg.layers, 1 if cfg.kind == "mlp1" else 5, out)
+        return MLPNet(cfg.hidden, cfg.layers, 1 if cfg.kind == "mlp1" else 5, out, cfg.inputs)
     raise ValueError(f"unknown model kind {cfg.kind!r}; choose one of {', '.join(MODEL_KINDS)}")
 
 
@@ -73,8 +100,19 @@ def gmm_parts(raw: jnp.ndarray, cfg: ModelConfig) -> tuple[jnp.ndarray, jnp.ndar
     return mu, std, logits
 
 
+def _iteration_part(cfg: ModelConfig, raw: jnp.ndarray) -> jnp.ndarray:
+    return raw[:, :-1] if cfg.release_head else raw
+
+
+def release_logit(cfg: ModelConfig, raw: jnp.ndarray) -> jnp.ndarray:
+    """(B,) the release head's logit; a large negative constant for nets without one (never release
+    on a decision: the thesis' channel rule alone does)."""
+    return raw[:, -1] if cfg.release_head else jnp.full(raw.shape[:1], -1e9, raw.dtype)
+
+
 def predict(cfg: ModelConfig, raw: jnp.ndarray) -> jnp.ndarray:
     """The next iteration (scaled): the output itself, or the mean of the most likely mixture mode."""
+    raw = _iteration_part(cfg, raw)
     if not cfg.gmm_modes:
         return raw
     mu, _, logits = gmm_parts(raw, cfg)
@@ -82,9 +120,18 @@ def predict(cfg: ModelConfig, raw: jnp.ndarray) -> jnp.ndarray:
 
 
 def per_example_loss(cfg: ModelConfig, raw: jnp.ndarray, y: jnp.ndarray) -> jnp.ndarray:
-    """(B,) squared error averaged over the 20 features (the thesis' MSE), or the mixture's NLL."""
+    """(B,) squared error averaged over the 20 features (the thesis' MSE), or the mixture's NLL; with
+    a release head, y has a 21st column (the 0/1 label) and its cross-entropy is added."""
+    it = _iteration_part(cfg, raw)
+    target = y[:, :N_FEATURES]
     if not cfg.gmm_modes:
-        return jnp.mean((raw - y) ** 2, axis=-1)
-    mu, std, logits = gmm_parts(raw, cfg)
-    logp = -0.5 * (((y[:, None] - mu) / std) ** 2 + 2 * jnp.log(std) + jnp.log(2 * jnp.pi)).sum(-1)
-    return -jax.nn.logsumexp(jax.nn.log_softmax(logits) + logp, axis=-1)
+        loss = jnp.mean((it - target) ** 2, axis=-1)
+    else:
+        mu, std, logits = gmm_parts(it, cfg)
+        logp = -0.5 * (((target[:, None] - mu) / std) ** 2 + 2 * jnp.log(std) + jnp.log(2 * jnp.pi)).sum(-1)
+        loss = -jax.nn.logsumexp(jax.nn.log_softmax(logits) + logp, axis=-1)
+    if cfg.release_head:
+        z, lab = raw[:, -1], y[:, N_FEATURES]
+        bce = jnp.maximum(z, 0) - z * lab + jnp.log1p(jnp.exp(-jnp.abs(z)))
+        loss = loss + cfg.release_weight * bce
+    return loss

@@ -1,0 +1,181 @@
+"""Closed-loop policies as functions the evaluator takes (Brax's `eval_policy_fn`): a new policy
+family plugs in here and needs no new evaluator.
+
+A policy is a hashable object (it keys the compiled program) with two pure functions of arrays:
+
+* `init(params, win0) -> carry`: the policy's own state from an env's start window;
+* `act(params, carry, obs) -> (Command, carry)`: once per 0.2 s control step, the wrist pose and
+  13 glove channels to apply, from what the env measured after the last step.
+
+`params` is a pytree of the trained numbers (`PolicyArrays`), passed as a program argument so runs
+that differ only in trained numbers share one compile. The same functions run batched in MJX
+(vmapped) and one env at a time in the CPU MuJoCo reference (jitted), so the two evaluators cannot
+drift apart.
+
+Two families over the same trained pair of nets (reach, manip):
+
+* `ThesisLoop`: the thesis' online loop. Each step the net of the current phase predicts the next
+  iteration from its window; the prediction's pose becomes a wrist target through the current
+  reference, its channels are the glove command, and the measured iteration (the pose reached, the
+  channels asked for) joins the window. The release happens when the predicted channels of the
+  frozen fingers drift 1000 below the grip (the VE's rule).
+* `GroundedLoop` (the default): the same nets and windows, with three changes, each measured in
+  closed loop (benchmarks/results/closed_loop/):
+  1. the channels commanded (and fed back) are clipped to the range the net was trained on, so
+     one wild prediction cannot leave the data's support and compound;
+  2. after the grasp the held fingers keep the grip the hand closed with (the channels at the
+     grasp) until the manip net's release head decides to let go, then the hand opens to the most
+     open channels of the manip data: the release is a decision, not an MSE drift;
+  3. once released, the wrist holds still (the demonstrations end at the release; the nets never
+     saw what comes after, and a wandering open hand knocks the placed object).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple, Protocol
+
+import jax
+import jax.numpy as jnp
+
+from mjx_scenes.control import Command
+from record.iteration import CHANNELS, N_CHANNELS, hand_pose_from_iteration, iteration_from_poses
+from train.data import WINDOW, prefix_from_reach, to_absolute
+from train.models import ModelConfig, build, predict, release_logit
+
+POLICIES = ("grounded", "thesis")
+
+
+class Observation(NamedTuple):
+    """What an env measured after a control step (per env; batched under vmap)."""
+
+    hand_pos: Any  # (3,) world
+    hand_quat: Any  # (4,) world, w-first
+    obj_pos: Any
+    obj_quat: Any
+    grasped: Any  # bool: the grasp fired during the last control step
+    held: Any  # bool: the object is attached to the hand now
+    touch: Any  # (5,) bool: the haptic signal
+    channels: Any  # (13,) the glove channels applied in the last step
+
+
+class PolicyFn(Protocol):
+    name: str
+
+    def init(self, params: Any, win0: Any) -> Any: ...
+
+    def act(self, params: Any, carry: Any, obs: Observation) -> tuple[Command, Any]: ...
+
+
+def net_output(cfg: ModelConfig, params: Any, lo: Any, span: Any, step: Any, win: Any) -> tuple[Any, Any]:
+    """One window (10, 20) -> the next iteration, unscaled (the Scaler's arithmetic, traceable; a
+    residual net's step added to the last row), and the release head's logit (-1e9 without one)."""
+    x = ((win - lo) / span)[None].astype(jnp.float32)
+    raw = build(cfg).apply(params, x)
+    out = to_absolute(predict(cfg, raw)[0], x[0], step if cfg.residual else None, jnp)
+    return out * span + lo, release_logit(cfg, raw)[0]
+
+
+def switch_window(win: Any, it_manip: Any, strategy: str, xp: Any = jnp) -> Any:
+    """The manip net's first window at the grasp, built as the trainer builds it: the phase-start
+    prefix of the 9 rows before the grasp row, then the grasp row in the manip frame."""
+    return xp.concatenate([prefix_from_reach(win[1:], it_manip, strategy, xp), it_manip[None]], axis=0)
+
+
+class LoopCarry(NamedTuple):
+    win: Any  # (10, 20) the current net's window
+    phase: Any  # bool: manipulating (the grasp fired)
+    fresh: Any  # bool: no step taken yet (the start window is already complete)
+    grip: Any  # (13,) the channels at the grasp
+    release: Any  # bool: the release was decided
+    hold_pos: Any  # (3,) the wrist command when it was
+    hold_quat: Any  # (4,)
+
+
+@dataclass(frozen=True)
+class ThesisLoop:
+    """The thesis' online loop (see the module docstring)."""
+
+    reach_cfg: ModelConfig
+    manip_cfg: ModelConfig
+    convention: str
+    phase_start: str
+    name: str = "thesis"
+
+    def init(self, params: Any, win0: Any) -> LoopCarry:
+        f = jnp.float32
+        return LoopCarry(win0.astype(f), jnp.asarray(False), jnp.asarray(True), jnp.zeros(N_CHANNELS, f),
+                         jnp.asarray(False), jnp.zeros(3, f), jnp.asarray([1.0, 0.0, 0.0, 0.0], f))
+
+    def observe(self, a: Any, c: LoopCarry, obs: Observation) -> LoopCarry:
+        """The measured iteration joins the window (in the manip frame once grasped; at the grasp the
+        window is rebuilt by the phase start)."""
+        conv = self.convention
+        it_r = iteration_from_poses(obs.channels, obs.hand_pos, obs.hand_quat, obs.obj_pos, obs.obj_quat, a.c_obj, conv,
+                                    jnp)
+        it_m = iteration_from_poses(obs.channels, obs.hand_pos, obs.hand_quat, a.target_pos, a.target_quat, a.c_tgt,
+                                    conv, jnp)
+        switch = obs.grasped & ~c.phase & ~c.fresh
+        phase = c.phase | switch
+        normal = jnp.concatenate([c.win[1:], jnp.where(phase, it_m, it_r)[None]], axis=0)
+        win = jnp.where(c.fresh, c.win, jnp.where(switch, switch_window(c.win, it_m, self.phase_start), normal))
+        grip = jnp.where(switch, obs.channels, c.grip)
+        return c._replace(win=win.astype(c.win.dtype), phase=phase, fresh=jnp.asarray(False), grip=grip)
+
+    def predict(self, a: Any, c: LoopCarry) -> tuple[Any, Any]:
+        it_m, z_m = net_output(self.manip_cfg, a.manip, a.manip_lo, a.manip_span, a.manip_step, c.win)
+        it_r, z_r = net_output(self.reach_cfg, a.reach, a.reach_lo, a.reach_span, a.reach_step, c.win)
+        return jnp.where(c.phase, it_m, it_r), jnp.where(c.phase, z_m, z_r)
+
+    def wrist(self, a: Any, c: LoopCarry, it: Any, obs: Observation) -> tuple[Any, Any]:
+        ref_pos = jnp.where(c.phase, a.target_pos, obs.obj_pos)
+        ref_quat = jnp.where(c.phase, a.target_quat, obs.obj_quat)
+        c_ref = jnp.where(c.phase, a.c_tgt, a.c_obj)
+        return hand_pose_from_iteration(it, ref_pos, ref_quat, c_ref, self.convention, jnp)
+
+    def act(self, a: Any, carry: LoopCarry, obs: Observation) -> tuple[Command, LoopCarry]:
+        c = self.observe(a, carry, obs)
+        it, _ = self.predict(a, c)
+        hp, hq = self.wrist(a, c, it, obs)
+        return Command(hp, hq, it[CHANNELS]), c
+
+
+@dataclass(frozen=True)
+class GroundedLoop(ThesisLoop):
+    """The default closed loop (see the module docstring)."""
+
+    release_threshold: float = 0.5  # the release head's probability that decides
+    name: str = "grounded"
+
+    def act(self, a: Any, carry: LoopCarry, obs: Observation) -> tuple[Command, LoopCarry]:
+        c = self.observe(a, carry, obs)
+        it, z = self.predict(a, c)
+        lo = jnp.where(c.phase, a.manip_lo, a.reach_lo)
+        hi = lo + jnp.where(c.phase, a.manip_span, a.reach_span)
+        ch = jnp.clip(it[CHANNELS], lo[CHANNELS], hi[CHANNELS])
+        release = c.release | (c.phase & (jax.nn.sigmoid(z) > self.release_threshold))
+        ch = jnp.where(c.phase, jnp.where(release, a.manip_lo[CHANNELS], c.grip), ch)
+        hp, hq = self.wrist(a, c, it, obs)
+        newly = release & ~c.release
+        hold_pos = jnp.where(newly, obs.hand_pos, c.hold_pos)
+        hold_quat = jnp.where(newly, obs.hand_quat, c.hold_quat)
+        hp, hq = jnp.where(release, hold_pos, hp), jnp.where(release, hold_quat, hq)
+        return Command(hp, hq, ch), c._replace(release=release, hold_pos=hold_pos, hold_quat=hold_quat)
+
+
+def make_policy(name: str, reach_cfg: ModelConfig, manip_cfg: ModelConfig, convention: str,
+                phase_start: str) -> ThesisLoop:
+    if name == "thesis":
+        return ThesisLoop(reach_cfg, manip_cfg, convention, phase_start)
+    if name == "grounded":
+        return GroundedLoop(reach_cfg, manip_cfg, convention, phase_start)
+    raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(POLICIES)}")
+
+
+def default_policy(manip_cfg: ModelConfig) -> str:
+    """The grounded loop where the manip net has a release head to decide with, else the thesis'."""
+    return "grounded" if manip_cfg.release_head else "thesis"
+
+
+__all__ = ["POLICIES", "WINDOW", "GroundedLoop", "LoopCarry", "Observation", "PolicyFn", "ThesisLoop",
+           "default_policy", "make_policy", "net_output", "switch_window"]
