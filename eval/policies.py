@@ -19,15 +19,19 @@ Two families over the same trained pair of nets (reach, manip):
   reference, its channels are the glove command, and the measured iteration (the pose reached, the
   channels asked for) joins the window. The release happens when the predicted channels of the
   frozen fingers drift 1000 below the grip (the VE's rule).
-* `GroundedLoop` (the default): the same nets and windows, with three changes, each measured in
-  closed loop (benchmarks/results/closed_loop/):
-  1. the channels commanded (and fed back) are clipped to the range the net was trained on, so
-     one wild prediction cannot leave the data's support and compound;
-  2. after the grasp the held fingers keep the grip the hand closed with (the channels at the
-     grasp) until the manip net's release head decides to let go, then the hand opens to the most
-     open channels of the manip data: the release is a decision, not an MSE drift;
+* `GroundedLoop` (the default): the same nets and windows; the two moments where a drifting
+  regression fails in closed loop become decisions of the nets' event heads (train.models):
+  1. reaching, the wrist follows the reach net and the fingers keep their start preshape until the
+     reach net decides to close; then the wrist holds still and the fingers close towards the
+     training demos' median grip (half the remaining way each step) until the grasp rule fires. The
+     channels are then no longer an echo of the net's own outputs, which compounded (a gain above 1
+     a step: the hand closed early and far from the object);
+  2. after the grasp the fingers keep the grip they closed with until the manip net decides to
+     let go, then open to the most open channels of its data: the release is a decision, not an
+     MSE drift of the channels 1000 below the grip;
   3. once released, the wrist holds still (the demonstrations end at the release; the nets never
      saw what comes after, and a wandering open hand knocks the placed object).
+  The poses the nets predict are clipped to the range they were trained on.
 """
 
 from __future__ import annotations
@@ -39,9 +43,10 @@ import jax
 import jax.numpy as jnp
 
 from mjx_scenes.control import Command
+from mjx_scenes.frames import quat_conj, quat_mul, quat_rotate
 from record.iteration import CHANNELS, N_CHANNELS, hand_pose_from_iteration, iteration_from_poses
 from train.data import WINDOW, prefix_from_reach, to_absolute
-from train.models import ModelConfig, build, predict, release_logit
+from train.models import ModelConfig, build, predict, event_logit
 
 POLICIES = ("grounded", "thesis")
 
@@ -73,7 +78,7 @@ def net_output(cfg: ModelConfig, params: Any, lo: Any, span: Any, step: Any, win
     x = ((win - lo) / span)[None].astype(jnp.float32)
     raw = build(cfg).apply(params, x)
     out = to_absolute(predict(cfg, raw)[0], x[0], step if cfg.residual else None, jnp)
-    return out * span + lo, release_logit(cfg, raw)[0]
+    return out * span + lo, event_logit(cfg, raw)[0]
 
 
 def switch_window(win: Any, it_manip: Any, strategy: str, xp: Any = jnp) -> Any:
@@ -87,9 +92,12 @@ class LoopCarry(NamedTuple):
     phase: Any  # bool: manipulating (the grasp fired)
     fresh: Any  # bool: no step taken yet (the start window is already complete)
     grip: Any  # (13,) the channels at the grasp
-    release: Any  # bool: the release was decided
-    hold_pos: Any  # (3,) the wrist command when it was
+    close: Any  # bool: the closing was decided (reach)
+    release: Any  # bool: the release was decided (manip)
+    hold_pos: Any  # (3,) the wrist pose held since the last decision
     hold_quat: Any  # (4,)
+    rel_pos: Any  # (3,) the object in the hand frame at the grasp (manip_frame "object")
+    rel_quat: Any  # (4,)
 
 
 @dataclass(frozen=True)
@@ -100,12 +108,14 @@ class ThesisLoop:
     manip_cfg: ModelConfig
     convention: str
     phase_start: str
+    manip_frame: str = "hand"  # whose pose the manip net's iterations give (record.iteration)
     name: str = "thesis"
 
     def init(self, params: Any, win0: Any) -> LoopCarry:
         f = jnp.float32
-        return LoopCarry(win0.astype(f), jnp.asarray(False), jnp.asarray(True), jnp.zeros(N_CHANNELS, f),
-                         jnp.asarray(False), jnp.zeros(3, f), jnp.asarray([1.0, 0.0, 0.0, 0.0], f))
+        no, one = jnp.asarray(False), jnp.asarray([1.0, 0.0, 0.0, 0.0], f)
+        return LoopCarry(win0.astype(f), no, jnp.asarray(True), jnp.zeros(N_CHANNELS, f), no, no, jnp.zeros(3, f), one,
+                         jnp.zeros(3, f), one)
 
     def observe(self, a: Any, c: LoopCarry, obs: Observation) -> LoopCarry:
         """The measured iteration joins the window (in the manip frame once grasped; at the grasp the
@@ -113,14 +123,17 @@ class ThesisLoop:
         conv = self.convention
         it_r = iteration_from_poses(obs.channels, obs.hand_pos, obs.hand_quat, obs.obj_pos, obs.obj_quat, a.c_obj, conv,
                                     jnp)
-        it_m = iteration_from_poses(obs.channels, obs.hand_pos, obs.hand_quat, a.target_pos, a.target_quat, a.c_tgt,
-                                    conv, jnp)
+        m_pos, m_quat = (obs.obj_pos, obs.obj_quat) if self.manip_frame == "object" else (obs.hand_pos, obs.hand_quat)
+        it_m = iteration_from_poses(obs.channels, m_pos, m_quat, a.target_pos, a.target_quat, a.c_tgt, conv, jnp)
         switch = obs.grasped & ~c.phase & ~c.fresh
         phase = c.phase | switch
         normal = jnp.concatenate([c.win[1:], jnp.where(phase, it_m, it_r)[None]], axis=0)
         win = jnp.where(c.fresh, c.win, jnp.where(switch, switch_window(c.win, it_m, self.phase_start), normal))
         grip = jnp.where(switch, obs.channels, c.grip)
-        return c._replace(win=win.astype(c.win.dtype), phase=phase, fresh=jnp.asarray(False), grip=grip)
+        rel_quat = quat_mul(quat_conj(obs.hand_quat, jnp), obs.obj_quat, jnp)
+        rel_pos = quat_rotate(quat_conj(obs.hand_quat, jnp), obs.obj_pos - obs.hand_pos, jnp)
+        return c._replace(win=win.astype(c.win.dtype), phase=phase, fresh=jnp.asarray(False), grip=grip,
+                          rel_pos=jnp.where(switch, rel_pos, c.rel_pos), rel_quat=jnp.where(switch, rel_quat, c.rel_quat))
 
     def predict(self, a: Any, c: LoopCarry) -> tuple[Any, Any]:
         it_m, z_m = net_output(self.manip_cfg, a.manip, a.manip_lo, a.manip_span, a.manip_step, c.win)
@@ -131,7 +144,12 @@ class ThesisLoop:
         ref_pos = jnp.where(c.phase, a.target_pos, obs.obj_pos)
         ref_quat = jnp.where(c.phase, a.target_quat, obs.obj_quat)
         c_ref = jnp.where(c.phase, a.c_tgt, a.c_obj)
-        return hand_pose_from_iteration(it, ref_pos, ref_quat, c_ref, self.convention, jnp)
+        hp, hq = hand_pose_from_iteration(it, ref_pos, ref_quat, c_ref, self.convention, jnp)
+        if self.manip_frame == "object":  # the pose asked for is the held object's: the hand that puts it there
+            q_h = quat_mul(hq, quat_conj(c.rel_quat, jnp), jnp)
+            p_h = hp - quat_rotate(q_h, c.rel_pos, jnp)
+            hp, hq = jnp.where(c.phase, p_h, hp), jnp.where(c.phase, q_h, hq)
+        return hp, hq
 
     def act(self, a: Any, carry: LoopCarry, obs: Observation) -> tuple[Command, LoopCarry]:
         c = self.observe(a, carry, obs)
@@ -144,37 +162,43 @@ class ThesisLoop:
 class GroundedLoop(ThesisLoop):
     """The default closed loop (see the module docstring)."""
 
-    release_threshold: float = 0.5  # the release head's probability that decides
+    threshold: float = 0.5  # the event heads' probability that decides
+    close_rate: float = 0.5  # share of the way to the grip closed per step once closing
     name: str = "grounded"
 
     def act(self, a: Any, carry: LoopCarry, obs: Observation) -> tuple[Command, LoopCarry]:
         c = self.observe(a, carry, obs)
         it, z = self.predict(a, c)
         lo = jnp.where(c.phase, a.manip_lo, a.reach_lo)
-        hi = lo + jnp.where(c.phase, a.manip_span, a.reach_span)
-        ch = jnp.clip(it[CHANNELS], lo[CHANNELS], hi[CHANNELS])
-        release = c.release | (c.phase & (jax.nn.sigmoid(z) > self.release_threshold))
-        ch = jnp.where(c.phase, jnp.where(release, a.manip_lo[CHANNELS], c.grip), ch)
+        it = jnp.clip(it, lo, lo + jnp.where(c.phase, a.manip_span, a.reach_span))
         hp, hq = self.wrist(a, c, it, obs)
-        newly = release & ~c.release
+        fire = jax.nn.sigmoid(z) > self.threshold
+        close = c.close | (~c.phase & fire)
+        release = c.release | (c.phase & fire)
+        reach_ch = jnp.where(close, obs.channels + self.close_rate * (a.grip - obs.channels), obs.channels)
+        manip_ch = jnp.where(release, a.manip_lo[CHANNELS], c.grip)
+        ch = jnp.where(c.phase, manip_ch, reach_ch)
+        # the wrist holds from a decision on: where it was when the closing, then the release, was decided
+        newly = (close & ~c.close) | (release & ~c.release)
         hold_pos = jnp.where(newly, obs.hand_pos, c.hold_pos)
         hold_quat = jnp.where(newly, obs.hand_quat, c.hold_quat)
-        hp, hq = jnp.where(release, hold_pos, hp), jnp.where(release, hold_quat, hq)
-        return Command(hp, hq, ch), c._replace(release=release, hold_pos=hold_pos, hold_quat=hold_quat)
+        held = (close & ~c.phase) | release
+        hp, hq = jnp.where(held, hold_pos, hp), jnp.where(held, hold_quat, hq)
+        return Command(hp, hq, ch), c._replace(close=close, release=release, hold_pos=hold_pos, hold_quat=hold_quat)
 
 
 def make_policy(name: str, reach_cfg: ModelConfig, manip_cfg: ModelConfig, convention: str,
-                phase_start: str) -> ThesisLoop:
+                phase_start: str, manip_frame: str = "hand") -> ThesisLoop:
     if name == "thesis":
-        return ThesisLoop(reach_cfg, manip_cfg, convention, phase_start)
+        return ThesisLoop(reach_cfg, manip_cfg, convention, phase_start, manip_frame)
     if name == "grounded":
-        return GroundedLoop(reach_cfg, manip_cfg, convention, phase_start)
+        return GroundedLoop(reach_cfg, manip_cfg, convention, phase_start, manip_frame)
     raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(POLICIES)}")
 
 
 def default_policy(manip_cfg: ModelConfig) -> str:
-    """The grounded loop where the manip net has a release head to decide with, else the thesis'."""
-    return "grounded" if manip_cfg.release_head else "thesis"
+    """The grounded loop where the nets have event heads to decide with, else the thesis'."""
+    return "grounded" if manip_cfg.event_head else "thesis"
 
 
 __all__ = ["POLICIES", "WINDOW", "GroundedLoop", "LoopCarry", "Observation", "PolicyFn", "ThesisLoop",

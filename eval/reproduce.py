@@ -56,7 +56,7 @@ def load_policy(workdir: str, data: str, loop: str | None = None) -> Policy:
     # its test demos (what travels to a GPU machine) still serves
     d0 = ds.load(json.loads((Path(workdir) / "summary.json").read_text())["test_demos"][0])
     fn = make_policy(loop or default_policy(manip.model_cfg), reach.model_cfg, manip.model_cfg, reach.convention,
-                     manip.phase_start)
+                     manip.phase_start, manip.manip_frame)
     return Policy(reach, manip, reach.convention, manip.phase_start,
                   np.asarray(frames.get("object", IDENTITY), float) if thesis else IDENTITY,
                   np.asarray(frames.get("target", IDENTITY), float) if thesis else IDENTITY,
@@ -79,13 +79,15 @@ class PolicyArrays(NamedTuple):
     target_quat: Any
     reach_step: Any  # residual nets' step scale (ones for nets that predict the iteration itself)
     manip_step: Any
+    grip: Any  # (13,) the channels a decided closing closes to (the training demos' median grip)
 
 
 def policy_arrays(p: Policy) -> PolicyArrays:
     f = lambda x: np.asarray(x, np.float32)  # noqa: E731
     return PolicyArrays(p.reach.params, p.manip.params, f(p.reach.scaler.lo), f(p.reach.scaler.span),
                         f(p.manip.scaler.lo), f(p.manip.scaler.span), f(p.c_obj), f(p.c_tgt), f(p.target_pos),
-                        f(p.target_quat), f(_step(p.reach)), f(_step(p.manip)))
+                        f(p.target_quat), f(_step(p.reach)), f(_step(p.manip)),
+                        f(p.reach.grip if p.reach.grip is not None else p.reach.scaler.hi[:13]))
 
 
 def _step(net: TrainedNet) -> np.ndarray:

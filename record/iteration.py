@@ -25,6 +25,7 @@ from mjx_scenes.hands import N_CHANNELS as _HAND_CHANNELS
 from .dataset import PHASE_MANIP, Demo
 
 CONVENTIONS = ("thesis", "object")
+MANIP_FRAMES = ("hand", "object")
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
 # The 20 values' layout: the one owner (train/ and eval/ import these, never the literals).
@@ -44,16 +45,26 @@ def reference_pose(demo: Demo) -> tuple[np.ndarray, np.ndarray]:
     return pos, quat
 
 
-def iteration(demo: Demo, convention: str = "thesis", unity_frames: dict[str, Any] | None = None) -> np.ndarray:
-    """(n, 20) iterations of `demo` in our frame (MuJoCo axes, w-first quaternion)."""
+def iteration(demo: Demo, convention: str = "thesis", unity_frames: dict[str, Any] | None = None,
+              manip_frame: str = "hand") -> np.ndarray:
+    """(n, 20) iterations of `demo` in our frame (MuJoCo axes, w-first quaternion).
+
+    manip_frame: whose pose the manipulation rows give against the target: the hand's (the
+    thesis) or the held object's ("object": a policy then says where the object goes, and a grasp
+    that holds it a little elsewhere in the hand than the demonstrator did still places it)."""
     if convention not in CONVENTIONS:
         raise ValueError(f"unknown feature convention {convention!r}; choose one of {', '.join(CONVENTIONS)}")
+    if manip_frame not in MANIP_FRAMES:
+        raise ValueError(f"unknown manip frame {manip_frame!r}; choose one of {', '.join(MANIP_FRAMES)}")
     p_ref, q_ref = reference_pose(demo)
     frames = unity_frames or {}
     c_obj = np.asarray(frames.get("object", IDENTITY), dtype=float)
     c_tgt = np.asarray(frames.get("target", IDENTITY), dtype=float)
-    c = np.where((demo.phase == PHASE_MANIP)[:, None], c_tgt, c_obj)
-    return iteration_from_poses(demo.channels, demo.hand_pos, demo.hand_quat, p_ref, q_ref, c, convention)
+    manip = (demo.phase == PHASE_MANIP)[:, None]
+    c = np.where(manip, c_tgt, c_obj)
+    obj = manip & (manip_frame == "object")
+    pos, quat = np.where(obj, demo.object_pos, demo.hand_pos), np.where(obj, demo.object_quat, demo.hand_quat)
+    return iteration_from_poses(demo.channels, pos, quat, p_ref, q_ref, c, convention)
 
 
 def iteration_from_poses(channels: Any, hand_pos: Any, hand_quat: Any, ref_pos: Any, ref_quat: Any, c_ref: Any,

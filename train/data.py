@@ -24,7 +24,7 @@ import numpy as np
 
 from mjx_scenes.rules import GraspRules, sum_sensors
 from record.dataset import Dataset
-from record.iteration import N_CHANNELS, N_FEATURES, POSE, iteration
+from record.iteration import CHANNELS, N_CHANNELS, N_FEATURES, POSE, iteration
 
 WINDOW = 10
 PHASE_STARTS = ("reach", "repeat", "shifted")
@@ -36,6 +36,7 @@ class DemoSeq:
     rows: np.ndarray  # (n, 20) iterations
     grasp_row: int  # first manip row, -1 if never grasped
     release_row: int = -1  # first row past the thesis' release (release_row_of), -1 if none
+    closing_row: int = -1  # first row of the final closing before the grasp (closing_row_of), -1 if none
 
     @property
     def reach(self) -> np.ndarray:
@@ -90,7 +91,31 @@ def release_row_of(channels: np.ndarray, touch: np.ndarray, grasp_row: int,
     return int(grasp_row + idx[0]) if len(idx) else -1
 
 
-def load_sequences(path: str | Path, convention: str = "thesis", successful_only: bool = True) -> list[DemoSeq]:
+GRIP_FINGERS = np.array([True, True, False, False, False])  # thumb and index: every grasp closes them
+
+
+def closing_row_of(channels: np.ndarray, grasp_row: int) -> int:
+    """The first reach row of the final closing: after it the thumb + index channel sum stays more
+    than a quarter of the way from its value at the start to its value at the grasp row. -1 if never grasped or the
+    hand did not close (a grasp with the preshape alone)."""
+    if grasp_row < 1:
+        return -1
+    s = sum_sensors(np.asarray(channels[: grasp_row + 1], float), GRIP_FINGERS)
+    if s[-1] - s[0] < 100:  # 100 glove units over two fingers: no closing to speak of
+        return -1
+    below = np.flatnonzero(s < s[0] + 0.25 * (s[-1] - s[0]))
+    return int(below[-1] + 1) if len(below) else 0
+
+
+def grip_channels(seqs: list[DemoSeq], after: int = 2) -> np.ndarray:
+    """(13,) the channels a closing closes to: per channel, the median over demos of the rows
+    `after` rows past the grasp (the grip once settled)."""
+    rows = [s.rows[min(s.grasp_row + after, len(s.rows) - 1), CHANNELS] for s in seqs if s.grasp_row >= 0]
+    return np.median(np.stack(rows), axis=0).astype(np.float32) if rows else np.full(N_CHANNELS, 1000.0, np.float32)
+
+
+def load_sequences(path: str | Path, convention: str = "thesis", successful_only: bool = True,
+                   manip_frame: str = "hand") -> list[DemoSeq]:
     """Every demo as its 20-value iterations (synthetic demos marked failed are left out)."""
     ds = Dataset(path)
     frames = ds.manifest.provenance.get("unity_frames")
@@ -98,8 +123,9 @@ def load_sequences(path: str | Path, convention: str = "thesis", successful_only
     for entry, demo in zip(ds.manifest.demos, ds):
         if successful_only and demo.info.get("success") is False:
             continue
-        out.append(DemoSeq(entry["name"], iteration(demo, convention, frames).astype(np.float64), demo.grasp_row,
-                           release_row_of(demo.channels, demo.touch, demo.grasp_row)))
+        out.append(DemoSeq(entry["name"], iteration(demo, convention, frames, manip_frame).astype(np.float64), demo.grasp_row,
+                           release_row_of(demo.channels, demo.touch, demo.grasp_row),
+                           closing_row_of(demo.channels, demo.grasp_row)))
     return out
 
 
@@ -168,7 +194,8 @@ def windows(seqs: list[DemoSeq], phase: str, strategy: str = "shifted") -> tuple
 
 
 def labelled_windows(seqs: list[DemoSeq], phase: str, strategy: str = "shifted") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """`windows` and (N,) release labels: 1 where the next row is at or past the demo's release."""
+    """`windows` and (N,) event labels: 1 where the next row is at or past the phase's event (the
+    reach: the final closing; the manip: the release)."""
     xs, ys, ls = [], [], []
     for s in seqs:
         rows, first = phase_rows(s, phase, strategy)
@@ -179,7 +206,8 @@ def labelled_windows(seqs: list[DemoSeq], phase: str, strategy: str = "shifted")
         ys.append(rows[idx])
         # the row index in the demo: manip sequences start WINDOW - 1 prefix rows before the grasp row
         demo_row = idx + (s.grasp_row - (WINDOW - 1) if phase == "manip" else 0)
-        ls.append(((s.release_row >= 0) & (demo_row >= s.release_row)).astype(np.float32))
+        event = s.release_row if phase == "manip" else s.closing_row if phase == "reach" else -1
+        ls.append(((event >= 0) & (demo_row >= event)).astype(np.float32))
     if not xs:
         return np.zeros((0, WINDOW, N_FEATURES)), np.zeros((0, N_FEATURES)), np.zeros(0, np.float32)
     return np.concatenate(xs), np.concatenate(ys), np.concatenate(ls)
@@ -229,8 +257,8 @@ def to_absolute(pred: Any, x: Any, step_scale: Any, xp: Any = np) -> Any:
 
 
 def phase_data(seqs: list[DemoSeq], parts: dict[str, np.ndarray], phase: str, strategy: str,
-               release_head: bool = False, residual: bool = False) -> PhaseData:
-    """release_head: y gains a 21st column, the release label (unscaled 0/1). residual: y's 20
+               event_head: bool = False, residual: bool = False) -> PhaseData:
+    """event_head: y gains a 21st column, the event label (unscaled 0/1). residual: y's 20
     values are the step from the window's last row, in units of the training steps' spread."""
     train = [seqs[i] for i in parts["train"]]
     sc = Scaler.fit(scaler_rows(train, phase))
@@ -239,7 +267,7 @@ def phase_data(seqs: list[DemoSeq], parts: dict[str, np.ndarray], phase: str, st
         xi, yi, li = labelled_windows([seqs[i] for i in idx], phase, strategy)
         x[name] = sc.scale(xi).astype(np.float32)
         y[name] = sc.scale(yi).astype(np.float32)
-        if release_head:
+        if event_head:
             y[name] = np.concatenate([y[name], li[:, None]], axis=1)
     step = step_scale_of(x["train"], y["train"]) if residual else None
     if residual:

@@ -25,6 +25,7 @@ from .data import (
     fingerprint,
     load_sequences,
     phase_data,
+    grip_channels,
     split,
     to_absolute,
 )
@@ -39,6 +40,7 @@ class ExperimentConfig:
     convention: str = "thesis"  # or "object" (Δp in the reference frame, relative rotation)
     phase_start: str = "shifted"  # (a) reach, (b) repeat, (c) shifted
     phase_split: bool = True  # False: one LSTM over whole demos (a baseline)
+    manip_frame: str = "hand"  # "object": manip rows give the held object's pose (record.iteration)
     seed: int = 0
     n_test: int = 20  # per 200 demos (the thesis' 180/20); scaled for other sizes
     n_valid: int = 18
@@ -86,8 +88,8 @@ def config_from_json(d: dict) -> ExperimentConfig:
 
 
 def net_model(cfg: ExperimentConfig, net: str) -> ModelConfig:
-    """The model of one net: the release head belongs to the manipulation net alone."""
-    return dataclasses.replace(cfg.model, release_head=cfg.model.release_head and net == "manip")
+    """The model of one net (the event head is that of a phase: none for a net over whole demos)."""
+    return dataclasses.replace(cfg.model, event_head=cfg.model.event_head and net in ("reach", "manip"))
 
 
 def _split_sizes(cfg: ExperimentConfig, n: int) -> tuple[int, int]:
@@ -124,7 +126,7 @@ def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool 
             raise ValueError(f"{cfg_path}: --resume with a different config or dataset than the run it resumes")
     if jax.process_index() == 0:
         cfg_path.write_text(json.dumps(resolved, indent=1))
-    seqs = load_sequences(data, cfg.convention)
+    seqs = load_sequences(data, cfg.convention, manip_frame=cfg.manip_frame)
     n_test, n_valid = _split_sizes(cfg, len(seqs))
     tr, va, te = split(len(seqs), n_test, n_valid, cfg.seed)
     parts = dict(train=tr, valid=va, test=te)
@@ -134,7 +136,7 @@ def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool 
                                test_demos=[seqs[i].name for i in te], config=asdict(cfg), nets={})
     for net in nets:
         mcfg = net_model(cfg, net)
-        pdata = phase_data(seqs, parts, net, cfg.phase_start, mcfg.release_head, mcfg.residual)
+        pdata = phase_data(seqs, parts, net, cfg.phase_start, mcfg.event_head, mcfg.residual)
         trainer = Trainer(net, mcfg, cfg.optim, pdata, cfg.seed, wd, progress)
         params, res = trainer.fit(resume=resume)
         pred_fn = jax.jit(trainer.predict_fn())
@@ -149,7 +151,8 @@ def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool 
         test_loss = trainer.valid_loss(params, "test")
         meta = dict(net=net, model=asdict(mcfg), scaler=pdata.scaler.to_json(), convention=cfg.convention,
                     step_scale=None if pdata.step_scale is None else pdata.step_scale.tolist(),
-                    phase_start=cfg.phase_start, data_fingerprint=fp, window=WINDOW)
+                    grip_channels=grip_channels([seqs[i] for i in tr]).tolist(),
+                    phase_start=cfg.phase_start, data_fingerprint=fp, window=WINDOW, manip_frame=cfg.manip_frame)
         if jax.process_index() == 0:
             (wd / f"model_{net}.json").write_text(json.dumps(meta, indent=1))
         r = asdict(res)
@@ -172,6 +175,8 @@ class TrainedNet:
     convention: str
     phase_start: str
     step_scale: np.ndarray | None = None  # residual nets (train.data.PhaseData.step_scale)
+    grip: np.ndarray | None = None  # (13,) the training demos' median grip (train.data.grip_channels)
+    manip_frame: str = "hand"
 
     def predict_scaled(self, windows: jnp.ndarray) -> jnp.ndarray:
         """Scaled windows (B, 10, 20) -> the next iterations, scaled (a residual net's step added)."""
@@ -190,5 +195,7 @@ def load_trained(workdir: str | Path, net: str) -> TrainedNet:
     mgr = ocp.CheckpointManager((wd / "checkpoints" / net / "best").resolve())
     params = mgr.restore(mgr.latest_step(), args=ocp.args.StandardRestore(abstract))
     step = meta.get("step_scale")
+    grip = meta.get("grip_channels")
     return TrainedNet(net, mcfg, params, Scaler.from_json(meta["scaler"]), meta["convention"], meta["phase_start"],
-                      None if step is None else np.asarray(step, np.float32))
+                      None if step is None else np.asarray(step, np.float32),
+                      None if grip is None else np.asarray(grip, np.float32), meta.get("manip_frame", "hand"))

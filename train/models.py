@@ -32,7 +32,7 @@ class ModelConfig:
     # One more output: the logit of "release now" (the demo's next row is past its release), trained
     # by cross-entropy beside the iteration. The closed loop then opens the hand on a decision, not
     # when the predicted channels happen to drift 1000 below the grip (the thesis' MSE release).
-    release_head: bool = False
+    event_head: bool = False
     # Predict the step to the next iteration (in units of the training steps' spread per feature,
     # PhaseData.step_scale) instead of the next iteration itself. At 5 Hz a hand moving 9 cm/s
     # changes its 20 values by a few % of their range per step: a net fitting absolute values by MSE
@@ -44,7 +44,7 @@ class ModelConfig:
     # the fingers close as a function of where the hand is, not of what the net said last: fed back
     # in a closed loop, a channel echo with a gain above 1 compounds (+45 a step, grasping early).
     inputs: str = "all"
-    release_weight: float = 0.1  # the cross-entropy's weight against the iteration loss
+    event_weight: float = 0.1  # the cross-entropy's weight against the iteration loss
 
 
 def input_mask(inputs: str) -> jnp.ndarray:
@@ -84,7 +84,7 @@ class MLPNet(nn.Module):
 
 def build(cfg: ModelConfig) -> nn.Module:
     out = N_FEATURES * cfg.gmm_modes * 2 + cfg.gmm_modes if cfg.gmm_modes else N_FEATURES
-    out += int(cfg.release_head)
+    out += int(cfg.event_head)
     if cfg.kind in ("thesis_lstm", "bc_rnn"):
         return LSTMNet(cfg.hidden, cfg.layers, out, cfg.inputs)
     if cfg.kind in ("mlp1", "mlp5"):
@@ -101,13 +101,13 @@ def gmm_parts(raw: jnp.ndarray, cfg: ModelConfig) -> tuple[jnp.ndarray, jnp.ndar
 
 
 def _iteration_part(cfg: ModelConfig, raw: jnp.ndarray) -> jnp.ndarray:
-    return raw[:, :-1] if cfg.release_head else raw
+    return raw[:, :-1] if cfg.event_head else raw
 
 
-def release_logit(cfg: ModelConfig, raw: jnp.ndarray) -> jnp.ndarray:
+def event_logit(cfg: ModelConfig, raw: jnp.ndarray) -> jnp.ndarray:
     """(B,) the release head's logit; a large negative constant for nets without one (never release
     on a decision: the thesis' channel rule alone does)."""
-    return raw[:, -1] if cfg.release_head else jnp.full(raw.shape[:1], -1e9, raw.dtype)
+    return raw[:, -1] if cfg.event_head else jnp.full(raw.shape[:1], -1e9, raw.dtype)
 
 
 def predict(cfg: ModelConfig, raw: jnp.ndarray) -> jnp.ndarray:
@@ -130,8 +130,8 @@ def per_example_loss(cfg: ModelConfig, raw: jnp.ndarray, y: jnp.ndarray) -> jnp.
         mu, std, logits = gmm_parts(it, cfg)
         logp = -0.5 * (((target[:, None] - mu) / std) ** 2 + 2 * jnp.log(std) + jnp.log(2 * jnp.pi)).sum(-1)
         loss = -jax.nn.logsumexp(jax.nn.log_softmax(logits) + logp, axis=-1)
-    if cfg.release_head:
+    if cfg.event_head:
         z, lab = raw[:, -1], y[:, N_FEATURES]
         bce = jnp.maximum(z, 0) - z * lab + jnp.log1p(jnp.exp(-jnp.abs(z)))
-        loss = loss + cfg.release_weight * bce
+        loss = loss + cfg.event_weight * bce
     return loss
