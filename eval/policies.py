@@ -23,7 +23,8 @@ Two families over the same trained pair of nets (reach, manip):
   regression fails in closed loop become decisions of the nets' event heads (train.models):
   1. reaching, the wrist follows the reach net and the fingers keep their start preshape until the
      reach net decides to close; then the wrist holds still and the fingers close towards the
-     training demos' median grip (half the remaining way each step) until the grasp rule fires. The
+     training demos' grip (half the remaining way each step), each finger stopping once it touches
+     the object (the haptic signal, as the demonstrator's fingers did), until the grasp fires. The
      channels are then no longer an echo of the net's own outputs, which compounded (a gain above 1
      a step: the hand closed early and far from the object);
   2. after the grasp the fingers keep the grip they closed with until the manip net decides to
@@ -44,6 +45,7 @@ import jax.numpy as jnp
 
 from mjx_scenes.control import Command
 from mjx_scenes.frames import quat_conj, quat_mul, quat_rotate
+from mjx_scenes.rules import FINGER_CHANNEL_MATRIX
 from record.iteration import CHANNELS, N_CHANNELS, hand_pose_from_iteration, iteration_from_poses
 from train.data import WINDOW, prefix_from_reach, to_absolute
 from train.models import ModelConfig, build, predict, event_logit
@@ -175,7 +177,10 @@ class GroundedLoop(ThesisLoop):
         fire = jax.nn.sigmoid(z) > self.threshold
         close = c.close | (~c.phase & fire)
         release = c.release | (c.phase & fire)
-        reach_ch = jnp.where(close, obs.channels + self.close_rate * (a.grip - obs.channels), obs.channels)
+        # closing, a finger that touches the object stops (the haptic signal), the others close on
+        touching = (obs.touch.astype(jnp.float32) @ jnp.asarray(FINGER_CHANNEL_MATRIX, jnp.float32)) > 0
+        closing = obs.channels + self.close_rate * (a.grip - obs.channels)
+        reach_ch = jnp.where(close & ~touching, closing, obs.channels)
         manip_ch = jnp.where(release, a.manip_lo[CHANNELS], c.grip)
         ch = jnp.where(c.phase, manip_ch, reach_ch)
         # the wrist holds from a decision on: where it was when the closing, then the release, was decided

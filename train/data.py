@@ -108,10 +108,11 @@ def closing_row_of(channels: np.ndarray, grasp_row: int) -> int:
 
 
 def grip_channels(seqs: list[DemoSeq], after: int = 2) -> np.ndarray:
-    """(13,) the channels a closing closes to: per channel, the median over demos of the rows
-    `after` rows past the grasp (the grip once settled)."""
+    """(13,) the channels a closing closes to: per channel, the most closed over demos of the rows
+    `after` rows past the grasp (the grip once settled). The most closed, not the typical: a
+    finger that meets the object stops there (the haptic signal), one that does not must reach on."""
     rows = [s.rows[min(s.grasp_row + after, len(s.rows) - 1), CHANNELS] for s in seqs if s.grasp_row >= 0]
-    return np.median(np.stack(rows), axis=0).astype(np.float32) if rows else np.full(N_CHANNELS, 1000.0, np.float32)
+    return np.max(np.stack(rows), axis=0).astype(np.float32) if rows else np.full(N_CHANNELS, 1000.0, np.float32)
 
 
 def load_sequences(path: str | Path, convention: str = "thesis", successful_only: bool = True,

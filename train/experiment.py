@@ -41,18 +41,33 @@ class ExperimentConfig:
     phase_start: str = "shifted"  # (a) reach, (b) repeat, (c) shifted
     phase_split: bool = True  # False: one LSTM over whole demos (a baseline)
     manip_frame: str = "hand"  # "object": manip rows give the held object's pose (record.iteration)
+    residual_nets: str = "reach,manip"  # the nets that model.residual applies to (comma-separated)
     seed: int = 0
     n_test: int = 20  # per 200 demos (the thesis' 180/20); scaled for other sizes
     n_valid: int = 18
 
 
+def grounded(cfg: ExperimentConfig) -> ExperimentConfig:
+    """The closed-loop design (eval.policies.GroundedLoop) on top of an architecture: event heads,
+    residual poses, no channel history in, noisy training windows, the held object's pose after
+    the grasp. Each was measured in closed loop (benchmarks/results/closed_loop/)."""
+    return dataclasses.replace(
+        cfg, manip_frame="object",
+        model=dataclasses.replace(cfg.model, event_head=True, residual=True, inputs="pose"),
+        optim=dataclasses.replace(cfg.optim, input_offset_noise=0.02, input_noise=0.005))
+
+
+_SMALL = ExperimentConfig(model=ModelConfig(hidden=64), optim=OptimConfig(batch_size=128, max_epochs=60, patience=6))
 PRESETS: dict[str, ExperimentConfig] = {
-    "thesis": ExperimentConfig(),
-    "small": ExperimentConfig(model=ModelConfig(hidden=64), optim=OptimConfig(batch_size=128, max_epochs=60, patience=6)),
-    "mlp1": ExperimentConfig(model=ModelConfig(kind="mlp1", hidden=256, layers=2)),
-    "mlp5": ExperimentConfig(model=ModelConfig(kind="mlp5", hidden=256, layers=2)),
-    "bc_rnn": ExperimentConfig(model=ModelConfig(kind="bc_rnn", hidden=400, layers=2)),
-    "bc_rnn_gmm": ExperimentConfig(model=ModelConfig(kind="bc_rnn", hidden=400, layers=2, gmm_modes=5)),
+    # the thesis' size (one LSTM layer of 3280) with the closed-loop design, and its exact arithmetic
+    "thesis": grounded(ExperimentConfig()),
+    "thesis_exact": ExperimentConfig(),
+    "small": grounded(_SMALL),  # 64 units, for CPUs
+    "small_exact": _SMALL,
+    "mlp1": grounded(ExperimentConfig(model=ModelConfig(kind="mlp1", hidden=256, layers=2))),
+    "mlp5": grounded(ExperimentConfig(model=ModelConfig(kind="mlp5", hidden=256, layers=2))),
+    "bc_rnn": grounded(ExperimentConfig(model=ModelConfig(kind="bc_rnn", hidden=400, layers=2))),
+    "bc_rnn_gmm": grounded(ExperimentConfig(model=ModelConfig(kind="bc_rnn", hidden=400, layers=2, gmm_modes=5))),
     "single_lstm": ExperimentConfig(phase_split=False),
 }
 
@@ -89,7 +104,8 @@ def config_from_json(d: dict) -> ExperimentConfig:
 
 def net_model(cfg: ExperimentConfig, net: str) -> ModelConfig:
     """The model of one net (the event head is that of a phase: none for a net over whole demos)."""
-    return dataclasses.replace(cfg.model, event_head=cfg.model.event_head and net in ("reach", "manip"))
+    return dataclasses.replace(cfg.model, event_head=cfg.model.event_head and net in ("reach", "manip"),
+                               residual=cfg.model.residual and net in cfg.residual_nets.split(","))
 
 
 def _split_sizes(cfg: ExperimentConfig, n: int) -> tuple[int, int]:
