@@ -42,6 +42,8 @@ def _eval_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", choices=POLICIES, default=None,
                    help="the closed loop (eval.policies): grounded (default where the manip net has a release "
                         "head) or thesis (the thesis' loop, echoed channels, release by channel drift)")
+    p.add_argument("--event-threshold", type=float, default=0.5,
+                   help="grounded loop: the event heads' probability at which the hand closes / lets go")
     p.add_argument("--pos-range", type=float, default=None, help="spawn position range ± in m (default the task's)")
     p.add_argument("--spawn", choices=("uniform", "grid"), default="uniform")
     p.add_argument("--wrist-max-speed", type=float, default=1.0,
@@ -60,7 +62,8 @@ def _eval_flags(p: argparse.ArgumentParser) -> None:
 def eval_config(args: argparse.Namespace, **kw):
     from .run import EvalConfig
 
-    return EvalConfig(n=args.n, batch=args.batch, horizon=args.horizon, policy=args.policy, pos_range=args.pos_range,
+    return EvalConfig(n=args.n, batch=args.batch, horizon=args.horizon, policy=args.policy,
+                      event_threshold=args.event_threshold, pos_range=args.pos_range,
                       spawn=args.spawn,
                       wrist_max_speed=args.wrist_max_speed, wrist_max_turn_deg=args.wrist_max_turn,
                       **solver_overrides(args), **kw)

@@ -27,7 +27,7 @@ class PipelineConfig:
     epochs: int = 40
     hidden: int = 64
     reproductions: int = 16
-    horizon: int = 60
+    horizon: int = 0  # control steps; 0 = from the data (eval.run.auto_horizon)
     seed: int = 0
     out: str = "outputs/pipeline"
     pictures: bool = True

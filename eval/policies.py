@@ -100,6 +100,8 @@ class LoopCarry(NamedTuple):
     hold_quat: Any  # (4,)
     rel_pos: Any  # (3,) the object in the hand frame at the grasp (manip_frame "object")
     rel_quat: Any  # (4,)
+    last_hand: Any  # (3,) the hand's and the object's positions a step ago (is it still moving?)
+    last_obj: Any
 
 
 @dataclass(frozen=True)
@@ -116,8 +118,9 @@ class ThesisLoop:
     def init(self, params: Any, win0: Any) -> LoopCarry:
         f = jnp.float32
         no, one = jnp.asarray(False), jnp.asarray([1.0, 0.0, 0.0, 0.0], f)
+        far = jnp.full(3, 1e3, f)
         return LoopCarry(win0.astype(f), no, jnp.asarray(True), jnp.zeros(N_CHANNELS, f), no, no, jnp.zeros(3, f), one,
-                         jnp.zeros(3, f), one)
+                         jnp.zeros(3, f), one, far, far)
 
     def observe(self, a: Any, c: LoopCarry, obs: Observation) -> LoopCarry:
         """The measured iteration joins the window (in the manip frame once grasped; at the grasp the
@@ -166,6 +169,11 @@ class GroundedLoop(ThesisLoop):
 
     threshold: float = 0.5  # the event heads' probability that decides
     close_rate: float = 0.5  # share of the way to the grip closed per step once closing
+    # an event fires once the hand (reaching) or the held object has come to rest: moved less than
+    # this in the last step. The demonstrators stop, then close; stop, then let go (the synthetic
+    # cube demos hold still two rows at 3.6 cm above the slot); a net's rising probability alone
+    # let go while still descending, 6-7 cm up, onto the slot's rim.
+    settle: float = 0.003  # m per control step (1.5 cm/s)
     name: str = "grounded"
 
     def act(self, a: Any, carry: LoopCarry, obs: Observation) -> tuple[Command, LoopCarry]:
@@ -175,8 +183,9 @@ class GroundedLoop(ThesisLoop):
         it = jnp.clip(it, lo, lo + jnp.where(c.phase, a.manip_span, a.reach_span))
         hp, hq = self.wrist(a, c, it, obs)
         fire = jax.nn.sigmoid(z) > self.threshold
-        close = c.close | (~c.phase & fire)
-        release = c.release | (c.phase & fire)
+        still = lambda now, last: jnp.sum((now - last) ** 2) < self.settle ** 2  # noqa: E731
+        close = c.close | (~c.phase & fire & still(obs.hand_pos, c.last_hand))
+        release = c.release | (c.phase & fire & still(obs.obj_pos, c.last_obj))
         # closing, a finger that touches the object stops (the haptic signal), the others close on
         touching = (obs.touch.astype(jnp.float32) @ jnp.asarray(FINGER_CHANNEL_MATRIX, jnp.float32)) > 0
         closing = obs.channels + self.close_rate * (a.grip - obs.channels)
@@ -189,15 +198,18 @@ class GroundedLoop(ThesisLoop):
         hold_quat = jnp.where(newly, obs.hand_quat, c.hold_quat)
         held = (close & ~c.phase) | release
         hp, hq = jnp.where(held, hold_pos, hp), jnp.where(held, hold_quat, hq)
-        return Command(hp, hq, ch), c._replace(close=close, release=release, hold_pos=hold_pos, hold_quat=hold_quat)
+        return Command(hp, hq, ch), c._replace(close=close, release=release, hold_pos=hold_pos, hold_quat=hold_quat,
+                                               last_hand=obs.hand_pos, last_obj=obs.obj_pos)
 
 
 def make_policy(name: str, reach_cfg: ModelConfig, manip_cfg: ModelConfig, convention: str,
-                phase_start: str, manip_frame: str = "hand") -> ThesisLoop:
+                phase_start: str, manip_frame: str = "hand", threshold: float = GroundedLoop.threshold) -> ThesisLoop:
     if name == "thesis":
         return ThesisLoop(reach_cfg, manip_cfg, convention, phase_start, manip_frame)
     if name == "grounded":
-        return GroundedLoop(reach_cfg, manip_cfg, convention, phase_start, manip_frame)
+        if not 0.0 < threshold < 1.0:
+            raise ValueError(f"event threshold {threshold}: must be a probability strictly between 0 and 1")
+        return GroundedLoop(reach_cfg, manip_cfg, convention, phase_start, manip_frame, threshold=threshold)
     raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(POLICIES)}")
 
 

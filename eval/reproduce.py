@@ -45,7 +45,7 @@ class Policy:
     loop: PolicyFn  # the closed-loop policy function over these nets (eval.policies)
 
 
-def load_policy(workdir: str, data: str, loop: str | None = None) -> Policy:
+def load_policy(workdir: str, data: str, loop: str | None = None, threshold: float = 0.5) -> Policy:
     """loop: "grounded" or "thesis"; None takes the grounded loop where the manip net has a release
     head, else the thesis' loop."""
     reach, manip = load_trained(workdir, "reach"), load_trained(workdir, "manip")
@@ -56,7 +56,7 @@ def load_policy(workdir: str, data: str, loop: str | None = None) -> Policy:
     # its test demos (what travels to a GPU machine) still serves
     d0 = ds.load(json.loads((Path(workdir) / "summary.json").read_text())["test_demos"][0])
     fn = make_policy(loop or default_policy(manip.model_cfg), reach.model_cfg, manip.model_cfg, reach.convention,
-                     manip.phase_start, manip.manip_frame)
+                     manip.phase_start, manip.manip_frame, threshold)
     return Policy(reach, manip, reach.convention, manip.phase_start,
                   np.asarray(frames.get("object", IDENTITY), float) if thesis else IDENTITY,
                   np.asarray(frames.get("target", IDENTITY), float) if thesis else IDENTITY,

@@ -40,6 +40,7 @@ class EvalConfig:
     # (a fixed 20 s cut a 28 s synthetic cube demo short of its release: a success was impossible)
     horizon: int = 0
     policy: str | None = None  # eval.policies: "grounded", "thesis"; None = grounded where the nets allow
+    event_threshold: float = 0.5  # the grounded loop: the event heads' probability that decides
     yaw_deg: float = 0.0  # spawn yaw range ±
     pos_range: float | None = None  # spawn position range ± (default: the task's 0.1 m)
     seed: int = 0
@@ -239,7 +240,7 @@ def prepare(workdir: str, data: str, cfg: EvalConfig, hand: str | None = None) -
     if not summary_path.exists():
         raise FileNotFoundError(f"{summary_path}: not a finished training workdir (python -m train)")
     test_names = json.loads(summary_path.read_text())["test_demos"]
-    policy: Policy = load_policy(workdir, data, cfg.policy)
+    policy: Policy = load_policy(workdir, data, cfg.policy, cfg.event_threshold)
     if cfg.horizon <= 0:
         cfg = replace(cfg, horizon=auto_horizon(data))
     ds = Dataset(data)
