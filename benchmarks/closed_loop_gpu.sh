@@ -17,7 +17,7 @@ IFS=';' read -ra VS <<< "${VARIANTS:-}"
 t0=$(date +%s)
 if [ "${STAGE:-train}" = train ]; then
   for t in $TASKS; do
-    [ -d $W/data/$t ] || python3 -m record synth --task $t -n $NDEMO --haptic $HAPTIC --seed 1 --workers ${WORKERS:-3} -o $W/data/$t --json > $W/synth_$t.json 2> $W/synth_$t.err &
+    [ -d $W/data/$t ] || timeout ${SYNTH_TIMEOUT:-200} python3 -m record synth --task $t -n $NDEMO --haptic $HAPTIC --seed 1 --workers ${WORKERS:-3} -o $W/data/$t --json > $W/synth_$t.json 2> $W/synth_$t.err &
   done; wait
   echo "synth done $(( $(date +%s) - t0 )) s"
   for t in $TASKS; do for v in "${VS[@]}"; do

@@ -30,8 +30,7 @@ from pathlib import Path
 
 from train import distributed
 
-from .flags import physics_flags, solver_overrides
-from .policies import POLICIES
+from .flags import POLICIES, physics_flags, solver_overrides
 
 
 def _eval_flags(p: argparse.ArgumentParser) -> None:
@@ -103,6 +102,15 @@ def main(argv: list[str] | None = None) -> int:
     sw.add_argument("--finished-only", action="store_true",
                     help="run nothing: report the conditions already finished in --out, list the rest")
     _eval_flags(sw)
+    dg = sub.add_parser("diagnose", help="why reproductions fail: K envs step by step beside the nearest demo, "
+                        "teacher-forced vs free-running prediction on the held-out demos, a plot")
+    dg.add_argument("--workdir", required=True)
+    dg.add_argument("--data", default=None)
+    dg.add_argument("--envs", type=int, default=4, help="envs to trace (CPU MuJoCo, the run's policy function)")
+    dg.add_argument("--yaw", type=float, default=0.0)
+    dg.add_argument("--seed", type=int, default=0)
+    dg.add_argument("--out", default=None, help="folder for diagnose.json and diagnose.png")
+    _eval_flags(dg)
     se = sub.add_parser("sensitivity", help="per-env outcome agreement when each spawn moves by a tiny shift")
     se.add_argument("--workdir", required=True)
     se.add_argument("--data", default=None)
@@ -167,6 +175,14 @@ def main(argv: list[str] | None = None) -> int:
                           cpu_reference=args.cpu_reference, trajectories=args.trajectories,
                           finished_only=args.finished_only)
             fmt = format_sweep  # process 0's rows: another host may hold none of a finished condition
+        elif args.command == "diagnose":
+            from .diagnose import diagnose, format_diagnose
+            from .sweep import parse_run
+
+            run = parse_run(args.workdir, args.data)
+            s = diagnose(run.workdir, run.data, eval_config(args, yaw_deg=args.yaw, seed=args.seed), args.envs, args.out,
+                         progress=not args.json)
+            fmt = format_diagnose
         elif args.command == "sensitivity":
             from .sensitivity import format_sensitivity, outcome_sensitivity
             from .sweep import parse_run

@@ -19,3 +19,8 @@ def physics_flags(p: argparse.ArgumentParser) -> None:
 def solver_overrides(args: argparse.Namespace) -> dict[str, Any]:
     """The solver settings given on the command line, as EvalConfig keywords."""
     return {k: getattr(args, k) for k in SOLVER_FLAGS if getattr(args, k) is not None}
+
+
+# The closed-loop policy families (eval.policies owns them; named here so that the CLI can offer
+# them without importing mujoco before the GL backend is chosen).
+POLICIES = ("grounded", "thesis")

@@ -2,8 +2,9 @@
 
 1. every scene built and the scripted grasp-and-place of each task (record.demo, pictures);
 2. synthetic demonstrations of one task through the glove emulator and the recorder (record synth);
-3. both nets trained on them, a small LSTM on CPU (train);
-4. closed-loop reproductions of the trained pair in MJX from held-out starts (eval reproduce).
+3. both nets trained on them, a small LSTM on CPU with the closed-loop design (train, preset "small");
+4. closed-loop reproductions of the trained pair in MJX from held-out starts, driven by the grounded
+   loop (eval.policies), over a horizon fitted to the demos' length (eval reproduce).
 
 `python -m eval pipeline [--task cube_slot] [--demos 40] [--reproductions 16] [--out outputs/pipeline]`
 writes each stage's output under --out and one summary.json. Sizes are small so it runs on a laptop;
@@ -13,6 +14,7 @@ the flags scale it up.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import time
 from dataclasses import asdict, dataclass
@@ -58,7 +60,8 @@ def run_pipeline(cfg: PipelineConfig, progress: bool = True) -> dict[str, Any]:
     data = out / "data" / cfg.task
     if data.exists():
         shutil.rmtree(data)  # a fresh dataset each run: the job is reproducible from the seed
-    syn = run_synth(cfg.task, cfg.demos, str(data), haptic=True, seed=cfg.seed, progress=progress)
+    syn = run_synth(cfg.task, cfg.demos, str(data), haptic=True, seed=cfg.seed, workers=min(2, os.cpu_count() or 1),
+                    progress=progress)
     close_cached_links()
     stages["record"] = dict(seconds=round(time.perf_counter() - t, 2), demos=syn.demos_written, successes=syn.successes,
                             dataset=str(data))

@@ -50,7 +50,7 @@ from record.iteration import CHANNELS, N_CHANNELS, hand_pose_from_iteration, ite
 from train.data import WINDOW, prefix_from_reach, to_absolute
 from train.models import ModelConfig, build, predict, event_logit
 
-POLICIES = ("grounded", "thesis")
+from .flags import POLICIES
 
 
 class Observation(NamedTuple):

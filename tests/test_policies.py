@@ -1,0 +1,199 @@
+"""The closed loop's pieces: the policy interface (a new family plugs into both evaluators), the
+event labels the heads learn from, the grounded loop's close/release decisions, and the train/eval
+agreement on the manip net's first window and on residual predictions."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from eval.policies import GroundedLoop, LoopCarry, Observation, ThesisLoop, switch_window
+from eval.reproduce import (
+    BatchedReproduction,
+    cpu_policy_step,
+    cpu_reproduction,
+    load_policy,
+    policy_arrays,
+    predict_next,
+)
+from eval.run import EvalConfig, eval_scene, start_windows
+from mjx_scenes.control import Command
+from mjx_scenes.cpu_sim import CpuSim
+from record.import_thesis import import_thesis
+from record.iteration import CHANNELS
+from train.data import (
+    WINDOW,
+    closing_row_of,
+    load_sequences,
+    phase_rows,
+    release_row_of,
+    to_absolute,
+)
+from train.experiment import PRESETS, load_trained, override, run_experiment
+
+from .paths import thesis_demos
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """Real thesis cube demos, the default (grounded) design, a tiny net trained briefly."""
+    root = tmp_path_factory.mktemp("policies")
+    data = root / "cube"
+    import_thesis(thesis_demos() / "cubeFit", data, "cube_slot", progress=False)
+    cfg = override(PRESETS["small"], ["model.hidden=16", "optim.max_epochs=3"])
+    run_experiment(str(data), cfg, str(root / "run"), progress=False)
+    return root
+
+
+def test_event_labels_on_real_demos(trained):
+    """The close label starts within the last rows before the grasp, the release after it, on the
+    human's own demos (channels noisy, no touch flags)."""
+    seqs = load_sequences(trained / "cube")
+    grasped = [s for s in seqs if s.grasp_row > 0]
+    closing = [(s.closing_row, s.grasp_row) for s in grasped if s.closing_row >= 0]
+    release = [(s.release_row, s.grasp_row) for s in grasped if s.release_row >= 0]
+    assert len(closing) > 0.8 * len(grasped) and len(release) > 0.5 * len(grasped), (len(closing), len(release))
+    assert all(0 <= c <= g for c, g in closing)
+    assert all(r > g for r, g in release)
+
+
+def test_event_rows_follow_the_thesis_rule_on_constructed_channels():
+    ch = np.full((12, 13), 100.0)
+    ch[5:, :4] = [[200, 200, 300, 300]] * 7  # thumb (0, 1) and index (2, 3) close over rows 5..6
+    ch[6:, :4] = 500.0
+    touch = np.zeros((12, 5), np.int8)
+    touch[7] = [1, 1, 0, 0, 0]
+    assert closing_row_of(ch, 7) == 5  # a quarter of the way from 100 to 500 is first passed at row 5
+    ch[10:, [0, 1, 2, 3, 10]] = 0.0  # thumb + index open: the sum over (0, 1, 10) + (2, 3) drops by 2100
+    assert release_row_of(ch, touch, 7) == 10
+    assert closing_row_of(np.full((8, 13), 100.0), 5) == -1  # never closed
+    assert release_row_of(ch, touch, -1) == -1
+
+
+def test_switch_window_is_the_trainers_first_manip_window(trained):
+    """At the grasp the loop builds the manip net's window by the trainer's own rule: the 9 rows
+    before the grasp row, then the grasp row in the manip frame (no grasp row twice)."""
+    for s in load_sequences(trained / "cube")[:20]:
+        if s.grasp_row < WINDOW or len(s.manip) < 2:
+            continue
+        for strategy in ("reach", "repeat", "shifted"):
+            rows, _ = phase_rows(s, "manip", strategy)
+            win = switch_window(jnp.asarray(s.reach[-WINDOW:]), jnp.asarray(s.manip[0]), strategy, jnp)
+            np.testing.assert_allclose(np.asarray(win), rows[:WINDOW], atol=1e-5)
+
+
+def test_residual_prediction_agrees_between_trainer_and_evaluator(trained):
+    net = load_trained(trained / "run", "reach")
+    assert net.model_cfg.residual and net.step_scale is not None and net.model_cfg.event_head
+    seq = load_sequences(trained / "cube")[0]
+    win = seq.reach[:WINDOW].astype(np.float32)
+    x = net.scaler.scale(win)[None]
+    ours = np.asarray(predict_next(net, jnp.asarray(win)))
+    theirs = net.scaler.unscale(np.asarray(net.predict_scaled(jnp.asarray(x)))[0])
+    np.testing.assert_allclose(ours, theirs, rtol=1e-4, atol=1e-4)
+    # a residual output of zero is "stay": the window's last row
+    np.testing.assert_allclose(to_absolute(np.zeros((1, 20)), x, net.step_scale)[0, 13:], x[0, -1, 13:])
+
+
+@dataclass(frozen=True)
+class HoldStill:
+    """A policy family the evaluator has never seen: the hand stays where it starts, open."""
+
+    convention: str = "thesis"
+    name: str = "hold_still"
+
+    def init(self, params: Any, win0: Any) -> Any:
+        return jnp.asarray(0)
+
+    def act(self, params: Any, carry: Any, obs: Observation) -> tuple[Command, Any]:
+        return Command(obs.hand_pos, obs.hand_quat, jnp.zeros(13, jnp.float32)), carry + 1
+
+
+def test_a_new_policy_family_plugs_into_both_evaluators(trained):
+    """No evaluator change: MJX (batched) and CPU MuJoCo run a policy function they are given."""
+    cfg = EvalConfig(n=2, batch=2, horizon=6)
+    scene = eval_scene("cube_slot", "skeletal", cfg)
+    policy = load_policy(str(trained / "run"), str(trained / "cube"))
+    from record.dataset import Dataset
+
+    wins, _ = start_windows(str(trained / "cube"), Dataset(trained / "cube").names()[:2], "thesis")
+    pos = np.array([[0.0, 0.0, 0.7635], [0.05, -0.05, 0.7635]], np.float32)
+    quat = np.tile(np.array([1.0, 0, 0, 0], np.float32), (2, 1))
+    repro = BatchedReproduction(scene, HoldStill(), cfg.horizon)
+    env, logs, goal = repro.run(policy_arrays(policy), jnp.asarray(pos), jnp.asarray(quat), jnp.asarray(wins))
+    assert not np.asarray(logs.grasped).any() and not np.asarray(goal.success).any()
+    np.testing.assert_allclose(np.asarray(logs.obj_pos)[:, -1, :2], pos[:, :2], atol=2e-3)  # untouched
+    hand = np.asarray(logs.hand_pos)
+    np.testing.assert_allclose(hand[:, -1], hand[:, 0], atol=2e-3)  # the hand held still
+    cpu_policy = type(policy)(**{**policy.__dict__, "loop": HoldStill()})
+    r = cpu_reproduction(CpuSim(scene), cpu_policy, pos[0].astype(float), quat[0].astype(float), wins[0], cfg.horizon,
+                         jax.jit(HoldStill().act))
+    assert r["grasp_step"] == -1 and not r["goal"].success
+
+
+def _carry(loop: ThesisLoop, arrays: Any, win: np.ndarray, phase: bool) -> LoopCarry:
+    c = loop.init(arrays, jnp.asarray(win))
+    return c._replace(fresh=jnp.asarray(False), phase=jnp.asarray(phase), grip=jnp.full(13, 600.0),
+                      last_hand=jnp.zeros(3), last_obj=jnp.zeros(3))
+
+
+def _obs(channels: float) -> Observation:
+    z = jnp.zeros(3, jnp.float32)
+    q = jnp.asarray([1.0, 0, 0, 0], jnp.float32)
+    return Observation(z, q, z, q, jnp.asarray(False), jnp.asarray(True), jnp.zeros(5, bool),
+                       jnp.full(13, channels, jnp.float32))
+
+
+def _with_event_bias(arrays: Any, net: str, bias: float) -> Any:
+    params = jax.tree.map(lambda x: x, getattr(arrays, net))
+    head = params["params"]["head"]
+    head["bias"] = head["bias"].at[-1].set(bias)  # the event logit is the head's last output
+    head["kernel"] = head["kernel"].at[:, -1].set(0.0)
+    return arrays._replace(**{net: params})
+
+
+def test_the_release_is_a_decision_of_the_manip_net(trained):
+    """Held, the grounded loop keeps the grip whatever the net's channels say, until the release head
+    fires (and the object is still); then the hand opens to the manip data's most open channels and
+    the wrist holds. The thesis loop commands the predicted channels."""
+    policy = load_policy(str(trained / "run"), str(trained / "cube"))
+    loop = policy.loop
+    assert isinstance(loop, GroundedLoop)
+    arrays = policy_arrays(policy)
+    seq = load_sequences(trained / "cube", manip_frame="object")[0]
+    win = np.asarray(phase_rows(seq, "manip")[0][:WINDOW], np.float32)
+    act = jax.jit(loop.act)
+    keep, c1 = act(_with_event_bias(arrays, "manip", -50.0), _carry(loop, arrays, win, True), _obs(600.0))
+    np.testing.assert_allclose(np.asarray(keep.channels), 600.0)  # the grip, held
+    assert not bool(c1.release)
+    let_go, c2 = act(_with_event_bias(arrays, "manip", 50.0), _carry(loop, arrays, win, True), _obs(600.0))
+    assert bool(c2.release)
+    np.testing.assert_allclose(np.asarray(let_go.channels), np.asarray(arrays.manip_lo)[CHANNELS], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(let_go.wrist_pos), 0.0, atol=1e-6)  # held where it was
+    thesis = ThesisLoop(loop.reach_cfg, loop.manip_cfg, loop.convention, loop.phase_start, loop.manip_frame)
+    cmd, _ = jax.jit(thesis.act)(arrays, _carry(thesis, arrays, win, True), _obs(600.0))
+    it, _ = thesis.predict(arrays, thesis.observe(arrays, _carry(thesis, arrays, win, True), _obs(600.0)))
+    np.testing.assert_allclose(np.asarray(cmd.channels), np.asarray(it)[CHANNELS], rtol=1e-5)
+
+
+def test_reaching_closes_on_the_reach_nets_decision(trained):
+    """Reaching, the fingers keep their preshape until the close head fires; then they close towards
+    the grip, and a finger that touches stops."""
+    policy = load_policy(str(trained / "run"), str(trained / "cube"))
+    loop, arrays = policy.loop, policy_arrays(policy)
+    win = np.asarray(load_sequences(trained / "cube")[0].reach[:WINDOW], np.float32)
+    act = jax.jit(loop.act)
+    obs = _obs(100.0)._replace(held=jnp.asarray(False))
+    cmd, c = act(_with_event_bias(arrays, "reach", -50.0), _carry(loop, arrays, win, False), obs)
+    np.testing.assert_allclose(np.asarray(cmd.channels), 100.0) and not bool(c.close)
+    cmd, c = act(_with_event_bias(arrays, "reach", 50.0), _carry(loop, arrays, win, False),
+                 obs._replace(touch=jnp.asarray([True, False, False, False, False])))
+    ch, grip = np.asarray(cmd.channels), np.asarray(arrays.grip)
+    assert bool(c.close)
+    np.testing.assert_allclose(ch[[0, 1, 10]], 100.0)  # the thumb touches: it stops
+    np.testing.assert_allclose(ch[[2, 3]], 100.0 + 0.5 * (grip[[2, 3]] - 100.0), rtol=1e-5)  # the index closes on
