@@ -132,6 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     pl.add_argument("--demos", type=int, default=40)
     pl.add_argument("--epochs", type=int, default=40)
     pl.add_argument("--reproductions", type=int, default=16)
+    pl.add_argument("--horizon", type=int, default=0, help="control steps; 0 (default): from the demos' length")
     pl.add_argument("--seed", type=int, default=0)
     pl.add_argument("--out", default="outputs/pipeline")
     pl.add_argument("--no-pictures", action="store_true")
@@ -141,7 +142,8 @@ def main(argv: list[str] | None = None) -> int:
         from .pipeline import PipelineConfig, format_pipeline, run_pipeline
 
         s = run_pipeline(PipelineConfig(task=args.task, demos=args.demos, epochs=args.epochs,
-                                        reproductions=args.reproductions, seed=args.seed, out=args.out,
+                                        reproductions=args.reproductions, horizon=args.horizon, seed=args.seed,
+                                        out=args.out,
                                         pictures=not args.no_pictures), progress=not args.json)
         print(json.dumps(s, indent=1) if args.json else format_pipeline(s))
         return 0

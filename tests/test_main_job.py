@@ -45,7 +45,7 @@ def test_pipeline_runs_scenes_record_train_eval_end_to_end(tmp_path):
     """`make demo` = python -m eval pipeline: every stage runs and hands its output to the next."""
     out = tmp_path / "pipe"
     proc = subprocess.run([sys.executable, "-m", "eval", "pipeline", "--demos", "12", "--epochs", "4",
-                           "--reproductions", "4", "--no-pictures", "--out", str(out), "--json"],
+                           "--reproductions", "4", "--horizon", "30", "--no-pictures", "--out", str(out), "--json"],
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     s = json.loads(proc.stdout)

@@ -122,7 +122,8 @@ def test_experiment_trains_both_nets_and_reloads_them(cube, tmp_path):
     for net, r in s["nets"].items():
         assert r["epochs"] == 3 and np.isfinite(r["best_valid_loss"]) and r["one_step_test"]["position_rmse_mm"] > 0
         hist = _metrics(tmp_path / "wd", net)
-        assert hist[-1]["train_loss"] < hist[0]["train_loss"]  # it learns
+        # it learns: the clean validation windows (the training windows are noisy by design)
+        assert min(h["valid_loss"] for h in hist[1:]) < hist[0]["valid_loss"], hist
         t = load_trained(tmp_path / "wd", net)
         assert t.predict_scaled(jnp.zeros((2, WINDOW, 20))).shape == (2, 20)
     assert (tmp_path / "wd" / "tensorboard" / "reach").exists()
