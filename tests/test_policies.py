@@ -197,3 +197,27 @@ def test_reaching_closes_on_the_reach_nets_decision(trained):
     assert bool(c.close)
     np.testing.assert_allclose(ch[[0, 1, 10]], 100.0)  # the thumb touches: it stops
     np.testing.assert_allclose(ch[[2, 3]], 100.0 + 0.5 * (grip[[2, 3]] - 100.0), rtol=1e-5)  # the index closes on
+
+
+@pytest.mark.timeout(900)
+def test_a_small_closed_loop_succeeds_on_a_tiny_synthetic_set(tmp_path):
+    """The main job's data and nets (40 synthetic cube demos, seed 0; 64 units, 40 epochs), the
+    grounded loop in CPU MuJoCo from held-out starts: reproductions place the cube in its slot (the
+    main job measured 7/16 in MJX; before the grounded loop, 0/16)."""
+    from record.session import close_cached_links, run_synth
+
+    from eval.run import prepare
+
+    data = tmp_path / "cube"
+    syn = run_synth("cube_slot", 40, str(data), haptic=True, seed=0, workers=2, progress=False)
+    close_cached_links()
+    assert syn.successes == 40
+    cfg = override(PRESETS["small"], ["model.hidden=64", "optim.max_epochs=40", "seed=0"])
+    run_experiment(str(data), cfg, str(tmp_path / "run"), progress=False)
+    p = prepare(str(tmp_path / "run"), str(data), EvalConfig(n=8, batch=8))
+    assert p.policy.loop.name == "grounded"
+    sim, act, arrays = CpuSim(p.scene), cpu_policy_step(p.policy), policy_arrays(p.policy)
+    results = [cpu_reproduction(sim, p.policy, p.pos[i].astype(float), p.quat[i].astype(float), p.wins[i], p.cfg.horizon,
+                                act, arrays) for i in range(8)]
+    assert sum(r["grasp_step"] >= 0 for r in results) >= 6
+    assert sum(bool(r["goal"].success) for r in results) >= 1, [(r["grasp_step"], r["release_step"]) for r in results]
