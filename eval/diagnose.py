@@ -21,47 +21,28 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 
-from mjx_scenes.control import Command
 from mjx_scenes.cpu_sim import CpuSim
 from mjx_scenes.rules import sum_sensors
 from mjx_scenes.success import classify_outcome
-from record.iteration import CHANNELS, DELTA_P, hand_pose_from_iteration, iteration
+from record.iteration import CHANNELS, DELTA_P, iteration
 from train.data import WINDOW, load_sequences
 
-from .policies import Observation
-from .reproduce import cpu_policy_step, policy_arrays, predict_next, start_observation
+from .reproduce import cpu_policy_step, cpu_start, cpu_step, policy_arrays, predict_next
 from .run import EvalConfig, prepare
-
-
-def _f32(x: Any) -> np.ndarray:
-    return np.asarray(x, np.float32)
 
 
 def trace_env(p: Any, i: int, act: Any, predict: Any, arrays: Any, sim: CpuSim) -> dict[str, Any]:
     """One env's reproduction in CPU MuJoCo, logged per control step."""
     pol, scene = p.policy, p.scene
-    pos, quat, w0 = p.pos[i].astype(float), p.quat[i].astype(float), p.wins[i]
-    sim.reset(pos, quat)
-    m, d = sim.model, sim.data
-    qa = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")])
-    hp, hq = hand_pose_from_iteration(w0[-1], pos, quat, pol.c_obj, pol.convention)
-    d.qpos[qa:qa + 3], d.qpos[qa + 3:qa + 7] = hp, hq
-    d.mocap_pos[scene.mocap_id], d.mocap_quat[scene.mocap_id] = hp, hq
-    mujoco.mj_forward(m, d)
-    obs = start_observation(_f32(hp), _f32(hq), _f32(pos), _f32(quat), _f32(w0), np)
-    carry = pol.loop.init(arrays, jnp.asarray(w0, jnp.float32))
+    obs, carry = cpu_start(sim, pol, arrays, p.pos[i].astype(float), p.quat[i].astype(float), p.wins[i])
     rows: list[dict[str, Any]] = []
     grasp = release = -1
     for k in range(p.cfg.horizon):
-        cmd, carry = act(arrays, carry, obs)
-        _, z = predict(arrays, carry)
-        cmd = Command(*(np.asarray(x, np.float64) for x in cmd))
-        rep = sim.control_step(cmd)
-        hp, hq = sim.hand_pose()
-        op, oq = sim.object_pose()
+        cmd, rep, carry, obs = cpu_step(sim, act, arrays, carry, obs)
+        _, z = predict(arrays, carry)  # the event head on the window act just used
+        hp, op = np.asarray(obs.hand_pos, float), np.asarray(obs.obj_pos, float)
         st = sim.state
         grasp = k if rep.grasped and grasp < 0 else grasp
         release = k if rep.released and release < 0 else release
@@ -75,8 +56,6 @@ def trace_env(p: Any, i: int, act: Any, predict: Any, arrays: Any, sim: CpuSim) 
                          release_at=float(st.grip_ref) - scene.rules.release_drop if bool(st.held) else None,
                          event_p=float(jax.nn.sigmoid(jnp.float32(z))), touch=np.asarray(rep.touch, int).tolist(),
                          grasped=bool(rep.grasped), released=bool(rep.released), held=bool(st.held)))
-        obs = Observation(_f32(hp), _f32(hq), _f32(op), _f32(oq), np.bool_(rep.grasped), np.bool_(st.held),
-                          np.asarray(rep.touch, bool), _f32(cmd.channels))
         if rep.numerical_failure:
             break
     g = sim.goal()
@@ -94,11 +73,15 @@ def trace_env(p: Any, i: int, act: Any, predict: Any, arrays: Any, sim: CpuSim) 
                 failure_onset_step=onset, position_error=float(g.position_error), steps=rows)
 
 
-def nearest_demo(p: Any, i: int) -> dict[str, Any]:
-    """The demo whose object spawn is nearest env i's, per row: phase, distance to the reference, channel sum."""
+def demo_spawns(ds: Any) -> np.ndarray:
+    """(n, 2) every demo's object spawn (read once per diagnosis)."""
+    return np.stack([ds.load(j).object_pos[0, :2] for j in range(len(ds))])
+
+
+def nearest_demo(p: Any, i: int, spawns: np.ndarray) -> dict[str, Any]:
+    """The demo whose object spawn is nearest env i's, per row: distance to the reference, channel sum."""
     ds = p.ds
-    starts = np.stack([ds.load(j).object_pos[0, :2] for j in range(len(ds))])
-    j = int(np.argmin(np.linalg.norm(starts - p.pos[i, :2], axis=1)))
+    j = int(np.argmin(np.linalg.norm(spawns - p.pos[i, :2], axis=1)))
     demo = ds.load(j)
     it = iteration(demo, p.policy.convention)
     return dict(name=ds.names()[j], grasp_row=demo.grasp_row, distance=np.linalg.norm(it[:, DELTA_P], axis=1).tolist(),
@@ -146,10 +129,10 @@ def diagnose(workdir: str, data: str, cfg: EvalConfig, envs: int, out: str | Non
     sim = CpuSim(p.scene)
     act, arrays = cpu_policy_step(p.policy), policy_arrays(p.policy)
     predict = jax.jit(p.policy.loop.predict)
-    traces = []
+    traces, spawns = [], demo_spawns(p.ds)
     for i in tqdm(range(min(envs, cfg.n)), desc="diagnose", unit="env", disable=not progress):
         t = trace_env(p, i, act, predict, arrays, sim)
-        t["nearest_demo"] = nearest_demo(p, i)
+        t["nearest_demo"] = nearest_demo(p, i, spawns)
         traces.append(t)
     curves = prediction_curves(workdir, data, p.used, min(cfg.horizon, 40))
     res = dict(workdir=workdir, data=data, policy=p.policy.loop.name, horizon=cfg.horizon,

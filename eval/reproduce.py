@@ -196,35 +196,51 @@ def cpu_policy_step(policy: Policy) -> Any:
     return jax.jit(policy.loop.act)
 
 
+def cpu_start(sim: CpuSim, policy: Policy, arrays: PolicyArrays, obj_pos: np.ndarray, obj_quat: np.ndarray,
+              win0: np.ndarray) -> tuple[Observation, Any]:
+    """A CPU MuJoCo env at its spawn with the hand where the start window's last row puts it, and the
+    policy's first observation and carry."""
+    s = sim.scene
+    sim.reset(obj_pos, obj_quat)
+    m, d = sim.model, sim.data
+    qa = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")])
+    hp, hq = hand_pose_from_iteration(win0[-1], obj_pos, obj_quat, policy.c_obj, policy.convention)
+    d.qpos[qa:qa + 3], d.qpos[qa + 3:qa + 7] = hp, hq
+    d.mocap_pos[s.mocap_id], d.mocap_quat[s.mocap_id] = hp, hq
+    mujoco.mj_forward(m, d)
+    obs = start_observation(_np32(hp), _np32(hq), _np32(obj_pos), _np32(obj_quat), _np32(win0), np)
+    return obs, policy.loop.init(arrays, jnp.asarray(win0, jnp.float32))
+
+
+def cpu_step(sim: CpuSim, act: Any, arrays: PolicyArrays, carry: Any, obs: Observation) -> tuple[Any, Any, Any, Observation]:
+    """One control step of the policy in CPU MuJoCo: (command, step report, carry, next observation)."""
+    cmd, carry = act(arrays, carry, obs)
+    cmd = Command(*(np.asarray(x, np.float64) for x in cmd))
+    rep = sim.control_step(cmd)
+    hp, hq = sim.hand_pose()
+    o_pos, o_quat = sim.object_pose()
+    obs = Observation(_np32(hp), _np32(hq), _np32(o_pos), _np32(o_quat), np.bool_(rep.grasped),
+                      np.bool_(sim.state.held), np.asarray(rep.touch, bool), _np32(cmd.channels))
+    return cmd, rep, carry, obs
+
+
+def _np32(x: Any) -> np.ndarray:
+    return np.asarray(x, np.float32)
+
+
 def cpu_reproduction(sim: CpuSim, policy: Policy, obj_pos: np.ndarray, obj_quat: np.ndarray, win0: np.ndarray,
                      horizon: int, act: Any, arrays: PolicyArrays | None = None) -> dict[str, Any]:
     """One reproduction in CPU MuJoCo with the same policy function (the reference evaluator);
     act: `cpu_policy_step(policy)` (jitted once, reused)."""
-    p, s = policy, sim.scene
-    a = policy_arrays(p) if arrays is None else arrays
-    sim.reset(obj_pos, obj_quat)
-    m, d = sim.model, sim.data
-    qa = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")])
-    hp, hq = hand_pose_from_iteration(win0[-1], obj_pos, obj_quat, p.c_obj, p.convention)
-    d.qpos[qa:qa + 3], d.qpos[qa + 3:qa + 7] = hp, hq
-    d.mocap_pos[s.mocap_id], d.mocap_quat[s.mocap_id] = hp, hq
-    mujoco.mj_forward(m, d)
-    f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
-    obs = start_observation(f32(hp), f32(hq), f32(obj_pos), f32(obj_quat), f32(win0), np)
-    carry = p.loop.init(a, jnp.asarray(win0, jnp.float32))
+    a = policy_arrays(policy) if arrays is None else arrays
+    obs, carry = cpu_start(sim, policy, a, obj_pos, obj_quat, win0)
     grasp_step = release_step = -1
     for k in range(horizon):
-        cmd, carry = act(a, carry, obs)
-        cmd = Command(*(np.asarray(x, np.float64) for x in cmd))
-        rep = sim.control_step(cmd)
-        hp, hq = sim.hand_pose()
-        o_pos, o_quat = sim.object_pose()
+        _, rep, carry, obs = cpu_step(sim, act, a, carry, obs)
         if rep.grasped and grasp_step < 0:
             grasp_step = k
         if rep.released and release_step < 0:
             release_step = k
-        obs = Observation(f32(hp), f32(hq), f32(o_pos), f32(o_quat), np.bool_(rep.grasped), np.bool_(sim.state.held),
-                          np.asarray(rep.touch, bool), f32(cmd.channels))
         if rep.numerical_failure:
             break
     g = sim.goal()

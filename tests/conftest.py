@@ -37,3 +37,19 @@ def mjx_sim():
 @pytest.fixture(scope="session")
 def gl_backend() -> str:
     return GL_BACKEND
+
+
+@pytest.fixture(scope="session")
+def trained_cube(tmp_path_factory):
+    """The thesis' cubeFit demos imported, and a tiny pair of nets (the default design) trained on
+    them briefly: one training shared by the modules that need trained nets."""
+    from record.import_thesis import import_thesis
+    from train.experiment import PRESETS, override, run_experiment
+
+    from .paths import thesis_demos
+
+    root = tmp_path_factory.mktemp("trained_cube")
+    import_thesis(thesis_demos() / "cubeFit", root / "cube", "cube_slot", progress=False)
+    cfg = override(PRESETS["small"], ["model.hidden=16", "optim.max_epochs=3"])
+    run_experiment(str(root / "cube"), cfg, str(root / "run"), progress=False)
+    return root

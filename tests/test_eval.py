@@ -17,22 +17,15 @@ import pytest
 from eval.metrics import wilson
 from eval.reproduce import load_policy, policy_arrays
 from eval.run import _REPROS, EvalConfig, evaluate, start_windows
-from record.import_thesis import import_thesis
-from train.experiment import PRESETS, override, run_experiment
 
-from .paths import REPO, thesis_demos
+from .paths import REPO
 
 CFG = EvalConfig(n=3, batch=3, horizon=20, seed=0)
 
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    root = tmp_path_factory.mktemp("eval")
-    data = root / "cube"
-    import_thesis(thesis_demos() / "cubeFit", data, "cube_slot", progress=False)
-    cfg = override(PRESETS["small"], ["model.hidden=16", "optim.max_epochs=3"])
-    run_experiment(str(data), cfg, str(root / "run"), progress=False)
-    return root
+def trained(trained_cube):
+    return trained_cube
 
 
 def test_wilson_interval_known_values():

@@ -24,7 +24,6 @@ from eval.reproduce import (
 from eval.run import EvalConfig, eval_scene, start_windows
 from mjx_scenes.control import Command
 from mjx_scenes.cpu_sim import CpuSim
-from record.import_thesis import import_thesis
 from record.iteration import CHANNELS
 from train.data import (
     WINDOW,
@@ -36,18 +35,11 @@ from train.data import (
 )
 from train.experiment import PRESETS, load_trained, override, run_experiment
 
-from .paths import thesis_demos
 
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    """Real thesis cube demos, the default (grounded) design, a tiny net trained briefly."""
-    root = tmp_path_factory.mktemp("policies")
-    data = root / "cube"
-    import_thesis(thesis_demos() / "cubeFit", data, "cube_slot", progress=False)
-    cfg = override(PRESETS["small"], ["model.hidden=16", "optim.max_epochs=3"])
-    run_experiment(str(data), cfg, str(root / "run"), progress=False)
-    return root
+def trained(trained_cube):
+    return trained_cube
 
 
 def test_event_labels_on_real_demos(trained):

@@ -156,11 +156,10 @@ def prefix_from_reach(pre: Any, manip_first: Any, strategy: str, xp: Any = np) -
     manip window in the loop is the kind it learned from."""
     check_phase_start(strategy)
     if strategy == "repeat":
-        return xp.broadcast_to(manip_first, pre.shape) + 0 * pre
+        return xp.broadcast_to(manip_first, pre.shape)
     if strategy == "shifted":
-        shift = xp.concatenate([xp.zeros(N_CHANNELS), manip_first[POSE] - pre[-1][POSE]])
-        return pre + shift
-    return pre + 0
+        return pre + xp.concatenate([xp.zeros(N_CHANNELS), manip_first[POSE] - pre[-1][POSE]])
+    return pre
 
 
 def manip_prefix(seq: DemoSeq, strategy: str) -> np.ndarray:
@@ -172,7 +171,7 @@ def manip_prefix(seq: DemoSeq, strategy: str) -> np.ndarray:
         pre = manip[:1]
     if len(pre) < WINDOW - 1:  # a very short reach: pad with its first row
         pre = np.concatenate([np.repeat(pre[:1], WINDOW - 1 - len(pre), axis=0), pre])
-    return np.asarray(prefix_from_reach(pre, manip[0], strategy), dtype=float)
+    return np.array(prefix_from_reach(pre, manip[0], strategy), dtype=float)  # a copy: callers may write
 
 
 def phase_rows(seq: DemoSeq, phase: str, strategy: str = "shifted") -> tuple[np.ndarray, int]:
