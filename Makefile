@@ -9,7 +9,7 @@ export PYTHONUNBUFFERED := 1
 export JAX_PLATFORMS ?= cpu
 export PJRT_NPROC ?= 8
 
-.PHONY: demo test bench clean
+.PHONY: demo test bench clean interop
 
 $(STAMP): pyproject.toml
 	@test -n "$(PY)" || { echo "need Python >= 3.11"; exit 1; }
@@ -26,6 +26,14 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(VENV)/bin/python -m eval.bench scenes $(ARGS)
+
+# Our robomimic / LeRobot exports of a real thesis set through the peers' own tools, in a venv of their own
+# (robomimic 0.3.0, lerobot 0.7.1, CUDA torch from PyPI; 6.5 GB, ~5 min to install): results/interop.json.
+interop: $(STAMP)
+	@test -f .venv-interop/.installed || { $(PY) -m venv .venv-interop && \
+	  .venv-interop/bin/python -m pip install -q "robomimic==0.3.0" "lerobot[dataset]==0.7.1" && \
+	  touch .venv-interop/.installed; }
+	.venv-interop/bin/python benchmarks/interop.py --project-python $(VENV)/bin/python $(ARGS)
 
 clean:
 	rm -rf $(VENV) outputs .pytest_cache
