@@ -15,8 +15,10 @@
       per-env outcome agreement between the spawns and the same spawns moved by each shift: the
       ceiling any per-env parity check (MJX vs CPU MuJoCo) can reach with these nets
 
-  python -m eval grasp-quality [DATASET ...] [--results DIR ...] [--mu 0.5] [--edges 4] [--free] [--json]
-      force closure and the Ferrari-Canny epsilon at the grasp: replayed demos, or an evaluation's records
+  python -m eval grasp-quality [DATASET ...] [--results DIR ...] [--thesis-qhull DIR] [--mu 0.5] [--edges 4]
+                               [--free] [--json]
+      force closure and the Ferrari-Canny epsilon at the grasp: replayed demos, an evaluation's records,
+      or the thesis' own force-closure files (fcN.txt, Qhull input), re-judged as published
 
   multi-host (reproduce, sweep; the same command on every host): --coordinator HOST:PORT --num-processes N --process-id I
 """
@@ -28,31 +30,52 @@ import json
 import sys
 from pathlib import Path
 
+from record.cli_errors import (
+    float_list,
+    int_list,
+    main_guard,
+    nonnegative_float,
+    nonnegative_int,
+    positive_int,
+)
 from train import distributed
 
 from .flags import POLICIES, physics_flags, solver_overrides
 
 
+def _hands() -> tuple[str, ...]:
+    from mjx_scenes.hands import HAND_NAMES
+
+    return HAND_NAMES
+
+
+def _tasks() -> tuple[str, ...]:
+    from mjx_scenes.tasks import TASK_NAMES
+
+    return TASK_NAMES
+
+
 def _eval_flags(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--n", type=int, default=64, help="reproductions (per condition)")
-    p.add_argument("--batch", type=int, default=64, help="envs per jitted chunk, sharded over the devices")
-    p.add_argument("--horizon", type=int, default=0,
+    p.add_argument("--n", type=positive_int, default=64, help="reproductions (per condition)")
+    p.add_argument("--batch", type=positive_int, default=64, help="envs per jitted chunk, sharded over the devices")
+    p.add_argument("--horizon", type=nonnegative_int, default=0,
                    help="control steps (0.2 s each); 0 (default): 1.2 x the dataset's longest demo")
     p.add_argument("--policy", choices=POLICIES, default=None,
                    help="the closed loop (eval.policies): grounded (default where the manip net has a release "
                         "head) or thesis (the thesis' loop, echoed channels, release by channel drift)")
     p.add_argument("--event-threshold", type=float, default=0.5,
                    help="grounded loop: the event heads' probability at which the hand closes / lets go")
-    p.add_argument("--pos-range", type=float, default=None, help="spawn position range ± in m (default the task's)")
+    p.add_argument("--pos-range", type=nonnegative_float, default=None,
+                   help="spawn position range ± in m (default the task's)")
     p.add_argument("--spawn", choices=("uniform", "grid"), default="uniform")
     p.add_argument("--wrist-max-speed", type=float, default=1.0,
                    help="m/s the wrist may follow the nets' commands at (inf: snap to each, as the thesis)")
     p.add_argument("--wrist-max-turn", type=float, default=360.0, help="deg/s, likewise for its orientation")
     physics_flags(p)
-    p.add_argument("--hand", default=None, help="the hand model (default: the dataset's)")
-    p.add_argument("--render", type=int, default=0, help="MP4s of the first K envs (needs --out)")
-    p.add_argument("--cpu-reference", type=int, default=0, help="also run the first K spawns in CPU MuJoCo")
-    p.add_argument("--trajectories", type=int, default=0,
+    p.add_argument("--hand", default=None, choices=_hands(), help="the hand model (default: the dataset's)")
+    p.add_argument("--render", type=nonnegative_int, default=0, help="MP4s of the first K envs (needs --out)")
+    p.add_argument("--cpu-reference", type=nonnegative_int, default=0, help="also run the first K spawns in CPU MuJoCo")
+    p.add_argument("--trajectories", type=nonnegative_int, default=0,
                    help="save the first K envs' states and the nearest-spawn demo (trajectories.npz, needs --out)")
     distributed.add_flags(p)
     p.add_argument("--json", action="store_true")
@@ -96,8 +119,9 @@ def main(argv: list[str] | None = None) -> int:
     _eval_flags(r)
     sw = sub.add_parser("sweep", help="a grid of conditions (runs x yaw ranges x seeds), resumable, with a plot")
     sw.add_argument("--run", action="append", required=True, metavar="[LABEL=]WORKDIR[@DATA]")
-    sw.add_argument("--yaw", default="0", help="comma-separated spawn yaw ranges ± (deg), e.g. 0,5,10,15,20,30")
-    sw.add_argument("--seeds", default="0")
+    sw.add_argument("--yaw", type=float_list, default=[0.0],
+                    help="comma-separated spawn yaw ranges ± (deg), e.g. 0,5,10,15,20,30")
+    sw.add_argument("--seeds", type=int_list, default=[0], help="comma-separated seeds")
     sw.add_argument("--out", required=True)
     sw.add_argument("--finished-only", action="store_true",
                     help="run nothing: report the conditions already finished in --out, list the rest")
@@ -106,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
                         "teacher-forced vs free-running prediction on the held-out demos, a plot")
     dg.add_argument("--workdir", required=True)
     dg.add_argument("--data", default=None)
-    dg.add_argument("--envs", type=int, default=4, help="envs to trace (CPU MuJoCo, the run's policy function)")
+    dg.add_argument("--envs", type=positive_int, default=4, help="envs to trace (CPU MuJoCo, the run's policy function)")
     dg.add_argument("--yaw", type=float, default=0.0)
     dg.add_argument("--seed", type=int, default=0)
     dg.add_argument("--out", default=None, help="folder for diagnose.json and diagnose.png")
@@ -116,23 +140,26 @@ def main(argv: list[str] | None = None) -> int:
     se.add_argument("--data", default=None)
     se.add_argument("--yaw", type=float, default=0.0)
     se.add_argument("--seed", type=int, default=0)
-    se.add_argument("--shifts", default="1e-6,1e-4,1e-3", help="comma-separated spawn shifts, m")
+    se.add_argument("--shifts", type=float_list, default=[1e-6, 1e-4, 1e-3], help="comma-separated spawn shifts, m")
     se.add_argument("--out", default=None, help="also write the JSON here")
     _eval_flags(se)
     gq = sub.add_parser("grasp-quality", help="force closure and epsilon at the grasp, for datasets or results")
     gq.add_argument("datasets", nargs="*", help="dataset folders (replayed in CPU MuJoCo up to the grasp)")
     gq.add_argument("--results", action="append", default=[], help="a reproduce or sweep output folder")
-    gq.add_argument("--mu", type=float, default=0.5)
-    gq.add_argument("--edges", type=int, default=4)
+    gq.add_argument("--thesis-qhull", action="append", default=[], metavar="DIR",
+                    help="a folder of the thesis' force-closure files (fcN.txt, Qhull input, §2.1.9): each judged"
+                         " as written (origin row included), as the thesis' criterion ran")
+    gq.add_argument("--mu", type=nonnegative_float, default=0.5, help="friction coefficient (0: frictionless)")
+    gq.add_argument("--edges", type=positive_int, default=4, help="edges per friction cone")
     gq.add_argument("--free", action="store_true", help="replay with the object free (default: pinned until the grasp)")
-    gq.add_argument("--demos", type=int, default=0, help="only the first N demos of each dataset")
+    gq.add_argument("--demos", type=nonnegative_int, default=0, help="only the first N demos of each dataset (0: all)")
     gq.add_argument("--json", action="store_true")
     pl = sub.add_parser("pipeline", help="the main job: scenes -> record -> train -> eval on built-in defaults")
-    pl.add_argument("--task", default="cube_slot")
-    pl.add_argument("--demos", type=int, default=40)
-    pl.add_argument("--epochs", type=int, default=40)
-    pl.add_argument("--reproductions", type=int, default=16)
-    pl.add_argument("--horizon", type=int, default=0, help="control steps; 0 (default): from the demos' length")
+    pl.add_argument("--task", default="cube_slot", choices=_tasks())
+    pl.add_argument("--demos", type=positive_int, default=40)
+    pl.add_argument("--epochs", type=positive_int, default=40)
+    pl.add_argument("--reproductions", type=positive_int, default=16)
+    pl.add_argument("--horizon", type=nonnegative_int, default=0, help="control steps; 0 (default): from the demos' length")
     pl.add_argument("--seed", type=int, default=0)
     pl.add_argument("--out", default="outputs/pipeline")
     pl.add_argument("--no-pictures", action="store_true")
@@ -141,10 +168,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "pipeline":
         from .pipeline import PipelineConfig, format_pipeline, run_pipeline
 
-        s = run_pipeline(PipelineConfig(task=args.task, demos=args.demos, epochs=args.epochs,
-                                        reproductions=args.reproductions, horizon=args.horizon, seed=args.seed,
-                                        out=args.out,
-                                        pictures=not args.no_pictures), progress=not args.json)
+        try:
+            s = run_pipeline(PipelineConfig(task=args.task, demos=args.demos, epochs=args.epochs,
+                                            reproductions=args.reproductions, horizon=args.horizon, seed=args.seed,
+                                            out=args.out, pictures=not args.no_pictures), progress=not args.json)
+        except (ValueError, FileNotFoundError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 1
         print(json.dumps(s, indent=1) if args.json else format_pipeline(s))
         return 0
     if args.command == "grasp-quality":
@@ -152,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
 
         try:
             s = grasp_report(args.datasets, args.results, args.mu, args.edges, not args.free, args.demos,
-                             progress=not args.json)
+                             progress=not args.json, thesis_qhull=args.thesis_qhull)
         except (ValueError, FileNotFoundError) as e:
             print(f"error: {e}", file=sys.stderr)
             return 1
@@ -171,8 +201,7 @@ def main(argv: list[str] | None = None) -> int:
             from .sweep import conditions, format_sweep, parse_run, run_sweep
 
             base = eval_config(args)
-            conds = conditions([parse_run(t) for t in args.run], [float(v) for v in args.yaw.split(",")],
-                               [int(v) for v in args.seeds.split(",")])
+            conds = conditions([parse_run(t) for t in args.run], args.yaw, args.seeds)
             s = run_sweep(conds, base, args.out, progress=not args.json, hand=args.hand, render=args.render,
                           cpu_reference=args.cpu_reference, trajectories=args.trajectories,
                           finished_only=args.finished_only)
@@ -191,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
 
             run = parse_run(args.workdir, args.data)
             s = outcome_sensitivity(run.workdir, run.data, eval_config(args, yaw_deg=args.yaw, seed=args.seed),
-                                    [float(v) for v in args.shifts.split(",")], progress=not args.json, hand=args.hand)
+                                    args.shifts, progress=not args.json, hand=args.hand)
             if args.out:
                 Path(args.out).parent.mkdir(parents=True, exist_ok=True)
                 Path(args.out).write_text(json.dumps(s, indent=1))
@@ -214,4 +243,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(main_guard(main))

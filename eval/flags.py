@@ -11,9 +11,12 @@ SOLVER_FLAGS = ("timestep", "solver_iterations", "ls_iterations")  # eval.run.Ev
 
 def physics_flags(p: argparse.ArgumentParser) -> None:
     """The solver settings of eval.run.EvalConfig; left out, its defaults (the recorder's)."""
-    p.add_argument("--timestep", type=float, default=None, help="physics step, s (divides the 0.2 s period; default 0.005)")
-    p.add_argument("--solver-iterations", type=int, default=None, help="default 10")
-    p.add_argument("--ls-iterations", type=int, default=None, help="line-search iterations (default 10)")
+    from record.cli_errors import positive_float, positive_int
+
+    p.add_argument("--timestep", type=positive_float, default=None,
+                   help="physics step, s (divides the 0.2 s period; default 0.005)")
+    p.add_argument("--solver-iterations", type=positive_int, default=None, help="default 10")
+    p.add_argument("--ls-iterations", type=positive_int, default=None, help="line-search iterations (default 10)")
 
 
 def solver_overrides(args: argparse.Namespace) -> dict[str, Any]:

@@ -1,5 +1,6 @@
 """`python -m eval grasp-quality`: force-closure rate (95 % Wilson interval) and mean epsilon at the
-grasp, by task and haptic condition, for replayed datasets and for evaluation results."""
+grasp, by task and haptic condition, for replayed datasets and for evaluation results; and the
+thesis' own force-closure files (fcN.txt, Qhull input), judged as written."""
 
 from __future__ import annotations
 
@@ -35,16 +36,53 @@ def _results_rows(folder: Path) -> list[dict[str, Any]]:
     return rows
 
 
+def thesis_qhull_report(folder: str | Path) -> dict[str, Any]:
+    """Every `fcN.txt` of a folder (the thesis' force-closure export, shared/docs/thesis-system.md
+    §2.1.9) judged as written, origin row included, as the thesis' criterion ran: force closure,
+    epsilon and hull volume per file, the rate with its interval. A file that cannot be read is
+    listed under `skipped` with its problem; none readable is a ValueError naming the folder."""
+    import re
+
+    from .grasp_quality import hull_closure, read_qhull_input, summarize_closures
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: not a folder")
+    number = re.compile(r"^fc(\d+)\.txt$")
+    files = sorted((f for f in folder.iterdir() if number.match(f.name)), key=lambda f: int(number.match(f.name)[1]))
+    if not files:
+        raise FileNotFoundError(f"{folder}: no fcN.txt files (the thesis' force-closure export) here")
+    per_file, skipped, closures = [], [], []
+    for f in files:
+        try:
+            pts = read_qhull_input(str(f))
+            if pts.shape[1] != 6:
+                raise ValueError(f"{f}: {pts.shape[1]}-D points, the thesis wrote 6-D wrenches")
+        except (ValueError, OSError) as e:
+            skipped.append(dict(file=str(f), problem=str(e).removeprefix(f"{f}: ")))
+            continue
+        c = hull_closure(pts)
+        closures.append(c)
+        per_file.append(dict(file=f.name, points=len(pts), fingers=(len(pts) - 1) // 5, force_closure=c.force_closure,
+                             epsilon=round(c.epsilon, 6), volume=c.volume, rank=c.rank, reason=c.reason))
+    if not per_file:
+        raise ValueError(f"{folder}: none of its {len(files)} fcN.txt files could be read"
+                         f" ({skipped[0]['file']}: {skipped[0]['problem']})")
+    return dict(folder=str(folder), files=len(files), **summarize_closures(closures), skipped=skipped,
+                per_file=per_file)
+
+
 def _rate(recs: list[dict[str, Any]]) -> float | None:
     return round(sum(r["outcome"] == "success" for r in recs) / len(recs), 4) if recs else None
 
 
 def grasp_report(datasets: list[str], results: list[str], mu: float = 0.5, edges: int = 4, pinned: bool = True,
-                 first: int = 0, progress: bool = True) -> dict[str, Any]:
-    if not datasets and not results:
-        raise ValueError("give at least one dataset folder or --results folder")
+                 first: int = 0, progress: bool = True, thesis_qhull: list[str] = ()) -> dict[str, Any]:
+    if not datasets and not results and not thesis_qhull:
+        raise ValueError("give at least one dataset folder, --results folder or --thesis-qhull folder")
     t0 = time.perf_counter()
-    out: dict[str, Any] = dict(mu=mu, edges=edges, datasets=[], results=[])
+    out: dict[str, Any] = dict(mu=mu, edges=edges, datasets=[], results=[],
+                               thesis_qhull=[thesis_qhull_report(f) for f in thesis_qhull])
     for d in datasets:
         from record.dataset import Dataset
 
@@ -59,7 +97,8 @@ def grasp_report(datasets: list[str], results: list[str], mu: float = 0.5, edges
 
 
 def format_grasp_report(s: dict[str, Any]) -> str:
-    lines = [f"force closure at the grasp (mu = {s['mu']}, {s['edges']} cone edges, torque scale 1/radius); {s['seconds']} s"]
+    lines = [f"force closure at the grasp (mu = {s['mu']}, {s['edges']} cone edges, torque scale 1/radius); {s['seconds']} s"
+             if s["datasets"] or s["results"] else f"force closure (Qhull); {s['seconds']} s"]
     if s["datasets"]:
         lines.append(f"  {'dataset':34s}{'task':>14s}{'haptic':>8s}{'grasps':>8s}{'closure':>9s}{'95 % CI':>14s}"
                      f"{'mean eps':>10s}{'per 10k s':>10s}")
@@ -77,4 +116,12 @@ def format_grasp_report(s: dict[str, Any]) -> str:
             lines.append(f"  {r['condition'][:34]:34s}{r['task']:>14s}{r['n']:>8d}{100 * r['rate']:>8.1f}%"
                          f"{f'{100 * lo:.1f}-{100 * hi:.1f}':>14s}{r['mean_epsilon']:>10.4f}"
                          f"{f(r['success_given_closure']):>9s}{f(r['success_given_no_closure']):>9s}")
+    if s.get("thesis_qhull"):
+        lines.append("  the thesis' force-closure files, judged as written (its own cones: mu ~ 0.01, §2.1.9)")
+        lines.append(f"  {'folder':34s}{'files':>8s}{'judged':>8s}{'closure':>9s}{'95 % CI':>14s}{'mean eps':>10s}")
+        for r in s["thesis_qhull"]:
+            lo, hi = r["wilson95"]
+            lines.append(f"  {Path(r['folder']).name[:34]:34s}{r['files']:>8d}{r['n']:>8d}{100 * r['rate']:>8.1f}%"
+                         f"{f'{100 * lo:.1f}-{100 * hi:.1f}':>14s}{r['mean_epsilon']:>10.4f}")
+            lines += [f"    skipped {k['file']}: {k['problem']}" for k in r["skipped"]]
     return "\n".join(lines)

@@ -37,6 +37,14 @@ class PipelineConfig:
 
 def run_pipeline(cfg: PipelineConfig, progress: bool = True) -> dict[str, Any]:
     from mjx_scenes.gl import choose_gl_backend
+    from mjx_scenes.tasks import get_task
+
+    get_task(cfg.task)  # up front, not after the scenes stage (a ValueError that lists the tasks)
+    for name in ("demos", "epochs", "hidden", "reproductions"):
+        if getattr(cfg, name) < 1:
+            raise ValueError(f"pipeline: {name} must be at least 1, got {getattr(cfg, name)}")
+    if cfg.horizon < 0:
+        raise ValueError(f"pipeline: horizon must be 0 (from the demos) or more, got {cfg.horizon}")
 
     gl = choose_gl_backend()  # before anything imports mujoco
     from record.demo import DemoConfig, run_demo

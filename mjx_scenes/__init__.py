@@ -13,6 +13,10 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from . import quiet as _quiet
+
+_quiet.install()  # mujoco-mjx's "Failed to import warp" notice (Warp is an optional backend we do not use)
+
 _EXPORTS = {
     "SceneConfig": "builder", "build_model": "builder", "build_spec": "builder", "to_xml": "builder",
     "Command": "control", "CHANNEL_NAMES": "hands", "FINGERS": "hands", "HANDS": "hands", "N_CHANNELS": "hands",

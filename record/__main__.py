@@ -3,6 +3,7 @@
   demo           the main job: every scene, scripted grasp-and-lift, pictures
   import-thesis  a folder of the thesis' reachN/manipN files -> our dataset format
   info           per-demo lengths and flags of a dataset (alias: list)
+  check          read every demo file of a dataset, list the missing or damaged ones (exit 1 if any)
   export         a dataset -> the thesis text format, robomimic HDF5 or LeRobot v3
   replay         drive our VE open loop through a dataset's demos (CPU MuJoCo)
   fit-report     where fingertips touched at the grasp and where objects were released (fitting evidence)
@@ -17,12 +18,17 @@ import argparse
 import json
 import sys
 
+from .cli_errors import main_guard, nonnegative_int, positive_int, warn
+
 
 def _print(summary: dict, as_json: bool, text: str) -> None:
     print(json.dumps(summary, indent=2, default=str) if as_json else text)
 
 
 def main(argv: list[str] | None = None) -> int:
+    from mjx_scenes.hands import HAND_NAMES
+    from mjx_scenes.tasks import TASK_NAMES
+
     parser = argparse.ArgumentParser(prog="python -m record", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -34,11 +40,13 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
 
     imp = sub.add_parser("import-thesis", help="import a folder of thesis recordings")
-    imp.add_argument("folder")
-    imp.add_argument("--task", required=True)
-    imp.add_argument("--hand", default="skeletal")
-    imp.add_argument("--haptic", choices=("on", "off"), default=None)
-    imp.add_argument("-o", "--out", required=True)
+    imp.add_argument("folder", help="a folder of reachN.txt / manipN.txt pairs")
+    imp.add_argument("--task", required=True, choices=TASK_NAMES, help="the task the demos perform")
+    imp.add_argument("--hand", default="skeletal", choices=HAND_NAMES,
+                     help="the hand model they were recorded with (default skeletal, the human hand)")
+    imp.add_argument("--haptic", choices=("on", "off"), default=None,
+                     help="whether the glove's vibration feedback was on (recorded in the manifest; default unknown)")
+    imp.add_argument("-o", "--out", required=True, help="the dataset folder to write")
     imp.add_argument("--resume", action="store_true", help="add to an existing dataset, skipping demos it has")
     imp.add_argument("--json", action="store_true")
 
@@ -46,18 +54,19 @@ def main(argv: list[str] | None = None) -> int:
         inf = sub.add_parser(name, help="per-demo lengths and flags of a dataset")
         inf.add_argument("dataset")
         inf.add_argument("--json", action="store_true")
+    chk = sub.add_parser("check", help="read every demo file of a dataset; list the missing or damaged ones")
+    chk.add_argument("dataset")
+    chk.add_argument("--json", action="store_true")
 
     exp = sub.add_parser("export", help="export a dataset")
     exp.add_argument("dataset")
     exp.add_argument("--format", choices=("thesis", "hdf5", "lerobot"), default="thesis")
     exp.add_argument("--seed", type=int, default=0, help="train/valid split seed (hdf5, lerobot)")
-    exp.add_argument("--raw-actions", action="store_true",
-                     help="hdf5: keep actions in raw units, not normalised to [-1, 1] (robomimic's tools refuse them)")
     exp.add_argument("-o", "--out", required=True)
     exp.add_argument("--json", action="store_true")
     rep = sub.add_parser("replay", help="open-loop replay of demos in CPU MuJoCo through the grasp rules")
     rep.add_argument("dataset")
-    rep.add_argument("--demo", type=int, action="append", help="demo index (repeatable); default all")
+    rep.add_argument("--demo", type=nonnegative_int, action="append", help="demo index (repeatable); default all")
     rep.add_argument("--video", default=None, help="render the replayed demos into this MP4 file")
     rep.add_argument("--viewer", action="store_true", help="watch the replay in mujoco's viewer, in real time")
     rep.add_argument("--pin-until-grasp", action="store_true",
@@ -76,69 +85,68 @@ def main(argv: list[str] | None = None) -> int:
     fa.add_argument("--search", action="store_true", help="re-search shift/yaw/scale (minutes per task)")
     fa.add_argument("--json", action="store_true")
     syn = sub.add_parser("synth", help="synthetic demonstrations through the glove emulator and the recorder")
-    syn.add_argument("--task", required=True)
-    syn.add_argument("-n", type=int, default=200)
+    syn.add_argument("--task", required=True, choices=TASK_NAMES)
+    syn.add_argument("-n", type=positive_int, default=200, help="demos to record")
     syn.add_argument("--haptic", choices=("on", "off"), default="on")
     syn.add_argument("--seed", type=int, default=0)
-    syn.add_argument("--hand", default="skeletal")
-    syn.add_argument("--link", default="emulate", help="emulate (serial pty, default) or direct (no serial link)")
-    syn.add_argument("--workers", type=int, default=1, help="processes (each with its own emulator)")
+    syn.add_argument("--hand", default="skeletal", choices=HAND_NAMES)
+    syn.add_argument("--link", default="emulate", choices=("emulate", "direct"),
+                     help="emulate (serial pty, default) or direct (no serial link)")
+    syn.add_argument("--workers", type=positive_int, default=1, help="processes (each with its own emulator)")
     syn.add_argument("--save-scripts", default=None, help="folder for each demo's glove script (.npz)")
     syn.add_argument("-o", "--out", required=True)
     syn.add_argument("--json", action="store_true")
     ses = sub.add_parser("session", help="record demonstrations with a glove")
-    ses.add_argument("--task", required=True)
+    ses.add_argument("--task", required=True, choices=TASK_NAMES)
     ses.add_argument("--glove", required=True, help="serial device, emulate:SCRIPT or direct:SCRIPT")
     ses.add_argument("--no-haptics", action="store_true")
-    ses.add_argument("--hand", default="skeletal")
+    ses.add_argument("--hand", default="skeletal", choices=HAND_NAMES)
     ses.add_argument("--calibration", default=None, help="a calibration JSON (default: the thesis' constants)")
-    ses.add_argument("-n", "--demos", type=int, default=1)
+    ses.add_argument("-n", "--demos", type=positive_int, default=1)
     ses.add_argument("--viewer", action="store_true", help="open mujoco's viewer (keys W/S, A/D, Q/E move the wrist)")
     ses.add_argument("-o", "--out", required=True)
     ses.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
 
+    # errors: usage exits 2 (argparse); data errors (DatasetError, CalibrationError, GloveLost, a
+    # missing file, ...) reach main_guard, which prints `error: <file>: <problem>` and exits 1
     if args.command == "demo":
         return _demo(parser, args)
-    from .dataset import DatasetError
+    if args.command == "import-thesis":
+        return _import(args)
+    if args.command in ("info", "list"):
+        return _info(args)
+    if args.command == "check":
+        return _check(args)
+    if args.command == "replay":
+        return _replay(args)
+    if args.command == "fit-report":
+        from .fit_report import fit_report, format_fit_report
 
-    try:
-        if args.command == "import-thesis":
-            return _import(parser, args)
-        if args.command in ("info", "list"):
-            return _info(args)
-        if args.command == "replay":
-            return _replay(args)
-        if args.command == "fit-report":
-            from .fit_report import fit_report, format_fit_report
+        s = fit_report(args.dataset)
+        _print(s, args.json, format_fit_report(s))
+        return 0
+    if args.command == "fit-geometry":
+        from .fit_geometry import fit_geometry, format_fit_geometry
 
-            s = fit_report(args.dataset)
-            _print(s, args.json, format_fit_report(s))
-            return 0
-        if args.command == "fit-geometry":
-            from .fit_geometry import fit_geometry, format_fit_geometry
+        s = fit_geometry(args.dataset, search=not args.no_search)
+        _print(s, args.json, format_fit_geometry(s))
+        return 0
+    if args.command == "fit-all":
+        return _fit_all(args)
+    if args.command in ("synth", "session"):
+        return _record(args)
+    if args.command == "export":
+        from .export import export_hdf5, export_lerobot, export_thesis
 
-            s = fit_geometry(args.dataset, search=not args.no_search)
-            _print(s, args.json, format_fit_geometry(s))
-            return 0
-        if args.command == "fit-all":
-            return _fit_all(args)
-        if args.command in ("synth", "session"):
-            return _record(args)
-        if args.command == "export":
-            from .export import export_hdf5, export_lerobot, export_thesis
-
-            if args.format == "thesis":
-                s = export_thesis(args.dataset, args.out)
-            elif args.format == "hdf5":
-                s = export_hdf5(args.dataset, args.out, seed=args.seed, normalize_actions=not args.raw_actions)
-            else:
-                s = export_lerobot(args.dataset, args.out, seed=args.seed)
-            _print(s, args.json, f"exported {s['demos']} demos of {s['dataset']} to {s['out']} ({s['format']} format)")
-            return 0
-    except DatasetError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+        if args.format == "thesis":
+            s = export_thesis(args.dataset, args.out)
+        elif args.format == "hdf5":
+            s = export_hdf5(args.dataset, args.out, seed=args.seed)
+        else:
+            s = export_lerobot(args.dataset, args.out, seed=args.seed)
+        _print(s, args.json, f"exported {s['demos']} demos of {s['dataset']} to {s['out']} ({s['format']} format)")
+        return 0
     return 2
 
 
@@ -174,9 +182,11 @@ def _record(args: argparse.Namespace) -> int:
     from .session import close_cached_links, run_session, run_synth
 
     if args.command == "synth":
-        s = run_synth(args.task, args.n, args.out, haptic=args.haptic == "on", seed=args.seed, hand=args.hand,
-                      link=args.link, workers=args.workers, scripts_dir=args.save_scripts, progress=not args.json)
-        close_cached_links()
+        try:
+            s = run_synth(args.task, args.n, args.out, haptic=args.haptic == "on", seed=args.seed, hand=args.hand,
+                          link=args.link, workers=args.workers, scripts_dir=args.save_scripts, progress=not args.json)
+        finally:
+            close_cached_links()
     else:
         from .calibration import THESIS_CALIBRATION, Calibration
 
@@ -213,32 +223,53 @@ def _demo(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     return 0
 
 
-def _import(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+def _import(args: argparse.Namespace) -> int:
     from dataclasses import asdict
-
-    from mjx_scenes.hands import get_hand
-    from mjx_scenes.tasks import get_task
 
     from .import_thesis import import_thesis
 
-    try:
-        get_task(args.task), get_hand(args.hand)
-    except ValueError as e:
-        parser.error(str(e))
     haptic = None if args.haptic is None else args.haptic == "on"
     r = import_thesis(args.folder, args.out, args.task, args.hand, haptic, resume=args.resume,
                       progress=not args.json)
+    for f in r.empty_manip:
+        warn(f"{f}: empty manip file: its demo is imported as never grasped")
+    for d in r.duplicates:
+        a, b = d["demos"]
+        warn(f"{d['files'][1]} is byte-identical to {d['files'][0]}"
+             + (" (and so are their manip files)" if len(d["files"]) > 2 else "")
+             + f": demo {b} is a copy of demo {a} (both imported; demo {b} is marked duplicate_of)")
     lines = [f"imported {r.imported} of {r.pairs_found} demos from {r.folder} into {r.out} in {r.seconds} s"
              + (f" ({r.already_present} already present)" if r.already_present else ""),
              f"never grasped: {len(r.never_grasped)} {r.never_grasped[:10]}",
              f"skipped: {len(r.skipped)}"]
     lines += [f"  {s['file']}:{s['line']}: {s['problem']}" for s in r.skipped]
+    lines.append(f"empty manip files: {len(r.empty_manip)}; byte-identical duplicates: {len(r.duplicates)}"
+                 + "".join(f" {d['demos']}" for d in r.duplicates))
     lines.append(f"notes: {r.notes or 'none'}")
     lines += [f"  {n}" for n in r.note_examples]
     lines.append(f"unity frames (object, target): {r.unity_frames['object']}, {r.unity_frames['target']};"
                  f" Unity target origin at {r.anchor}")
     _print(asdict(r), args.json, "\n".join(lines))
+    if r.imported == 0 and r.already_present == 0:
+        why = (f"none of its {r.pairs_found} demos could be imported ({len(r.skipped)} skipped, see the report)"
+               if r.pairs_found else "holds no reachN.txt / manipN.txt files")
+        print(f"error: {r.folder}: {why}; nothing was written to {r.out}", file=sys.stderr)
+        return 1
     return 0
+
+
+def _check(args: argparse.Namespace) -> int:
+    from .dataset import Dataset
+
+    ds = Dataset(args.dataset)
+    bad = ds.check()
+    s = dict(dataset=str(ds.path), demos=len(ds), damaged=bad, orphan_files=ds.orphans())
+    lines = [f"{ds.path}: {len(ds)} demos read, {len(bad)} missing or damaged"]
+    lines += [f"  {b['file']}: {b['problem']}" for b in bad]
+    if s["orphan_files"]:
+        lines.append(f"orphan demo files (interrupted writes, not in the manifest): {s['orphan_files']}")
+    _print(s, args.json, "\n".join(lines))
+    return 1 if bad else 0
 
 
 def _replay(args: argparse.Namespace) -> int:
@@ -288,4 +319,4 @@ def _info(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main_guard(main))

@@ -19,6 +19,8 @@ import io
 import json
 import os
 import time
+import zipfile
+import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Iterator
@@ -174,15 +176,43 @@ class Dataset:
         return name
 
     def load(self, key: int | str) -> Demo:
+        if isinstance(key, int) and not 0 <= key < len(self.manifest.demos):
+            raise DatasetError(f"{self.path}: no demo {key}; it holds {len(self)} (0..{len(self) - 1})")
         entry = self.manifest.demos[key] if isinstance(key, int) else self._entry(key)
         f = self.path / entry["file"]
         try:
             with np.load(f, allow_pickle=False) as z:
                 arrays = {k: z[k] for k in FIELDS}
                 info = json.loads(str(z["info"]))
-        except (OSError, KeyError, ValueError) as e:
-            raise DatasetError(f"{f}: cannot read demo ({e})") from None
-        return Demo(**arrays, info=info)
+        except FileNotFoundError:
+            raise DatasetError(f"{f}: cannot read demo, the file is missing (the manifest lists it)") from None
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as e:
+            raise DatasetError(f"{f}: cannot read demo, the file is damaged ({type(e).__name__}: {e})"
+                               + self._check_hint()) from None
+        try:
+            return Demo(**arrays, info=info)
+        except DatasetError as e:
+            raise DatasetError(f"{f}: {e}") from None
+
+    def _check_hint(self) -> str:
+        return f"; `python -m record check {self.path}` lists every damaged one"
+
+    def check(self) -> list[dict[str, str]]:
+        """Every listed demo whose file is missing, damaged or unlike its manifest entry, as
+        [{demo, file, problem}] (empty when all are intact). Reads every file."""
+        bad = []
+        for i, entry in enumerate(self.manifest.demos):
+            f = str(self.path / entry["file"])
+            try:
+                d = self.load(i)
+            except DatasetError as e:
+                bad.append(dict(demo=entry["name"], file=f,
+                                problem=str(e).removeprefix(f"{f}: ").removesuffix(self._check_hint())))
+                continue
+            if len(d) != entry["length"] or d.grasp_row != entry["grasp_row"]:
+                bad.append(dict(demo=entry["name"], file=f, problem=f"{len(d)} rows, grasp row {d.grasp_row}; the"
+                                f" manifest says {entry['length']} rows, grasp row {entry['grasp_row']}"))
+        return bad
 
     def _entry(self, name: str) -> dict[str, Any]:
         for d in self.manifest.demos:

@@ -12,8 +12,10 @@ Per demo (thesis-system.md §0, §1.2, §1.7):
   is the smallest turn of the rig's rest pose that leaves both model frames axis-aligned up to a
   yaw (`estimate_hand_start`), and the median object spawn lands on the task's nominal spawn.
 
-A demo that cannot be read is skipped and reported with file and line; oddities are counted.
-Demos already written stay written whatever happens later (atomic files, manifest last).
+A demo that cannot be read is skipped and reported with file and line; oddities are counted; empty
+manip files and byte-identical demos (a recording saved twice) are reported. Demos already written
+stay written whatever happens later (atomic files, manifest last); an import that writes no demo
+creates no dataset and leaves an existing one as it was.
 """
 
 from __future__ import annotations
@@ -79,6 +81,8 @@ class ImportReport:
     already_present: int = 0
     never_grasped: list[str] = field(default_factory=list)
     skipped: list[dict[str, Any]] = field(default_factory=list)
+    empty_manip: list[str] = field(default_factory=list)  # manip files with no iteration (imported as never grasped)
+    duplicates: list[dict[str, Any]] = field(default_factory=list)  # byte-identical demos: {demos, files}
     notes: dict[str, int] = field(default_factory=dict)
     note_examples: list[str] = field(default_factory=list)
     unity_frames: dict[str, list[float]] = field(default_factory=dict)
@@ -265,6 +269,28 @@ def build_demo(raw: _Raw, task_name: str, frames: dict[str, np.ndarray], anchor:
     )
 
 
+def find_duplicates(pairs: list[tuple[int, Path | None, Path | None]]) -> list[dict[str, Any]]:
+    """Demos whose reach and manip files are byte-identical to an earlier demo's (a recording
+    saved twice): [{demos: [first, copy], files: [reach, reach copy, manip, manip copy]}]."""
+    import hashlib
+
+    def digest(p: Path | None) -> str | None:
+        return hashlib.sha256(p.read_bytes()).hexdigest() if p is not None else None
+
+    first: dict[tuple[str | None, str | None], tuple[int, Path | None, Path | None]] = {}
+    out = []
+    for number, reach, manip in pairs:
+        if reach is None:
+            continue
+        key = (digest(reach), digest(manip))
+        if key in first:
+            n0, r0, m0 = first[key]
+            out.append(dict(demos=[n0, number], files=[str(r0), str(reach)] + ([str(m0), str(manip)] if manip else [])))
+        else:
+            first[key] = (number, reach, manip)
+    return out
+
+
 def import_thesis(folder: str | Path, out: str | Path, task: str, hand: str = "skeletal",
                   haptic: bool | None = None, resume: bool = False, progress: bool = True) -> ImportReport:
     """Import every demo of `folder` into the dataset `out`; returns the report (never raises per demo)."""
@@ -277,6 +303,14 @@ def import_thesis(folder: str | Path, out: str | Path, task: str, hand: str = "s
     pairs, _ = find_pairs(folder)
     report = ImportReport(folder=str(folder), out=str(out), task=get_task(task).name, hand=hand, haptic=haptic,
                           pairs_found=len(pairs))
+    existing = (out / "manifest.json").exists()
+    if existing and not resume:
+        raise DatasetError(f"{out}: a dataset already exists here (refusing to overwrite it)")
+    if existing:
+        m = Dataset(out).manifest
+        if m.task != task or m.hand != hand:
+            raise DatasetError(f"{out}: existing dataset is {m.task}/{m.hand}, not {task}/{hand}")
+    report.duplicates = find_duplicates(pairs)
     raws: list[_Raw] = []
     counts: Counter[str] = Counter()
     for number, reach_path, manip_path in tqdm(pairs, desc="reading", unit="demo", disable=not progress):
@@ -291,6 +325,8 @@ def import_thesis(folder: str | Path, out: str | Path, task: str, hand: str = "s
             continue
         if manip_path is None:
             counts["missing_manip_file"] += 1
+        elif len(manip.rows) == 0:
+            report.empty_manip.append(str(manip_path))
         for nt in reach.notes + (manip.notes if manip else []):
             counts[nt.kind] += 1
             if len(report.note_examples) < 20:
@@ -301,15 +337,9 @@ def import_thesis(folder: str | Path, out: str | Path, task: str, hand: str = "s
     frames, anchor = infer_frames(samples, task, hand_start)
     source = dict(folder=str(folder.resolve()), format="thesis text (reachN.txt / manipN.txt)",
                   origin="github.com/alexamor/Thesis GloveVRDemo/Assets/Recordings (as given)")
-    ds = Dataset.create(out, task=task, hand=hand, haptic=haptic, source=source,
-                        calibration=THESIS_CALIBRATION, exist_ok=resume)
-    if resume and (ds.manifest.task != task or ds.manifest.hand != hand):
-        raise DatasetError(f"{out}: existing dataset is {ds.manifest.task}/{ds.manifest.hand}, not {task}/{hand}")
-    ds.manifest.provenance.update(hand_start=list(hand_start), hand_start_fit=fit,
-                                  unity_frames={k: v.tolist() for k, v in frames.items()},
-                                  unity_target_origin_world=anchor.tolist(), importer="record import-thesis")
-    ds._write_manifest()
-    done = {d["name"] for d in ds.manifest.demos}
+    ds = Dataset(out) if existing else None
+    done = {d["name"] for d in ds.manifest.demos} if ds else set()
+    duplicate_of = {b: a for dup in report.duplicates for a, b in [dup["demos"]]}
     for raw in tqdm(raws, desc="writing", unit="demo", disable=not progress):
         name = f"demo_{raw.number:05d}"
         if name in done:
@@ -321,6 +351,17 @@ def import_thesis(folder: str | Path, out: str | Path, task: str, hand: str = "s
             report.skipped.append(dict(demo=raw.number, file=raw.reach.path, line=getattr(e, "line", 0),
                                        problem=str(e)))
             continue
+        if raw.number in duplicate_of:
+            demo.info["duplicate_of"] = f"demo_{duplicate_of[raw.number]:05d}"
+            demo.info["notes"] = sorted(set(demo.info["notes"]) | {"byte_identical_duplicate"})
+        if report.imported == 0:  # the dataset is made (or its provenance updated) with its first new demo:
+            # an import that writes nothing leaves nothing behind, and an existing dataset untouched
+            ds = ds or Dataset.create(out, task=task, hand=hand, haptic=haptic, source=source,
+                                      calibration=THESIS_CALIBRATION)
+            ds.manifest.provenance.update(hand_start=list(hand_start), hand_start_fit=fit,
+                                          unity_frames={k: v.tolist() for k, v in frames.items()},
+                                          unity_target_origin_world=anchor.tolist(), importer="record import-thesis")
+            ds._write_manifest()
         ds.add(demo, name)
         report.imported += 1
         if demo.grasp_row < 0:

@@ -20,7 +20,7 @@ from mjx_scenes.scene import make_scene
 from mjx_scenes.success import classify_outcome
 from mjx_scenes.render import Mp4Writer
 
-from .dataset import Dataset, Demo
+from .dataset import Dataset, DatasetError, Demo
 
 GRASP_AGREEMENT_ROWS = 2
 SETTLE_STEPS = 5  # control steps after the last row, hand still, before the goal is judged
@@ -110,9 +110,12 @@ def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = T
 
     t0 = time.perf_counter()
     ds = Dataset(path)
+    idx = list(range(len(ds))) if demos is None else demos
+    bad = [i for i in idx if not 0 <= i < len(ds)]
+    if bad:
+        raise DatasetError(f"{ds.path}: no demo {bad[0]}; it holds {len(ds)} demos (indices 0..{len(ds) - 1})")
     scene = make_scene(ds.manifest.task, ds.manifest.hand, SceneConfig(control_period=ds.manifest.sample_period))
     sim = CpuSim(scene, pin_until_grasp=pin_until_grasp)
-    idx = list(range(len(ds))) if demos is None else demos
     results = []
     vid = _video(sim, video) if video else (_Viewer(sim) if viewer else None)
     try:

@@ -102,6 +102,13 @@ class _Link:
         self.script: GloveScript | None = None
         self.direct: DirectGlove | None = None
         self._pending: GloveFrame | None = None
+        try:
+            self._open(spec, rate_hz, emulator_faults)
+        except BaseException:  # a glove that cannot be opened: close what was started (the emulator)
+            self.close()
+            raise
+
+    def _open(self, spec: str, rate_hz: float, emulator_faults: tuple) -> None:
         kind, _, arg = spec.partition(":")
         if kind == "direct":
             self.script = GloveScript.load(arg) if arg else None
@@ -274,11 +281,11 @@ def run_session(task: str, glove: str, out: str, haptic: bool = True, hand: str 
     """`record session`: demos from a glove (a person, or `emulate:SCRIPT` / `direct:SCRIPT` headless)."""
     t0 = time.perf_counter()
     scene = make_scene(task, hand)
-    ds = Dataset.create(out, task, hand, haptic, source=dict(kind="session", glove=glove),
-                        calibration=calibration.to_json(), exist_ok=True)
     summary = SessionSummary(task, hand, haptic, str(out))
-    link = _Link(glove, emulator_faults=emulator_faults)
-    try:
+    link = _Link(glove, emulator_faults=emulator_faults)  # a glove that cannot be opened (GloveLost) or a
+    try:  # bad script (DatasetError) ends the session before any dataset is created
+        ds = Dataset.create(out, task, hand, haptic, source=dict(kind="session", glove=glove),
+                            calibration=calibration.to_json(), exist_ok=True)
         rec = Recorder(scene, link.input, calibration, RecorderConfig(haptics=haptic))
         for _ in range(demos):
             if link.script is not None:

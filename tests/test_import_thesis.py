@@ -174,7 +174,7 @@ def test_cli_import_reports_skips_as_json(tmp_path):
     assert s["imported"] == 6 and len(s["skipped"]) == 2 and s["haptic"] is True
     bad = subprocess.run([sys.executable, "-m", "record", "import-thesis", str(folder), "--task", "cup",
                           "-o", str(tmp_path / "x")], capture_output=True, text=True, timeout=60, cwd=REPO)
-    assert bad.returncode == 2 and "unknown task 'cup'" in bad.stderr
+    assert bad.returncode == 2 and "invalid choice: 'cup'" in bad.stderr
 
 
 def test_kill_9_mid_import_leaves_only_whole_demos(tmp_path):

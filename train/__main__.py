@@ -12,6 +12,8 @@ import json
 import sys
 from pathlib import Path
 
+from record.cli_errors import int_list, main_guard
+
 from . import distributed
 
 
@@ -44,29 +46,39 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] == "sweep":
         p = argparse.ArgumentParser(prog="python -m train sweep")
         p.add_argument("--data", action="append", required=True)
-        p.add_argument("--configs", default="thesis")
-        p.add_argument("--seeds", default="0")
+        p.add_argument("--configs", default="thesis", help=f"comma-separated presets: {', '.join(sorted(PRESETS))}")
+        p.add_argument("--seeds", type=int_list, default=[0], help="comma-separated seeds")
         p.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2",
                        help="sweep a config key over values (repeatable: the product is run)")
         p.add_argument("--workdir", required=True)
         _common(p)
         args = p.parse_args(argv[1:])
+        configs = args.configs.split(",")
+        unknown = [c for c in configs if c not in PRESETS]
+        if unknown:
+            p.error(f"argument --configs: unknown preset {unknown[0]!r} (choose from {', '.join(sorted(PRESETS))})")
+        bad_grid = [g for g in args.grid if "=" not in g]
+        if bad_grid:
+            p.error(f"argument --grid: {bad_grid[0]!r}: expected KEY=V1,V2")
         distributed.initialize(args)
         import itertools
 
         grid = [[f"{k}={v}" for v in vals.split(",")] for k, _, vals in (g.partition("=") for g in args.grid)]
         rows = []
-        for data, name, point, seed in itertools.product(args.data, args.configs.split(","), itertools.product(*grid),
-                                                         [int(v) for v in args.seeds.split(",")]):
-            cfg = override(PRESETS[name], args.set + list(point) + [f"seed={seed}"])
-            cond = name + "".join(f"_{a.replace('=', '-')}" for a in point)
-            wd = Path(args.workdir) / Path(data).name / cond / f"seed{seed}"
-            done = wd / "summary.json"
-            if done.exists() and not args.resume:
-                s = json.loads(done.read_text())  # a finished condition is not redone
-            else:
-                s = run_experiment(data, cfg, str(wd), resume=args.resume, progress=not args.json)
-            rows.append(dict(data=data, config=cond, seed=seed, workdir=str(wd), nets=s["nets"]))
+        try:
+            for data, name, point, seed in itertools.product(args.data, configs, itertools.product(*grid), args.seeds):
+                cfg = override(PRESETS[name], args.set + list(point) + [f"seed={seed}"])
+                cond = name + "".join(f"_{a.replace('=', '-')}" for a in point)
+                wd = Path(args.workdir) / Path(data).name / cond / f"seed{seed}"
+                done = wd / "summary.json"
+                if done.exists() and not args.resume:
+                    s = json.loads(done.read_text())  # a finished condition is not redone
+                else:
+                    s = run_experiment(data, cfg, str(wd), resume=args.resume, progress=not args.json)
+                rows.append(dict(data=data, config=cond, seed=seed, workdir=str(wd), nets=s["nets"]))
+        except (ValueError, FileNotFoundError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 1
         out = dict(runs=rows)
         if args.json:
             print(json.dumps(out, indent=1, default=str))
@@ -96,4 +108,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(main_guard(main))

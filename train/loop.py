@@ -142,13 +142,15 @@ class Trainer:
             raise ValueError(f"net {self.net!r}: no training windows (demos too short or never grasped)")
         ck = (self.workdir / "checkpoints" / self.net).resolve()  # orbax wants absolute paths
         opts = ocp.CheckpointManagerOptions(max_to_keep=1, create=True, enable_async_checkpointing=False)
-        last = ocp.CheckpointManager(ck / "last", options=opts)
+        # `last` keeps two steps: a resume whose newest step is damaged falls back to the one before
+        last = ocp.CheckpointManager(ck / "last", options=ocp.CheckpointManagerOptions(
+            max_to_keep=2, create=True, enable_async_checkpointing=False))
         best = ocp.CheckpointManager(ck / "best", options=opts)
         state, meta = self.init_state(), self.init_meta()
         metrics_path = self.workdir / f"metrics_{self.net}.jsonl"
         history: list[dict[str, Any]] = []
         if resume and last.latest_step() is not None:
-            ck_state = last.restore(last.latest_step(), args=ocp.args.StandardRestore(dict(train=state, meta=meta)))
+            ck_state = restore_last(last, dict(train=state, meta=meta))
             state, meta = ck_state["train"], {k: np.asarray(v) for k, v in ck_state["meta"].items()}
             if metrics_path.exists():  # keep the epochs the checkpoint covers
                 done = int(meta["epoch"])
@@ -201,7 +203,11 @@ class Trainer:
         if tb is not None:
             tb.close()
         seconds = time.perf_counter() - t0
-        best_params = best.restore(best.latest_step(), args=ocp.args.StandardRestore(state["params"]))
+        try:
+            best_params = best.restore(best.latest_step(), args=ocp.args.StandardRestore(state["params"]))
+        except Exception as e:  # orbax raises JSON, OSError, ValueError, ... on a damaged step
+            raise ValueError(f"{best.directory / str(best.latest_step())}: damaged checkpoint ({_problem(e)});"
+                             f" delete {ck} to train the {self.net!r} net from scratch") from None
         res = NetResult(self.net, int(meta["epoch"]), int(meta["best_epoch"]), float(meta["best_loss"]),
                         history[-1]["train_loss"] if history else float("nan"), stopped, round(seconds, 2), steps0,
                         round(steps0 / max(seconds, 1e-9), 2), int(len(x)), history)
@@ -211,6 +217,42 @@ class Trainer:
         """jit-able (params, windows scaled) -> next iteration scaled."""
         model, cfg = self.model, self.model_cfg
         return lambda params, w: predict(cfg, model.apply(params, w))
+
+
+def _problem(e: BaseException) -> str:
+    return f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+
+
+def restore_last(last: ocp.CheckpointManager, target: dict) -> dict:
+    """Resume: the newest intact step of a run's `last` checkpoints. A damaged step (a file emptied
+    or cut short) is named on stderr and moved aside (`last-<step>-damaged` beside it, so that the
+    resumed run can save that step again), and the step before it is restored; with no intact step
+    a ValueError names the folder."""
+    import sys
+
+    damaged = []
+    for step in sorted(last.all_steps(), reverse=True):
+        path = last.directory / str(step)
+        try:
+            restored = last.restore(step, args=ocp.args.StandardRestore(target))
+        except Exception as e:  # orbax raises JSON, OSError, ValueError, ... on a damaged step
+            damaged.append(f"step {step}: {_problem(e)}")
+            print(f"warning: checkpoint {path} is damaged ({_problem(e)})", file=sys.stderr)
+            continue
+        if damaged:
+            root = Path(str(last.directory))
+            if jax.process_index() == 0:
+                for bad in sorted(s for s in last.all_steps() if s > step):
+                    aside = root.parent / f"last-{bad}-damaged"
+                    while aside.exists():
+                        aside = aside.with_name(aside.name + "-again")
+                    (root / str(bad)).rename(aside)
+            last.reload()
+            print(f"warning: resuming from the intact step {step} ({path}); the damaged steps are kept"
+                  f" beside it ({root.parent}/last-*-damaged)", file=sys.stderr)
+        return restored
+    raise ValueError(f"{last.directory}: no intact checkpoint to resume from ({'; '.join(damaged)});"
+                     f" delete {last.directory.parent} to train this net from scratch")
 
 
 def _host(x: jax.Array) -> np.ndarray:
