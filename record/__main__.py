@@ -62,6 +62,8 @@ def main(argv: list[str] | None = None) -> int:
     exp.add_argument("dataset")
     exp.add_argument("--format", choices=("thesis", "hdf5", "lerobot"), default="thesis")
     exp.add_argument("--seed", type=int, default=0, help="train/valid split seed (hdf5, lerobot)")
+    exp.add_argument("--raw-actions", action="store_true",
+                     help="hdf5: keep actions in raw units, not normalised to [-1, 1] (robomimic's tools refuse them)")
     exp.add_argument("-o", "--out", required=True)
     exp.add_argument("--json", action="store_true")
     rep = sub.add_parser("replay", help="open-loop replay of demos in CPU MuJoCo through the grasp rules")
@@ -142,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.format == "thesis":
             s = export_thesis(args.dataset, args.out)
         elif args.format == "hdf5":
-            s = export_hdf5(args.dataset, args.out, seed=args.seed)
+            s = export_hdf5(args.dataset, args.out, seed=args.seed, normalize_actions=not args.raw_actions)
         else:
             s = export_lerobot(args.dataset, args.out, seed=args.seed)
         _print(s, args.json, f"exported {s['demos']} demos of {s['dataset']} to {s['out']} ({s['format']} format)")
