@@ -65,6 +65,9 @@ def _eval_flags(p: argparse.ArgumentParser) -> None:
                         "head) or thesis (the thesis' loop, echoed channels, release by channel drift)")
     p.add_argument("--event-threshold", type=float, default=0.5,
                    help="grounded loop: the event heads' probability at which the hand closes / lets go")
+    p.add_argument("--backend", choices=("auto", "mjx", "cpu"), default="mjx",
+                   help="mjx (batched; GPUs), cpu (CPU MuJoCo one env at a time, the same policy: faster than "
+                        "MJX without a GPU), auto (cpu where JAX has only the CPU)")
     p.add_argument("--pos-range", type=nonnegative_float, default=None,
                    help="spawn position range ± in m (default the task's)")
     p.add_argument("--spawn", choices=("uniform", "grid"), default="uniform")
@@ -86,7 +89,7 @@ def eval_config(args: argparse.Namespace, **kw):
 
     return EvalConfig(n=args.n, batch=args.batch, horizon=args.horizon, policy=args.policy,
                       event_threshold=args.event_threshold, pos_range=args.pos_range,
-                      spawn=args.spawn,
+                      spawn=args.spawn, backend=args.backend,
                       wrist_max_speed=args.wrist_max_speed, wrist_max_turn_deg=args.wrist_max_turn,
                       **solver_overrides(args), **kw)
 
@@ -161,6 +164,8 @@ def main(argv: list[str] | None = None) -> int:
     pl.add_argument("--reproductions", type=positive_int, default=16)
     pl.add_argument("--horizon", type=nonnegative_int, default=0, help="control steps; 0 (default): from the demos' length")
     pl.add_argument("--seed", type=int, default=0)
+    pl.add_argument("--backend", choices=("auto", "mjx", "cpu"), default="auto",
+                    help="the reproductions' simulator (eval reproduce --backend); auto: CPU MuJoCo without a GPU")
     pl.add_argument("--out", default="outputs/pipeline")
     pl.add_argument("--no-pictures", action="store_true")
     pl.add_argument("--json", action="store_true")
@@ -171,6 +176,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             s = run_pipeline(PipelineConfig(task=args.task, demos=args.demos, epochs=args.epochs,
                                             reproductions=args.reproductions, horizon=args.horizon, seed=args.seed,
+                                            backend=args.backend,
                                             out=args.out, pictures=not args.no_pictures), progress=not args.json)
         except (ValueError, FileNotFoundError) as e:
             print(f"error: {e}", file=sys.stderr)

@@ -31,6 +31,7 @@ class PipelineConfig:
     reproductions: int = 16
     horizon: int = 0  # control steps; 0 = from the data (eval.run.auto_horizon)
     seed: int = 0
+    backend: str = "auto"  # eval.run.EvalConfig.backend: CPU MuJoCo where there is no GPU
     out: str = "outputs/pipeline"
     pictures: bool = True
 
@@ -85,7 +86,7 @@ def run_pipeline(cfg: PipelineConfig, progress: bool = True) -> dict[str, Any]:
 
     t = time.perf_counter()
     ev = evaluate(str(run), str(data), EvalConfig(n=cfg.reproductions, batch=cfg.reproductions, horizon=cfg.horizon,
-                                                  seed=cfg.seed), out=str(out / "eval"), progress=progress)
+                                                  seed=cfg.seed, backend=cfg.backend), out=str(out / "eval"), progress=progress)
     ev.pop("records")
     stages["eval"] = dict(seconds=round(time.perf_counter() - t, 2), **{k: ev[k] for k in (
         "n", "successes", "success_rate", "wilson95", "outcomes", "compile_s", "backend")})

@@ -55,6 +55,20 @@ class EvalConfig:
     timestep: float = SceneConfig.timestep  # s; the control period (0.2 s) must be a whole number of them
     solver_iterations: int = SceneConfig.iterations
     ls_iterations: int = SceneConfig.ls_iterations
+    # the simulator: "mjx" (batched, jitted: GPUs), "cpu" (CPU MuJoCo one env at a time, the same
+    # policy function: eval.cpu_backend), "auto" = mjx on an accelerator, cpu where JAX has only the CPU
+    backend: str = "mjx"
+
+
+BACKENDS = ("auto", "mjx", "cpu")
+
+
+def resolve_backend(name: str) -> str:
+    if name not in BACKENDS:
+        raise ValueError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
+    if name == "auto":
+        return "cpu" if jax.default_backend() == "cpu" else "mjx"
+    return name
 
 
 def auto_horizon(data: str) -> int:
@@ -259,9 +273,15 @@ def evaluate(workdir: str, data: str, cfg: EvalConfig, out: str | None = None, p
     spawn beside each, in `out`/trajectories.npz (a human demo vs a reproduction, the thesis' Fig 5.4)."""
     t0 = time.perf_counter()
     p = prepare(workdir, data, cfg, hand)
-    r = run_batches(p.repro, policy_arrays(p.policy), p.pos, p.quat, p.wins, cfg.batch,
-                    keep_qpos=max(render, trajectories) if out else 0, progress=progress,
-                    desc=f"reproduce {p.scene.task.name}")
+    keep = max(render, trajectories) if out else 0
+    if resolve_backend(cfg.backend) == "cpu":
+        from .cpu_backend import run_cpu
+
+        r = run_cpu(p.scene, p.policy, policy_arrays(p.policy), p.pos, p.quat, p.wins, p.cfg.horizon, keep, progress,
+                    desc=f"reproduce {p.scene.task.name} (CPU MuJoCo)")
+    else:
+        r = run_batches(p.repro, policy_arrays(p.policy), p.pos, p.quat, p.wins, cfg.batch, keep_qpos=keep,
+                        progress=progress, desc=f"reproduce {p.scene.task.name}")
     return finish(p, r, time.perf_counter() - t0, out, cpu_reference, render, trajectories)
 
 
@@ -302,7 +322,8 @@ def finish(p: Prepared, r: dict[str, Any], elapsed: float, out: str | None, cpu_
     compile_s, run_s = float(r["compile_s"]), float(r["run_s"])
     tq = time.perf_counter()
     radius = object_radius(scene)
-    quality = [snap_closure(scene, sn, radius=radius) for sn in batch_snaps(r["snap"], cfg.n)]
+    snaps = r["snaps"] if r.get("snaps") is not None else batch_snaps(r["snap"], cfg.n)
+    quality = [snap_closure(scene, sn, radius=radius) for sn in snaps]
     quality_s = time.perf_counter() - tq
     records: list[dict[str, Any]] = []
     for i in range(cfg.n):
@@ -323,7 +344,8 @@ def finish(p: Prepared, r: dict[str, Any], elapsed: float, out: str | None, cpu_
     res.update(task=scene.task.name, hand=scene.hand.name, workdir=p.workdir, data=p.data, config=asdict(cfg),
                start_demos=len(used), phase_start=policy.phase_start, convention=policy.convention,
                policy=policy.loop.name,
-               model=policy.reach.model_cfg.kind, backend=jax.default_backend(), devices=jax.device_count(),
+               model=policy.reach.model_cfg.kind, devices=jax.device_count(),
+               backend="cpu_mujoco" if r.get("snaps") is not None else jax.default_backend(),
                processes=jax.process_count(), seconds=round(seconds, 2), compile_s=round(compile_s, 2),
                run_s=round(run_s, 3), reproductions_per_s=round(len(records) / max(run_s, 1e-9), 2),
                env_steps_per_s=round(len(records) * cfg.horizon * scene.control_period_steps / max(run_s, 1e-9), 1))

@@ -20,7 +20,7 @@ from typing import Any
 
 import jax
 
-from .run import EvalConfig, evaluate, evaluate_packed, process0_says
+from .run import EvalConfig, evaluate, evaluate_packed, process0_says, resolve_backend
 
 
 @dataclass(frozen=True)
@@ -88,7 +88,8 @@ def run_sweep(conds: list[Condition], base: EvalConfig, out: str, progress: bool
             missing.append(c.key)
         else:
             pending.append(c)
-    packable = not (render or cpu_reference or trajectories)  # those keep per-condition extras
+    # render, the CPU reference and trajectories keep per-condition extras; packing is MJX's batching
+    packable = not (render or cpu_reference or trajectories) and resolve_backend(base.backend) == "mjx"
     groups = pack(pending, base) if packable else [[c] for c in pending]
     done_n = len(conds) - len(pending) - len(missing)
     for g in groups:

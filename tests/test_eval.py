@@ -48,6 +48,25 @@ def test_batched_reproductions_write_records_and_agree_with_cpu_mujoco(trained, 
     assert s["cpu_reference"]["n"] == 3 and s["cpu_reference"]["agreement"] >= 2 / 3, s["cpu_reference"]
 
 
+
+def test_the_cpu_backend_writes_the_same_records_as_mjx(trained, tmp_path):
+    """`--backend cpu` (CPU MuJoCo, the same policy function) gives records of the same schema and,
+    on the same spawns, the outcomes and grasp steps the MJX chunk gives (within one borderline env)."""
+    run, data = str(trained / "run"), str(trained / "cube")
+    mjx = evaluate(run, data, CFG, out=str(tmp_path / "mjx"), progress=False)
+    cpu = evaluate(run, data, replace(CFG, backend="cpu"), out=str(tmp_path / "cpu"), progress=False, trajectories=2)
+    assert cpu["backend"] == "cpu_mujoco" and mjx["backend"] == "cpu"
+    a = pq.read_table(tmp_path / "mjx" / "records.parquet").to_pylist()
+    b = pq.read_table(tmp_path / "cpu" / "records.parquet").to_pylist()
+    assert [sorted(r) for r in a] == [sorted(r) for r in b]
+    assert [r["start_demo"] for r in a] == [r["start_demo"] for r in b]
+    same = sum(x["outcome"] == y["outcome"] and abs(x["grasp_step"] - y["grasp_step"]) <= 1 for x, y in zip(a, b))
+    assert same >= 2, (a, b)
+    traj = np.load(tmp_path / "cpu" / "trajectories.npz")
+    assert traj["qpos"].shape[:2] == (2, CFG.horizon) and np.isfinite(traj["qpos"]).all()
+    with pytest.raises(ValueError, match="unknown backend"):
+        evaluate(run, data, replace(CFG, backend="warp"), progress=False)
+
 def test_wrist_limits_reach_the_scene_and_get_their_own_program(trained):
     """The evaluator's wrist limits are physics: a run with other limits must not reuse a program
     compiled for these (nothing is compiled here)."""

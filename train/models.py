@@ -45,6 +45,25 @@ class ModelConfig:
     # in a closed loop, a channel echo with a gain above 1 compounds (+45 a step, grasping early).
     inputs: str = "all"
     event_weight: float = 0.1  # the cross-entropy's weight against the iteration loss
+    # The window rows the net sees, the newest last (1..10); the older rows are replaced by the oldest
+    # seen one, so the window's shape (and the thesis' 10-iteration interface) stays. With 10 the net
+    # can read the hand's velocity off its history and copy it ("copycat": min-jerk demos move much
+    # as they moved a step ago); in the closed loop a slight under-estimate then compounds into a
+    # crawl (the cube carried at 3.5 mm a step where the demos move 15). With 1 the net is a
+    # function of where the hand and the object are: a vector field that the demos' paths define.
+    history: int = 10
+
+
+def visible(x: jnp.ndarray, inputs: str, history: int) -> jnp.ndarray:
+    """The (B, 10, 20) window as the net sees it: the masked inputs and the last `history` rows."""
+    h = x * input_mask(inputs)
+    if not 1 <= history <= x.shape[1]:
+        raise ValueError(f"model history {history}: must be 1..{x.shape[1]} rows")
+    if history < x.shape[1]:
+        n = x.shape[1] - history
+        old = jnp.broadcast_to(h[:, n:n + 1], (h.shape[0], n, h.shape[2]))
+        h = jnp.concatenate([old, h[:, -history:]], axis=1)
+    return h
 
 
 def input_mask(inputs: str) -> jnp.ndarray:
@@ -58,10 +77,11 @@ class LSTMNet(nn.Module):
     layers: int
     out: int
     inputs: str = "all"
+    history: int = 10
 
     @nn.compact
     def __call__(self, x: jnp.ndarray) -> jnp.ndarray:
-        h = x * input_mask(self.inputs)
+        h = visible(x, self.inputs, self.history)
         for i in range(self.layers):
             h = nn.RNN(nn.OptimizedLSTMCell(self.hidden), name=f"lstm{i}")(h)
         return nn.Dense(self.out, name="head")(h[:, -1])
@@ -73,10 +93,11 @@ class MLPNet(nn.Module):
     last: int
     out: int
     inputs: str = "all"
+    history: int = 10
 
     @nn.compact
     def __call__(self, x: jnp.ndarray) -> jnp.ndarray:
-        h = (x * input_mask(self.inputs))[:, -self.last:].reshape(x.shape[0], -1)
+        h = visible(x, self.inputs, self.history)[:, -self.last:].reshape(x.shape[0], -1)
         for i in range(self.layers):
             h = nn.relu(nn.Dense(self.hidden, name=f"dense{i}")(h))
         return nn.Dense(self.out, name="head")(h)
@@ -86,9 +107,9 @@ def build(cfg: ModelConfig) -> nn.Module:
     out = N_FEATURES * cfg.gmm_modes * 2 + cfg.gmm_modes if cfg.gmm_modes else N_FEATURES
     out += int(cfg.event_head)
     if cfg.kind in ("thesis_lstm", "bc_rnn"):
-        return LSTMNet(cfg.hidden, cfg.layers, out, cfg.inputs)
+        return LSTMNet(cfg.hidden, cfg.layers, out, cfg.inputs, cfg.history)
     if cfg.kind in ("mlp1", "mlp5"):
-        return MLPNet(cfg.hidden, cfg.layers, 1 if cfg.kind == "mlp1" else 5, out, cfg.inputs)
+        return MLPNet(cfg.hidden, cfg.layers, 1 if cfg.kind == "mlp1" else 5, out, cfg.inputs, cfg.history)
     raise ValueError(f"unknown model kind {cfg.kind!r}; choose one of {', '.join(MODEL_KINDS)}")
 
 
