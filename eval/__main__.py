@@ -2,16 +2,19 @@
 
   python -m eval pipeline [--task cube_slot] [--demos 40] [--reproductions 16] [--out outputs/pipeline]
 
-  python -m eval reproduce --workdir RUN [--data DATA] [--n 1024] [--batch 256] [--horizon 100]
-                           [--yaw 10] [--spawn uniform|grid] [--seed 0] [--out DIR] [--render 4]
-                           [--cpu-reference 32] [--json]
+  python -m eval reproduce --workdir RUN [--data DATA] [--n 64] [--batch 64] [--horizon 0]
+                           [--yaw 0] [--spawn uniform|grid] [--seed 0] [--backend mjx|cpu|auto]
+                           [--wrist-max-speed 1] [--wrist-max-turn 360] [--out DIR] [--render 0]
+                           [--cpu-reference 0] [--json]
+      defaults shown (eval.run.EvalConfig's); --horizon 0: 1.2 x the dataset's longest demo;
+      --wrist-max-turn in deg/s (the scene's rad/s is converted in eval.run.eval_scene)
 
-  python -m eval sweep --run [LABEL=]RUN[@DATA] [--run ...] [--yaw 0,5,10,15,20,30] [--seeds 0]
-                       [--n 4096] [--batch 1024] --out DIR [--finished-only] [--json]
+  python -m eval sweep --run [LABEL=]RUN[@DATA] [--run ...] [--yaw 0] [--seeds 0]
+                       [--n 64] [--batch 64] --out DIR [--finished-only] [--json]
       resumable: a condition whose folder holds summary.json is read back, not redone;
       with n below the batch, batch // n conditions of one run share each chunk
 
-  python -m eval sensitivity --workdir RUN [--n 32] [--shifts 1e-6,1e-4,1e-3] [--out F] [--json]
+  python -m eval sensitivity --workdir RUN [--n 64] [--shifts 1e-6,1e-4,1e-3] [--out F] [--json]
       per-env outcome agreement between the spawns and the same spawns moved by each shift: the
       ceiling any per-env parity check (MJX vs CPU MuJoCo) can reach with these nets
 

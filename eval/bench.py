@@ -1,4 +1,4 @@
-"""Benchmarks (not tests): `python -m eval.bench scenes|reproduce [--json] ...`.
+"""Benchmarks (not tests): `python -m eval.bench scenes|reproduce|grasp-quality [--json] ...`.
 
 `reproduce` measures the evaluator itself, with a trained pair: full closed-loop reproductions/s and
 env-steps/s of the batched MJX program (both LSTMs in the loop) at several B, the CPU MuJoCo reference
@@ -10,7 +10,10 @@ threads, from the same held-object state).
 shared rules, along the scripted grasp-and-place), MJX steps/s at the given batch
 sizes along the same commands, MJX compile time, contact slots MJX allocates, and the
 wrist-drive comparison (mocap + weld vs six servoed joints: tracking error and cost).
-Prints a table; writes the same numbers as JSON (stdout with --json, and --out).
+`grasp-quality` times the grasp judges on real contact sets (a dataset's demos replayed to the
+grasp): force closure and epsilon by Qhull, and the LP cross-check, per 10,000 grasps.
+
+Each prints a table and writes the same numbers as JSON (stdout with --json, and --out).
 """
 
 from __future__ import annotations
@@ -95,7 +98,7 @@ def bench_mjx(task: str, hand: str, wrist: str, batch: int, steps: int, seed: in
     import jax.numpy as jnp
 
     from mjx_scenes.builder import SceneConfig
-    from mjx_scenes.mjx_sim import MjxSim
+    from mjx_scenes.mjx_sim import MjxSim, contact_slots
     from mjx_scenes.scene import make_scene
 
     scene = make_scene(task, hand, SceneConfig(wrist=wrist))
@@ -113,7 +116,7 @@ def bench_mjx(task: str, hand: str, wrist: str, batch: int, steps: int, seed: in
     run = time.perf_counter() - t0
     n = batch * steps * scene.control_period_steps
     return dict(task=task, hand=hand, wrist=wrist, batch=batch, control_steps=steps,
-                mjx_contact_slots=scene.n_slots, compile_s=round(first - run, 2), run_s=round(run, 3),
+                mjx_contact_slots=contact_slots(scene), compile_s=round(first - run, 2), run_s=round(run, 3),
                 mjx_steps_per_s=round(n / run), grasped=int(np.asarray(out[1].grasped).any(axis=1).sum()))
 
 
@@ -253,8 +256,8 @@ def run_reproduce(args: argparse.Namespace) -> dict[str, Any]:
 
     run = parse_run(args.workdir, args.data)
     policy = load_policy(run.workdir, run.data)
-    scene = eval_scene(Dataset(run.data).manifest.task, args.hand or Dataset(run.data).manifest.hand,
-                       EvalConfig(**solver_overrides(args)))
+    cfg = EvalConfig(**solver_overrides(args))
+    scene = eval_scene(Dataset(run.data).manifest.task, args.hand or Dataset(run.data).manifest.hand, cfg)
     test = json.loads((Path(run.workdir) / "summary.json").read_text())["test_demos"]
     wins, _ = start_windows(run.data, test, policy.convention)
     repro = reproduction_for(scene, policy, args.horizon)
@@ -263,8 +266,7 @@ def run_reproduce(args: argparse.Namespace) -> dict[str, Any]:
     steps_per_repro = args.horizon * scene.control_period_steps
     res: dict[str, Any] = dict(benchmark="reproduce", task=scene.task.name, workdir=run.workdir, horizon=args.horizon,
                                physics_steps_per_reproduction=steps_per_repro, host_cores=cores,
-                               wrist_max_speed=scene.config.wrist_max_speed,
-                               wrist_max_angular_speed=scene.config.wrist_max_angular_speed,
+                               wrist_max_speed=cfg.wrist_max_speed, wrist_max_turn_deg=cfg.wrist_max_turn_deg,
                                timestep=scene.config.timestep, solver_iterations=scene.config.iterations,
                                ls_iterations=scene.config.ls_iterations,
                                machine=dict(platform=platform.platform(), jax=jax.__version__,

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from mjx_scenes.cpu_sim import CpuSim
+from mjx_scenes.rules import first_step
 from mjx_scenes.scene import Scene
 
 from .reproduce import Policy, PolicyArrays, cpu_policy_step, cpu_start, cpu_step
@@ -37,18 +38,18 @@ def run_cpu(scene: Scene, policy: Policy, arrays: PolicyArrays, pos: np.ndarray,
     t1 = time.perf_counter()
     for i in tqdm(range(n), desc=desc, unit="env", disable=not progress):
         obs, carry = cpu_start(sim, policy, arrays, pos[i].astype(float), quat[i].astype(float), wins[i])
-        grasp = release = -1
-        states = []
-        for k in range(horizon):
+        grasped, released, states = [], [], []
+        for _ in range(horizon):
             _, rep, carry, obs = cpu_step(sim, act, arrays, carry, obs)
-            grasp = k if rep.grasped and grasp < 0 else grasp
-            release = k if rep.released and release < 0 else release
+            grasped.append(rep.grasped)
+            released.append(rep.released)
             if i < keep_qpos:
                 states.append(sim.data.qpos.copy())
             if rep.numerical_failure:
                 break
         g = sim.goal()
-        for f, v in (("grasp_step", grasp), ("release_step", release), ("success", bool(g.success)),
+        for f, v in (("grasp_step", first_step(grasped)), ("release_step", first_step(released)),
+                     ("success", bool(g.success)),
                      ("position_error", float(g.position_error)), ("tilt_deg", float(g.tilt_deg)),
                      ("touching_target", bool(g.touching_target)), ("fell_off", bool(g.fell_off)),
                      ("numerical", bool(sim.numerical_failure)), ("snaps", sim.grasp_snap)):

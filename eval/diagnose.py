@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_scenes.cpu_sim import CpuSim
-from mjx_scenes.rules import sum_sensors
+from mjx_scenes.rules import first_step, sum_sensors
 from mjx_scenes.success import classify_outcome
 from record.iteration import CHANNELS, DELTA_P, iteration
 from train.data import WINDOW, load_sequences
@@ -38,14 +38,14 @@ def trace_env(p: Any, i: int, act: Any, predict: Any, arrays: Any, sim: CpuSim) 
     pol, scene = p.policy, p.scene
     obs, carry = cpu_start(sim, pol, arrays, p.pos[i].astype(float), p.quat[i].astype(float), p.wins[i])
     rows: list[dict[str, Any]] = []
-    grasp = release = -1
+    grasped, released = [], []
     for k in range(p.cfg.horizon):
         cmd, rep, carry, obs = cpu_step(sim, act, arrays, carry, obs)
         _, z = predict(arrays, carry)  # the event head on the window act just used
         hp, op = np.asarray(obs.hand_pos, float), np.asarray(obs.obj_pos, float)
         st = sim.state
-        grasp = k if rep.grasped and grasp < 0 else grasp
-        release = k if rep.released and release < 0 else release
+        grasped.append(rep.grasped)
+        released.append(rep.released)
         phase = bool(np.asarray(carry.phase)) or bool(rep.grasped)
         ref = np.asarray(pol.target_pos) if phase else op
         s_frozen = float(sum_sensors(cmd.channels, np.asarray(st.frozen))) if bool(st.held) else None
@@ -59,6 +59,7 @@ def trace_env(p: Any, i: int, act: Any, predict: Any, arrays: Any, sim: CpuSim) 
         if rep.numerical_failure:
             break
     g = sim.goal()
+    grasp, release = first_step(grasped), first_step(released)
     outcome = classify_outcome(bool(g.success), grasp >= 0, release >= 0, bool(g.touching_target), bool(g.fell_off),
                                sim.numerical_failure)
     if outcome == "success":

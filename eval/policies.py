@@ -44,7 +44,7 @@ import jax
 import jax.numpy as jnp
 
 from mjx_scenes.control import Command
-from mjx_scenes.frames import quat_conj, quat_mul, quat_rotate
+from mjx_scenes.frames import IDENTITY_QUAT, quat_conj, quat_mul, quat_rotate
 from mjx_scenes.rules import FINGER_CHANNEL_MATRIX
 from record.iteration import CHANNELS, N_CHANNELS, hand_pose_from_iteration, iteration_from_poses
 from train.data import WINDOW, prefix_from_reach, to_absolute
@@ -117,7 +117,7 @@ class ThesisLoop:
 
     def init(self, params: Any, win0: Any) -> LoopCarry:
         f = jnp.float32
-        no, one = jnp.asarray(False), jnp.asarray([1.0, 0.0, 0.0, 0.0], f)
+        no, one = jnp.asarray(False), jnp.asarray(IDENTITY_QUAT, f)
         far = jnp.full(3, 1e3, f)
         return LoopCarry(win0.astype(f), no, jnp.asarray(True), jnp.zeros(N_CHANNELS, f), no, no, jnp.zeros(3, f), one,
                          jnp.zeros(3, f), one, far, far)

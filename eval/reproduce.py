@@ -21,10 +21,12 @@ import numpy as np
 
 from mjx_scenes.control import Command
 from mjx_scenes.cpu_sim import CpuSim
+from mjx_scenes.frames import IDENTITY_QUAT
 from mjx_scenes.mjx_sim import EnvState, MjxSim, SimConsts
+from mjx_scenes.rules import first_step
 from mjx_scenes.scene import Scene
 from record.dataset import Dataset
-from record.iteration import IDENTITY, hand_pose_from_iteration
+from record.iteration import CHANNELS, hand_pose_from_iteration
 from train.experiment import TrainedNet, load_trained
 
 from .policies import Observation, PolicyFn, default_policy, make_policy, net_output
@@ -57,9 +59,10 @@ def load_policy(workdir: str, data: str, loop: str | None = None, threshold: flo
     d0 = ds.load(json.loads((Path(workdir) / "summary.json").read_text())["test_demos"][0])
     fn = make_policy(loop or default_policy(manip.model_cfg), reach.model_cfg, manip.model_cfg, reach.convention,
                      manip.phase_start, manip.manip_frame, threshold)
+    ident = np.asarray(IDENTITY_QUAT)
     return Policy(reach, manip, reach.convention, manip.phase_start,
-                  np.asarray(frames.get("object", IDENTITY), float) if thesis else IDENTITY,
-                  np.asarray(frames.get("target", IDENTITY), float) if thesis else IDENTITY,
+                  np.asarray(frames.get("object", ident), float) if thesis else ident,
+                  np.asarray(frames.get("target", ident), float) if thesis else ident,
                   d0.target_pos[0].copy(), d0.target_quat[0].copy(), fn)
 
 
@@ -87,7 +90,7 @@ def policy_arrays(p: Policy) -> PolicyArrays:
     return PolicyArrays(p.reach.params, p.manip.params, f(p.reach.scaler.lo), f(p.reach.scaler.span),
                         f(p.manip.scaler.lo), f(p.manip.scaler.span), f(p.c_obj), f(p.c_tgt), f(p.target_pos),
                         f(p.target_quat), f(_step(p.reach)), f(_step(p.manip)),
-                        f(p.reach.grip if p.reach.grip is not None else p.reach.scaler.hi[:13]))
+                        f(p.reach.grip if p.reach.grip is not None else p.reach.scaler.hi[CHANNELS]))
 
 
 def _step(net: TrainedNet) -> np.ndarray:
@@ -112,7 +115,7 @@ class ReproLog(NamedTuple):
 
 def start_observation(hand_pos: Any, hand_quat: Any, obj_pos: Any, obj_quat: Any, win0: Any, xp: Any = jnp) -> Observation:
     f = xp.asarray(False)
-    return Observation(hand_pos, hand_quat, obj_pos, obj_quat, f, f, xp.zeros(5, bool), win0[-1, :13])
+    return Observation(hand_pos, hand_quat, obj_pos, obj_quat, f, f, xp.zeros(5, bool), win0[-1, CHANNELS])
 
 
 def _f32(tree: Any) -> Any:
@@ -132,8 +135,6 @@ class BatchedReproduction:
             raise ValueError("the batched evaluator drives a mocap wrist (SceneConfig(wrist='mocap'))")
         self.scene, self.horizon, self.policy = scene, horizon, policy
         self.sim = MjxSim(scene, sharding)
-        m = scene.model
-        self.hand_qpos = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")])
         # The MJX model and home state are program arguments (MjxSim's SimConsts), not constants baked
         # into the compiled program.
         self.consts = self.sim.consts
@@ -157,11 +158,10 @@ class BatchedReproduction:
         return self._compiled[key](self.consts, *args)
 
     def _reset(self, c: SimConsts, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win: Any) -> tuple[EnvState, Observation]:
-        env = self.sim._reset(c, obj_pos, obj_quat)
+        env = self.sim.reset_env(c, obj_pos, obj_quat)
         hp, hq = hand_pose_from_iteration(win[-1], obj_pos, obj_quat, a.c_obj, self.policy.convention, jnp)
         d = env.data
-        i = self.hand_qpos
-        qpos = d.qpos.at[i:i + 3].set(hp).at[i + 3:i + 7].set(hq)
+        qpos = d.qpos.at[self.scene.hand_qpos].set(jnp.concatenate([hp, hq]))
         d = d.replace(qpos=qpos, mocap_pos=d.mocap_pos.at[self.scene.mocap_id].set(hp),
                       mocap_quat=d.mocap_quat.at[self.scene.mocap_id].set(hq))
         return env._replace(data=d), start_observation(hp, hq, obj_pos, obj_quat, win)
@@ -173,7 +173,7 @@ class BatchedReproduction:
         def step(carry, _):
             env, pc, obs, phase = carry
             cmd, pc = pol.act(a, pc, obs)
-            env, log = self.sim._control_step(c, env, cmd)
+            env, log = self.sim.step_env(c, env, cmd)
             obs = _f32(Observation(log.hand_pos, log.hand_quat, log.obj_pos, log.obj_quat, log.grasped, log.held,
                                    log.touch, cmd.channels))
             phase = phase | log.grasped
@@ -188,7 +188,7 @@ class BatchedReproduction:
                        win0: Any) -> tuple[EnvState, ReproLog, Any]:
         """The reproduction and the task predicate at its end, one program."""
         env, logs = self._run(c, a, obj_pos, obj_quat, win0)
-        return env, logs, self.sim._goal(env)
+        return env, logs, self.sim.goal_env(env)
 
 
 def cpu_policy_step(policy: Policy) -> Any:
@@ -203,9 +203,8 @@ def cpu_start(sim: CpuSim, policy: Policy, arrays: PolicyArrays, obj_pos: np.nda
     s = sim.scene
     sim.reset(obj_pos, obj_quat)
     m, d = sim.model, sim.data
-    qa = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")])
     hp, hq = hand_pose_from_iteration(win0[-1], obj_pos, obj_quat, policy.c_obj, policy.convention)
-    d.qpos[qa:qa + 3], d.qpos[qa + 3:qa + 7] = hp, hq
+    d.qpos[s.hand_qpos] = np.concatenate([hp, hq])
     d.mocap_pos[s.mocap_id], d.mocap_quat[s.mocap_id] = hp, hq
     mujoco.mj_forward(m, d)
     obs = start_observation(_np32(hp), _np32(hq), _np32(obj_pos), _np32(obj_quat), _np32(win0), np)
@@ -234,14 +233,13 @@ def cpu_reproduction(sim: CpuSim, policy: Policy, obj_pos: np.ndarray, obj_quat:
     act: `cpu_policy_step(policy)` (jitted once, reused)."""
     a = policy_arrays(policy) if arrays is None else arrays
     obs, carry = cpu_start(sim, policy, a, obj_pos, obj_quat, win0)
-    grasp_step = release_step = -1
-    for k in range(horizon):
+    grasped, released = [], []
+    for _ in range(horizon):
         _, rep, carry, obs = cpu_step(sim, act, a, carry, obs)
-        if rep.grasped and grasp_step < 0:
-            grasp_step = k
-        if rep.released and release_step < 0:
-            release_step = k
+        grasped.append(rep.grasped)
+        released.append(rep.released)
         if rep.numerical_failure:
             break
     g = sim.goal()
-    return dict(grasp_step=grasp_step, release_step=release_step, goal=g, numerical=sim.numerical_failure)
+    return dict(grasp_step=first_step(grasped), release_step=first_step(released), goal=g,
+                numerical=sim.numerical_failure)

@@ -19,11 +19,13 @@ from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from mjx_scenes.builder import SceneConfig
+from mjx_scenes.rules import first_step
 from mjx_scenes.scene import Scene, make_scene
 from mjx_scenes.spawn import grid_samples, sample_spawn, spawn_pose
 from mjx_scenes.success import classify_outcome
 from record.dataset import Dataset
 from record.iteration import iteration
+from train import distributed
 from train.data import WINDOW
 
 from .grasp_contacts import batch_snaps, object_radius, snap_closure
@@ -80,7 +82,10 @@ def auto_horizon(data: str) -> int:
 
 def eval_scene(task: str, hand: str, cfg: EvalConfig) -> Scene:
     """The scene reproductions run in: the recorder's, with the evaluator's wrist speed limits and
-    solver settings."""
+    solver settings. The one place the turn limit changes unit: the evaluator's deg/s
+    (EvalConfig.wrist_max_turn_deg, --wrist-max-turn) -> the scene's rad/s
+    (SceneConfig.wrist_max_angular_speed). The limits are controller settings: scenes that differ only
+    in them share one MjModel (builder.CONTROLLER_FIELDS), not one compiled program (reproduction_for)."""
     if not (cfg.wrist_max_speed > 0 and cfg.wrist_max_turn_deg > 0):  # also catches NaN
         raise ValueError(f"wrist limits must be > 0 (inf snaps): speed {cfg.wrist_max_speed} m/s, "
                          f"turn {cfg.wrist_max_turn_deg} deg/s")
@@ -172,9 +177,7 @@ def process0_says(key: str, flag: bool) -> bool:
     with a collective here, gloo deadlocked on the next gather."""
     if jax.process_count() == 1:
         return flag
-    from jax._src import distributed
-
-    client, k = distributed.global_state.client, f"eval/process0_says/{key}"
+    client, k = distributed.key_value_store(), f"eval/process0_says/{key}"
     if jax.process_index() == 0:
         client.key_value_set(k, "1" if flag else "0")
     return client.blocking_key_value_get(k, 3_600_000) == "1"
@@ -210,8 +213,8 @@ def run_batches(repro: BatchedReproduction, arrays: PolicyArrays, pos: np.ndarra
                                           numerical=env.numerical_failure, snap=env.snap,
                                           qpos=logs.qpos if want else None))
         h = jax.tree.map(lambda x: x[:k], _gather_processes(h))
-        out["grasp_step"].append(np.where(h["grasped"].any(1), h["grasped"].argmax(1), -1))
-        out["release_step"].append(np.where(h["released"].any(1), h["released"].argmax(1), -1))
+        out["grasp_step"].append(first_step(h["grasped"]))
+        out["release_step"].append(first_step(h["released"]))
         for f in ("success", "position_error", "tilt_deg", "touching_target", "fell_off"):
             out[f].append(getattr(h["goal"], f))
         out["numerical"].append(h["numerical"])
@@ -385,10 +388,6 @@ def write_records(records: list[dict[str, Any]], path: Path) -> None:
 
 def save_trajectories(path: Path, scene: Scene, ds: Dataset, qpos: np.ndarray, pos: np.ndarray,
                       records: list[dict[str, Any]]) -> None:
-    import mujoco
-
-    m = scene.model
-    hand = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")])
     demos = [ds.load(i) for i in range(len(ds))]
     starts = np.stack([d.object_pos[0] for d in demos])
     k = len(qpos)
@@ -400,7 +399,7 @@ def save_trajectories(path: Path, scene: Scene, ds: Dataset, qpos: np.ndarray, p
         n = len(demos[j])
         d_hand[i, :n], d_obj[i, :n] = demos[j].hand_pos, demos[j].object_pos
     tmp = path.with_name(".trajectories.tmp.npz")
-    np.savez_compressed(tmp, qpos=qpos, hand_qpos=hand, object_qpos=np.asarray(scene.object_qpos), spawn=pos[:k],
+    np.savez_compressed(tmp, qpos=qpos, hand_qpos=int(scene.hand_qpos[0]), object_qpos=np.asarray(scene.object_qpos), spawn=pos[:k],
                         outcome=np.array([r["outcome"] for r in records[:k]]),
                         demo=np.array([ds.names()[j] for j in near]),
                         demo_hand_pos=d_hand, demo_object_pos=d_obj, control_period=scene.config.control_period)

@@ -10,6 +10,7 @@ attaches the object to the hand at the grasp (rules.py switches it per env).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -17,17 +18,19 @@ import mujoco
 import numpy as np
 
 from .frames import HAND_REST_QUAT, quat_mul
-from .hands import FINGERS, FixedRot, HandSpec, channel_map, get_hand, joint_targets
+from .hands import FINGERS, N_CHANNELS, FixedRot, HandSpec, channel_map, get_hand, joint_targets
 from .tasks import TABLE_CENTER, TABLE_HALF, Part, TaskSpec, get_task
 
 # contype / conaffinity bits: env collides with object, hand with object, nothing else.
 ENV_BITS = (1, 2)
 OBJECT_BITS = (2, 1 | 4)
 HAND_BITS = (4, 2)
-NO_COLLISION = (0, 0)
 
 WRIST_MODES = ("mocap", "joints")
 PRISM_SIDES = 20
+# Controller settings: control.py reads them every control step; the MjModel does not depend on them,
+# so `build_model` leaves them out of its cache key (a new wrist limit reuses the compiled model).
+CONTROLLER_FIELDS = ("wrist_max_speed", "wrist_max_angular_speed")
 
 
 @dataclass(frozen=True)
@@ -47,10 +50,13 @@ class SceneConfig:
     wrist_kp_pos: float = 4000.0  # N/m, joints mode
     wrist_kp_rot: float = 60.0  # N m/rad, joints mode
     wrist_weld_solref: tuple[float, float] = (0.01, 1.0)  # mocap mode
-    # mocap mode: the wrist target moves from the last command towards the new one at no more than
-    # these speeds (control.wrist_waypoint). inf (the default: the recorder, human-demo replays)
-    # snaps it there at the period's start, as the thesis' replay set the hand's pose; the evaluator
-    # limits them (eval.run.EvalConfig), since a policy may command steps no human made.
+    # Controller settings (CONTROLLER_FIELDS), not part of the model. mocap mode: the wrist target
+    # moves from the last command towards the new one at no more than these speeds
+    # (control.wrist_waypoint). inf (the default: the recorder, human-demo replays) snaps it there at
+    # the period's start, as the thesis' replay set the hand's pose; the evaluator limits them
+    # (eval.run.EvalConfig), since a policy may command steps no human made. Units are SI here, as
+    # everywhere in mjx_scenes; the evaluator's turn limit is in deg/s (EvalConfig.wrist_max_turn_deg,
+    # --wrist-max-turn), converted once, in eval.run.eval_scene.
     wrist_max_speed: float = float("inf")  # m/s
     wrist_max_angular_speed: float = float("inf")  # rad/s
     grasp_weld_solref: tuple[float, float] = (0.01, 1.0)
@@ -58,6 +64,10 @@ class SceneConfig:
     def __post_init__(self) -> None:
         if self.wrist not in WRIST_MODES:
             raise ValueError(f"unknown wrist mode {self.wrist!r}; choose one of {', '.join(WRIST_MODES)}")
+
+    def model_key(self) -> SceneConfig:
+        """This config with its controller settings at their defaults: all the MjModel depends on."""
+        return dataclasses.replace(self, **{f: SceneConfig.__dataclass_fields__[f].default for f in CONTROLLER_FIELDS})
 
 
 def _geom_type(kind: str) -> mujoco.mjtGeom:
@@ -272,7 +282,7 @@ def home_state(model: mujoco.MjModel, task: TaskSpec, hand: HandSpec, cfg: Scene
     """qpos / ctrl / mocap of the 'home' keyframe: nominal spawn, hand at its start, fingers open."""
     d = mujoco.MjData(model)
     hand_pos = np.add(task.object_pos, task.hand_start_offset)
-    open_targets = joint_targets(np.zeros(13), channel_map(hand))
+    open_targets = joint_targets(np.zeros(N_CHANNELS), channel_map(hand))
     for j, q in zip(hand.joints, open_targets):
         d.joint(j.name).qpos[:] = q
         d.actuator(j.name).ctrl[:] = q
@@ -287,9 +297,14 @@ def home_state(model: mujoco.MjModel, task: TaskSpec, hand: HandSpec, cfg: Scene
                 mquat=model.body_quat[model.body_mocapid >= 0].copy() if cfg.wrist == "mocap" else np.zeros((0, 4)))
 
 
-@functools.lru_cache(maxsize=64)
 def build_model(task: str, hand: str = "skeletal", cfg: SceneConfig = SceneConfig()) -> mujoco.MjModel:
-    """Compiled model with a 'home' keyframe; cached, so treat it as read-only."""
+    """Compiled model with a 'home' keyframe; cached per task, hand and `cfg.model_key()` (configs
+    that differ only in controller settings share one model), so treat it as read-only."""
+    return _build_model(task, hand, cfg.model_key())
+
+
+@functools.lru_cache(maxsize=64)
+def _build_model(task: str, hand: str, cfg: SceneConfig) -> mujoco.MjModel:
     t, h = get_task(task), get_hand(hand)
     spec = build_spec(t, h, cfg)
     model = spec.compile()

@@ -20,7 +20,7 @@ from .scene import Scene
 class Command(NamedTuple):
     wrist_pos: Any  # (3,) world, metres
     wrist_quat: Any  # (4,) world, w-first
-    channels: Any  # (13,) glove values, 0 open .. 1000 closed
+    channels: Any  # (N_CHANNELS,) = (13,) glove values (hands.CHANNEL_NAMES), 0 open .. 1000 closed
 
 
 def quat_to_yaw_pitch_roll(q: Any, xp: Any = np) -> Any:

@@ -21,6 +21,7 @@ from .control import (
     wrist_waypoint,
 )
 from .frames import HAND_REST_QUAT
+from .hands import N_CHANNELS
 from .rules import GraspState, RuleEvents, initial_grasp_state
 from .scene import Scene
 from .success import GoalCheck, check_goal
@@ -38,7 +39,7 @@ class StepReport(NamedTuple):
 
 def home_command(scene: Scene) -> Command:
     pos = np.add(scene.task.object_pos, scene.task.hand_start_offset)
-    return Command(pos, np.array(HAND_REST_QUAT), np.zeros(13))
+    return Command(pos, np.array(HAND_REST_QUAT), np.zeros(N_CHANNELS))
 
 
 class CpuSim:

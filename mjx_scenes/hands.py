@@ -26,12 +26,15 @@ import numpy as np
 from .frames import axis_angle_quat, quat_mul, unity_pos_to_mujoco
 
 FINGERS: tuple[str, ...] = ("thumb", "index", "middle", "ring", "little")
-N_CHANNELS = 13
+# The glove's 13 channels: their one owner. They live here, upstream of record/, because the
+# environment itself reads them (the channel -> joint maps below, the rules' sensor sums, the
+# command's channel vector); record/iteration.py builds the 20-value iteration layout on N_CHANNELS.
 CHANNEL_NAMES: tuple[str, ...] = (
     "thumb_ph2", "thumb_ph1", "index_ph2", "index_ph1", "middle_ph2", "middle_ph1",
     "ring_ph2", "ring_ph1", "little_ph2", "little_ph1", "palm_arch", "thumb_abduction",
     "finger_abduction_mean",
 )
+N_CHANNELS = len(CHANNEL_NAMES)
 CHANNEL_CLOSED = 1000.0
 
 _X, _Y, _Z = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)

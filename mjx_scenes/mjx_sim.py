@@ -55,8 +55,20 @@ class EnvState(NamedTuple):
     snap: ContactSnap
 
 
+def _contact(d: Any) -> Any:
+    """mjx.Data's contact slots. MJX keeps them in the backend's part, `Data._impl` (its public
+    `Data.contact` is deprecated with a warning that names `_impl.contact` as the way to read them):
+    the one place this package reaches in."""
+    return d._impl.contact
+
+
+def contact_slots(scene: Scene) -> int:
+    """MJX contact slots the scene allocates (each env carries this many every step)."""
+    return int(_contact(mjx.make_data(mjx.put_model(scene.model))).dist.shape[0])
+
+
 def _snap_of(d: Any, object_body: int, valid: Any) -> ContactSnap:
-    c = d._impl.contact
+    c = _contact(d)
     return ContactSnap(c.pos, c.frame[:, 0], c.geom, c.dist, d.xipos[object_body], d.ximat[object_body].reshape(3, 3),
                        valid)
 
@@ -75,7 +87,7 @@ class StepLog(NamedTuple):
 
 
 def _contacts(d: Any) -> tuple[Any, Any]:
-    c = d._impl.contact
+    c = _contact(d)
     return c.geom, c.dist
 
 
@@ -91,9 +103,9 @@ class SimConsts(NamedTuple):
 class MjxSim:
     """Batched MJX twin of `CpuSim` for one scene.
 
-    The underscored methods are pure per-env functions of (`SimConsts`, state, inputs); a caller that
-    builds its own program (eval's batched reproduction) composes them; `reset` / `rollout` / `goal`
-    are their jitted, vmapped forms over this instance's `consts`."""
+    `reset_env`, `step_env`, `rollout_env` and `goal_env` are pure per-env functions of (`SimConsts`,
+    state, inputs); a caller that builds its own program (eval's batched reproduction) composes them;
+    `reset` / `rollout` / `goal` are their jitted, vmapped forms over this instance's `consts`."""
 
     def __init__(self, scene: Scene, sharding: Any = None):
         """sharding: where the model and home state live (e.g. replicated over this process's device
@@ -107,9 +119,9 @@ class MjxSim:
         local = jax.local_devices()[0]  # this process's own device (jax.devices()[0] may be another host's)
         consts = SimConsts(mjx.put_model(scene.model, device=local), mjx.put_data(scene.model, d, device=local))
         self.consts = consts if sharding is None else jax.device_put(consts, sharding)
-        self._reset_b = jax.jit(jax.vmap(self._reset, in_axes=(None, 0, 0)))
-        self._rollout_b = jax.jit(jax.vmap(self._rollout, in_axes=(None, 0, 0)))
-        self.goal = jax.jit(jax.vmap(self._goal))
+        self._reset_b = jax.jit(jax.vmap(self.reset_env, in_axes=(None, 0, 0)))
+        self._rollout_b = jax.jit(jax.vmap(self.rollout_env, in_axes=(None, 0, 0)))
+        self.goal = jax.jit(jax.vmap(self.goal_env))
 
     def reset(self, obj_pos: Any, obj_quat: Any) -> EnvState:
         """(B, 3), (B, 4) object spawns -> B envs at the home state."""
@@ -121,7 +133,8 @@ class MjxSim:
 
     # --- pure per-env functions (vmapped above) ---------------------------------
 
-    def _reset(self, c: SimConsts, obj_pos: Any, obj_quat: Any) -> EnvState:
+    def reset_env(self, c: SimConsts, obj_pos: Any, obj_quat: Any) -> EnvState:
+        """One env at the home state with the object at (obj_pos, obj_quat)."""
         s = self.scene
         qpos = c.home.qpos.at[s.object_qpos[:3]].set(obj_pos).at[s.object_qpos[3:]].set(obj_quat)
         d = c.home.replace(qpos=qpos)
@@ -151,7 +164,8 @@ class MjxSim:
         d_next = jax.tree.map(lambda new, old: new.astype(old.dtype), mjx.step(m, d), d)
         return EnvState(d_next, grasp, env.numerical_failure, snap), events
 
-    def _control_step(self, c: SimConsts, env: EnvState, command: Command) -> tuple[EnvState, StepLog]:
+    def step_env(self, c: SimConsts, env: EnvState, command: Command) -> tuple[EnvState, StepLog]:
+        """One control step (0.2 s of substeps with the rules) of one env."""
         s = self.scene
         targets = glove_targets(s, command, jnp)
         n = s.control_period_steps
@@ -179,11 +193,12 @@ class MjxSim:
                       d.qpos[s.object_qpos[3:]], d.xpos[s.hand_body], d.xquat[s.hand_body])
         return env, log
 
-    def _rollout(self, c: SimConsts, env: EnvState, commands: Command) -> tuple[EnvState, StepLog]:
+    def rollout_env(self, c: SimConsts, env: EnvState, commands: Command) -> tuple[EnvState, StepLog]:
         """commands: a Command of arrays with a leading time axis (T, ...); batched (B, T, ...) outside."""
-        return jax.lax.scan(lambda e, cmd: self._control_step(c, e, cmd), env, commands)
+        return jax.lax.scan(lambda e, cmd: self.step_env(c, e, cmd), env, commands)
 
-    def _goal(self, env: EnvState) -> GoalCheck:
+    def goal_env(self, env: EnvState) -> GoalCheck:
+        """The task predicate on one env."""
         s, d = self.scene, env.data
         geom, dist = _contacts(d)
         v = d.qvel[s.object_qvel]

@@ -25,14 +25,15 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .frames import quat_conj, quat_mul, quat_rotate
+from .frames import IDENTITY_QUAT, quat_conj, quat_mul, quat_rotate
+from .hands import N_CHANNELS
 
 # The glove channels summed per touching finger by SumSensors() (§2.1.4).
 FINGER_SENSOR_CHANNELS: tuple[tuple[int, ...], ...] = ((0, 1, 10), (2, 3), (4, 5), (6, 7), (8, 9))
 
 
 def _finger_channel_matrix() -> np.ndarray:
-    m = np.zeros((5, 13))
+    m = np.zeros((5, N_CHANNELS))
     for f, chans in enumerate(FINGER_SENSOR_CHANNELS):
         m[f, list(chans)] = 1.0
     return m
@@ -65,6 +66,16 @@ class RuleEvents(NamedTuple):
     touch: Any  # (5,) bool: haptic output (which fingertips touch the object)
 
 
+def first_step(flags: Any) -> Any:
+    """The index of the first True along the last axis (the step the grasp or the release first fired),
+    -1 where there is none; an int for one sequence (list or 1-D array), an array for (..., T)."""
+    f = np.asarray(flags, dtype=bool)
+    if f.shape[-1:] == (0,):
+        return -1 if f.ndim == 1 else np.full(f.shape[:-1], -1)
+    out = np.where(f.any(-1), f.argmax(-1), -1)
+    return int(out) if f.ndim == 1 else out
+
+
 def initial_grasp_state(n_joints: int, xp: Any = np) -> GraspState:
     return GraspState(
         held=xp.asarray(False),
@@ -72,7 +83,7 @@ def initial_grasp_state(n_joints: int, xp: Any = np) -> GraspState:
         frozen=xp.zeros(5, dtype=bool),
         grip_ref=xp.asarray(0.0),
         frozen_targets=xp.zeros(n_joints),
-        weld_relpose=xp.asarray([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]),
+        weld_relpose=xp.asarray((0.0, 0.0, 0.0) + IDENTITY_QUAT),
     )
 
 
@@ -128,7 +139,7 @@ def update_grasp(
 ) -> tuple[GraspState, Any, RuleEvents]:
     """One evaluation of the rules; returns the new state and the finger joint targets to apply.
 
-    touch (5,) bool; channels (13,); targets (n_joints,) = the glove's joint angles now;
+    touch (5,) bool; channels (N_CHANNELS,); targets (n_joints,) = the glove's joint angles now;
     joint_fingers (n_joints,) finger index of each joint; joint_angles (n_joints,) = the
     measured finger angles, frozen at the first touch (None: freeze the glove's targets).
     """

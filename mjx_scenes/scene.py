@@ -30,6 +30,10 @@ class Scene:
     object_qpos: np.ndarray  # (7,) qpos addresses of the object's free joint
     object_qvel: np.ndarray  # (6,) linear (world), angular (local)
     hand_body: int
+    # mocap mode: (7,) qpos and (6,) qvel addresses of the hand's free joint (position, then w-first
+    # quaternion: where a reset or a replay puts the hand); joints mode: empty (wrist_qpos drives it)
+    hand_qpos: np.ndarray
+    hand_qvel: np.ndarray
     tip_geoms: np.ndarray  # (5,) geom id per finger, -1 where the hand has no such finger
     object_geom_mask: np.ndarray  # (ngeom,) bool
     target_geom_mask: np.ndarray  # (ngeom,) bool
@@ -44,15 +48,6 @@ class Scene:
     @property
     def control_period_steps(self) -> int:
         return int(round(self.config.control_period / self.model.opt.timestep))
-
-    @property
-    def n_slots(self) -> int:
-        """MJX contact slots this scene allocates."""
-        from .mjx_sim import (
-            mjx,  # imported there with its stdout chatter sent to stderr
-        )
-
-        return int(mjx.make_data(mjx.put_model(self.model))._impl.contact.dist.shape[0])
 
 
 def _id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
@@ -81,14 +76,18 @@ def make_scene(task: str, hand: str = "skeletal", config: SceneConfig = SceneCon
         wa = np.array([_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in wrist_names], dtype=np.int32)
         wq = np.array([m.jnt_qposadr[_id(m, mujoco.mjtObj.mjOBJ_JOINT, n)] for n in wrist_names], dtype=np.int32)
         mocap = -1
+        hq = hv = np.zeros(0, dtype=np.int64)
     else:
         wa = wq = np.zeros(0, dtype=np.int32)
         mocap = int(m.body_mocapid[_id(m, mujoco.mjtObj.mjOBJ_BODY, "wrist_target")])
+        hj = _id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")
+        hq = np.arange(m.jnt_qposadr[hj], m.jnt_qposadr[hj] + 7)
+        hv = np.arange(m.jnt_dofadr[hj], m.jnt_dofadr[hj] + 6)
     qadr, vadr = m.jnt_qposadr[jnt], m.jnt_dofadr[jnt]
     return Scene(
         task=t, hand=h, config=config, rules=rules, model=m, cmap=channel_map(h),
         object_body=ob, object_qpos=np.arange(qadr, qadr + 7), object_qvel=np.arange(vadr, vadr + 6),
-        hand_body=_id(m, mujoco.mjtObj.mjOBJ_BODY, "hand"), tip_geoms=tips,
+        hand_body=_id(m, mujoco.mjtObj.mjOBJ_BODY, "hand"), hand_qpos=hq, hand_qvel=hv, tip_geoms=tips,
         object_geom_mask=obj_mask, target_geom_mask=tgt_mask, finger_actuators=fa, finger_qpos=fq,
         wrist_actuators=wa, wrist_qpos=wq, mocap_id=mocap,
         grasp_weld=_id(m, mujoco.mjtObj.mjOBJ_EQUALITY, "grasp_weld"),

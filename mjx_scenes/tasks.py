@@ -1,8 +1,9 @@
 """The task table: every object, target, spawn region and goal tolerance in one place.
 
 Geometry is approximate (the thesis scene was never published, thesis-system.md §1.7,
-§3.6) and will be fitted to the real demonstrations later: change numbers here,
-nowhere else. World frame: z up, metres; the user stands at -y looking along +y, the
+§3.6): each object is designed by hand, then fitted to the thesis' demonstrations
+(`Fit`, the numbers record/fit_geometry.py found: scale, yaw, shift, and the target
+moved to where the demonstrators released). Change numbers here, nowhere else. World frame: z up, metres; the user stands at -y looking along +y, the
 table runs along x. Targets sit where §1.7's "target - object" puts them (z-up).
 Only primitives MJX can collide are used: boxes, capsules, spheres and small convex
 meshes (cylindrical objects are 20-gon prisms, because MJX has no cylinder-box pair).
@@ -180,10 +181,8 @@ BLUE = (0.25, 0.45, 0.85, 1.0)
 RED = (0.8, 0.2, 0.15, 1.0)
 GREEN = (0.3, 0.7, 0.35, 1.0)
 
-OPEN = (0.0,) * 13
-# Channel presets (13 values): a pinch (thumb, index, middle) and a power wrap.
+# A channel preset (hands.CHANNEL_NAMES order): a pinch (thumb, index, middle).
 PINCH = (700.0, 700.0, 800.0, 800.0, 800.0, 800.0, 300.0, 300.0, 200.0, 200.0, 900.0, 900.0, 300.0)
-WRAP = (900.0, 900.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 500.0)
 
 PALM_DOWN = HAND_REST_QUAT  # fingers +y, thumb -x, palm -z (the rig's rest pose)
 # Palm down, turned 90 deg about z (fingers -x): the pinch then closes across a handle lying along x.

@@ -16,6 +16,8 @@ import numpy as np
 
 from .glove_protocol import N_SENSORS
 
+# The thesis' constants (Calibrator.cs at the thesis' HEAD): their one owner (the recorder, the
+# synthetic demonstrator and the thesis importer's manifest all use THESIS_CALIBRATION).
 # Which glove sensor feeds channels 0..11 (column 12 = mean of 20, 21, 22).
 CHANNEL_SENSORS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 19)
 ABDUCTION_MEAN_SENSORS = (20, 21, 22)

@@ -27,6 +27,8 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from mjx_scenes.hands import N_CHANNELS
+
 SCHEMA_VERSION = 1
 FRAME_CONVENTION = "mujoco world: z up, right-handed, metres; quaternions (w, x, y, z)"
 PHASE_REACH, PHASE_MANIP = 0, 1
@@ -36,7 +38,7 @@ FIELDS: dict[str, tuple[tuple[int, ...], str]] = {
     "hand_pos": ((3,), "float64"), "hand_quat": ((4,), "float64"),
     "object_pos": ((3,), "float64"), "object_quat": ((4,), "float64"),
     "target_pos": ((3,), "float64"), "target_quat": ((4,), "float64"),
-    "channels": ((13,), "float64"), "phase": ((), "uint8"), "touch": ((5,), "int8"), "flag": ((), "uint8"),
+    "channels": ((N_CHANNELS,), "float64"), "phase": ((), "uint8"), "touch": ((5,), "int8"), "flag": ((), "uint8"),
 }
 
 

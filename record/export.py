@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from .dataset import PHASE_MANIP, Dataset, Demo
-from .iteration import iteration, to_unity
+from .iteration import DELTA_P, N_CHANNELS, N_FEATURES, QUAT, iteration, to_unity
 from .thesis_format import write_thesis_file
 
 
@@ -19,7 +19,7 @@ def thesis_rows(demo: Demo, unity_frames: dict[str, Any]) -> tuple[np.ndarray, n
     frames = {k: np.asarray(v, dtype=float) for k, v in (unity_frames or {}).items()}
     rows = np.concatenate([to_unity(iteration(demo, "thesis", frames)), demo.flag[:, None].astype(float)], axis=1)
     manip = demo.phase == PHASE_MANIP
-    return np.concatenate([np.zeros((1, 21)), rows[~manip]]), rows[manip]
+    return np.concatenate([np.zeros((1, rows.shape[1])), rows[~manip]]), rows[manip]
 
 
 def export_thesis(dataset: str | Path, out: str | Path) -> dict[str, Any]:
@@ -50,8 +50,8 @@ def _split(n: int, seed: int, valid_fraction: float) -> np.ndarray:
 def _obs(demo: Demo, frames: dict[str, Any]) -> dict[str, np.ndarray]:
     """Per-row observations, each (T, D) as robomimic's low-dim keys are (phase too: (T, 1))."""
     it = iteration(demo, "thesis", {k: np.asarray(v) for k, v in frames.items()})
-    return dict(channels=demo.channels.astype(np.float32), delta_p=it[:, 13:16].astype(np.float32),
-                rel_quat=it[:, 16:20].astype(np.float32), iteration=it.astype(np.float32),
+    return dict(channels=demo.channels.astype(np.float32), delta_p=it[:, DELTA_P].astype(np.float32),
+                rel_quat=it[:, QUAT].astype(np.float32), iteration=it.astype(np.float32),
                 iteration_object_frame=iteration(demo, "object").astype(np.float32),
                 hand_pos=demo.hand_pos.astype(np.float32), hand_quat=demo.hand_quat.astype(np.float32),
                 object_pos=demo.object_pos.astype(np.float32), object_quat=demo.object_quat.astype(np.float32),
@@ -155,7 +155,7 @@ def export_hdf5(dataset: str | Path, out: str | Path, seed: int = 0, valid_fract
 # LeRobot v3.0 as lerobot 0.7.1's own writer lays it out (LeRobotDatasetMetadata.save_episode, write_tasks,
 # compute_stats). The quantiles are exact here (np.quantile); lerobot's writer approximates them by histogram.
 LEROBOT_QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
-LEROBOT_STATE_NAMES = [f"channel_{k}" for k in range(13)] + ["dp_x", "dp_y", "dp_z", "q_w", "q_x", "q_y", "q_z"]
+LEROBOT_STATE_NAMES = [f"channel_{k}" for k in range(N_CHANNELS)] + ["dp_x", "dp_y", "dp_z", "q_w", "q_x", "q_y", "q_z"]
 
 
 def feature_stats(values: np.ndarray) -> dict[str, list]:
@@ -217,7 +217,7 @@ def _tasks_table(tasks: list[str]) -> Any:
 
 def _lerobot_info(ds: Dataset, cols: dict[str, np.ndarray], fps: int, n_train: int) -> dict[str, Any]:
     """meta/info.json with only DatasetInfo's fields; the held-out demos are the `test` split at the end."""
-    vec = dict(dtype="float32", shape=[20], names=LEROBOT_STATE_NAMES)
+    vec = dict(dtype="float32", shape=[N_FEATURES], names=LEROBOT_STATE_NAMES)
     scalar = {k: dict(dtype=str(cols[k].dtype), shape=[1], names=None)
               for k in ("timestamp", "frame_index", "episode_index", "index", "task_index")}
     splits = dict(train=f"0:{n_train}")

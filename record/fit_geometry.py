@@ -46,7 +46,6 @@ def tip_tracks(path: str) -> TipTracks:
     ds = Dataset(path)
     scene = make_scene(ds.manifest.task, ds.manifest.hand)
     m, d = scene.model, mujoco.MjData(scene.model)
-    hq = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")]
     sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{f}_tip") for f in FINGERS]
     tips, rows = [], []
     for demo in ds:
@@ -56,7 +55,7 @@ def tip_tracks(path: str) -> TipTracks:
         qi = quat_conj(demo.object_quat[0])
         track = np.full((g + 1, len(FINGERS), 3), np.inf)
         for r in range(g + 1):
-            d.qpos[hq:hq + 3], d.qpos[hq + 3:hq + 7] = demo.hand_pos[r], demo.hand_quat[r]
+            d.qpos[scene.hand_qpos] = np.concatenate([demo.hand_pos[r], demo.hand_quat[r]])
             d.qpos[scene.finger_qpos] = joint_targets(demo.channels[r], scene.cmap)
             mujoco.mj_kinematics(m, d)
             for k, s in enumerate(sites):

@@ -37,7 +37,6 @@ def fit_report(path: str) -> dict[str, Any]:
     scene = make_scene(ds.manifest.task, ds.manifest.hand)
     m = scene.model
     d = mujoco.MjData(m)
-    hand_q = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")]
     tips = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{f}_tip") for f in FINGERS]
     at_grasp: dict[str, list[np.ndarray]] = {f: [] for f, s in zip(FINGERS, tips) if s >= 0}
     release_rel, release_rows, never = [], [], 0
@@ -46,7 +45,7 @@ def fit_report(path: str) -> dict[str, Any]:
         if g < 0:
             never += 1
             continue
-        d.qpos[hand_q:hand_q + 3], d.qpos[hand_q + 3:hand_q + 7] = demo.hand_pos[g], demo.hand_quat[g]
+        d.qpos[scene.hand_qpos] = np.concatenate([demo.hand_pos[g], demo.hand_quat[g]])
         d.qpos[scene.finger_qpos] = joint_targets(demo.channels[g], scene.cmap)
         mujoco.mj_kinematics(m, d)
         qi = quat_conj(demo.object_quat[g])

@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mjx_scenes.frames import IDENTITY_QUAT
+
 from .glove_protocol import (
     CMD_STREAM,
     CMD_VIBRO,
@@ -28,8 +30,6 @@ from .glove_protocol import (
     vibration_levels,
 )
 
-IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
-
 
 @dataclass(frozen=True)
 class GloveFrame:
@@ -37,8 +37,8 @@ class GloveFrame:
 
     t_ms: int
     sensors: np.ndarray  # (23,) raw
-    wrist_quat: np.ndarray = field(default_factory=lambda: IDENTITY.copy())
-    hand_quat: np.ndarray = field(default_factory=lambda: IDENTITY.copy())
+    wrist_quat: np.ndarray = field(default_factory=lambda: np.array(IDENTITY_QUAT))
+    hand_quat: np.ndarray = field(default_factory=lambda: np.array(IDENTITY_QUAT))
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,7 @@ import numpy as np
 
 from mjx_scenes.frames import (
     HAND_REST_QUAT,
+    IDENTITY_QUAT,
     axis_angle_quat,
     quat_conj,
     quat_mean,
@@ -42,6 +43,7 @@ from mjx_scenes.frames import (
 )
 from mjx_scenes.tasks import get_task
 
+from .calibration import THESIS_CALIBRATION
 from .dataset import (
     PHASE_MANIP,
     PHASE_REACH,
@@ -61,12 +63,6 @@ from .thesis_format import (
 )
 
 _NAME = re.compile(r"^(reach|manip)(\d+)\.txt$")
-THESIS_CALIBRATION = dict(
-    name="thesis HEAD (Calibrator.cs)",
-    offset=[260, 200, 400, 260, 265, 300, 280, 330, 280, 330, 300] + [0] * 8 + [600, 930, 880, 770],
-    max=[760, 490, 770, 520, 740, 700, 780, 620, 600, 600, 810] + [1000] * 8 + [1000, 1000, 1000, 1000],
-    formula="int(1000 * (raw - offset) / (max - offset)), unclamped",
-)
 
 
 @dataclass
@@ -165,8 +161,8 @@ def infer_frames(samples: FrameSamples, task_name: str, hand_start: tuple[float,
     """
     task = get_task(task_name)
     if len(samples.first) == 0:
-        ident = np.array([1.0, 0.0, 0.0, 0.0])
-        return {"object": ident, "target": ident}, np.asarray(task.target_pos, dtype=float)
+        return ({"object": np.array(IDENTITY_QUAT), "target": np.array(IDENTITY_QUAT)},
+                np.asarray(task.target_pos, dtype=float))
     start = np.broadcast_to(np.asarray(hand_start, dtype=float), samples.first.shape)
     q_o = quat_mul(quat_conj(start), samples.first)  # the hand at its usual start orientation
     q_t = quat_mean(quat_mul(q_o, quat_conj(samples.q_rel)))
@@ -199,7 +195,7 @@ def estimate_hand_start(samples: FrameSamples, task_name: str) -> tuple[tuple[fl
 
     def start(rv: np.ndarray) -> np.ndarray:
         ang = float(np.linalg.norm(rv))
-        d = np.array([1.0, 0.0, 0.0, 0.0]) if ang < 1e-12 else axis_angle_quat(rv / ang, ang)
+        d = np.array(IDENTITY_QUAT) if ang < 1e-12 else axis_angle_quat(rv / ang, ang)
         return quat_mul(rest, d)
 
     def cost(rv: np.ndarray) -> float:
@@ -357,7 +353,7 @@ def import_thesis(folder: str | Path, out: str | Path, task: str, hand: str = "s
         if report.imported == 0:  # the dataset is made (or its provenance updated) with its first new demo:
             # an import that writes nothing leaves nothing behind, and an existing dataset untouched
             ds = ds or Dataset.create(out, task=task, hand=hand, haptic=haptic, source=source,
-                                      calibration=THESIS_CALIBRATION)
+                                      calibration=THESIS_CALIBRATION.to_json())
             ds.manifest.provenance.update(hand_start=list(hand_start), hand_start_fit=fit,
                                           unity_frames={k: v.tolist() for k, v in frames.items()},
                                           unity_target_origin_world=anchor.tolist(), importer="record import-thesis")

@@ -1,6 +1,9 @@
-"""The 20-value iteration (13 channels, Δp, quaternion) derived from a demo's absolute poses.
+"""The 20-value iteration (13 glove channels, Δp, quaternion) derived from a demo's absolute poses.
 
-Owner of this convention; train/ and eval/ import it. Two variants:
+Owner of this convention and of its layout (CHANNELS, DELTA_P, QUAT, POSE, N_FEATURES); train/ and
+eval/ import them. The channel count is not ours: mjx_scenes.hands.N_CHANNELS owns it, since the
+environment (upstream: data flows mjx_scenes -> record -> train -> eval) reads the glove's channels
+itself. Two variants:
 
 * "thesis": Δp = p_ref - p_hand in world axes, q = q_hand ⊗ q_ref (thesis-system.md §2.1.5),
   with the reference = the object (its current pose) while reaching and the target's start
@@ -19,17 +22,18 @@ from typing import Any
 
 import numpy as np
 
-from mjx_scenes.frames import mujoco_quat_to_unity, quat_conj, quat_mul, quat_rotate
-from mjx_scenes.hands import N_CHANNELS as _HAND_CHANNELS
+from mjx_scenes.frames import IDENTITY_QUAT, mujoco_quat_to_unity, quat_conj, quat_mul, quat_rotate
+from mjx_scenes.hands import N_CHANNELS
 
 from .dataset import PHASE_MANIP, Demo
 
 CONVENTIONS = ("thesis", "object")
 MANIP_FRAMES = ("hand", "object")
-IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
-# The 20 values' layout: the one owner (train/ and eval/ import these, never the literals).
-N_CHANNELS = _HAND_CHANNELS  # 13 glove channels
+# The 20 values' layout: the one owner (record/, train/ and eval/ import these, never the literals).
+# Its first block, the glove's 13 channels, is owned upstream by mjx_scenes.hands.N_CHANNELS (the
+# environment's rules and commands read the channels too, and data flows mjx_scenes -> record), and
+# re-exported here with the rest of the layout.
 CHANNELS = slice(0, N_CHANNELS)
 DELTA_P = slice(N_CHANNELS, N_CHANNELS + 3)
 QUAT = slice(N_CHANNELS + 3, N_CHANNELS + 7)
@@ -58,8 +62,8 @@ def iteration(demo: Demo, convention: str = "thesis", unity_frames: dict[str, An
         raise ValueError(f"unknown manip frame {manip_frame!r}; choose one of {', '.join(MANIP_FRAMES)}")
     p_ref, q_ref = reference_pose(demo)
     frames = unity_frames or {}
-    c_obj = np.asarray(frames.get("object", IDENTITY), dtype=float)
-    c_tgt = np.asarray(frames.get("target", IDENTITY), dtype=float)
+    c_obj = np.asarray(frames.get("object", IDENTITY_QUAT), dtype=float)
+    c_tgt = np.asarray(frames.get("target", IDENTITY_QUAT), dtype=float)
     manip = (demo.phase == PHASE_MANIP)[:, None]
     c = np.where(manip, c_tgt, c_obj)
     obj = manip & (manip_frame == "object")

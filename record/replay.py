@@ -16,9 +16,10 @@ import numpy as np
 from mjx_scenes.builder import SceneConfig
 from mjx_scenes.control import Command
 from mjx_scenes.cpu_sim import CpuSim
+from mjx_scenes.render import Mp4Writer
+from mjx_scenes.rules import first_step
 from mjx_scenes.scene import make_scene
 from mjx_scenes.success import classify_outcome
-from mjx_scenes.render import Mp4Writer
 
 from .dataset import Dataset, DatasetError, Demo
 
@@ -68,15 +69,14 @@ def replay_demo(sim: CpuSim, demo: Demo, name: str = "", video: Mp4Writer | _Vie
     from mjx_scenes.hands import FINGERS
 
     sim.reset(np.asarray(demo.info["spawn_pos"]), np.asarray(demo.info["spawn_quat"]))
-    grasp_row = release_row = -1
+    grasped, released = [], []
     fingers: list[str] = []
     for r in range(len(demo)):
         rep = sim.control_step(Command(demo.hand_pos[r], demo.hand_quat[r], demo.channels[r]))
-        if rep.grasped and grasp_row < 0:
-            grasp_row = r
+        if rep.grasped:  # fires once (no re-grasp)
             fingers = [f for f, t in zip(FINGERS, sim.state.frozen) if t]
-        if rep.released and release_row < 0:
-            release_row = r
+        grasped.append(rep.grasped)
+        released.append(rep.released)
         if video is not None:
             video.frame()
         if rep.numerical_failure:
@@ -87,6 +87,7 @@ def replay_demo(sim: CpuSim, demo: Demo, name: str = "", video: Mp4Writer | _Vie
         if video is not None:
             video.frame()
     goal = sim.goal()
+    grasp_row, release_row = first_step(grasped), first_step(released)
     # The recorded grasp row is the flagged last reach row (the grasp fired while the hand moved
     # there); -1 when the thesis never grasped.
     rec = demo.grasp_row - 1 if demo.grasp_row > 0 else -1

@@ -2,7 +2,8 @@
 
 A plan is a list of 5 Hz `Command`s (wrist pose + 13 channels) computed open loop from
 the spawn pose alone, so the very same commands can be replayed in CPU MuJoCo and in
-MJX (the parity test). The later scripted demonstrator grows from here.
+MJX (the parity test, the benchmarks). The scripted demonstrator (record/synth.py) plans
+its grasp with `plan_grasp_and_place` and adds what a person does on top.
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ import numpy as np
 from mjx_scenes.control import Command
 from mjx_scenes.cpu_sim import CpuSim, home_command
 from mjx_scenes.frames import quat_conj, quat_mul, quat_normalize, quat_rotate
-from mjx_scenes.hands import FINGERS, joint_targets
+from mjx_scenes.hands import FINGERS, N_CHANNELS, joint_targets
+from mjx_scenes.rules import first_step
 from mjx_scenes.scene import Scene
 from mjx_scenes.success import goal_origin
 
@@ -91,7 +93,7 @@ def plan_grasp_and_place(scene: Scene, obj_pos: np.ndarray, obj_quat: np.ndarray
     point = np.asarray(obj_pos) + quat_rotate(np.asarray(obj_quat), np.asarray(g.point))
     wrist_grasp = point - quat_rotate(wrist_quat, center)
     up = np.array([0.0, 0.0, 1.0])
-    open_ch = np.zeros(13)
+    open_ch = np.zeros(N_CHANNELS)
 
     cmds: list[Command] = []
     phases: list[str] = []
@@ -151,16 +153,15 @@ def run_plan(sim: CpuSim, plan: Plan, cfg: ScriptConfig = ScriptConfig(),
     on_step(k, phase) is called after each control step (e.g. to take a picture).
     """
     spawn_pos, _ = sim.object_pose()
-    grasp_step = release_step = -1
+    grasped, released = [], []
     lifted = False
     fingers: list[str] = []
     for k, (cmd, phase) in enumerate(zip(plan.commands, plan.phases)):
         rep = sim.control_step(cmd)
-        if rep.grasped and grasp_step < 0:
-            grasp_step = k
+        if rep.grasped:  # fires once (no re-grasp)
             fingers = [f for f, t in zip(FINGERS, sim.state.frozen) if t]
-        if rep.released and release_step < 0:
-            release_step = k
+        grasped.append(rep.grasped)
+        released.append(rep.released)
         if on_step is not None:
             on_step(k, phase)
         if phase == "lift" and bool(sim.state.held):
@@ -168,6 +169,7 @@ def run_plan(sim: CpuSim, plan: Plan, cfg: ScriptConfig = ScriptConfig(),
         if rep.numerical_failure:
             break
     goal = sim.goal()
+    grasp_step, release_step = first_step(grasped), first_step(released)
     return ScriptResult(
         task=sim.scene.task.name, hand=sim.scene.hand.name, grasped=grasp_step >= 0, grasp_step=grasp_step,
         lifted=lifted, released=release_step >= 0, release_step=release_step,

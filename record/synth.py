@@ -1,12 +1,16 @@
 """The scripted virtual demonstrator: a simulated person wearing the glove, moving the wrist with the
 keyboard, feeling (or not) the fingertip vibrations, recorded by the same `Recorder` as a person.
 
-Per demo it draws a spawn (the task's ±0.1 m, optional yaw) and a style (speed, via-point offsets,
-pauses, aim error), then per control step decides a glove frame (raw sensors through the inverse
-calibration, the IMU quaternion of the wrist) and the keys held. Reaching follows minimum-jerk
-segments between waypoints, capped by the keyboard's 0.1 m/s. With haptics, each finger stops closing
-a step or so after its vibration starts; without, the closure is judged by eye (a noisy target,
-deeper or shallower) and a failed grasp is noticed only when the object does not lift.
+Per demo it draws a spawn (the task's spawn range, optional yaw) and a style (speed, via-point
+offsets, pauses, aim error), then per control step decides a glove frame (raw sensors through the
+inverse calibration, the IMU quaternion of the wrist) and the keys held. The wrist follows minimum-jerk
+segments between waypoints (the scripted plan's approach and grasp poses, record/scripted.py), capped
+by the keyboard's 0.1 m/s: reach, a pause, close, lift, carry to the goal, release (the hand spread
+wider than the calibrated open hand), retreat. With haptics, each finger stops closing a step or so
+after its vibration starts; without, the closure is judged by eye (a noisy target, deeper or
+shallower). A grasp that does not fire once the fingers stop (with haptics: also a thumb that felt
+nothing), or an object that does not lift, is retried from where the object is now (`retries`), then
+given up.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from mjx_scenes.frames import (
     quat_normalize,
     quat_rotate,
 )
+from mjx_scenes.hands import N_CHANNELS
 from mjx_scenes.scene import Scene
 from mjx_scenes.spawn import sample_spawn_np
 from mjx_scenes.success import goal_origin
@@ -163,7 +168,7 @@ class Demonstrator:
         return GloveFrame(int(round(k * self.period * 1000)), self.cal.raw_for(channels), imu), keys
 
     def _channels(self) -> np.ndarray:
-        ch = np.zeros(13)
+        ch = np.zeros(N_CHANNELS)
         for f, cols in enumerate(FINGER_CHANNELS):
             ch[list(cols)] = self.close[list(cols)] * self.closure[f]
         ch[12] = self.close[12] * float(self.closure[1:].mean())

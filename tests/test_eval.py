@@ -67,6 +67,53 @@ def test_the_cpu_backend_writes_the_same_records_as_mjx(trained, tmp_path):
     with pytest.raises(ValueError, match="unknown backend"):
         evaluate(run, data, replace(CFG, backend="warp"), progress=False)
 
+def test_the_cli_defaults_are_the_eval_configs():
+    """`python -m eval reproduce` with no options runs EvalConfig() (its defaults are the owner; the
+    CLI's --wrist-max-turn is EvalConfig.wrist_max_turn_deg, deg/s)."""
+    import argparse
+
+    from eval.__main__ import _eval_flags, eval_config
+
+    p = argparse.ArgumentParser()
+    _eval_flags(p)
+    assert eval_config(p.parse_args([])) == EvalConfig()
+    assert eval_config(p.parse_args(["--wrist-max-turn", "90"])).wrist_max_turn_deg == 90.0
+
+
+def test_process0_says_shares_process_0s_flag_through_the_coordinator_store(monkeypatch):
+    """Multi-host: process 0 writes its flag to the coordinator's key-value store, every process reads
+    it back (here two processes simulated in one, with a dict for the store)."""
+    import jax
+
+    from eval import run
+    from train import distributed
+
+    assert run.process0_says("x", True) is True  # one process: its own flag
+    store: dict[str, str] = {}
+
+    class Store:
+        def key_value_set(self, k, v):
+            store[k] = v
+
+        def blocking_key_value_get(self, k, timeout_ms):
+            return store[k]
+
+    monkeypatch.setattr(jax, "process_count", lambda: 2)
+    monkeypatch.setattr(distributed, "key_value_store", lambda: Store())
+    monkeypatch.setattr(jax, "process_index", lambda: 0)
+    assert run.process0_says("done/a", True) is True
+    monkeypatch.setattr(jax, "process_index", lambda: 1)
+    assert run.process0_says("done/a", False) is True  # process 1 follows process 0
+    assert store == {"eval/process0_says/done/a": "1"}
+
+
+def test_without_jax_distributed_the_store_is_a_clear_error():
+    from train import distributed
+
+    with pytest.raises(RuntimeError, match="jax.distributed"):
+        distributed.key_value_store()
+
+
 def test_wrist_limits_reach_the_scene_and_get_their_own_program(trained):
     """The evaluator's wrist limits are physics: a run with other limits must not reuse a program
     compiled for these (nothing is compiled here)."""
@@ -77,6 +124,7 @@ def test_wrist_limits_reach_the_scene_and_get_their_own_program(trained):
     snapped = eval_scene("cube_slot", "skeletal", replace(CFG, wrist_max_speed=float("inf"),
                                                           wrist_max_turn_deg=float("inf")))
     assert np.isinf(snapped.config.wrist_max_speed)
+    assert snapped.model is limited.model  # controller settings: the MjModel is not rebuilt
     policy = load_policy(str(trained / "run"), str(trained / "cube"))
     assert reproduction_for(limited, policy, 7) is not reproduction_for(snapped, policy, 7)
     assert reproduction_for(limited, policy, 7) is reproduction_for(eval_scene("cube_slot", "skeletal", CFG), policy, 7)

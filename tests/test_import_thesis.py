@@ -14,10 +14,11 @@ import pytest
 
 from mjx_scenes.frames import quat_angle, quat_conj, quat_mul
 from mjx_scenes.tasks import get_task
+from record.calibration import THESIS_CALIBRATION, Calibration
 from record.dataset import Dataset, DatasetError, Demo
 from record.export import export_thesis
 from record.import_thesis import import_thesis
-from record.iteration import iteration
+from record.iteration import DELTA_P, iteration
 from record.thesis_format import read_thesis_file
 
 from .paths import REPO, thesis_demos
@@ -43,6 +44,8 @@ def test_all_six_sets_import_completely(imported):
         ds = Dataset(root / task)
         assert len(ds) == 200 and ds.manifest.task == task and ds.manifest.haptic is True
         assert ds.manifest.schema_version == 1 and "z up" in ds.manifest.frame
+        # the thesis' calibration as the recorder writes it: the same constants, readable back
+        assert Calibration.from_json(ds.manifest.calibration) == THESIS_CALIBRATION
 
 
 def test_round_trip_to_the_thesis_format_is_exact_in_float32(imported, tmp_path):
@@ -105,7 +108,7 @@ def test_object_frame_convention_is_yaw_invariant(imported):
         setattr(turned, p, quat_rotate(np.broadcast_to(q, (len(d), 4)), getattr(d, p)))
         setattr(turned, r, quat_mul(np.broadcast_to(q, (len(d), 4)), getattr(d, r)))
     np.testing.assert_allclose(iteration(turned, "object"), base, atol=1e-9)
-    assert not np.allclose(iteration(turned, "thesis")[:, 13:16], iteration(d, "thesis")[:, 13:16])
+    assert not np.allclose(iteration(turned, "thesis")[:, DELTA_P], iteration(d, "thesis")[:, DELTA_P])
 
 
 def test_info_command_prints_lengths_and_flags(imported):

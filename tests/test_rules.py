@@ -10,6 +10,7 @@ from mjx_scenes.frames import quat_conj, quat_mul, quat_rotate
 from mjx_scenes.rules import (
     GraspRules,
     GraspState,
+    first_step,
     initial_grasp_state,
     pair_touch,
     sum_sensors,
@@ -91,6 +92,21 @@ def test_grip_reference_recomputed_when_another_finger_freezes():
     ch2[[4, 5]] -= 500.5
     s, _, ev = step(s, touch(T, I, M), ch2)
     assert ev.released
+
+
+def test_first_step_of_the_grasp_and_release_flags():
+    """The step an event first fired, -1 if never: one sequence (a CPU loop's list) or (B, T) logs."""
+    assert first_step([False, False, True, True]) == 2 and isinstance(first_step([True]), int)
+    assert first_step([False, False]) == -1 and first_step([]) == -1
+    logs = np.array([[0, 1, 0, 1], [0, 0, 0, 0], [1, 0, 0, 0]], bool)
+    np.testing.assert_array_equal(first_step(logs), [1, -1, 0])
+    np.testing.assert_array_equal(first_step(np.zeros((3, 0), bool)), [-1, -1, -1])
+
+
+def test_a_fresh_grasp_state_welds_at_the_identity_pose():
+    s = initial_grasp_state(4)
+    np.testing.assert_array_equal(s.weld_relpose, [0, 0, 0, 1, 0, 0, 0])
+    assert not bool(s.held) and not bool(s.released) and s.frozen_targets.shape == (4,)
 
 
 def test_weld_relpose_is_the_object_in_the_hand_frame():

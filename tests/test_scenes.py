@@ -8,8 +8,10 @@ import pytest
 from mujoco import mjx
 
 from mjx_scenes.builder import SceneConfig, build_model, to_xml
+from mjx_scenes.control import wrist_rate_limited
 from mjx_scenes.cpu_sim import CpuSim
 from mjx_scenes.hands import HAND_NAMES
+from mjx_scenes.mjx_sim import contact_slots
 from mjx_scenes.scene import make_scene
 from mjx_scenes.tasks import TASK_NAMES, get_task
 
@@ -59,8 +61,8 @@ def test_scene_loads_in_mjx(task, hand):
     s = make_scene(task, hand)
     mx = mjx.put_model(s.model)
     d = mjx.make_data(mx)
-    assert d._impl.contact.dist.shape[0] == s.n_slots > 0
-    assert s.n_slots < 150  # only object pairs allocate slots
+    assert d._impl.contact.dist.shape[0] == contact_slots(s) > 0
+    assert contact_slots(s) < 150  # only object pairs allocate slots
 
 
 def test_unknown_names_and_modes_are_clear_errors():
@@ -70,6 +72,38 @@ def test_unknown_names_and_modes_are_clear_errors():
         make_scene("cube_slot", "robotiq")
     with pytest.raises(ValueError, match="unknown wrist mode"):
         SceneConfig(wrist="teleport")
+
+
+def test_a_new_wrist_limit_reuses_the_compiled_model():
+    """The wrist limits are controller settings: a scene with other limits has its own config (and so
+    its own compiled MJX program, eval.run.reproduction_for) but the very same MjModel; a model
+    setting (the timestep) builds a new one."""
+    base = make_scene("cube_slot", "skeletal")
+    limited = make_scene("cube_slot", "skeletal", SceneConfig(wrist_max_speed=0.5, wrist_max_angular_speed=1.0))
+    assert limited.model is base.model
+    assert limited is not base and limited.config != base.config
+    assert wrist_rate_limited(limited) and not wrist_rate_limited(base)
+    assert build_model("cube_slot", "skeletal", SceneConfig(wrist_max_speed=0.25)) is base.model
+    finer = make_scene("cube_slot", "skeletal", SceneConfig(timestep=0.004))
+    assert finer.model is not base.model and finer.model.opt.timestep == 0.004
+
+
+@pytest.mark.parametrize("hand", HAND_NAMES)
+def test_hand_qpos_places_the_hand(hand):
+    """Scene.hand_qpos: where a reset or a replay writes the hand's world pose (mocap mode's free
+    joint, position then quaternion); joints mode has none."""
+    from mjx_scenes.frames import yaw_quat
+
+    s = make_scene("cube_slot", hand)
+    m, d = s.model, mujoco.MjData(s.model)
+    pos, quat = np.array([0.1, -0.2, 0.9]), yaw_quat(0.3)
+    d.qpos[s.hand_qpos] = np.concatenate([pos, quat])
+    mujoco.mj_kinematics(m, d)
+    np.testing.assert_allclose(d.xpos[s.hand_body], pos, atol=1e-12)
+    np.testing.assert_allclose(d.xquat[s.hand_body], quat, atol=1e-12)
+    assert s.hand_qvel.shape == (6,)
+    joints = make_scene("cube_slot", hand, SceneConfig(wrist="joints"))
+    assert joints.hand_qpos.size == 0 and joints.wrist_qpos.size == 6
 
 
 def test_mjcf_export_round_trips():
@@ -149,8 +183,7 @@ def test_hand_moves_at_the_commands_speed_not_the_welds(max_speed):
     for _ in range(3):
         sim.control_step(cmd)
     sim.control_step(cmd._replace(wrist_pos=start + [0.0, 0.0, 0.2]))
-    dof = s.model.jnt_dofadr[mujoco.mj_name2id(s.model, mujoco.mjtObj.mjOBJ_JOINT, "hand_free")]
-    speed = np.linalg.norm(sim.data.qvel[dof:dof + 3])  # the free joint's linear velocity (world)
+    speed = np.linalg.norm(sim.data.qvel[s.hand_qvel[:3]])  # the free joint's linear velocity (world)
     lag = start[2] + 0.2 - sim.hand_pose()[0][2]
     if np.isfinite(max_speed):  # the weld trails a moving target by about 2 solref time constants x speed (2 cm)
         assert 0.8 < speed < 1.3 and 0.0 < lag < 0.03, (speed, lag)

@@ -20,6 +20,7 @@ import pytest
 
 from record.import_thesis import import_thesis
 from train.data import (
+    CHANNELS,
     POSE,
     WINDOW,
     load_sequences,
@@ -77,7 +78,7 @@ def test_windows_and_the_three_phase_starts(cube):
     assert np.array_equal(b, np.repeat(s.manip[:1], 9, axis=0))
     # (c) removes the jump of reference: its last row has the first manip row's pose, fingers as reached
     np.testing.assert_allclose(c[-1, POSE], s.manip[0, POSE])
-    np.testing.assert_array_equal(c[:, :13], s.reach[-9:, :13])
+    np.testing.assert_array_equal(c[:, CHANNELS], s.reach[-9:, CHANNELS])
     xm, ym = windows([s], "manip", "shifted")
     assert len(xm) == len(s.manip) - 1 and np.array_equal(xm[0, -1], s.manip[0]) and np.array_equal(ym[0], s.manip[1])
 
@@ -106,6 +107,27 @@ def test_every_model_maps_a_window_to_the_next_iteration_inside_scan(kind):
     assert outs.shape == (4, 3, 20) and bool(jnp.all(jnp.isfinite(outs)))
     loss = per_example_loss(cfg, model.apply(params, x), x[:, -1])
     assert loss.shape == (3,) and bool(jnp.all(jnp.isfinite(loss)))
+
+
+def test_an_unknown_phase_start_is_refused_by_the_trainer_and_the_loop(tmp_path):
+    """One rule, one check (train.data.check_phase_start): the trainer's prefix, the closed loop's
+    switch window (eval.policies) and an experiment all refuse a strategy that is not one of the three."""
+    from dataclasses import replace
+
+    from eval.policies import switch_window
+    from train.data import PHASE_STARTS, prefix_from_reach
+
+    pre, first = np.zeros((WINDOW - 1, 20)), np.ones(20)
+    for strategy in PHASE_STARTS:
+        assert prefix_from_reach(pre, first, strategy).shape == pre.shape
+    with pytest.raises(ValueError, match="unknown phase-start strategy 'shift'.*reach, repeat, shifted"):
+        prefix_from_reach(pre, first, "shift")
+    with pytest.raises(ValueError, match="unknown phase-start strategy"):
+        switch_window(jnp.zeros((WINDOW, 20)), jnp.ones(20), "shift", jnp)
+    with pytest.raises(ValueError, match="unknown phase-start strategy"):
+        run_experiment(str(tmp_path / "no_data"), replace(PRESETS["small"], phase_start="shift"), str(tmp_path / "wd"),
+                       progress=False)
+    assert not (tmp_path / "wd").exists()  # refused before anything is written
 
 
 def test_overrides_and_their_errors():

@@ -17,11 +17,13 @@ import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
+from record.iteration import CHANNELS, DELTA_P, QUAT
+
 from .data import (
     N_FEATURES,
-    PHASE_STARTS,
     WINDOW,
     Scaler,
+    check_phase_start,
     fingerprint,
     load_sequences,
     phase_data,
@@ -97,11 +99,6 @@ def _set(obj: Any, path: list[str], text: str) -> Any:
     return dataclasses.replace(obj, **{path[0]: val})
 
 
-def config_from_json(d: dict) -> ExperimentConfig:
-    return ExperimentConfig(model=ModelConfig(**d["model"]), optim=OptimConfig(**d["optim"]),
-                            **{k: v for k, v in d.items() if k not in ("model", "optim")})
-
-
 def net_model(cfg: ExperimentConfig, net: str) -> ModelConfig:
     """The model of one net (the event head is that of a phase: none for a net over whole demos)."""
     return dataclasses.replace(cfg.model, event_head=cfg.model.event_head and net in ("reach", "manip"),
@@ -118,17 +115,16 @@ def one_step_errors(pred: np.ndarray, true: np.ndarray) -> dict[str, float]:
     """Per feature group, unscaled: channel RMSE (glove units), position RMSE (mm), rotation (deg)."""
     if len(true) == 0:
         return {}
-    q_p = pred[:, 16:20] / np.maximum(np.linalg.norm(pred[:, 16:20], axis=1, keepdims=True), 1e-9)
-    dot = np.clip(np.abs(np.sum(q_p * true[:, 16:20], axis=1)), 0.0, 1.0)
-    return dict(channels_rmse=round(float(np.sqrt(np.mean((pred[:, :13] - true[:, :13]) ** 2))), 3),
-                position_rmse_mm=round(float(1000 * np.sqrt(np.mean((pred[:, 13:16] - true[:, 13:16]) ** 2))), 3),
+    q_p = pred[:, QUAT] / np.maximum(np.linalg.norm(pred[:, QUAT], axis=1, keepdims=True), 1e-9)
+    dot = np.clip(np.abs(np.sum(q_p * true[:, QUAT], axis=1)), 0.0, 1.0)
+    return dict(channels_rmse=round(float(np.sqrt(np.mean((pred[:, CHANNELS] - true[:, CHANNELS]) ** 2))), 3),
+                position_rmse_mm=round(float(1000 * np.sqrt(np.mean((pred[:, DELTA_P] - true[:, DELTA_P]) ** 2))), 3),
                 rotation_mean_deg=round(float(np.degrees(2 * np.arccos(dot)).mean()), 3))
 
 
 def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool = False,
                    progress: bool = True) -> dict[str, Any]:
-    if cfg.phase_start not in PHASE_STARTS:
-        raise ValueError(f"phase_start {cfg.phase_start!r}: choose one of {', '.join(PHASE_STARTS)}")
+    check_phase_start(cfg.phase_start)
     t0 = time.perf_counter()
     wd = Path(workdir)
     wd.mkdir(parents=True, exist_ok=True)
