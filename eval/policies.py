@@ -47,7 +47,7 @@ from mjx_scenes.control import Command
 from mjx_scenes.frames import IDENTITY_QUAT, quat_conj, quat_mul, quat_rotate
 from mjx_scenes.rules import FINGER_CHANNEL_MATRIX
 from record.iteration import CHANNELS, N_CHANNELS, hand_pose_from_iteration, iteration_from_poses
-from train.data import WINDOW, prefix_from_reach, to_absolute
+from train.data import WINDOW, next_from_lead, prefix_from_reach, to_absolute
 from train.models import ModelConfig, build, predict, event_logit
 
 from .flags import POLICIES
@@ -79,8 +79,8 @@ def net_output(cfg: ModelConfig, params: Any, lo: Any, span: Any, step: Any, win
     residual net's step added to the last row), and the release head's logit (-1e9 without one)."""
     x = ((win - lo) / span)[None].astype(jnp.float32)
     raw = build(cfg).apply(params, x)
-    out = to_absolute(predict(cfg, raw)[0], x[0], step if cfg.residual else None, jnp)
-    return out * span + lo, event_logit(cfg, raw)[0]
+    out = to_absolute(predict(cfg, raw)[0], x[0], step if cfg.residual else None, jnp) * span + lo
+    return next_from_lead(out, win[-1], cfg.lead, jnp), event_logit(cfg, raw)[0]
 
 
 def switch_window(win: Any, it_manip: Any, strategy: str, xp: Any = jnp) -> Any:

@@ -28,7 +28,9 @@ from record.iteration import CHANNELS
 from train.data import (
     WINDOW,
     closing_row_of,
+    labelled_windows,
     load_sequences,
+    next_from_lead,
     phase_rows,
     release_row_of,
     to_absolute,
@@ -52,6 +54,24 @@ def test_event_labels_on_real_demos(trained):
     assert len(closing) > 0.8 * len(grasped) and len(release) > 0.5 * len(grasped), (len(closing), len(release))
     assert all(0 <= c <= g for c, g in closing)
     assert all(r > g for r, g in release)
+
+
+def test_a_lead_label_is_the_pose_rows_ahead_and_the_loop_moves_a_share_of_the_way(trained):
+    """model.lead: the label's pose is the demo's `lead` rows ahead (the channels the next row's),
+    and the loop's next pose is 1/lead of the way to it, which at a steady speed is the demo's step."""
+    seqs = load_sequences(trained / "cube")[:4]
+    x1, y1, l1 = labelled_windows(seqs, "reach")
+    x5, y5, l5 = labelled_windows(seqs, "reach", lead=5)
+    assert np.array_equal(x1, x5) and np.array_equal(l1, l5) and np.array_equal(y1[:, CHANNELS], y5[:, CHANNELS])
+    rows = seqs[0].reach
+    assert np.array_equal(y5[0, 13:], rows[WINDOW + 4, 13:]) and np.array_equal(y5[-1, 13:], seqs[-1].reach[-1, 13:])
+    last = np.r_[np.zeros(13), 0.1, 0.2, 0.3, 1.0, 0.0, 0.0, 0.0]
+    far = last + np.r_[np.full(13, 7.0), 5 * np.array([0.01, -0.02, 0.0]), np.zeros(4)]
+    nxt = next_from_lead(far, last, 5)
+    assert np.allclose(nxt[13:16], last[13:16] + [0.01, -0.02, 0.0]) and np.array_equal(nxt[:13], far[:13])
+    assert np.array_equal(next_from_lead(far, last, 1), far)
+    with pytest.raises(ValueError, match="lead"):
+        labelled_windows(seqs, "reach", lead=0)
 
 
 def test_event_rows_follow_the_thesis_rule_on_constructed_channels():
@@ -213,3 +233,25 @@ def test_a_small_closed_loop_succeeds_on_a_tiny_synthetic_set(tmp_path):
                                 act, arrays) for i in range(8)]
     assert sum(r["grasp_step"] >= 0 for r in results) >= 6
     assert sum(bool(r["goal"].success) for r in results) >= 1, [(r["grasp_step"], r["release_step"]) for r in results]
+
+
+def test_per_net_model_fields_and_the_rows_a_net_sees():
+    """net_overrides sets a model field for one net only; model.history hides the older rows (the
+    window keeps its 10 rows: the oldest seen one stands in for the hidden ones)."""
+    from train.experiment import net_model
+    from train.models import visible
+
+    cfg = override(PRESETS["small"], ["net_overrides=manip:history=3,lead=2"])
+    m, r = net_model(cfg, "manip"), net_model(cfg, "reach")
+    assert (m.history, m.lead, r.history, r.lead) == (3, 2, 10, 1) and m.event_head and m.residual
+    with pytest.raises(ValueError, match="net_overrides"):
+        net_model(override(PRESETS["small"], ["net_overrides=hand:history=3"]), "manip")
+    with pytest.raises(ValueError, match="unknown config key"):
+        net_model(override(PRESETS["small"], ["net_overrides=manip:histroy=3"]), "manip")
+    x = jnp.arange(2 * WINDOW * 20, dtype=jnp.float32).reshape(2, WINDOW, 20)
+    v = np.asarray(visible(x, "all", 3))
+    assert np.array_equal(v[:, -3:], np.asarray(x[:, -3:])) and (v[:, :-3] == v[:, -3:-2]).all()
+    assert np.array_equal(np.asarray(visible(x, "all", WINDOW)), np.asarray(x))
+    assert (np.asarray(visible(x, "pose", 1))[:, :, CHANNELS] == 0).all()
+    with pytest.raises(ValueError, match="history"):
+        visible(x, "all", 0)

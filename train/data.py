@@ -24,7 +24,7 @@ import numpy as np
 
 from mjx_scenes.rules import GraspRules, sum_sensors
 from record.dataset import Dataset
-from record.iteration import CHANNELS, N_CHANNELS, N_FEATURES, POSE, iteration
+from record.iteration import CHANNELS, N_CHANNELS, N_FEATURES, POSE, QUAT, iteration
 
 WINDOW = 10
 PHASE_STARTS = ("reach", "repeat", "shifted")
@@ -193,9 +193,13 @@ def windows(seqs: list[DemoSeq], phase: str, strategy: str = "shifted") -> tuple
     return x, y
 
 
-def labelled_windows(seqs: list[DemoSeq], phase: str, strategy: str = "shifted") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def labelled_windows(seqs: list[DemoSeq], phase: str, strategy: str = "shifted",
+                     lead: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """`windows` and (N,) event labels: 1 where the next row is at or past the phase's event (the
-    reach: the final closing; the manip: the release)."""
+    reach: the final closing; the manip: the release). lead: the pose of the label is that of the
+    row `lead` rows ahead (the phase's last row where it ends sooner); the channels stay the next row's."""
+    if lead < 1:
+        raise ValueError(f"lead {lead}: must be at least 1 row")
     xs, ys, ls = [], [], []
     for s in seqs:
         rows, first = phase_rows(s, phase, strategy)
@@ -203,7 +207,9 @@ def labelled_windows(seqs: list[DemoSeq], phase: str, strategy: str = "shifted")
             continue
         idx = np.arange(first, len(rows))
         xs.append(np.stack([rows[i - WINDOW:i] for i in idx]))
-        ys.append(rows[idx])
+        y = rows[idx].copy()
+        y[:, POSE] = rows[np.minimum(idx + lead - 1, len(rows) - 1)][:, POSE]
+        ys.append(y)
         # the row index in the demo: manip sequences start WINDOW - 1 prefix rows before the grasp row
         demo_row = idx + (s.grasp_row - (WINDOW - 1) if phase == "manip" else 0)
         event = s.release_row if phase == "manip" else s.closing_row if phase == "reach" else -1
@@ -256,15 +262,30 @@ def to_absolute(pred: Any, x: Any, step_scale: Any, xp: Any = np) -> Any:
     return xp.where(xp.asarray(RESIDUAL), x[..., -1, :] + pred * step_scale, pred)
 
 
+def next_from_lead(out: Any, last: Any, lead: int, xp: Any = np) -> Any:
+    """The next iteration from a prediction of the pose `lead` rows ahead: 1/lead of the way there
+    (the channels are the next row's already). At a steady speed that is the demos' own step; an
+    error of the far prediction reaches the hand divided by `lead`, so it compounds that much less
+    when the loop feeds the hand's pose back. The loop re-predicts every step (receding horizon)."""
+    if lead == 1:
+        return out
+    # q and -q are one rotation: blend from the last row's quaternion on the prediction's side
+    flip = xp.where(xp.sum(out[..., QUAT] * last[..., QUAT], axis=-1, keepdims=True) < 0, -1.0, 1.0)
+    last = xp.concatenate([last[..., :QUAT.start], last[..., QUAT] * flip], axis=-1)
+    pose = xp.asarray(np.arange(N_FEATURES) >= N_CHANNELS)
+    return xp.where(pose, last + (out - last) / lead, out)
+
+
 def phase_data(seqs: list[DemoSeq], parts: dict[str, np.ndarray], phase: str, strategy: str,
-               event_head: bool = False, residual: bool = False) -> PhaseData:
+               event_head: bool = False, residual: bool = False, lead: int = 1) -> PhaseData:
     """event_head: y gains a 21st column, the event label (unscaled 0/1). residual: y's 20
-    values are the step from the window's last row, in units of the training steps' spread."""
+    values are the step from the window's last row, in units of the training steps' spread.
+    lead: the label's pose is `lead` rows ahead (train.models.ModelConfig.lead)."""
     train = [seqs[i] for i in parts["train"]]
     sc = Scaler.fit(scaler_rows(train, phase))
     x, y = {}, {}
     for name, idx in parts.items():
-        xi, yi, li = labelled_windows([seqs[i] for i in idx], phase, strategy)
+        xi, yi, li = labelled_windows([seqs[i] for i in idx], phase, strategy, lead)
         x[name] = sc.scale(xi).astype(np.float32)
         y[name] = sc.scale(yi).astype(np.float32)
         if event_head:

@@ -44,6 +44,8 @@ class ExperimentConfig:
     phase_split: bool = True  # False: one LSTM over whole demos (a baseline)
     manip_frame: str = "hand"  # "object": manip rows give the held object's pose (record.iteration)
     residual_nets: str = "reach,manip"  # the nets that model.residual applies to (comma-separated)
+    # model fields set for one net only: "manip:history=3,lead=2;reach:hidden=32" (model.* for both)
+    net_overrides: str = ""
     seed: int = 0
     n_test: int = 20  # per 200 demos (the thesis' 180/20); scaled for other sizes
     n_valid: int = 18
@@ -99,10 +101,22 @@ def _set(obj: Any, path: list[str], text: str) -> Any:
     return dataclasses.replace(obj, **{path[0]: val})
 
 
+def net_overrides(text: str) -> dict[str, list[str]]:
+    """"manip:history=3,lead=2;reach:hidden=32" -> {"manip": ["history=3", "lead=2"], "reach": [...]}."""
+    out: dict[str, list[str]] = {}
+    for part in filter(None, (p.strip() for p in text.split(";"))):
+        net, sep, sets = part.partition(":")
+        if not sep or net not in ("reach", "manip", "all"):
+            raise ValueError(f"net_overrides {part!r}: expected reach|manip|all:field=value[,field=value]")
+        out.setdefault(net, []).extend(filter(None, sets.split(",")))
+    return out
+
+
 def net_model(cfg: ExperimentConfig, net: str) -> ModelConfig:
     """The model of one net (the event head is that of a phase: none for a net over whole demos)."""
-    return dataclasses.replace(cfg.model, event_head=cfg.model.event_head and net in ("reach", "manip"),
-                               residual=cfg.model.residual and net in cfg.residual_nets.split(","))
+    m = override(cfg.model, net_overrides(cfg.net_overrides).get(net, []))
+    return dataclasses.replace(m, event_head=m.event_head and net in ("reach", "manip"),
+                               residual=m.residual and net in cfg.residual_nets.split(","))
 
 
 def _split_sizes(cfg: ExperimentConfig, n: int) -> tuple[int, int]:
@@ -148,7 +162,7 @@ def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool 
                                test_demos=[seqs[i].name for i in te], config=asdict(cfg), nets={})
     for net in nets:
         mcfg = net_model(cfg, net)
-        pdata = phase_data(seqs, parts, net, cfg.phase_start, mcfg.event_head, mcfg.residual)
+        pdata = phase_data(seqs, parts, net, cfg.phase_start, mcfg.event_head, mcfg.residual, mcfg.lead)
         trainer = Trainer(net, mcfg, cfg.optim, pdata, cfg.seed, wd, progress)
         params, res = trainer.fit(resume=resume)
         pred_fn = jax.jit(trainer.predict_fn())

@@ -52,6 +52,10 @@ class ModelConfig:
     # crawl (the cube carried at 3.5 mm a step where the demos move 15). With 1 the net is a
     # function of where the hand and the object are: a vector field that the demos' paths define.
     history: int = 10
+    # The label's pose is the demo's `lead` rows ahead, and the closed loop moves 1/lead of the way
+    # there each step (train.data.next_from_lead): a one-step residual's small bias compounds through
+    # the fed-back pose (the carry sagged into the slot's rim); a far target divides it by `lead`.
+    lead: int = 1
 
 
 def visible(x: jnp.ndarray, inputs: str, history: int) -> jnp.ndarray:
@@ -78,6 +82,10 @@ class LSTMNet(nn.Module):
     out: int
     inputs: str = "all"
     history: int = 10
+    # The label's pose is the demo's `lead` rows ahead, and the closed loop moves 1/lead of the way
+    # there each step (train.data.next_from_lead): a one-step residual's small bias compounds through
+    # the fed-back pose (the carry sagged into the slot's rim); a far target divides it by `lead`.
+    lead: int = 1
 
     @nn.compact
     def __call__(self, x: jnp.ndarray) -> jnp.ndarray:
@@ -94,6 +102,10 @@ class MLPNet(nn.Module):
     out: int
     inputs: str = "all"
     history: int = 10
+    # The label's pose is the demo's `lead` rows ahead, and the closed loop moves 1/lead of the way
+    # there each step (train.data.next_from_lead): a one-step residual's small bias compounds through
+    # the fed-back pose (the carry sagged into the slot's rim); a far target divides it by `lead`.
+    lead: int = 1
 
     @nn.compact
     def __call__(self, x: jnp.ndarray) -> jnp.ndarray:
