@@ -163,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     pl = sub.add_parser("pipeline", help="the main job: scenes -> record -> train -> eval on built-in defaults")
     pl.add_argument("--task", default="cube_slot", choices=_tasks())
     pl.add_argument("--demos", type=positive_int, default=40)
-    pl.add_argument("--epochs", type=positive_int, default=40)
+    pl.add_argument("--epochs", type=positive_int, default=80)
     pl.add_argument("--reproductions", type=positive_int, default=16)
     pl.add_argument("--horizon", type=nonnegative_int, default=0, help="control steps; 0 (default): from the demos' length")
     pl.add_argument("--seed", type=int, default=0)

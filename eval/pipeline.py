@@ -26,7 +26,7 @@ from typing import Any
 class PipelineConfig:
     task: str = "cube_slot"
     demos: int = 40
-    epochs: int = 40
+    epochs: int = 80
     hidden: int = 64
     reproductions: int = 16
     horizon: int = 0  # control steps; 0 = from the data (eval.run.auto_horizon)

@@ -61,7 +61,7 @@ def grounded(cfg: ExperimentConfig) -> ExperimentConfig:
         optim=dataclasses.replace(cfg.optim, input_offset_noise=0.02, input_noise=0.005))
 
 
-_SMALL = ExperimentConfig(model=ModelConfig(hidden=64), optim=OptimConfig(batch_size=128, max_epochs=60, patience=6))
+_SMALL = ExperimentConfig(model=ModelConfig(hidden=64), optim=OptimConfig(batch_size=128, max_epochs=100, patience=20))
 PRESETS: dict[str, ExperimentConfig] = {
     # the thesis' size (one LSTM layer of 3280) with the closed-loop design, and its exact arithmetic
     "thesis": grounded(ExperimentConfig()),
