@@ -9,7 +9,11 @@ export PYTHONUNBUFFERED := 1
 export JAX_PLATFORMS ?= cpu
 export PJRT_NPROC ?= 8
 
-.PHONY: demo test bench clean interop
+# Tests run on 2 processes (pytest-xdist; `make test XDIST=` runs them in one). Tests that share a trained
+# fixture or compiled program carry an xdist_group, so it is built once (tests/conftest.py).
+XDIST ?= -n 2 --dist loadgroup
+
+.PHONY: demo test test-fast lint bench clean interop
 
 $(STAMP): pyproject.toml
 	@test -n "$(PY)" || { echo "need Python >= 3.11"; exit 1; }
@@ -21,8 +25,16 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/python -m eval pipeline $(ARGS)
 
-test: $(STAMP)
-	$(VENV)/bin/python -m pytest $(ARGS)
+# The full tier (CI, .ci/run): lint, then every test.
+test: lint
+	$(VENV)/bin/python -m pytest $(XDIST) --durations=15 $(ARGS)
+
+# The fast tier, for every change: lint, then all but the tests marked slow (MJX compiles, training).
+test-fast: lint
+	$(VENV)/bin/python -m pytest $(XDIST) -m "not slow" --durations=15 $(ARGS)
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
 
 bench: $(STAMP)
 	$(VENV)/bin/python -m eval.bench scenes $(ARGS)

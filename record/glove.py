@@ -107,7 +107,9 @@ class Glove:
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
-                data = self._ser.read(256)
+                # all that waits, not a fixed chunk: a reader that fell behind (a busy recorder) catches up
+                # at once, so latest() stays the glove's newest frame
+                data = self._ser.read(max(256, self._ser.in_waiting))
                 self._refresh_vibration()
             except (serial.SerialException, OSError, TypeError, AttributeError):
                 data, silent = b"", True

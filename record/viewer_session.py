@@ -58,7 +58,9 @@ def interactive_demo(rec: Recorder, scene: Scene, viewer: bool = True) -> DemoOu
     if viewer:
         import mujoco.viewer
 
+        before = set(threading.enumerate())
         handle = mujoco.viewer.launch_passive(rec.sim.model, rec.sim.data, key_callback=kb.press)
+        viewer_threads = set(threading.enumerate()) - before
     t = [time.perf_counter()]
 
     def after(k: int, sim) -> None:
@@ -72,3 +74,7 @@ def interactive_demo(rec: Recorder, scene: Scene, viewer: bool = True) -> DemoOu
     finally:
         if handle is not None:
             handle.close()
+            # close() only asks the viewer's (daemon) thread to stop: wait until it has destroyed its window,
+            # or the exit's glfw.terminate (an atexit of mujoco.viewer) races it and segfaults or hangs
+            for thread in viewer_threads:
+                thread.join(timeout=10.0)

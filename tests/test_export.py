@@ -41,7 +41,7 @@ def test_robomimic_hdf5_layout(small_dataset, tmp_path):
         assert env["type"] == ROBOMIMIC_GYM_TYPE == 2  # robomimic's EnvType is an integer
         offset, scale = f["action_stats/offset"][:], f["action_stats/scale"][:]
         total = 0
-        for i, name in enumerate(demos):
+        for name in demos:
             g = f["data"][name]
             n = g.attrs["num_samples"]
             total += n
