@@ -3,6 +3,9 @@
 # demos of each task, the nets of each variant trained side by side, each pair evaluated closed loop.
 #   STAGE=train  TASKS="cube_slot ..." NDEMO=200 VARIANTS="name:--config small --set a=b;..." bash benchmarks/closed_loop_gpu.sh
 #   STAGE=eval   NEVAL=2048 (reads $W from a warm machine, or the carried .gpu_carry/cl.tar)
+#   REAL="hammer_shelf:hammerShelf:hammer_real ..." imports real thesis sets (task:folder under
+#   .gpu_carry/thesis:name) beside the synthetic ones; ONLY="name ..." trains/evaluates only those
+#   datasets; NEVAL_THESIS=512 spawns for the thesis-loop variants; PAR=4 evals at a time
 # Everything lands in $W and is packed into $OUT/closed_loop.tar (no checkpoints' TensorBoard, no
 # training demos: the eval needs only the manifest and the held-out demos).
 set -uo pipefail
@@ -20,8 +23,14 @@ if [ "${STAGE:-train}" = train ]; then
     [ -d $W/data/$t ] || timeout ${SYNTH_TIMEOUT:-200} python3 -m record synth --task $t -n $NDEMO --haptic $HAPTIC --seed 1 --workers ${WORKERS:-3} -o $W/data/$t --json > $W/synth_$t.json 2> $W/synth_$t.err &
   done; wait
   echo "synth done $(( $(date +%s) - t0 )) s"
-  for t in $TASKS; do for v in "${VS[@]}"; do
+  REALNAMES=""
+  for r in ${REAL:-}; do IFS=: read -r task folder name <<< "$r"; REALNAMES="$REALNAMES $name"
+    python3 -m record import-thesis --task $task --haptic ${name##*_} -o $W/data/$name .gpu_carry/thesis/$folder --json > $W/import_$name.json 2> $W/import_$name.err
+  done
+  for t in $TASKS ${REALNAMES:-}; do for v in "${VS[@]}"; do
     name=${v%%:*}; sets=${v#*:}
+    [ -n "${ONLY:-}" ] && [[ " $ONLY " != *" $t "* ]] && continue
+    case $name in *thesis*) [[ " $TASKS " != *" $t "* ]] && continue;; esac
     timeout ${TRAIN_TIMEOUT:-300} python3 -m train --data $W/data/$t $sets --set optim.max_epochs=$EPOCHS --workdir $W/run/$t/$name --json > $W/train_${t}_$name.json 2> $W/train_${t}_$name.err &
   done; done; wait
   echo "train done $(( $(date +%s) - t0 )) s"
@@ -42,11 +51,11 @@ for t in W.glob("run/*/*/tensorboard"):
     shutil.rmtree(t)
 PY
 else
-  for t in $TASKS; do for d in $W/run/$t/*/; do
-    name=$(basename $d); pol=""
-    case $name in *thesis*) pol="--policy thesis";; esac
-    timeout ${EVAL_TIMEOUT:-420} python3 -m eval reproduce --workdir $d --n $NEVAL --batch $NEVAL $pol --json --out $W/ev/$t/$name > $W/eval_${t}_$name.json 2> $W/eval_${t}_$name.err &
-    [ "${SERIAL:-0}" = 1 ] && wait
+  for t in ${ONLY:-$(ls $W/run)}; do for d in $W/run/$t/*/; do
+    name=$(basename $d); pol=""; n=$NEVAL
+    case $name in *thesis*) pol="--policy thesis"; n=${NEVAL_THESIS:-$NEVAL};; esac
+    timeout ${EVAL_TIMEOUT:-420} python3 -m eval reproduce --workdir $d --n $n --batch $n $pol --json --out $W/ev/$t/$name > $W/eval_${t}_$name.json 2> $W/eval_${t}_$name.err &
+    while [ $(jobs -rp | wc -l) -ge ${PAR:-4} ]; do sleep 2; done
   done; done; wait
   echo "eval done $(( $(date +%s) - t0 )) s"
   for f in $W/eval_*.json; do python3 -c "

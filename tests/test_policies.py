@@ -215,7 +215,7 @@ def test_reaching_closes_on_the_reach_nets_decision(trained):
 def test_a_small_closed_loop_succeeds_on_a_tiny_synthetic_set(tmp_path):
     """The main job's data and nets (40 synthetic cube demos, seed 0; 64 units, 40 epochs), the
     grounded loop in CPU MuJoCo from held-out starts: reproductions place the cube in its slot (the
-    main job measured 7/16 in MJX; before the grounded loop, 0/16)."""
+    main job measured 8/16 with 80 epochs; before the grounded loop, 0/16)."""
     from record.session import close_cached_links, run_synth
 
     from eval.run import prepare
