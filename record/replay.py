@@ -36,8 +36,11 @@ class ReplayResult:
     release_row: int
     grasp_agrees: bool
     released: bool
-    success: bool
-    outcome: str  # success / never_grasped / never_released / dropped / misplaced / fell_off / numerical
+    success: bool  # the goal holds at the end and the grasp rule fired on the way
+    # the goal holds, but the grasp rule never fired: the object got there by finger contact alone
+    # (pushed or carried between fingers), which the thesis' VE would not have counted as a grasp
+    success_without_grasp: bool
+    outcome: str  # success / success_without_grasp / never_grasped / never_released / dropped / misplaced / ...
     position_error: float
     fingers_at_grasp: list[str]
 
@@ -93,10 +96,12 @@ def replay_demo(sim: CpuSim, demo: Demo, name: str = "", video: Mp4Writer | _Vie
     rec = demo.grasp_row - 1 if demo.grasp_row > 0 else -1
     outcome = classify_outcome(bool(goal.success), grasp_row >= 0, release_row >= 0, bool(goal.touching_target),
                                bool(goal.fell_off), sim.numerical_failure)
+    no_grasp = outcome == "success" and grasp_row < 0
+    outcome = "success_without_grasp" if no_grasp else outcome
     return ReplayResult(
         demo=name, rows=len(demo), recorded_grasp_row=rec, grasp_row=grasp_row, release_row=release_row,
         grasp_agrees=rec >= 0 and grasp_row >= 0 and abs(grasp_row - rec) <= GRASP_AGREEMENT_ROWS,
-        released=release_row >= 0, success=bool(goal.success), outcome=outcome,
+        released=release_row >= 0, success=outcome == "success", success_without_grasp=no_grasp, outcome=outcome,
         position_error=float(goal.position_error), fingers_at_grasp=fingers,
     )
 
@@ -139,6 +144,7 @@ def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = T
         grasped=round(sum(r.grasp_row >= 0 for r in counted) / n, 4),
         released=round(sum(r.released for r in counted) / n, 4),
         success=round(sum(r.success for r in counted) / n, 4),
+        success_without_grasp=round(sum(r.success_without_grasp for r in counted) / n, 4),
         outcomes=outcomes, seconds=round(time.perf_counter() - t0, 2), video=video,
         per_demo=[asdict(r) for r in results],
     )

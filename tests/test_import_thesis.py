@@ -274,8 +274,26 @@ def test_replay_of_real_demos_reports_grasp_and_outcome(imported):
     rows = s["per_demo"]
     assert sum(r["grasp_row"] >= 0 for r in rows) >= 2  # the human's pinch grasps the cube in our VE too
     for r in rows:
-        assert r["outcome"] in ("success", "never_grasped", "never_released", "dropped", "misplaced", "fell_off")
+        assert r["outcome"] in ("success", "success_without_grasp", "never_grasped", "never_released", "dropped",
+                                "misplaced", "fell_off")
         assert r["recorded_grasp_row"] > 0 and (r["release_row"] < 0 or r["release_row"] > r["grasp_row"])
+
+
+def test_replay_counts_a_placement_without_the_grasp_apart(imported):
+    """A knife carried to its base by finger contact alone, the grasp rule never firing (11 of the 200
+    shared knife demos), is `success_without_grasp`, not a success; a grasped one is a success."""
+    from record.dataset import Dataset
+    from record.replay import replay_dataset
+
+    root, _ = imported
+    names = Dataset(root / "knife_base").names()
+    s = replay_dataset(str(root / "knife_base"), demos=[names.index("demo_00033"), names.index("demo_00002")],
+                       progress=False)
+    pushed, grasped = s["per_demo"]
+    assert pushed["grasp_row"] < 0 and pushed["outcome"] == "success_without_grasp"
+    assert not pushed["success"] and pushed["success_without_grasp"]
+    assert grasped["success"] and not grasped["success_without_grasp"] and grasped["grasp_row"] >= 0
+    assert s["success"] == 0.5 and s["success_without_grasp"] == 0.5
 
 
 @pytest.mark.timeout(300)
