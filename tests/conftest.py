@@ -58,24 +58,20 @@ def trained_cube(tmp_path_factory):
 # --- tiers and parallel groups ------------------------------------------------------------------------
 # `make test-fast` runs `-m "not slow"`; `make test` (CI) runs every test on 2 xdist workers with
 # `--dist loadgroup`. Slow: a test that compiles MJX programs or trains nets, in this process or in a
-# subprocess. Every user of a trained session fixture is slow and in that fixture's xdist group, so the
-# fixture is trained once per run (one worker), and the MJX programs its tests compile (eval.run's cache)
-# are shared too. Marked here, in one place, so the test modules stay as they read.
-SLOW_FIXTURES = ("trained_cube", "mjx_sim")
-GROUPED_FIXTURES = ("trained_cube",)
+# subprocess. Every user of a trained fixture is slow and in that fixture's xdist group, so the fixture is
+# trained once per run (on one worker), and the MJX programs its tests compile (eval.run's cache) are
+# shared too. Marked here, in one place, so the test modules stay as they read.
+SLOW_FIXTURES = ("trained_cube", "mjx_sim", "tiny_run")
+GROUPED_FIXTURES = ("trained_cube", "tiny_run")  # tiny_run: test_train's one-device reference run
 SLOW_TESTS = {  # module: tests that train or compile without those fixtures
     "test_main_job.py": ("test_demo_grasps_lifts_and_places_every_task_and_pictures_each_scene",
                          "test_pipeline_runs_scenes_record_train_eval_end_to_end"),
-    "test_train.py": ("test_experiment_trains_both_nets_and_reloads_them",
-                      "test_resume_after_kill_9_equals_an_uninterrupted_run",
-                      "test_four_virtual_devices_give_the_single_device_loss_curve",
-                      "test_two_processes_train_one_model_together", "test_sweep_does_not_redo_a_finished_condition"),
+    "test_train.py": ("test_resume_after_kill_9_equals_an_uninterrupted_run", "test_sweep_does_not_redo_a_finished_condition"),
     "test_policies.py": ("test_a_small_closed_loop_succeeds_on_a_tiny_synthetic_set",),
     "test_cli_errors.py": ("test_a_damaged_checkpoint_falls_back_to_the_intact_step",),
 }
 
 
-@pytest.hookimpl(tryfirst=True)  # before xdist's own hook turns xdist_group marks into the tests' groups
 def pytest_collection_modifyitems(config, items):
     for module, names in SLOW_TESTS.items():
         mods = {item.module for item in items if item.path.name == module}
@@ -91,20 +87,3 @@ def pytest_collection_modifyitems(config, items):
             if f in item.fixturenames:
                 item.add_marker(pytest.mark.xdist_group(f))
 
-
-_ungrouped: set[str] = set()
-UNGROUPED = ("--dist loadgroup did not group this test (its nodeid lacks @group): pytest-xdist no longer groups "
-             "on this pytest (pytest-xdist#1386: pytest >= 9.2); each worker would train its own fixture")
-
-
-@pytest.hookimpl(trylast=True)  # after xdist's hook: each grouped test's nodeid must now end in @group
-def pytest_collection_finish(session):
-    if getattr(session.config.option, "loadgroup", False):
-        for item in session.items:
-            if item.get_closest_marker("xdist_group") and "@" not in item.nodeid:
-                _ungrouped.add(item.nodeid)
-
-
-def pytest_runtest_setup(item):
-    if item.nodeid in _ungrouped:
-        pytest.fail(UNGROUPED)

@@ -9,14 +9,13 @@ import sys
 import time
 from dataclasses import replace
 
-import jax.numpy as jnp
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
 from eval.metrics import wilson
 from eval.reproduce import load_policy, policy_arrays
-from eval.run import _REPROS, EvalConfig, evaluate, start_windows
+from eval.run import _REPROS, EvalConfig, evaluate, prepare, run_batches
 
 from .paths import REPO
 
@@ -156,19 +155,15 @@ def test_solver_settings_reach_the_scene_are_checked_and_guard_a_resumed_sweep(t
 
 
 def test_a_non_finite_env_is_isolated_and_flagged(trained):
-    evaluate(str(trained / "run"), str(trained / "cube"), CFG, progress=False)  # the compiled program, reused
-    repro = next(v for k, v in _REPROS.items() if k[-1] == CFG.horizon)
-    arrays = policy_arrays(load_policy(str(trained / "run"), str(trained / "cube")))
-    names = json.loads((trained / "run" / "summary.json").read_text())["test_demos"]
-    wins, _ = start_windows(str(trained / "cube"), names, "thesis")
-    pos = np.tile(np.asarray(repro.scene.task.object_pos, np.float32), (3, 1))
-    quat = np.tile(np.array([1.0, 0, 0, 0], np.float32), (3, 1))
+    """A chunk with one non-finite spawn: that env is flagged and frozen, the others run on. Through the
+    evaluator's own chunk runner, so the program compiled for CFG is reused, not compiled again."""
+    p = prepare(str(trained / "run"), str(trained / "cube"), CFG)
+    pos = p.pos.copy()
     pos[1, 0] = np.nan  # a planted bad env
-    env, logs, _ = repro.run(arrays, jnp.asarray(pos), jnp.asarray(quat), jnp.asarray(wins[:1].repeat(3, 0)))
-    failed = np.asarray(env.numerical_failure)
-    assert failed.tolist() == [False, True, False]
-    qpos = np.asarray(env.data.qpos)
-    assert np.all(np.isfinite(qpos[[0, 2]]))
+    r = run_batches(p.repro, policy_arrays(p.policy), pos, p.quat, p.wins, CFG.batch, keep_qpos=CFG.n,
+                    progress=False)
+    assert r["numerical"].tolist() == [False, True, False]
+    assert np.all(np.isfinite(r["qpos"][[0, 2]]))
 
 
 def test_outcome_sensitivity_is_exact_at_zero_shift_and_moves_every_spawn(trained):

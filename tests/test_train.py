@@ -137,18 +137,25 @@ def test_overrides_and_their_errors():
         override(cfg, ["model.hiden=3"])
 
 
-def test_experiment_trains_both_nets_and_reloads_them(cube, tmp_path):
-    cfg = override(PRESETS["small"], TINY)
-    s = run_experiment(str(cube), cfg, str(tmp_path / "wd"), progress=False)
+@pytest.fixture(scope="module")
+def tiny_run(cube, tmp_path_factory) -> tuple[Path, dict]:
+    """The TINY config trained once, on one device in this process: the next test checks the run, and
+    the 4-device and 2-process runs must give its loss curves."""
+    wd = tmp_path_factory.mktemp("tiny") / "wd"
+    return wd, run_experiment(str(cube), override(PRESETS["small"], TINY), str(wd), progress=False)
+
+
+def test_experiment_trains_both_nets_and_reloads_them(tiny_run):
+    wd, s = tiny_run
     assert set(s["nets"]) == {"reach", "manip"} and s["split"]["test"] == 20
     for net, r in s["nets"].items():
         assert r["epochs"] == 3 and np.isfinite(r["best_valid_loss"]) and r["one_step_test"]["position_rmse_mm"] > 0
-        hist = _metrics(tmp_path / "wd", net)
+        hist = _metrics(wd, net)
         # it learns: the clean validation windows (the training windows are noisy by design)
         assert min(h["valid_loss"] for h in hist[1:]) < hist[0]["valid_loss"], hist
-        t = load_trained(tmp_path / "wd", net)
+        t = load_trained(wd, net)
         assert t.predict_scaled(jnp.zeros((2, WINDOW, 20))).shape == (2, 20)
-    assert (tmp_path / "wd" / "tensorboard" / "reach").exists()
+    assert (wd / "tensorboard" / "reach").exists()
 
 
 def test_resume_after_kill_9_equals_an_uninterrupted_run(cube, tmp_path):
@@ -173,9 +180,8 @@ def test_resume_after_kill_9_equals_an_uninterrupted_run(cube, tmp_path):
         assert [r["valid_loss"] for r in _metrics(ref, net)] == [r["valid_loss"] for r in _metrics(cut, net)]
 
 
-def test_four_virtual_devices_give_the_single_device_loss_curve(cube, tmp_path):
-    one, four = tmp_path / "one", tmp_path / "four"
-    subprocess.run(_train_cmd(cube, one), env=_env(), check=True, capture_output=True)
+def test_four_virtual_devices_give_the_single_device_loss_curve(cube, tiny_run, tmp_path):
+    one, four = tiny_run[0], tmp_path / "four"
     r = subprocess.run(_train_cmd(cube, four), env=_env(XLA_FLAGS="--xla_force_host_platform_device_count=4"),
                        check=True, capture_output=True, text=True)
     assert json.loads(r.stdout)["devices"] == 4
@@ -191,9 +197,8 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_two_processes_train_one_model_together(cube, tmp_path):
-    one, two = tmp_path / "one", tmp_path / "two"
-    subprocess.run(_train_cmd(cube, one), env=_env(), check=True, capture_output=True)
+def test_two_processes_train_one_model_together(cube, tiny_run, tmp_path):
+    one, two = tiny_run[0], tmp_path / "two"
     port = _free_port()
     procs = [subprocess.Popen(_train_cmd(cube, two, "--coordinator", f"localhost:{port}", "--num-processes", "2",
                                          "--process-id", str(i)), env=_env(), stdout=subprocess.PIPE,
