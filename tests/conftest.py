@@ -58,11 +58,13 @@ def trained_cube(tmp_path_factory):
 # --- tiers and parallel groups ------------------------------------------------------------------------
 # `make test-fast` runs `-m "not slow"`; `make test` (CI) runs every test on 2 xdist workers with
 # `--dist loadgroup`. Slow: a test that compiles MJX programs or trains nets, in this process or in a
-# subprocess. Every user of a trained fixture is slow and in that fixture's xdist group, so the fixture is
-# trained once per run (on one worker), and the MJX programs its tests compile (eval.run's cache) are
-# shared too. Marked here, in one place, so the test modules stay as they read.
+# subprocess; so is every user of a trained fixture. The users of an expensive fixture are one xdist group,
+# so it is built once per run (on one worker), not once per worker, and the MJX programs trained_cube's
+# tests compile (eval.run's cache) are shared too. Marked here, in one place, so the modules read as they
+# were. Grouped: the trained cubeFit nets, test_train's one-device run, the six imported thesis sets, the
+# synthetic demos of test_recorder, the CLI-imported cubeNoHap.
 SLOW_FIXTURES = ("trained_cube", "mjx_sim", "tiny_run")
-GROUPED_FIXTURES = ("trained_cube", "tiny_run")  # tiny_run: test_train's one-device reference run
+GROUPED_FIXTURES = ("trained_cube", "tiny_run", "imported", "synth_cube", "nohap")
 SLOW_TESTS = {  # module: tests that train or compile without those fixtures
     "test_main_job.py": ("test_demo_grasps_lifts_and_places_every_task_and_pictures_each_scene",
                          "test_pipeline_runs_scenes_record_train_eval_end_to_end"),
