@@ -112,6 +112,16 @@ def _format_reproduce(s: dict) -> str:
     return "\n".join(lines)
 
 
+def _format_dagger(s: dict) -> str:
+    lines = [f"DAgger from {s['workdir']} ({s['horizon']} steps a rollout, {s['seconds']} s)"]
+    for r in s["rounds"]:
+        ro = r["rollouts"]
+        lines.append(f"  iter {r['iteration']}: {ro['rollouts']} rollouts ({ro['successes']} succeeded), "
+                     f"{r['added_windows']} windows added, manip net {r['manip_epochs']} epochs, "
+                     f"valid {r['manip_valid']} -> {r['workdir']}")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m eval", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -141,6 +151,15 @@ def main(argv: list[str] | None = None) -> int:
     dg.add_argument("--seed", type=int, default=0)
     dg.add_argument("--out", default=None, help="folder for diagnose.json and diagnose.png")
     _eval_flags(dg)
+    da = sub.add_parser("dagger", help="DAgger for the manip net: closed-loop rollouts from the training demos' "
+                        "own starts, labelled by those demos, the manip net retrained on them (eval.dagger)")
+    da.add_argument("--workdir", required=True, help="the trained run to start from")
+    da.add_argument("--data", default=None)
+    da.add_argument("--out", required=True, help="folder for iter_<k>/ (complete runs) and dagger.json")
+    da.add_argument("--iterations", type=positive_int, default=1)
+    da.add_argument("--horizon", type=nonnegative_int, default=0, help="control steps a rollout; 0: from the demos")
+    da.add_argument("--json", action="store_true")
+    da.set_defaults(coordinator=None)
     se = sub.add_parser("sensitivity", help="per-env outcome agreement when each spawn moves by a tiny shift")
     se.add_argument("--workdir", required=True)
     se.add_argument("--data", default=None)
@@ -223,6 +242,14 @@ def main(argv: list[str] | None = None) -> int:
             s = diagnose(run.workdir, run.data, eval_config(args, yaw_deg=args.yaw, seed=args.seed), args.envs, args.out,
                          progress=not args.json)
             fmt = format_diagnose
+        elif args.command == "dagger":
+            from .dagger import DaggerConfig, dagger
+            from .sweep import parse_run
+
+            run = parse_run(args.workdir, args.data)
+            s = dagger(run.workdir, run.data, args.out, DaggerConfig(iterations=args.iterations, horizon=args.horizon),
+                       progress=not args.json)
+            fmt = _format_dagger
         elif args.command == "sensitivity":
             from .sensitivity import format_sensitivity, outcome_sensitivity
             from .sweep import parse_run

@@ -255,3 +255,24 @@ def test_per_net_model_fields_and_the_rows_a_net_sees():
     assert (np.asarray(visible(x, "pose", 1))[:, :, CHANNELS] == 0).all()
     with pytest.raises(ValueError, match="history"):
         visible(x, "all", 0)
+
+
+def test_dagger_labels_a_demos_own_states_with_its_next_rows(trained):
+    """eval.dagger's expert: on the demo's own manip windows the label is the demo's next row (the
+    trainer's own label), a state off the path gets the row after the nearest one, searched forward,
+    and a window whose quaternion has the other sign gets the label on its side."""
+    from eval.dagger import label_rollout, nearest_ahead
+    from train.data import manip_prefix
+
+    s = next(q for q in load_sequences(trained / "cube", manip_frame="object") if q.grasp_row > 0 and len(q.manip) > 8)
+    rows = np.concatenate([manip_prefix(s, "shifted"), s.manip])
+    wins = [rows[i - WINDOW:i] for i in range(WINDOW, WINDOW + 5)]
+    x, y, lab = label_rollout(wins, s, ahead=12)
+    assert np.allclose(y, s.manip[1:6]) and x.shape == (5, WINDOW, 20) and lab.shape == (5,)
+    path = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0], [0.1, 0, 0]])
+    assert nearest_ahead(path, np.array([2.2, 0, 0]), 0, 12) == 2
+    assert nearest_ahead(path, np.array([0.1, 0, 0]), 2, 12) == 4 and nearest_ahead(path, np.array([0.1, 0, 0]), 1, 1) == 1
+    flipped = wins[0].copy()
+    flipped[-1, 16:20] *= -1
+    _, yf, _ = label_rollout([flipped], s, ahead=12)
+    assert np.allclose(yf[0, 16:20], -s.manip[1, 16:20]) and np.allclose(yf[0, :16], s.manip[1, :16])

@@ -101,6 +101,15 @@ def _set(obj: Any, path: list[str], text: str) -> Any:
     return dataclasses.replace(obj, **{path[0]: val})
 
 
+def load_config(workdir: str | Path) -> ExperimentConfig:
+    """The ExperimentConfig a finished run was trained with (its config.json; fields added since
+    take their defaults)."""
+    d = json.loads((Path(workdir) / "config.json").read_text())
+    top = {f.name for f in dataclasses.fields(ExperimentConfig)} - {"model", "optim"}
+    return ExperimentConfig(model=ModelConfig(**d["model"]), optim=OptimConfig(**d["optim"]),
+                            **{k: v for k, v in d.items() if k in top})
+
+
 def net_overrides(text: str) -> dict[str, list[str]]:
     """"manip:history=3,lead=2;reach:hidden=32" -> {"manip": ["history=3", "lead=2"], "reach": [...]}."""
     out: dict[str, list[str]] = {}

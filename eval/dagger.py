@@ -1,0 +1,190 @@
+"""`python -m eval dagger`: DAgger for the manipulation net, with the demonstrations as the expert.
+
+Why: the diagnosis (eval diagnose, per-step traces) found the manip net's failures are covariate
+shift at the phase switch. Free-running from a demo's own switch window it carries the cube to the
+slot; from the loop's own window (its reach history differs from the demos') it lifts too little and
+crawls. DAgger (Ross et al. 2011) trains the net on the states its own closed loop visits.
+
+The expert: each rollout starts from a training demo's own spawn and first 10 rows, so that demo is
+the reference path. At every manip step the label is the demo's row after the one nearest to where
+the held object is, searched from one row past the last match (the path is followed in order, and
+the demo's clock moves on with the loop's): a step
+back onto the demonstrated path at its own pace, and the demo's release label there. The channels
+(hidden from a `pose`-input net) are the demo's grip.
+
+Each iteration: roll the current pair out in CPU MuJoCo on the training demos, label, add the
+windows to the manip net's training set, retrain the manip net into a new workdir. The reach net,
+the scaler and the step scale are kept, so the new workdir evaluates like any other.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from record.dataset import Dataset
+from record.iteration import DELTA_P, N_FEATURES, QUAT, iteration
+from train.data import RESIDUAL, WINDOW, DemoSeq, load_sequences, phase_data, split
+
+
+@dataclass(frozen=True)
+class DaggerConfig:
+    iterations: int = 1
+    search_ahead: int = 12  # demo rows the nearest-row search may move forward per step
+    horizon: int = 0  # control steps per rollout; 0 = the evaluator's (1.2 x the longest demo)
+    seed: int = 0
+
+
+def nearest_ahead(path: np.ndarray, pos: np.ndarray, start: int, ahead: int) -> int:
+    """The row of `path` (n, 3) nearest to `pos` among rows start..start+ahead."""
+    stop = min(len(path), start + ahead + 1)
+    return start + int(np.argmin(np.linalg.norm(path[start:stop] - pos, axis=1)))
+
+
+def label_rollout(wins: list[np.ndarray], seq: DemoSeq, ahead: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(windows, next iterations, release labels) for the manip steps of one rollout, labelled from
+    its demo `seq` (unscaled, the trainer's layout)."""
+    manip = seq.manip
+    path = manip[:, DELTA_P]
+    xs, ys, ls = [], [], []
+    j = -1
+    for w in wins:
+        # the demo's clock moves on with the loop's (at least a row a step): a nearest-only match
+        # would stay on the first of the demo's still rows after the grasp and label "stand still"
+        j = nearest_ahead(path, w[-1, DELTA_P], min(j + 1, len(path) - 1), ahead)
+        nxt = min(j + 1, len(manip) - 1)
+        y = manip[nxt].copy()
+        if float(np.dot(y[QUAT], w[-1, QUAT])) < 0:  # q and -q: the label on the window's side (a residual step)
+            y[QUAT] = -y[QUAT]
+        xs.append(w)
+        ys.append(y)
+        ls.append(float(seq.release_row >= 0 and seq.grasp_row + nxt >= seq.release_row))
+    if not xs:
+        return np.zeros((0, WINDOW, N_FEATURES)), np.zeros((0, N_FEATURES)), np.zeros(0, np.float32)
+    return np.stack(xs), np.stack(ys), np.asarray(ls, np.float32)
+
+
+def rollout_manip_windows(workdir: str, data: str, names: list[str], horizon: int,
+                          progress: bool = True) -> tuple[dict[str, list[np.ndarray]], dict[str, Any]]:
+    """The manip net's windows along closed-loop rollouts from each named demo's own spawn and start
+    (CPU MuJoCo, the evaluator's policy and scene), until the release is decided or the horizon."""
+    from tqdm import tqdm
+
+    from mjx_scenes.cpu_sim import CpuSim
+
+    from .reproduce import cpu_policy_step, cpu_start, cpu_step, load_policy, policy_arrays
+    from .run import EvalConfig, eval_scene
+
+    pol = load_policy(workdir, data)
+    arrays, act = policy_arrays(pol), cpu_policy_step(pol)
+    ds = Dataset(data)
+    frames = ds.manifest.provenance.get("unity_frames")
+    sim = CpuSim(eval_scene(ds.manifest.task, ds.manifest.hand, EvalConfig()))
+    out: dict[str, list[np.ndarray]] = {}
+    stats = dict(rollouts=0, successes=0, grasped=0)
+    all_names = ds.names()
+    for name in tqdm(names, desc="dagger rollouts", unit="demo", disable=not progress):
+        d = ds.load(all_names.index(name))
+        it = iteration(d, pol.convention, frames)
+        if d.grasp_row <= WINDOW or len(it) < WINDOW:
+            continue
+        obs, carry = cpu_start(sim, pol, arrays, np.asarray(d.object_pos[0], float), np.asarray(d.object_quat[0], float),
+                               it[:WINDOW].astype(np.float32))
+        wins, grasped = [], False
+        for _ in range(horizon):
+            _, rep, carry, obs = cpu_step(sim, act, arrays, carry, obs)
+            grasped |= bool(rep.grasped)
+            if bool(carry.phase) and not bool(carry.release):
+                wins.append(np.asarray(carry.win, np.float64))
+            if bool(carry.release) or rep.numerical_failure:
+                break
+        for _ in range(12):  # let a released object settle before judging
+            if not bool(carry.release):
+                break
+            _, rep, carry, obs = cpu_step(sim, act, arrays, carry, obs)
+        out[name] = wins
+        stats["rollouts"] += 1
+        stats["grasped"] += int(grasped)
+        stats["successes"] += int(bool(sim.goal().success))
+    return out, stats
+
+
+def augmented_manip_data(run: Path, data: str, extra: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> Any:
+    """The run's own manip PhaseData (its split, scaler and step scale) with the labelled rollout
+    windows added to the training set, in the trainer's scaled (residual) units."""
+    from train.experiment import _split_sizes, load_config, net_model
+
+    cfg = load_config(run)
+    seqs = load_sequences(data, cfg.convention, manip_frame=cfg.manip_frame)
+    n_test, n_valid = _split_sizes(cfg, len(seqs))
+    tr, va, te = split(len(seqs), n_test, n_valid, cfg.seed)
+    mcfg = net_model(cfg, "manip")
+    pd = phase_data(seqs, dict(train=tr, valid=va, test=te), "manip", cfg.phase_start, mcfg.event_head,
+                    mcfg.residual, mcfg.lead)
+    x = np.concatenate([e[0] for e in extra]) if extra else np.zeros((0, WINDOW, N_FEATURES))
+    y = np.concatenate([e[1] for e in extra]) if extra else np.zeros((0, N_FEATURES))
+    lab = np.concatenate([e[2] for e in extra]) if extra else np.zeros(0, np.float32)
+    xs, ys = pd.scaler.scale(x).astype(np.float32), pd.scaler.scale(y).astype(np.float32)
+    if pd.step_scale is not None:
+        ys = np.where(RESIDUAL, (ys - xs[:, -1]) / pd.step_scale, ys).astype(np.float32)
+        # a step back onto the path no larger than the demos' own steps (a far-off state's label
+        # would otherwise be a jump no demo made, and the squared error would be all about it)
+        base = pd.y["train"][:, :N_FEATURES]
+        ys[:, :N_FEATURES] = np.where(RESIDUAL, np.clip(ys[:, :N_FEATURES], base.min(0), base.max(0)), ys[:, :N_FEATURES])
+    if mcfg.event_head:
+        ys = np.concatenate([ys, lab[:, None]], axis=1)
+    pd.x["train"] = np.concatenate([pd.x["train"], xs])
+    pd.y["train"] = np.concatenate([pd.y["train"], ys])
+    return cfg, mcfg, pd, [seqs[i] for i in tr]
+
+
+def dagger(workdir: str, data: str, out: str, cfg: DaggerConfig = DaggerConfig(), progress: bool = True) -> dict[str, Any]:
+    """`iterations` rounds of rollouts, labels and a retrained manip net; each round's workdir is
+    `out`/iter_<k> (a complete run: evaluate it with `eval reproduce --workdir`)."""
+    from train.loop import Trainer
+
+    from .run import auto_horizon
+
+    t0 = time.perf_counter()
+    horizon = cfg.horizon or auto_horizon(data)
+    src, rounds, extra = Path(workdir), [], []
+    for k in range(1, cfg.iterations + 1):
+        run_cfg = json.loads((src / "config.json").read_text())
+        names = [s.name for s in _train_seqs(src, data, run_cfg)]
+        wins, stats = rollout_manip_windows(str(src), data, names, horizon, progress)
+        seqs = {s.name: s for s in load_sequences(data, run_cfg["convention"], manip_frame=run_cfg["manip_frame"])}
+        extra += [label_rollout(w, seqs[n], cfg.search_ahead) for n, w in wins.items() if w]
+        dst = Path(out) / f"iter_{k}"
+        if dst.exists():
+            shutil.rmtree(dst)
+        shutil.copytree(src, dst, ignore=shutil.ignore_patterns("tensorboard"))
+        shutil.rmtree(dst / "checkpoints" / "manip", ignore_errors=True)
+        ecfg, mcfg, pd, _ = augmented_manip_data(dst, data, extra)
+        _, res = Trainer("manip", mcfg, ecfg.optim, pd, ecfg.seed + k, dst, progress).fit()
+        rounds.append(dict(iteration=k, workdir=str(dst), added_windows=int(sum(len(e[0]) for e in extra)),
+                           rollouts=stats, manip_epochs=res.epochs, manip_valid=round(res.best_valid_loss, 5)))
+        src = dst
+    summary = dict(workdir=str(workdir), data=str(data), out=str(out), horizon=horizon, rounds=rounds,
+                   seconds=round(time.perf_counter() - t0, 1))
+    Path(out).mkdir(parents=True, exist_ok=True)
+    (Path(out) / "dagger.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def _train_seqs(run: Path, data: str, run_cfg: dict[str, Any]) -> list[DemoSeq]:
+    from train.experiment import _split_sizes, load_config
+
+    cfg = load_config(run)
+    seqs = load_sequences(data, cfg.convention, manip_frame=cfg.manip_frame)
+    n_test, n_valid = _split_sizes(cfg, len(seqs))
+    tr, _, _ = split(len(seqs), n_test, n_valid, cfg.seed)
+    return [seqs[i] for i in tr]
+
+
+__all__ = ["DaggerConfig", "dagger", "label_rollout", "nearest_ahead", "rollout_manip_windows"]
