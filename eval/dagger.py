@@ -37,6 +37,7 @@ from train.data import RESIDUAL, WINDOW, DemoSeq, load_sequences, phase_data, sp
 class DaggerConfig:
     iterations: int = 1
     search_ahead: int = 12  # demo rows the nearest-row search may move forward per step
+    release_near: float = 0.01  # m: a state is labelled "release" only this near the demo's release pose
     horizon: int = 0  # control steps per rollout; 0 = the evaluator's (1.2 x the longest demo)
     seed: int = 0
 
@@ -47,7 +48,8 @@ def nearest_ahead(path: np.ndarray, pos: np.ndarray, start: int, ahead: int) -> 
     return start + int(np.argmin(np.linalg.norm(path[start:stop] - pos, axis=1)))
 
 
-def label_rollout(wins: list[np.ndarray], seq: DemoSeq, ahead: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def label_rollout(wins: list[np.ndarray], seq: DemoSeq, ahead: int,
+                  near: float = 0.01) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(windows, next iterations, release labels) for the manip steps of one rollout, labelled from
     its demo `seq` (unscaled, the trainer's layout)."""
     manip = seq.manip
@@ -64,7 +66,11 @@ def label_rollout(wins: list[np.ndarray], seq: DemoSeq, ahead: int) -> tuple[np.
             y[QUAT] = -y[QUAT]
         xs.append(w)
         ys.append(y)
-        ls.append(float(seq.release_row >= 0 and seq.grasp_row + nxt >= seq.release_row))
+        # let go where the demo let go: past its release row *and* within `near` of its pose there
+        # (the clock alone labelled "release" wherever the loop's object happened to be: misplaced)
+        at = seq.release_row - seq.grasp_row
+        ls.append(float(seq.release_row >= 0 and nxt >= at
+                        and np.linalg.norm(w[-1, DELTA_P] - path[min(at, len(path) - 1)]) < near))
     if not xs:
         return np.zeros((0, WINDOW, N_FEATURES)), np.zeros((0, N_FEATURES)), np.zeros(0, np.float32)
     return np.stack(xs), np.stack(ys), np.asarray(ls, np.float32)
@@ -159,7 +165,7 @@ def dagger(workdir: str, data: str, out: str, cfg: DaggerConfig = DaggerConfig()
         names = [s.name for s in _train_seqs(src, data, run_cfg)]
         wins, stats = rollout_manip_windows(str(src), data, names, horizon, progress)
         seqs = {s.name: s for s in load_sequences(data, run_cfg["convention"], manip_frame=run_cfg["manip_frame"])}
-        extra += [label_rollout(w, seqs[n], cfg.search_ahead) for n, w in wins.items() if w]
+        extra += [label_rollout(w, seqs[n], cfg.search_ahead, cfg.release_near) for n, w in wins.items() if w]
         dst = Path(out) / f"iter_{k}"
         if dst.exists():
             shutil.rmtree(dst)
