@@ -74,13 +74,18 @@ SLOW_TESTS = {  # module: tests that train or compile without those fixtures
 }
 
 
+GROUPED_TESTS = {  # (module, test): group; tests that share a compiled program through a session cache
+    ("test_parity.py", "test_cpu_mjx_parity[cube_slot]"): "mjx_cube_slot",
+    ("test_parity.py", "test_non_finite_env_is_frozen_and_flagged_without_poisoning_the_batch"): "mjx_cube_slot",
+}
+
+
 def pytest_collection_modifyitems(config, items):
-    for module, names in SLOW_TESTS.items():
-        mods = {item.module for item in items if item.path.name == module}
-        for mod in mods:
-            gone = [n for n in names if not hasattr(mod, n)]
-            if gone:
-                raise pytest.UsageError(f"tests/conftest.py SLOW_TESTS names tests {module} no longer has: {gone}")
+    named = [(m, n) for m, names in SLOW_TESTS.items() for n in names] + [(m, n.split("[")[0]) for m, n in GROUPED_TESTS]
+    for mod in {item.module for item in items}:
+        gone = [n for m, n in named if m == mod.__name__.rsplit(".", 1)[-1] + ".py" and not hasattr(mod, n)]
+        if gone:
+            raise pytest.UsageError(f"tests/conftest.py names tests {mod.__name__} no longer has: {gone}")
     for item in items:
         name = getattr(item, "originalname", item.name)
         if any(f in item.fixturenames for f in SLOW_FIXTURES) or name in SLOW_TESTS.get(item.path.name, ()):
@@ -88,4 +93,6 @@ def pytest_collection_modifyitems(config, items):
         for f in GROUPED_FIXTURES:
             if f in item.fixturenames:
                 item.add_marker(pytest.mark.xdist_group(f))
+        if (item.path.name, item.name) in GROUPED_TESTS:
+            item.add_marker(pytest.mark.xdist_group(GROUPED_TESTS[item.path.name, item.name]))
 
