@@ -15,10 +15,9 @@ from typing import Any
 import numpy as np
 
 from mjx_scenes.cpu_sim import CpuSim
-from mjx_scenes.rules import first_step
 from mjx_scenes.scene import Scene
 
-from .reproduce import Policy, PolicyArrays, cpu_policy_step, cpu_start, cpu_step
+from .reproduce import Policy, PolicyArrays, cpu_policy_step, cpu_reproduction, cpu_start
 
 
 def run_cpu(scene: Scene, policy: Policy, arrays: PolicyArrays, pos: np.ndarray, quat: np.ndarray, wins: np.ndarray,
@@ -37,24 +36,18 @@ def run_cpu(scene: Scene, policy: Policy, arrays: PolicyArrays, pos: np.ndarray,
     compile_s = time.perf_counter() - t0
     t1 = time.perf_counter()
     for i in tqdm(range(n), desc=desc, unit="env", disable=not progress):
-        obs, carry = cpu_start(sim, policy, arrays, pos[i].astype(float), quat[i].astype(float), wins[i])
-        grasped, released, states = [], [], []
-        for _ in range(horizon):
-            _, rep, carry, obs = cpu_step(sim, act, arrays, carry, obs)
-            grasped.append(rep.grasped)
-            released.append(rep.released)
-            if i < keep_qpos:
-                states.append(sim.data.qpos.copy())
-            if rep.numerical_failure:
-                break
-        g = sim.goal()
-        for f, v in (("grasp_step", first_step(grasped)), ("release_step", first_step(released)),
+        states: list[np.ndarray] = []
+        log = (lambda c, rep: states.append(sim.data.qpos.copy())) if i < keep_qpos else None  # noqa: E731
+        r = cpu_reproduction(sim, policy, pos[i].astype(float), quat[i].astype(float), wins[i], horizon, act, arrays,
+                             on_step=log)
+        g = r["goal"]
+        for f, v in (("grasp_step", r["grasp_step"]), ("release_step", r["release_step"]),
                      ("success", bool(g.success)),
                      ("position_error", float(g.position_error)), ("tilt_deg", float(g.tilt_deg)),
                      ("touching_target", bool(g.touching_target)), ("fell_off", bool(g.fell_off)),
-                     ("numerical", bool(sim.numerical_failure)), ("snaps", sim.grasp_snap)):
+                     ("numerical", bool(r["numerical"])), ("snaps", r["snap"])):
             out[f].append(v)
-        if i < keep_qpos:
+        if i < keep_qpos:  # a numerical failure stops early: its last state stands for the rest
             states += [states[-1]] * (horizon - len(states)) if states else []
             out["qpos"].append(np.stack(states))
     res: dict[str, Any] = {f: np.asarray(v) for f, v in out.items() if f not in ("qpos", "snaps")}
@@ -62,6 +55,7 @@ def run_cpu(scene: Scene, policy: Policy, arrays: PolicyArrays, pos: np.ndarray,
     if out["qpos"]:
         res["qpos"] = np.stack(out["qpos"])
     res["snap"] = None
+    res["backend"] = "cpu_mujoco"
     res["compile_s"] = np.asarray(compile_s)
     res["run_s"] = np.asarray(time.perf_counter() - t1)
     return res

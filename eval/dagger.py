@@ -30,7 +30,7 @@ import numpy as np
 
 from record.dataset import Dataset
 from record.iteration import DELTA_P, N_FEATURES, QUAT, iteration
-from train.data import RESIDUAL, WINDOW, DemoSeq, load_sequences, phase_data, split
+from train.data import RESIDUAL, WINDOW, DemoSeq, phase_data
 
 
 @dataclass(frozen=True)
@@ -84,7 +84,7 @@ def rollout_manip_windows(workdir: str, data: str, names: list[str], horizon: in
 
     from mjx_scenes.cpu_sim import CpuSim
 
-    from .reproduce import cpu_policy_step, cpu_start, cpu_step, load_policy, policy_arrays
+    from .reproduce import cpu_policy_step, cpu_reproduction, load_policy, policy_arrays
     from .run import EvalConfig, eval_scene
 
     pol = load_policy(workdir, data)
@@ -100,39 +100,30 @@ def rollout_manip_windows(workdir: str, data: str, names: list[str], horizon: in
         it = iteration(d, pol.convention, frames)
         if d.grasp_row <= WINDOW or len(it) < WINDOW:
             continue
-        obs, carry = cpu_start(sim, pol, arrays, np.asarray(d.object_pos[0], float), np.asarray(d.object_quat[0], float),
-                               it[:WINDOW].astype(np.float32))
-        wins, grasped = [], False
-        for _ in range(horizon):
-            _, rep, carry, obs = cpu_step(sim, act, arrays, carry, obs)
-            grasped |= bool(rep.grasped)
+        wins: list[np.ndarray] = []
+
+        def keep(carry: Any, _rep: Any, wins: list = wins) -> None:  # the manip net's window, until it lets go
             if bool(carry.phase) and not bool(carry.release):
                 wins.append(np.asarray(carry.win, np.float64))
-            if bool(carry.release) or rep.numerical_failure:
-                break
-        for _ in range(12):  # let a released object settle before judging
-            if not bool(carry.release):
-                break
-            _, rep, carry, obs = cpu_step(sim, act, arrays, carry, obs)
+
+        r = cpu_reproduction(sim, pol, np.asarray(d.object_pos[0], float), np.asarray(d.object_quat[0], float),
+                             it[:WINDOW].astype(np.float32), horizon, act, arrays, on_step=keep)
         out[name] = wins
         stats["rollouts"] += 1
-        stats["grasped"] += int(grasped)
-        stats["successes"] += int(bool(sim.goal().success))
+        stats["grasped"] += int(r["grasp_step"] >= 0)
+        stats["successes"] += int(bool(r["goal"].success))
     return out, stats
 
 
 def augmented_manip_data(run: Path, data: str, extra: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> Any:
     """The run's own manip PhaseData (its split, scaler and step scale) with the labelled rollout
     windows added to the training set, in the trainer's scaled (residual) units."""
-    from train.experiment import _split_sizes, load_config, net_model
+    from train.experiment import load_config, net_model, split_sequences
 
     cfg = load_config(run)
-    seqs = load_sequences(data, cfg.convention, manip_frame=cfg.manip_frame)
-    n_test, n_valid = _split_sizes(cfg, len(seqs))
-    tr, va, te = split(len(seqs), n_test, n_valid, cfg.seed)
+    seqs, parts = split_sequences(data, cfg)
     mcfg = net_model(cfg, "manip")
-    pd = phase_data(seqs, dict(train=tr, valid=va, test=te), "manip", cfg.phase_start, mcfg.event_head,
-                    mcfg.residual, mcfg.lead)
+    pd = phase_data(seqs, parts, "manip", cfg.phase_start, mcfg.event_head, mcfg.residual, mcfg.lead)
     x = np.concatenate([e[0] for e in extra]) if extra else np.zeros((0, WINDOW, N_FEATURES))
     y = np.concatenate([e[1] for e in extra]) if extra else np.zeros((0, N_FEATURES))
     lab = np.concatenate([e[2] for e in extra]) if extra else np.zeros(0, np.float32)
@@ -147,12 +138,13 @@ def augmented_manip_data(run: Path, data: str, extra: list[tuple[np.ndarray, np.
         ys = np.concatenate([ys, lab[:, None]], axis=1)
     pd.x["train"] = np.concatenate([pd.x["train"], xs])
     pd.y["train"] = np.concatenate([pd.y["train"], ys])
-    return cfg, mcfg, pd, [seqs[i] for i in tr]
+    return cfg, mcfg, pd
 
 
 def dagger(workdir: str, data: str, out: str, cfg: DaggerConfig = DaggerConfig(), progress: bool = True) -> dict[str, Any]:
     """`iterations` rounds of rollouts, labels and a retrained manip net; each round's workdir is
     `out`/iter_<k> (a complete run: evaluate it with `eval reproduce --workdir`)."""
+    from train.experiment import load_config, split_sequences
     from train.loop import Trainer
 
     from .run import auto_horizon
@@ -160,18 +152,17 @@ def dagger(workdir: str, data: str, out: str, cfg: DaggerConfig = DaggerConfig()
     t0 = time.perf_counter()
     horizon = cfg.horizon or auto_horizon(data)
     src, rounds, extra = Path(workdir), [], []
+    seqs, parts = split_sequences(data, load_config(src))  # the same demos and split every round
+    train = {seqs[i].name: seqs[i] for i in parts["train"]}
     for k in range(1, cfg.iterations + 1):
-        run_cfg = json.loads((src / "config.json").read_text())
-        names = [s.name for s in _train_seqs(src, data, run_cfg)]
-        wins, stats = rollout_manip_windows(str(src), data, names, horizon, progress)
-        seqs = {s.name: s for s in load_sequences(data, run_cfg["convention"], manip_frame=run_cfg["manip_frame"])}
-        extra += [label_rollout(w, seqs[n], cfg.search_ahead, cfg.release_near) for n, w in wins.items() if w]
+        wins, stats = rollout_manip_windows(str(src), data, list(train), horizon, progress)
+        extra += [label_rollout(w, train[n], cfg.search_ahead, cfg.release_near) for n, w in wins.items() if w]
         dst = Path(out) / f"iter_{k}"
         if dst.exists():
             shutil.rmtree(dst)
         shutil.copytree(src, dst, ignore=shutil.ignore_patterns("tensorboard"))
         shutil.rmtree(dst / "checkpoints" / "manip", ignore_errors=True)
-        ecfg, mcfg, pd, _ = augmented_manip_data(dst, data, extra)
+        ecfg, mcfg, pd = augmented_manip_data(dst, data, extra)
         _, res = Trainer("manip", mcfg, ecfg.optim, pd, ecfg.seed + k, dst, progress).fit()
         rounds.append(dict(iteration=k, workdir=str(dst), added_windows=int(sum(len(e[0]) for e in extra)),
                            rollouts=stats, manip_epochs=res.epochs, manip_valid=round(res.best_valid_loss, 5)))
@@ -181,16 +172,6 @@ def dagger(workdir: str, data: str, out: str, cfg: DaggerConfig = DaggerConfig()
     Path(out).mkdir(parents=True, exist_ok=True)
     (Path(out) / "dagger.json").write_text(json.dumps(summary, indent=1))
     return summary
-
-
-def _train_seqs(run: Path, data: str, run_cfg: dict[str, Any]) -> list[DemoSeq]:
-    from train.experiment import _split_sizes, load_config
-
-    cfg = load_config(run)
-    seqs = load_sequences(data, cfg.convention, manip_frame=cfg.manip_frame)
-    n_test, n_valid = _split_sizes(cfg, len(seqs))
-    tr, _, _ = split(len(seqs), n_test, n_valid, cfg.seed)
-    return [seqs[i] for i in tr]
 
 
 __all__ = ["DaggerConfig", "dagger", "label_rollout", "nearest_ahead", "rollout_manip_windows"]

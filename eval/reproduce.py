@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Callable, Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -228,9 +228,11 @@ def _np32(x: Any) -> np.ndarray:
 
 
 def cpu_reproduction(sim: CpuSim, policy: Policy, obj_pos: np.ndarray, obj_quat: np.ndarray, win0: np.ndarray,
-                     horizon: int, act: Any, arrays: PolicyArrays | None = None) -> dict[str, Any]:
-    """One reproduction in CPU MuJoCo with the same policy function (the reference evaluator);
-    act: `cpu_policy_step(policy)` (jitted once, reused)."""
+                     horizon: int, act: Any, arrays: PolicyArrays | None = None,
+                     on_step: Callable[[Any, Any], None] | None = None) -> dict[str, Any]:
+    """One reproduction in CPU MuJoCo with the same policy function (the reference evaluator, the CPU
+    backend and DAgger's rollouts); act: `cpu_policy_step(policy)` (jitted once, reused);
+    on_step(carry, report) after each control step (to log states or the policy's windows)."""
     a = policy_arrays(policy) if arrays is None else arrays
     obs, carry = cpu_start(sim, policy, a, obj_pos, obj_quat, win0)
     grasped, released = [], []
@@ -238,8 +240,10 @@ def cpu_reproduction(sim: CpuSim, policy: Policy, obj_pos: np.ndarray, obj_quat:
         _, rep, carry, obs = cpu_step(sim, act, a, carry, obs)
         grasped.append(rep.grasped)
         released.append(rep.released)
+        if on_step is not None:
+            on_step(carry, rep)
         if rep.numerical_failure:
             break
     g = sim.goal()
     return dict(grasp_step=first_step(grasped), release_step=first_step(released), goal=g,
-                numerical=sim.numerical_failure)
+                numerical=sim.numerical_failure, snap=sim.grasp_snap)

@@ -348,7 +348,7 @@ def finish(p: Prepared, r: dict[str, Any], elapsed: float, out: str | None, cpu_
                start_demos=len(used), phase_start=policy.phase_start, convention=policy.convention,
                policy=policy.loop.name,
                model=policy.reach.model_cfg.kind, devices=jax.device_count(),
-               backend="cpu_mujoco" if r.get("snaps") is not None else jax.default_backend(),
+               backend=r.get("backend", jax.default_backend()),
                processes=jax.process_count(), seconds=round(seconds, 2), compile_s=round(compile_s, 2),
                run_s=round(run_s, 3), reproductions_per_s=round(len(records) / max(run_s, 1e-9), 2),
                env_steps_per_s=round(len(records) * cfg.horizon * scene.control_period_steps / max(run_s, 1e-9), 1))

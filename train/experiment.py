@@ -21,6 +21,7 @@ from record.iteration import CHANNELS, DELTA_P, QUAT
 
 from .data import (
     N_FEATURES,
+    DemoSeq,
     WINDOW,
     Scaler,
     check_phase_start,
@@ -134,6 +135,15 @@ def _split_sizes(cfg: ExperimentConfig, n: int) -> tuple[int, int]:
     return max(1, round(n * cfg.n_test / 200)), max(1, round(n * cfg.n_valid / 200))
 
 
+def split_sequences(data: str | Path, cfg: ExperimentConfig) -> tuple[list[DemoSeq], dict[str, np.ndarray]]:
+    """The dataset's sequences in the config's frames and its train / valid / test split (seeded):
+    the one place a run's split is drawn, so what reuses a run (eval.dagger) sees the same demos."""
+    seqs = load_sequences(data, cfg.convention, manip_frame=cfg.manip_frame)
+    n_test, n_valid = _split_sizes(cfg, len(seqs))
+    tr, va, te = split(len(seqs), n_test, n_valid, cfg.seed)
+    return seqs, dict(train=tr, valid=va, test=te)
+
+
 def one_step_errors(pred: np.ndarray, true: np.ndarray) -> dict[str, float]:
     """Per feature group, unscaled: channel RMSE (glove units), position RMSE (mm), rotation (deg)."""
     if len(true) == 0:
@@ -161,10 +171,8 @@ def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool 
             raise ValueError(f"{cfg_path}: --resume with a different config or dataset than the run it resumes")
     if jax.process_index() == 0:
         cfg_path.write_text(json.dumps(resolved, indent=1))
-    seqs = load_sequences(data, cfg.convention, manip_frame=cfg.manip_frame)
-    n_test, n_valid = _split_sizes(cfg, len(seqs))
-    tr, va, te = split(len(seqs), n_test, n_valid, cfg.seed)
-    parts = dict(train=tr, valid=va, test=te)
+    seqs, parts = split_sequences(data, cfg)
+    tr, va, te = parts["train"], parts["valid"], parts["test"]
     nets = ("reach", "manip") if cfg.phase_split else ("all",)
     out: dict[str, Any] = dict(data=str(data), workdir=str(wd), devices=jax.device_count(), processes=jax.process_count(),
                                backend=jax.default_backend(), demos=len(seqs), split=dict(train=len(tr), valid=len(va), test=len(te)),
