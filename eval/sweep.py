@@ -41,6 +41,12 @@ class Condition:
         return f"{self.run.label}__yaw{self.yaw_deg:g}__seed{self.seed}"
 
 
+def default_label(workdir: str | Path) -> str:
+    """A run's label from its path: its last three folders (never the root: /tmp/run -> tmp_run)."""
+    w = Path(workdir).resolve()
+    return "_".join((w.parts[1:] if w.anchor else w.parts)[-3:])
+
+
 def parse_run(text: str, data: str | None = None) -> RunSpec:
     """`[LABEL=]WORKDIR[@DATA]`; the dataset defaults to the one the run was trained on."""
     label, _, rest = text.rpartition("=") if "=" in text else ("", "", text)
@@ -50,8 +56,7 @@ def parse_run(text: str, data: str | None = None) -> RunSpec:
         raise FileNotFoundError(f"{summary}: --run {text!r} is not a finished training workdir (python -m train)")
     trained = json.loads(summary.read_text())
     if not label:
-        p = Path(workdir).resolve().parts
-        label = "_".join(p[-3:]) if len(p) >= 3 else p[-1]
+        label = default_label(workdir)
     if not re.fullmatch(r"[A-Za-z0-9_.+-]+", label):
         raise ValueError(f"--run {text!r}: label {label!r} may hold only letters, digits and _ . + -")
     return RunSpec(label, workdir, d or data or trained["data"])

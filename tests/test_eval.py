@@ -66,6 +66,13 @@ def test_the_cpu_backend_writes_the_same_records_as_mjx(trained, tmp_path):
     with pytest.raises(ValueError, match="unknown backend"):
         evaluate(run, data, replace(CFG, backend="warp"), progress=False)
 
+def test_a_run_is_labelled_by_its_last_folders_never_the_root():
+    from eval.sweep import default_label
+
+    assert default_label("/tmp/seed1") == "tmp_seed1"  # was "/_tmp_seed1", refused by its own check
+    assert default_label("/srv/a/b/run") == "a_b_run" and default_label("/run") == "run"
+
+
 def test_the_cli_defaults_are_the_eval_configs():
     """`python -m eval reproduce` with no options runs EvalConfig() (its defaults are the owner; the
     CLI's --wrist-max-turn is EvalConfig.wrist_max_turn_deg, deg/s)."""
