@@ -102,6 +102,8 @@ def _format_reproduce(s: dict) -> str:
              f" [95 % {100 * s['wilson95'][0]:.1f}, {100 * s['wilson95'][1]:.1f}]; outcomes {s['outcomes']};"
              f" {s['seconds']} s ({s['compile_s']} s compile, {s['reproductions_per_s']} reproductions/s,"
              f" {s['devices']} {s['backend']} device(s))"]
+    if "by_start" in s:  # the sample size that counts: the envs of one start mostly share their fate
+        lines.append(f"start demos with a success: {s['starts_succeeding']} of {len(s['by_start'])}")
     if "cpu_reference" in s:
         c = s["cpu_reference"]
         lines.append(f"CPU MuJoCo reference on the first {c['n']} spawns: success {100 * c['success_rate']:.1f} %"

@@ -370,11 +370,21 @@ def finish(p: Prepared, r: dict[str, Any], elapsed: float, out: str | None, cpu_
 
 
 def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Success with its Wilson interval, the outcomes, and success per start demo: the envs of one start
+    window mostly share their fate whatever their spawn (the loop runs in the object's and the target's
+    frames: the main job's 64 spawns gave one outcome per start for 3 of its 4 starts), so the starts,
+    not the envs, are the sample size a comparison can trust."""
     n = len(records)
     n_ok = sum(r["outcome"] == "success" for r in records)
     lo, hi = wilson(n_ok, n)
+    per: dict[str, list[int]] = {}
+    for r in records:
+        c = per.setdefault(r.get("start_demo", "?"), [0, 0])
+        c[0] += r["outcome"] == "success"
+        c[1] += 1
     return dict(n=n, successes=n_ok, success_rate=round(n_ok / max(1, n), 4), wilson95=[round(lo, 4), round(hi, 4)],
-                outcomes=dict(Counter(r["outcome"] for r in records)))
+                outcomes=dict(Counter(r["outcome"] for r in records)), by_start=per,
+                starts_succeeding=sum(ok > 0 for ok, _ in per.values()))
 
 
 def write_records(records: list[dict[str, Any]], path: Path) -> None:

@@ -66,6 +66,16 @@ def test_the_cpu_backend_writes_the_same_records_as_mjx(trained, tmp_path):
     with pytest.raises(ValueError, match="unknown backend"):
         evaluate(run, data, replace(CFG, backend="warp"), progress=False)
 
+def test_the_summary_counts_success_per_start_demo():
+    from eval.run import summarize
+
+    recs = [dict(start_demo=d, outcome=o) for d, o in
+            [("a", "success"), ("b", "misplaced"), ("a", "success"), ("b", "misplaced"), ("c", "success"), ("c", "dropped")]]
+    s = summarize(recs)
+    assert (s["n"], s["successes"], s["outcomes"]) == (6, 3, {"success": 3, "misplaced": 2, "dropped": 1})
+    assert s["by_start"] == {"a": [2, 2], "b": [0, 2], "c": [1, 2]} and s["starts_succeeding"] == 2
+
+
 def test_a_run_is_labelled_by_its_last_folders_never_the_root():
     from eval.sweep import default_label
 

@@ -10,6 +10,7 @@ import socket
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import jax
@@ -30,7 +31,7 @@ from train.data import (
     windows,
 )
 from train.experiment import PRESETS, load_trained, override, run_experiment
-from train.models import MODEL_KINDS, ModelConfig, build, per_example_loss, predict
+from train.models import MODEL_KINDS, ModelConfig, build, event_logit, per_example_loss, predict
 
 from .paths import thesis_demos
 
@@ -107,6 +108,38 @@ def test_every_model_maps_a_window_to_the_next_iteration_inside_scan(kind):
     assert outs.shape == (4, 3, 20) and bool(jnp.all(jnp.isfinite(outs)))
     loss = per_example_loss(cfg, model.apply(params, x), x[:, -1])
     assert loss.shape == (3,) and bool(jnp.all(jnp.isfinite(loss)))
+
+
+def test_an_ensemble_is_its_members_mean_and_each_member_trains_as_if_alone():
+    """model.members: one vmapped program of K nets, each with its own parameters (apart from the
+    start), the same window in; prediction, event logit and loss are the members' mean, so a member's
+    gradient is its own loss's (over K)."""
+    one = ModelConfig(hidden=8, event_head=True, residual=True)
+    ens = replace(one, members=3)
+    x = jax.random.uniform(jax.random.PRNGKey(0), (4, WINDOW, 20))
+    y = jnp.concatenate([x[:, -1], jnp.ones((4, 1))], axis=1)
+    params = build(ens).init(jax.random.PRNGKey(1), x)
+    raw = build(ens).apply(params, x)
+    member = [jax.tree.map(lambda a, k=k: a[k], params) for k in range(3)]
+    alone = [build(one).apply(m, x) for m in member]
+    assert raw.shape == (4, 3, 21) and all(np.allclose(raw[:, k], alone[k], atol=1e-6) for k in range(3))
+    assert not np.allclose(alone[0], alone[1])  # initialised apart
+    assert np.allclose(predict(ens, raw), np.mean([predict(one, a) for a in alone], axis=0), atol=1e-6)
+    assert np.allclose(event_logit(ens, raw), np.mean([event_logit(one, a) for a in alone], axis=0), atol=1e-6)
+    g = jax.grad(lambda p: per_example_loss(ens, build(ens).apply(p, x), y).mean())(params)
+    g0 = jax.grad(lambda p: per_example_loss(one, build(one).apply(p, x), y).mean())(member[0])
+    assert all(np.allclose(a[0], b / 3, atol=1e-6) for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(g0)))
+    with pytest.raises(ValueError, match="members 0"):
+        build(replace(one, members=0))
+
+
+def test_an_ensemble_trains_saves_and_reloads(cube, tmp_path):
+    s = run_experiment(str(cube), override(PRESETS["small"], TINY + ["model.members=2"]), str(tmp_path / "wd"),
+                       progress=False)
+    assert all(np.isfinite(r["best_valid_loss"]) for r in s["nets"].values())
+    t = load_trained(tmp_path / "wd", "manip")
+    assert t.model_cfg.members == 2 and jax.tree.leaves(t.params)[0].shape[0] == 2
+    assert t.predict_scaled(jnp.zeros((2, WINDOW, 20))).shape == (2, 20)
 
 
 def test_an_unknown_phase_start_is_refused_by_the_trainer_and_the_loop(tmp_path):

@@ -56,6 +56,12 @@ class ModelConfig:
     # there each step (train.data.next_from_lead): a one-step residual's small bias compounds through
     # the fed-back pose (the carry sagged into the slot's rim); a far target divides it by `lead`.
     lead: int = 1
+    # Members of an ensemble: that many nets of this architecture, initialised apart and trained side
+    # by side on the same windows (one vmapped program); the prediction and the event logit are their
+    # mean. A candidate against the seed lottery of closed-loop success (120 synthetic cube demos, 48
+    # spawns over 12 held-out starts: 14 and 5 successes for seeds 0 and 1), measured: 3 members gave
+    # 6 and 9, so it is not the default (benchmarks/results/closed_loop/candidates_cpu.json).
+    members: int = 1
 
 
 def visible(x: jnp.ndarray, inputs: str, history: int) -> jnp.ndarray:
@@ -119,10 +125,31 @@ def build(cfg: ModelConfig) -> nn.Module:
     out = N_FEATURES * cfg.gmm_modes * 2 + cfg.gmm_modes if cfg.gmm_modes else N_FEATURES
     out += int(cfg.event_head)
     if cfg.kind in ("thesis_lstm", "bc_rnn"):
-        return LSTMNet(cfg.hidden, cfg.layers, out, cfg.inputs, cfg.history)
-    if cfg.kind in ("mlp1", "mlp5"):
-        return MLPNet(cfg.hidden, cfg.layers, 1 if cfg.kind == "mlp1" else 5, out, cfg.inputs, cfg.history)
-    raise ValueError(f"unknown model kind {cfg.kind!r}; choose one of {', '.join(MODEL_KINDS)}")
+        cls, kw = LSTMNet, dict(hidden=cfg.hidden, layers=cfg.layers, out=out, inputs=cfg.inputs, history=cfg.history)
+    elif cfg.kind in ("mlp1", "mlp5"):
+        cls, kw = MLPNet, dict(hidden=cfg.hidden, layers=cfg.layers, last=1 if cfg.kind == "mlp1" else 5, out=out,
+                               inputs=cfg.inputs, history=cfg.history)
+    else:
+        raise ValueError(f"unknown model kind {cfg.kind!r}; choose one of {', '.join(MODEL_KINDS)}")
+    if cfg.members < 1:
+        raise ValueError(f"model members {cfg.members}: must be >= 1")
+    if cfg.members == 1:
+        return cls(**kw)
+    # (B, members, out): each member its own parameters (leading axis), the same window in
+    return nn.vmap(cls, variable_axes={"params": 0}, split_rngs={"params": True}, in_axes=None, out_axes=1,
+                   axis_size=cfg.members)(**kw)
+
+
+def _over_members(fn):
+    """A function of one net's (B, out) output, applied to each member of an ensemble's (B, members,
+    out) and averaged: the ensemble's prediction, event logit and loss (a sum of the members' own
+    losses, so each member is trained as if alone)."""
+    def wrapped(cfg: ModelConfig, raw: jnp.ndarray, *args):
+        if raw.ndim == 2:
+            return fn(cfg, raw, *args)
+        return jnp.mean(jax.vmap(lambda r: fn(cfg, r, *args), in_axes=1)(raw), axis=0)
+    wrapped.__doc__, wrapped.__name__ = fn.__doc__, fn.__name__
+    return wrapped
 
 
 def gmm_parts(raw: jnp.ndarray, cfg: ModelConfig) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
@@ -137,12 +164,14 @@ def _iteration_part(cfg: ModelConfig, raw: jnp.ndarray) -> jnp.ndarray:
     return raw[:, :-1] if cfg.event_head else raw
 
 
+@_over_members
 def event_logit(cfg: ModelConfig, raw: jnp.ndarray) -> jnp.ndarray:
     """(B,) the release head's logit; a large negative constant for nets without one (never release
     on a decision: the thesis' channel rule alone does)."""
     return raw[:, -1] if cfg.event_head else jnp.full(raw.shape[:1], -1e9, raw.dtype)
 
 
+@_over_members
 def predict(cfg: ModelConfig, raw: jnp.ndarray) -> jnp.ndarray:
     """The next iteration (scaled): the output itself, or the mean of the most likely mixture mode."""
     raw = _iteration_part(cfg, raw)
@@ -152,6 +181,7 @@ def predict(cfg: ModelConfig, raw: jnp.ndarray) -> jnp.ndarray:
     return jnp.take_along_axis(mu, jnp.argmax(logits, -1)[:, None, None], axis=1)[:, 0]
 
 
+@_over_members
 def per_example_loss(cfg: ModelConfig, raw: jnp.ndarray, y: jnp.ndarray) -> jnp.ndarray:
     """(B,) squared error averaged over the 20 features (the thesis' MSE), or the mixture's NLL; with
     a release head, y has a 21st column (the 0/1 label) and its cross-entropy is added."""
