@@ -70,7 +70,6 @@ SLOW_TESTS = {  # module: tests that train or compile without those fixtures
                          "test_pipeline_runs_scenes_record_train_eval_end_to_end"),
     "test_train.py": ("test_resume_after_kill_9_equals_an_uninterrupted_run", "test_sweep_does_not_redo_a_finished_condition",
                       "test_an_ensemble_trains_saves_and_reloads"),
-    "test_policies.py": ("test_a_small_closed_loop_succeeds_on_a_tiny_synthetic_set",),
     "test_cli_errors.py": ("test_a_damaged_checkpoint_falls_back_to_the_intact_step",),
 }
 

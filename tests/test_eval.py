@@ -19,7 +19,9 @@ from eval.run import _REPROS, EvalConfig, evaluate, prepare, run_batches
 
 from .paths import REPO
 
-CFG = EvalConfig(n=3, batch=3, horizon=20, seed=0)
+# batch 2n: every run here pads its 3 envs to the one compiled size of 6, which the packed sweep (two
+# conditions in one chunk) uses as well, so this module compiles one MJX program where it compiled two
+CFG = EvalConfig(n=3, batch=6, horizon=20, seed=0)
 
 
 @pytest.fixture(scope="module")
@@ -247,7 +249,8 @@ def test_a_sweep_packs_conditions_into_one_chunk_and_gets_their_separate_results
     from eval.sweep import conditions, parse_run, run_sweep
 
     conds = conditions([parse_run(f"cube={trained / 'run'}")], [0.0, 10.0], [0])
-    s = run_sweep(conds, replace(CFG, batch=2 * CFG.n), str(tmp_path / "sweep"), progress=False)
+    assert CFG.batch == 2 * CFG.n
+    s = run_sweep(conds, CFG, str(tmp_path / "sweep"), progress=False)
     assert s["ran_now"] == 2 and [r["packed_with"] for r in s["rows"]] == [2, 2]
     keys = ("spawn_x", "spawn_y", "spawn_yaw_deg", "start_demo", "outcome", "grasp_step", "release_step")
     for c in conds:

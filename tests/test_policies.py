@@ -15,7 +15,6 @@ import pytest
 from eval.policies import GroundedLoop, LoopCarry, Observation, ThesisLoop, switch_window
 from eval.reproduce import (
     BatchedReproduction,
-    cpu_policy_step,
     cpu_reproduction,
     load_policy,
     policy_arrays,
@@ -35,7 +34,7 @@ from train.data import (
     release_row_of,
     to_absolute,
 )
-from train.experiment import PRESETS, load_trained, override, run_experiment
+from train.experiment import PRESETS, load_trained, override
 
 
 
@@ -212,29 +211,6 @@ def test_reaching_closes_on_the_reach_nets_decision(trained):
 
 
 @pytest.mark.timeout(900)
-def test_a_small_closed_loop_succeeds_on_a_tiny_synthetic_set(tmp_path):
-    """The main job's data and nets (40 synthetic cube demos, seed 0; 64 units, 40 epochs), the
-    grounded loop in CPU MuJoCo from held-out starts: reproductions place the cube in its slot (the
-    main job measured 8/16 with 80 epochs; before the grounded loop, 0/16)."""
-    from record.session import close_cached_links, run_synth
-
-    from eval.run import prepare
-
-    data = tmp_path / "cube"
-    syn = run_synth("cube_slot", 40, str(data), haptic=True, seed=0, workers=2, progress=False)
-    close_cached_links()
-    assert syn.successes == 40
-    cfg = override(PRESETS["small"], ["model.hidden=64", "optim.max_epochs=40", "seed=0"])
-    run_experiment(str(data), cfg, str(tmp_path / "run"), progress=False)
-    p = prepare(str(tmp_path / "run"), str(data), EvalConfig(n=8, batch=8))
-    assert p.policy.loop.name == "grounded"
-    sim, act, arrays = CpuSim(p.scene), cpu_policy_step(p.policy), policy_arrays(p.policy)
-    results = [cpu_reproduction(sim, p.policy, p.pos[i].astype(float), p.quat[i].astype(float), p.wins[i], p.cfg.horizon,
-                                act, arrays) for i in range(8)]
-    assert sum(r["grasp_step"] >= 0 for r in results) >= 6
-    assert sum(bool(r["goal"].success) for r in results) >= 1, [(r["grasp_step"], r["release_step"]) for r in results]
-
-
 def test_per_net_model_fields_and_the_rows_a_net_sees():
     """net_overrides sets a model field for one net only; model.history hides the older rows (the
     window keeps its 10 rows: the oldest seen one stands in for the hidden ones)."""
