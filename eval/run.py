@@ -372,8 +372,8 @@ def finish(p: Prepared, r: dict[str, Any], elapsed: float, out: str | None, cpu_
 def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
     """Success with its Wilson interval, the outcomes, and success per start demo: the envs of one start
     window mostly share their fate whatever their spawn (the loop runs in the object's and the target's
-    frames: the main job's 64 spawns gave one outcome per start for 3 of its 4 starts), so the starts,
-    not the envs, are the sample size a comparison can trust."""
+    frames: the main job's nets over 64 spawns gave one outcome to 14-16 of the 16 envs of 3 of its 4
+    starts), so the starts, not the envs, are the sample size a comparison can trust."""
     n = len(records)
     n_ok = sum(r["outcome"] == "success" for r in records)
     lo, hi = wilson(n_ok, n)
