@@ -379,7 +379,7 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
     lo, hi = wilson(n_ok, n)
     per: dict[str, list[int]] = {}
     for r in records:
-        c = per.setdefault(r.get("start_demo", "?"), [0, 0])
+        c = per.setdefault(r["start_demo"], [0, 0])
         c[0] += r["outcome"] == "success"
         c[1] += 1
     return dict(n=n, successes=n_ok, success_rate=round(n_ok / max(1, n), 4), wilson95=[round(lo, 4), round(hi, 4)],

@@ -68,6 +68,7 @@ def test_the_cpu_backend_writes_the_same_records_as_mjx(trained, tmp_path):
     with pytest.raises(ValueError, match="unknown backend"):
         evaluate(run, data, replace(CFG, backend="warp"), progress=False)
 
+
 def test_the_summary_counts_success_per_start_demo():
     from eval.run import summarize
 

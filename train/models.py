@@ -9,6 +9,7 @@ All are flax linen modules, so `model.apply(params, x)` runs inside jax.jit / la
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import flax.linen as nn
@@ -144,11 +145,11 @@ def _over_members(fn):
     """A function of one net's (B, out) output, applied to each member of an ensemble's (B, members,
     out) and averaged: the ensemble's prediction, event logit and loss (a sum of the members' own
     losses, so each member is trained as if alone)."""
+    @functools.wraps(fn)
     def wrapped(cfg: ModelConfig, raw: jnp.ndarray, *args):
-        if raw.ndim == 2:
+        if cfg.members == 1:
             return fn(cfg, raw, *args)
         return jnp.mean(jax.vmap(lambda r: fn(cfg, r, *args), in_axes=1)(raw), axis=0)
-    wrapped.__doc__, wrapped.__name__ = fn.__doc__, fn.__name__
     return wrapped
 
 
