@@ -20,6 +20,7 @@ import serial
 from . import glove_protocol as gp
 
 VIBRATION_REFRESH_S = 1.5
+START_RESEND_S = 0.5  # the start command is repeated this often until the first packet after an open
 
 
 class GloveLost(RuntimeError):
@@ -53,15 +54,25 @@ class Glove:
         self._levels_sent_at = -np.inf
         self._last_packet = time.monotonic()
         self._wlock = threading.Lock()
+        self._awaiting_stream, self._start_sent_at = False, -np.inf
 
     # ---- link --------------------------------------------------------------------------
-    def _open_port(self) -> None:
+    def _open_port(self, boot_wait: bool = True) -> None:
+        """Open the port and ask for the stream. Only the first open waits for the glove to boot (the
+        thesis waits 4 s): a reconnect must not leave the recorder on a stale frame for that long, so a
+        glove still booting after one gets the start command again (`_run`) until packets flow."""
         self._ser = serial.serial_for_url(self.port_name, baudrate=self.baudrate, bytesize=serial.EIGHTBITS,
                                           parity=serial.PARITY_NONE, stopbits=serial.STOPBITS_ONE, timeout=0.01)
-        if self.open_wait_s:
-            time.sleep(self.open_wait_s)  # the thesis waits 4 s for a real glove to boot
-        self._ser.write(gp.start_streaming(gp.MODE_QUAT_FINGERS))
+        if boot_wait and self.open_wait_s:
+            time.sleep(self.open_wait_s)
+        self._send_start()
         self._last_packet = time.monotonic()
+        self._awaiting_stream = True
+
+    def _send_start(self) -> None:
+        with self._wlock:
+            self._ser.write(gp.start_streaming(gp.MODE_QUAT_FINGERS))
+        self._start_sent_at = time.monotonic()
 
     def open(self) -> Glove:
         try:
@@ -98,7 +109,7 @@ class Glove:
             try:
                 if self._ser is not None:
                     self._ser.close()
-                self._open_port()
+                self._open_port(boot_wait=False)
                 return True
             except (serial.SerialException, OSError):
                 time.sleep(min(0.5, self.silence_s))
@@ -121,10 +132,16 @@ class Glove:
                 self.stats.corrupt, self.stats.garbage_bytes = s.corrupt, s.garbage_bytes
                 if pkts:
                     self._last_packet = time.monotonic()
+                    self._awaiting_stream = False
                     with self._cv:
                         self._recent.extend(pkts)
                         self.stats.packets += len(pkts)
                         self._cv.notify_all()
+            if self._awaiting_stream and time.monotonic() - self._start_sent_at > START_RESEND_S:
+                try:
+                    self._send_start()  # a glove that was booting when the command came did not hear it
+                except (serial.SerialException, OSError):
+                    pass
             if silent and not self._reconnect():
                 with self._cv:
                     self.stats.lost = True

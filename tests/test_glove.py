@@ -127,6 +127,23 @@ def test_three_second_silence_is_survived_by_reconnecting():
         assert g.stats.silences >= 1 and g.stats.reconnects >= 1 and not g.stats.lost
 
 
+def test_a_reconnect_does_not_wait_for_a_boot_again():
+    """The boot wait (4 s for a real glove) is the first open's: after a hiccup in a running stream the
+    recorder must get fresh frames at once, not a stale one for the boot wait (a viewer session on a busy
+    machine recorded an old grip for seconds after one)."""
+    with GloveEmulator(rate_hz=100, faults=(Fault(5, "pause", 1.0),)) as emu, \
+            Glove(emu.port, silence_s=0.3, open_wait_s=3.0) as g:
+        emu.push(_frame(0))
+        g.sample_at(0, timeout=2.0)
+        deadline = time.monotonic() + 5.0
+        while g.stats.reconnects == 0 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert g.stats.reconnects >= 1, "the pause was not noticed"
+        emu.push(_frame(1))
+        p = g.sample_at(200, timeout=2.0)  # the pause ends 0.7 s after the reconnect; the boot wait was 3 s
+        assert p.timestamp_ms == 200 and not g.stats.lost
+
+
 def test_disconnect_is_reported_as_lost():
     with GloveEmulator(rate_hz=100, faults=(Fault(4, "disconnect"),)) as emu, \
             Glove(emu.port, silence_s=0.5, reconnects=2) as g:
