@@ -153,7 +153,6 @@ class Recorder:
                 before_step(k, sim)
             pkt = self.glove.sample(k, self.period)
             keys = keys_for(k, sim)
-            import sys as _s, time as _t; print('DBGROW', _t.time(), k, pkt.timestamp_ms, keys.held[1], file=_s.stderr, flush=True)
             if yaw0 is None:
                 yaw0 = _heading_removal(pkt.wrist_quat)
             channels = self.calibration.channels(pkt.sensors)
