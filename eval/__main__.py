@@ -134,7 +134,16 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--yaw", type=float, default=0.0, help="spawn yaw range ± in degrees")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--out", default=None)
+    r.add_argument("--starts", choices=("test", "valid"), default="test",
+                   help="whose first 10 rows start the envs: the run's held-out test demos (default) or its validation demos")
     _eval_flags(r)
+    sl = sub.add_parser("select", help="rollout-based selection: each candidate run reproduced from the validation "
+                        "starts, the best kept (candidates trained with one split_seed)")
+    sl.add_argument("--workdir", action="append", required=True, help="a candidate training workdir (repeat the flag)")
+    sl.add_argument("--data", default=None, help="the dataset; default: the one the first candidate was trained on")
+    sl.add_argument("--seed", type=int, default=0)
+    sl.add_argument("--out", default=None, help="folder for selection.json and each candidate's records")
+    _eval_flags(sl)
     sw = sub.add_parser("sweep", help="a grid of conditions (runs x yaw ranges x seeds), resumable, with a plot")
     sw.add_argument("--run", action="append", required=True, metavar="[LABEL=]WORKDIR[@DATA]")
     sw.add_argument("--yaw", type=float_list, default=[0.0],
@@ -188,6 +197,11 @@ def main(argv: list[str] | None = None) -> int:
     pl.add_argument("--reproductions", type=positive_int, default=16)
     pl.add_argument("--horizon", type=nonnegative_int, default=0, help="control steps; 0 (default): from the demos' length")
     pl.add_argument("--seed", type=int, default=0)
+    pl.add_argument("--candidates", type=positive_int, default=1,
+                    help="nets trained (seeds seed..seed+K-1, one split); the best from the validation starts is "
+                         "evaluated (eval select). 1: no selection")
+    pl.add_argument("--select-reproductions", type=positive_int, default=8,
+                    help="reproductions a candidate from the validation starts")
     pl.add_argument("--backend", choices=("auto", "mjx", "cpu"), default="auto",
                     help="the reproductions' simulator (eval reproduce --backend); auto: CPU MuJoCo without a GPU")
     pl.add_argument("--out", default="outputs/pipeline")
@@ -200,6 +214,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             s = run_pipeline(PipelineConfig(task=args.task, demos=args.demos, epochs=args.epochs,
                                             reproductions=args.reproductions, horizon=args.horizon, seed=args.seed,
+                                            candidates=args.candidates, select_reproductions=args.select_reproductions,
                                             backend=args.backend,
                                             out=args.out, pictures=not args.no_pictures), progress=not args.json)
         except (ValueError, FileNotFoundError) as e:
@@ -252,6 +267,14 @@ def main(argv: list[str] | None = None) -> int:
             s = dagger(run.workdir, run.data, args.out, DaggerConfig(iterations=args.iterations, horizon=args.horizon),
                        progress=not args.json)
             fmt = _format_dagger
+        elif args.command == "select":
+            from .select import format_selection, select_by_rollout
+            from .sweep import parse_run
+
+            run = parse_run(args.workdir[0], args.data)
+            s = select_by_rollout(args.workdir, run.data, eval_config(args, seed=args.seed), args.out,
+                                  progress=not args.json)
+            fmt = format_selection
         elif args.command == "sensitivity":
             from .sensitivity import format_sensitivity, outcome_sensitivity
             from .sweep import parse_run
@@ -267,7 +290,8 @@ def main(argv: list[str] | None = None) -> int:
             from .sweep import parse_run
 
             run = parse_run(args.workdir, args.data)
-            s = evaluate(run.workdir, run.data, eval_config(args, yaw_deg=args.yaw, seed=args.seed), args.out,
+            s = evaluate(run.workdir, run.data, eval_config(args, yaw_deg=args.yaw, seed=args.seed, starts=args.starts),
+                         args.out,
                          progress=not args.json, hand=args.hand, cpu_reference=args.cpu_reference,
                          render=args.render, trajectories=args.trajectories)
             s.pop("records")

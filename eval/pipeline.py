@@ -17,7 +17,7 @@ import json
 import os
 import shutil
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +31,10 @@ class PipelineConfig:
     reproductions: int = 16
     horizon: int = 0  # control steps; 0 = from the data (eval.run.auto_horizon)
     seed: int = 0
+    # Nets trained per job, initialised apart (seeds seed..seed+k-1) on one split; the one that succeeds
+    # most from the validation starts is evaluated on the test starts (eval.select). 1: no selection.
+    candidates: int = 1
+    select_reproductions: int = 8  # reproductions a candidate, from the validation starts
     backend: str = "auto"  # eval.run.EvalConfig.backend: CPU MuJoCo where there is no GPU
     out: str = "outputs/pipeline"
     pictures: bool = True
@@ -41,7 +45,7 @@ def run_pipeline(cfg: PipelineConfig, progress: bool = True) -> dict[str, Any]:
     from mjx_scenes.tasks import get_task
 
     get_task(cfg.task)  # up front, not after the scenes stage (a ValueError that lists the tasks)
-    for name in ("demos", "epochs", "hidden", "reproductions"):
+    for name in ("demos", "epochs", "hidden", "reproductions", "candidates", "select_reproductions"):
         if getattr(cfg, name) < 1:
             raise ValueError(f"pipeline: {name} must be at least 1, got {getattr(cfg, name)}")
     if cfg.horizon < 0:
@@ -76,19 +80,39 @@ def run_pipeline(cfg: PipelineConfig, progress: bool = True) -> dict[str, Any]:
                             dataset=str(data))
 
     t = time.perf_counter()
-    tcfg = override(PRESETS["small"], [f"model.hidden={cfg.hidden}", f"optim.max_epochs={cfg.epochs}", f"seed={cfg.seed}"])
-    run = out / "run"
-    if run.exists():
-        shutil.rmtree(run)
-    tr = run_experiment(str(data), tcfg, str(run), progress=progress)
-    stages["train"] = dict(seconds=round(time.perf_counter() - t, 2), workdir=str(run), nets={
-        n: dict(epochs=r["epochs"], valid_mse=r["best_valid_loss"], test_mse=r["test_loss"]) for n, r in tr["nets"].items()})
+    root = out / "run"
+    if root.exists():
+        shutil.rmtree(root)
+    runs, trained = [], []
+    for k in range(cfg.candidates):
+        tcfg = override(PRESETS["small"], [f"model.hidden={cfg.hidden}", f"optim.max_epochs={cfg.epochs}",
+                                           f"seed={cfg.seed + k}", f"split_seed={cfg.seed}"])
+        run = root if cfg.candidates == 1 else root / f"seed_{cfg.seed + k}"
+        trained.append(run_experiment(str(data), tcfg, str(run), progress=progress))
+        runs.append(run)
+    stages["train"] = dict(seconds=round(time.perf_counter() - t, 2), workdir=str(root), candidates=cfg.candidates)
+
+    ecfg = EvalConfig(n=cfg.reproductions, batch=cfg.reproductions, horizon=cfg.horizon, seed=cfg.seed,
+                      backend=cfg.backend)
+    run = runs[0]
+    if cfg.candidates > 1:
+        from .select import select_by_rollout
+
+        t = time.perf_counter()
+        sel = select_by_rollout([str(r) for r in runs], str(data), replace(ecfg, n=cfg.select_reproductions,
+                                                                           batch=cfg.select_reproductions),
+                                out=str(out / "select"), progress=progress)
+        run = Path(sel["chosen"])
+        stages["select"] = dict(seconds=round(time.perf_counter() - t, 2), chosen=sel["chosen"], ranking=[
+            {k: r[k] for k in ("workdir", "successes", "n", "mean_position_error", "outcomes")} for r in sel["ranking"]])
+
+    stages["train"]["nets"] = {n: dict(epochs=r["epochs"], valid_mse=r["best_valid_loss"], test_mse=r["test_loss"])
+                               for n, r in trained[runs.index(run)]["nets"].items()}  # the chosen candidate's
 
     t = time.perf_counter()
-    ev = evaluate(str(run), str(data), EvalConfig(n=cfg.reproductions, batch=cfg.reproductions, horizon=cfg.horizon,
-                                                  seed=cfg.seed, backend=cfg.backend), out=str(out / "eval"), progress=progress)
+    ev = evaluate(str(run), str(data), ecfg, out=str(out / "eval"), progress=progress)
     ev.pop("records")
-    stages["eval"] = dict(seconds=round(time.perf_counter() - t, 2), **{k: ev[k] for k in (
+    stages["eval"] = dict(seconds=round(time.perf_counter() - t, 2), workdir=str(run), **{k: ev[k] for k in (
         "n", "successes", "success_rate", "wilson95", "outcomes", "compile_s", "backend")})
     summary = dict(job="pipeline", config=asdict(cfg), stages=stages, seconds=round(time.perf_counter() - t0, 2))
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
@@ -106,6 +130,9 @@ def format_pipeline(s: dict[str, Any]) -> str:
         f" {st['record']['successes']} successful ({st['record']['seconds']} s)",
         "  train:  " + "; ".join(f"{n} net {v['epochs']} epochs, valid MSE {v['valid_mse']:.2e}"
                                  for n, v in st["train"]["nets"].items()) + f" ({st['train']['seconds']} s)",
+        *([f"  select: {len(st['select']['ranking'])} candidates (seeds), validation-start successes "
+           + ", ".join(f"{r['successes']}/{r['n']}" for r in st['select']['ranking'])
+           + f" (best first); chosen {st['select']['chosen']} ({st['select']['seconds']} s)"] if "select" in st else []),
         f"  eval:   {e['successes']}/{e['n']} closed-loop reproductions succeeded ({100 * e['success_rate']:.0f} %,"
         f" 95 % CI {100 * e['wilson95'][0]:.0f}-{100 * e['wilson95'][1]:.0f} %), outcomes {e['outcomes']}"
         f" ({st['eval']['seconds']} s, MJX on {e['backend']})",

@@ -60,9 +60,13 @@ class EvalConfig:
     # the simulator: "mjx" (batched, jitted: GPUs), "cpu" (CPU MuJoCo one env at a time, the same
     # policy function: eval.cpu_backend), "auto" = mjx on an accelerator, cpu where JAX has only the CPU
     backend: str = "mjx"
+    # Whose first 10 rows start the reproductions: the run's held-out "test" demos (results), or its
+    # "valid" demos (choosing among candidates, eval.select, without looking at the test starts).
+    starts: str = "test"
 
 
 BACKENDS = ("auto", "mjx", "cpu")
+START_SETS = ("test", "valid")
 
 
 def resolve_backend(name: str) -> str:
@@ -256,7 +260,13 @@ def prepare(workdir: str, data: str, cfg: EvalConfig, hand: str | None = None) -
     summary_path = Path(workdir) / "summary.json"
     if not summary_path.exists():
         raise FileNotFoundError(f"{summary_path}: not a finished training workdir (python -m train)")
-    test_names = json.loads(summary_path.read_text())["test_demos"]
+    if cfg.starts not in START_SETS:
+        raise ValueError(f"starts must be one of {', '.join(START_SETS)}, got {cfg.starts!r}")
+    key = f"{cfg.starts}_demos"
+    test_names = json.loads(summary_path.read_text()).get(key)
+    if not test_names:
+        raise ValueError(f"{summary_path}: no {key} (a run trained before its validation demos were listed, or "
+                         f"with none); retrain it to start reproductions from them")
     policy: Policy = load_policy(workdir, data, cfg.policy, cfg.event_threshold)
     if cfg.horizon <= 0:
         cfg = replace(cfg, horizon=auto_horizon(data))

@@ -125,11 +125,14 @@ class CpuSim:
         targets = glove_targets(s, command, np)
         cfg, dt, limited = s.config, float(s.model.opt.timestep), wrist_rate_limited(s)
         start = (d.mocap_pos[s.mocap_id].copy(), d.mocap_quat[s.mocap_id].copy()) if limited else None
+        cmd = command
         for k in range(n):
             if self.numerical_failure:
                 break
-            cmd = wrist_waypoint(*start, command, (k + 1) * dt, cfg.wrist_max_speed, cfg.wrist_max_angular_speed,
-                                 np) if limited else command
+            if limited:  # once the waypoint is the command it stays so (elapsed only grows): no need to ask again
+                cmd = wrist_waypoint(*start, command, (k + 1) * dt, cfg.wrist_max_speed, cfg.wrist_max_angular_speed, np)
+                if np.array_equal(cmd.wrist_pos, command.wrist_pos) and np.array_equal(cmd.wrist_quat, command.wrist_quat):
+                    limited = False
             ev = self.substep(cmd, targets)
             grasped |= bool(ev.grasped)
             released |= bool(ev.released)

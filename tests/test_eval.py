@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -293,3 +294,37 @@ def test_two_processes_share_one_sweep(trained, tmp_path):
     one = evaluate(str(run), str(trained / "cube"), replace(CFG, yaw_deg=10.0), progress=False)["records"]
     two = pq.read_table(outs[0] / "cube__yaw10__seed0" / "records.parquet").to_pylist()
     assert [(r["outcome"], r["grasp_step"]) for r in one] == [(r["outcome"], r["grasp_step"]) for r in two]
+
+
+def test_rollout_selection_ranks_candidates_from_the_validation_starts_only(trained, tmp_path):
+    """eval select: candidates initialised apart on one split, each reproduced from the validation
+    starts (never the test starts that report the result), ranked by success and then final error;
+    a candidate trained on another split is refused (its test starts would be another's training demos)."""
+    from eval.select import select_by_rollout
+    from train.experiment import PRESETS, override, run_experiment
+
+    data = str(trained / "cube")
+    other = tmp_path / "seed1"
+    run_experiment(data, override(PRESETS["small"], ["model.hidden=16", "optim.max_epochs=3", "seed=1", "split_seed=0"]),
+                   str(other), progress=False)
+    a, b = (json.loads((Path(w) / "summary.json").read_text()) for w in (trained / "run", other))
+    assert a["valid_demos"] == b["valid_demos"] and a["test_demos"] == b["test_demos"]
+    assert not set(a["valid_demos"]) & set(a["test_demos"])
+    cfg = replace(CFG, backend="cpu", n=4, batch=4)
+    s = select_by_rollout([str(trained / "run"), str(other)], data, cfg, out=str(tmp_path / "sel"), progress=False)
+    assert s["chosen"] == s["ranking"][0]["workdir"] and {r["workdir"] for r in s["ranking"]} == {str(trained / "run"), str(other)}
+    keys = [(-r["successes"], r["mean_position_error"]) for r in s["ranking"]]
+    assert keys == sorted(keys)
+    for i, wd in enumerate((trained / "run", other)):
+        recs = pq.read_table(tmp_path / "sel" / f"candidate_{i}" / "records.parquet").to_pylist()
+        assert {r["start_demo"] for r in recs} <= set(a["valid_demos"]), "a candidate was judged on non-validation starts"
+        row = next(r for r in s["ranking"] if r["workdir"] == str(wd))
+        assert row["successes"] == sum(r["outcome"] == "success" for r in recs)
+        assert row["mean_position_error"] == pytest.approx(np.mean([r["position_error"] for r in recs]), abs=1e-4)
+    assert json.loads((tmp_path / "sel" / "selection.json").read_text())["chosen"] == s["chosen"]
+
+    apart = tmp_path / "split1"
+    run_experiment(data, override(PRESETS["small"], ["model.hidden=8", "optim.max_epochs=1", "split_seed=1"]),
+                   str(apart), progress=False)
+    with pytest.raises(ValueError, match="split differs"):
+        select_by_rollout([str(trained / "run"), str(apart)], data, cfg, progress=False)

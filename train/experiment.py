@@ -47,7 +47,11 @@ class ExperimentConfig:
     residual_nets: str = "reach,manip"  # the nets that model.residual applies to (comma-separated)
     # model fields set for one net only: "manip:history=3,lead=2;reach:hidden=32" (model.* for both)
     net_overrides: str = ""
-    seed: int = 0
+    seed: int = 0  # the nets' initialisation and minibatch order, and the split unless split_seed is set
+    # The train / valid / test split's own seed (-1: `seed`). Candidates that differ only in their
+    # initialisation must share one split, or one's test starts are another's training demos
+    # (eval.select picks among such candidates by closed-loop success on the validation starts).
+    split_seed: int = -1
     n_test: int = 20  # per 200 demos (the thesis' 180/20); scaled for other sizes
     n_valid: int = 18
 
@@ -140,7 +144,7 @@ def split_sequences(data: str | Path, cfg: ExperimentConfig) -> tuple[list[DemoS
     the one place a run's split is drawn, so what reuses a run (eval.dagger) sees the same demos."""
     seqs = load_sequences(data, cfg.convention, manip_frame=cfg.manip_frame)
     n_test, n_valid = _split_sizes(cfg, len(seqs))
-    tr, va, te = split(len(seqs), n_test, n_valid, cfg.seed)
+    tr, va, te = split(len(seqs), n_test, n_valid, cfg.seed if cfg.split_seed < 0 else cfg.split_seed)
     return seqs, dict(train=tr, valid=va, test=te)
 
 
@@ -176,7 +180,8 @@ def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool 
     nets = ("reach", "manip") if cfg.phase_split else ("all",)
     out: dict[str, Any] = dict(data=str(data), workdir=str(wd), devices=jax.device_count(), processes=jax.process_count(),
                                backend=jax.default_backend(), demos=len(seqs), split=dict(train=len(tr), valid=len(va), test=len(te)),
-                               test_demos=[seqs[i].name for i in te], config=asdict(cfg), nets={})
+                               test_demos=[seqs[i].name for i in te], valid_demos=[seqs[i].name for i in va],
+                               config=asdict(cfg), nets={})
     for net in nets:
         mcfg = net_model(cfg, net)
         pdata = phase_data(seqs, parts, net, cfg.phase_start, mcfg.event_head, mcfg.residual, mcfg.lead)

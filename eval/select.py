@@ -1,0 +1,79 @@
+"""Rollout-based selection: among trained candidates, keep the one that does the task in closed loop.
+
+Why: one-step error does not predict closed-loop success, and candidates that differ only in their
+initialisation spread it widely (the main job's 40 demos, 64 spawns: seeds 0 / 1 / 2 gave 38 / 0 / 20
+successes; `benchmarks/results/closed_loop/candidates_cpu.json`). robomimic picks its checkpoints by
+rollouts for the same reason. The choice is made on the run's *validation* starts, so the test starts
+that report the result stay unseen; the candidates must therefore share one split
+(`train.experiment.ExperimentConfig.split_seed`).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .run import EvalConfig, evaluate
+
+
+def shared_split(workdirs: list[str]) -> dict[str, list[str]]:
+    """The candidates' common split (test and valid demo names); a clear error if they differ."""
+    splits = []
+    for wd in workdirs:
+        path = Path(wd) / "summary.json"
+        if not path.exists():
+            raise FileNotFoundError(f"{path}: not a finished training workdir (python -m train)")
+        s = json.loads(path.read_text())
+        if not s.get("valid_demos"):
+            raise ValueError(f"{path}: no valid_demos (trained before they were listed); retrain it")
+        splits.append(dict(test=s["test_demos"], valid=s["valid_demos"]))
+    for wd, sp in zip(workdirs[1:], splits[1:]):
+        if sp != splits[0]:
+            raise ValueError(f"{wd}: its split differs from {workdirs[0]}'s; candidates must share one "
+                             f"(train them with the same split_seed) or one's test starts are another's training demos")
+    return splits[0]
+
+
+def score(ev: dict[str, Any]) -> tuple[int, float]:
+    """Successes first; among equals, the smaller mean distance of the object from its goal at the end."""
+    errs = [r["position_error"] for r in ev["records"]]
+    return ev["successes"], -float(np.mean(errs)) if errs else 0.0
+
+
+def select_by_rollout(workdirs: list[str], data: str, cfg: EvalConfig, out: str | None = None,
+                      progress: bool = True) -> dict[str, Any]:
+    """Each candidate reproduced from the validation starts (`cfg` with starts="valid"); the ranking,
+    best first, and the chosen workdir. Written to `out`/selection.json when `out` is given."""
+    if not workdirs:
+        raise ValueError("select: no candidates")
+    split = shared_split(workdirs)
+    vcfg = replace(cfg, starts="valid")
+    rows = []
+    for i, wd in enumerate(workdirs):
+        ev = evaluate(wd, data, vcfg, out=None if out is None else str(Path(out) / f"candidate_{i}"), progress=progress)
+        ok, neg_err = score(ev)
+        rows.append(dict(workdir=str(wd), successes=ok, n=ev["n"], success_rate=ev["success_rate"],
+                         mean_position_error=round(-neg_err, 4), outcomes=ev["outcomes"], by_start=ev["by_start"],
+                         seconds=ev["seconds"]))
+    order = sorted(range(len(rows)), key=lambda i: (-rows[i]["successes"], rows[i]["mean_position_error"], i))
+    res = dict(chosen=rows[order[0]]["workdir"], ranking=[rows[i] for i in order], starts="valid",
+               valid_demos=split["valid"], n=cfg.n, backend=ev["backend"], horizon=ev["config"]["horizon"])
+    if out:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        (Path(out) / "selection.json").write_text(json.dumps(res, indent=1))
+    return res
+
+
+def format_selection(s: dict[str, Any]) -> str:
+    lines = [f"rollout selection on {len(s['valid_demos'])} validation starts, {s['n']} reproductions a candidate"
+             f" ({s['backend']}):"]
+    for r in s["ranking"]:
+        mark = "*" if r["workdir"] == s["chosen"] else " "
+        lines.append(f" {mark} {r['successes']}/{r['n']} success, mean final error {r['mean_position_error']} m,"
+                     f" {r['outcomes']}  {r['workdir']}")
+    lines.append(f"chosen: {s['chosen']}")
+    return "\n".join(lines)
