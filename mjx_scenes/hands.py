@@ -8,8 +8,9 @@ thumb on the +Y side, palm facing -Z; flexion is a hinge about a bone's local +Y
   Unity Euler(x, y, z) per bone (applied z, then x, then y) becomes the hinge chain
   Z(-y), X(-x), Y(-z) (§0). 20 hinges; PIP and DIP share a channel (DIP = 0.55 PIP).
 * `icub`: 19 hinges (thumb 4 segments), the §2.7 couplings, iCub link lengths.
-* `vizzy`: 12 hinges on 4 fingers (no little finger), driven by 3 motor values:
-  T = mean(ch 0, 1, 10), I = mean(ch 2, 3), M = mean(ch 4, 5, 6, 7).
+* `vizzy`: 12 hinges on 4 fingers (no little finger), driven by 3 motor values (§2.7):
+  T = mean(ch 0, 1, 10), I = mean(ch 2, 3), M = mean(ch 4, 5, 6, 7), recorded as Unity did, T in
+  column 0, I in column 1 and M in columns 2-12 (`recorded_channels`); its joints read those columns.
 
 Channel values are 0 = open .. 1000 = closed. The thesis mapped them linearly and
 unclamped (30 % of its recorded values fall outside 0..1000); here they are clamped
@@ -84,6 +85,12 @@ class HandSpec:
     tip_radius: float
     finger_kp: float  # N m / rad, position servo per joint
     mass_palm: float = 0.4
+    # How a recording with this hand stores the glove: None = the 13 calibrated channels as they are;
+    # otherwise motor composites, each the mean of some glove channels, written to the columns in
+    # `composite_columns` (Vizzy, §2.7: Unity wrote T, I and M, M in columns 2-12). The hand's own
+    # JointMaps read that recorded layout, so a thesis file and a live recording drive it alike.
+    composites: tuple[tuple[int, ...], ...] | None = None
+    composite_columns: tuple[tuple[int, ...], ...] | None = None
 
     @property
     def joints(self) -> tuple[JointMap, ...]:
@@ -132,6 +139,18 @@ def channel_map(hand: HandSpec) -> ChannelMap:
         closed_rad=np.deg2rad([j.closed_deg for j in joints]),
         joint_fingers=hand.joint_fingers,
     )
+
+
+def recorded_channels(hand: HandSpec, glove: np.ndarray) -> np.ndarray:
+    """The 13 values a recording with `hand` stores for the glove's calibrated channels (..., 13):
+    the channels themselves, or the hand's motor composites in their columns (Vizzy)."""
+    if hand.composites is None:
+        return glove
+    g = np.asarray(glove, dtype=float)
+    out = np.zeros_like(g)
+    for chans, cols in zip(hand.composites, hand.composite_columns):
+        out[..., list(cols)] = g[..., list(chans)].mean(-1, keepdims=True)
+    return out
 
 
 def joint_targets(channels: Any, cmap: ChannelMap, xp: Any = np, clamp: bool = True) -> Any:
@@ -278,8 +297,16 @@ def _icub() -> HandSpec:
     )
 
 
+# Vizzy's three motor values (§2.7) from the glove's channels, and the recorded columns holding each.
+VIZZY_COMPOSITES = ((10, 1, 0), (3, 2), (7, 6, 5, 4))  # T: palm arch, thumb ph1, ph2; I: index; M: ring + middle
+VIZZY_COLUMNS = ((0,), (1,), tuple(range(2, N_CHANNELS)))
+
+
 def _vizzy() -> HandSpec:
-    T, I, M = (0, 1, 10), (2, 3), (4, 5, 6, 7)
+    # The joints read the recorded composites: T (column 0), I (column 1), M (columns 2-12, all one value).
+    # Reading the glove's own channel numbers here instead drove the index with M and the thumb with
+    # the mean of T, I and M on the thesis' Vizzy files (replays: 96 of 99 never grasped).
+    T, I, M = VIZZY_COLUMNS
     bones: list[Bone] = [
         Bone("thumb_1", None, (0.045, 0.028, -0.02),
              _thumb_pre(35.0, 0.0) + (_hinge("thumb_1_rot", _X, T, 0.0, -60.0),), 0.045, 0),
@@ -298,6 +325,7 @@ def _vizzy() -> HandSpec:
         name="vizzy", bones=tuple(bones), tips=tuple(tips),
         palm_pos=(0.065, 0.0, -0.012), palm_half=(0.05, 0.035, 0.008),
         capsule_radius=0.009, tip_radius=0.009, finger_kp=1.5, mass_palm=0.5,
+        composites=VIZZY_COMPOSITES, composite_columns=VIZZY_COLUMNS,
     )
 
 
@@ -315,5 +343,5 @@ def get_hand(name: str) -> HandSpec:
 
 __all__ = [
     "FINGERS", "N_CHANNELS", "CHANNEL_NAMES", "JointMap", "FixedRot", "Bone", "HandSpec", "ChannelMap",
-    "channel_map", "joint_targets", "HANDS", "HAND_NAMES", "get_hand",
+    "channel_map", "joint_targets", "recorded_channels", "HANDS", "HAND_NAMES", "get_hand",
 ]

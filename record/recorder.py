@@ -19,7 +19,7 @@ import numpy as np
 from mjx_scenes.control import Command
 from mjx_scenes.cpu_sim import CpuSim
 from mjx_scenes.frames import HAND_REST_QUAT, quat_mul, quat_normalize
-from mjx_scenes.hands import FINGERS
+from mjx_scenes.hands import FINGERS, recorded_channels
 from mjx_scenes.scene import Scene
 
 from . import glove_protocol as gp
@@ -155,7 +155,7 @@ class Recorder:
             keys = keys_for(k, sim)
             if yaw0 is None:
                 yaw0 = _heading_removal(pkt.wrist_quat)
-            channels = self.calibration.channels(pkt.sensors)
+            channels = recorded_channels(self.scene.hand, self.calibration.channels(pkt.sensors))
             wrist_quat = imu_to_wrist(pkt.wrist_quat, yaw0)
             wrist_pos = wrist_pos + KEY_SPEED * np.clip(keys.held, -self.period, self.period)
             rep = sim.control_step(Command(wrist_pos, wrist_quat, channels))

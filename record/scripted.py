@@ -18,7 +18,7 @@ import numpy as np
 from mjx_scenes.control import Command
 from mjx_scenes.cpu_sim import CpuSim, home_command
 from mjx_scenes.frames import quat_conj, quat_mul, quat_normalize, quat_rotate
-from mjx_scenes.hands import FINGERS, N_CHANNELS, joint_targets
+from mjx_scenes.hands import FINGERS, N_CHANNELS, joint_targets, recorded_channels
 from mjx_scenes.rules import first_step
 from mjx_scenes.scene import Scene
 from mjx_scenes.success import goal_origin
@@ -88,8 +88,8 @@ def plan_grasp_and_place(scene: Scene, obj_pos: np.ndarray, obj_quat: np.ndarray
     task, g = scene.task, scene.task.grasp
     q_yaw = quat_mul(np.asarray(obj_quat), quat_conj(np.asarray(task.object_quat)))
     wrist_quat = quat_mul(q_yaw, np.asarray(g.wrist_quat))
-    close = np.asarray(g.close, dtype=float)
-    center, _ = pinch_center(scene, tuple(g.close), g.width + g.margin)
+    close = recorded_channels(scene.hand, np.asarray(g.close, dtype=float))  # as the hand reads them (Vizzy: T, I, M)
+    center, _ = pinch_center(scene, tuple(close), g.width + g.margin)
     point = np.asarray(obj_pos) + quat_rotate(np.asarray(obj_quat), np.asarray(g.point))
     wrist_grasp = point - quat_rotate(wrist_quat, center)
     up = np.array([0.0, 0.0, 1.0])

@@ -82,20 +82,42 @@ def test_linear_midpoint_dip_coupling_and_clamping():
     assert joint_targets(batch, cmap).shape == (2, len(h.joints))
 
 
-def test_vizzy_three_motor_composites():
+def test_vizzy_reads_the_recorded_composites_t_i_m():
+    """§2.7: a Vizzy recording holds T in column 0, I in column 1 and M in columns 2-12; the joints read
+    them there, and a live glove's channels are recorded in that layout (recorded_channels)."""
+    from mjx_scenes.hands import recorded_channels
+
     h = get_hand("vizzy")
-    assert h.finger_present.tolist() == [True, True, True, True, False]
-    v = np.zeros(13)
-    v[[0, 1, 10]] = [300.0, 600.0, 900.0]  # T = 600 -> thumb joints at 60 % closure
-    a = _angles_deg("vizzy", v)
+    assert h.finger_present.tolist() == [True, True, True, True, False] and len(h.joints) == 12
+    glove = np.zeros(13)
+    glove[[0, 1, 10]] = [300.0, 600.0, 900.0]  # T = 600
+    glove[[2, 3]] = [200.0, 400.0]  # I = 300
+    glove[[4, 5, 6, 7]] = [1000.0, 1000.0, 800.0, 800.0]  # M = 900
+    rec = recorded_channels(h, glove)
+    np.testing.assert_allclose(rec, [600.0, 300.0] + [900.0] * 11)
+    a = _angles_deg("vizzy", rec)
     assert a["thumb_2_flex"] == pytest.approx(0.6 * 60.0)
-    assert a["index_1_flex"] == pytest.approx(0.0)
-    v = np.zeros(13)
-    v[[4, 5, 6, 7]] = 1000.0  # M drives middle and ring together
-    a = _angles_deg("vizzy", v)
-    assert a["middle_2_flex"] == pytest.approx(a["ring_2_flex"]) == pytest.approx(90.0)
-    assert a["index_2_flex"] == pytest.approx(0.0)
-    assert len(h.joints) == 12
+    assert a["index_2_flex"] == pytest.approx(0.3 * 90.0)
+    assert a["middle_2_flex"] == pytest.approx(a["ring_2_flex"]) == pytest.approx(0.9 * 90.0)
+    np.testing.assert_array_equal(recorded_channels(get_hand("skeletal"), glove), glove)  # the others: as is
+
+
+def test_vizzy_files_drive_the_index_from_column_1(tmp_path):
+    """On the thesis' Vizzy hammer files, column 1 (I) differs from columns 2-12 (M): the index must
+    follow column 1, not M (the old map drove it with M: 96 of 99 replays never grasped)."""
+    from record.thesis_format import read_thesis_file
+
+    from .paths import thesis_demos
+
+    rows = np.concatenate([read_thesis_file(p).rows for p in sorted((thesis_demos() / "Vizzy" / "hammer").glob("reach*.txt"))[:20]])
+    ch = rows[:, :13]
+    assert np.mean(np.all(ch[:, 2:13] == ch[:, [2]], axis=1)) > 0.99  # M fills columns 2-12
+    differ = np.abs(ch[:, 1] - ch[:, 2]) > 50
+    assert differ.sum() > 10
+    h = get_hand("vizzy")
+    q = np.degrees(joint_targets(ch[differ], channel_map(h)))
+    idx = [j.name for j in h.joints].index("index_2_flex")
+    np.testing.assert_allclose(q[:, idx], 90.0 * np.clip(ch[differ, 1], 0, 1000) / 1000.0, atol=1e-6)
 
 
 def test_icub_structure():
