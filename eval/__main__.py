@@ -142,6 +142,8 @@ def main(argv: list[str] | None = None) -> int:
     sl.add_argument("--workdir", action="append", required=True, help="a candidate training workdir (repeat the flag)")
     sl.add_argument("--data", default=None, help="the dataset; default: the one the first candidate was trained on")
     sl.add_argument("--seed", type=int, default=0)
+    sl.add_argument("--starts", choices=("valid", "train"), default="valid",
+                    help="whose first 10 rows judge the candidates: the validation demos (default) or the training demos")
     sl.add_argument("--out", default=None, help="folder for selection.json and each candidate's records")
     _eval_flags(sl)
     sw = sub.add_parser("sweep", help="a grid of conditions (runs x yaw ranges x seeds), resumable, with a plot")
@@ -200,8 +202,9 @@ def main(argv: list[str] | None = None) -> int:
     pl.add_argument("--candidates", type=positive_int, default=1,
                     help="nets trained (seeds seed..seed+K-1, one split); the best from the validation starts is "
                          "evaluated (eval select). 1: no selection")
-    pl.add_argument("--select-reproductions", type=positive_int, default=8,
-                    help="reproductions a candidate from the validation starts")
+    pl.add_argument("--select-reproductions", type=positive_int, default=8, help="reproductions a candidate")
+    pl.add_argument("--select-starts", choices=("valid", "train"), default="valid",
+                    help="whose starts judge the candidates (never the test demos')")
     pl.add_argument("--backend", choices=("auto", "mjx", "cpu"), default="auto",
                     help="the reproductions' simulator (eval reproduce --backend); auto: CPU MuJoCo without a GPU")
     pl.add_argument("--out", default="outputs/pipeline")
@@ -215,6 +218,7 @@ def main(argv: list[str] | None = None) -> int:
             s = run_pipeline(PipelineConfig(task=args.task, demos=args.demos, epochs=args.epochs,
                                             reproductions=args.reproductions, horizon=args.horizon, seed=args.seed,
                                             candidates=args.candidates, select_reproductions=args.select_reproductions,
+                                            select_starts=args.select_starts,
                                             backend=args.backend,
                                             out=args.out, pictures=not args.no_pictures), progress=not args.json)
         except (ValueError, FileNotFoundError) as e:
@@ -272,7 +276,7 @@ def main(argv: list[str] | None = None) -> int:
             from .sweep import parse_run
 
             run = parse_run(args.workdir[0], args.data)
-            s = select_by_rollout(args.workdir, run.data, eval_config(args, seed=args.seed), args.out,
+            s = select_by_rollout(args.workdir, run.data, eval_config(args, seed=args.seed, starts=args.starts), args.out,
                                   progress=not args.json)
             fmt = format_selection
         elif args.command == "sensitivity":

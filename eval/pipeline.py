@@ -32,9 +32,10 @@ class PipelineConfig:
     horizon: int = 0  # control steps; 0 = from the data (eval.run.auto_horizon)
     seed: int = 0
     # Nets trained per job, initialised apart (seeds seed..seed+k-1) on one split; the one that succeeds
-    # most from the validation starts is evaluated on the test starts (eval.select). 1: no selection.
+    # most from the select_starts is evaluated on the test starts (eval.select). 1: no selection.
     candidates: int = 1
-    select_reproductions: int = 8  # reproductions a candidate, from the validation starts
+    select_reproductions: int = 8  # reproductions a candidate
+    select_starts: str = "valid"  # whose starts judge the candidates: "valid" or "train" demos (never test)
     backend: str = "auto"  # eval.run.EvalConfig.backend: CPU MuJoCo where there is no GPU
     out: str = "outputs/pipeline"
     pictures: bool = True
@@ -100,10 +101,11 @@ def run_pipeline(cfg: PipelineConfig, progress: bool = True) -> dict[str, Any]:
 
         t = time.perf_counter()
         sel = select_by_rollout([str(r) for r in runs], str(data), replace(ecfg, n=cfg.select_reproductions,
-                                                                           batch=cfg.select_reproductions),
+                                                                           batch=cfg.select_reproductions,
+                                                                           starts=cfg.select_starts),
                                 out=str(out / "select"), progress=progress)
         run = Path(sel["chosen"])
-        stages["select"] = dict(seconds=round(time.perf_counter() - t, 2), chosen=sel["chosen"], ranking=[
+        stages["select"] = dict(seconds=round(time.perf_counter() - t, 2), chosen=sel["chosen"], starts=sel["starts"], ranking=[
             {k: r[k] for k in ("workdir", "successes", "n", "mean_position_error", "outcomes")} for r in sel["ranking"]])
 
     stages["train"]["nets"] = {n: dict(epochs=r["epochs"], valid_mse=r["best_valid_loss"], test_mse=r["test_loss"])
@@ -130,7 +132,7 @@ def format_pipeline(s: dict[str, Any]) -> str:
         f" {st['record']['successes']} successful ({st['record']['seconds']} s)",
         "  train:  " + "; ".join(f"{n} net {v['epochs']} epochs, valid MSE {v['valid_mse']:.2e}"
                                  for n, v in st["train"]["nets"].items()) + f" ({st['train']['seconds']} s)",
-        *([f"  select: {len(st['select']['ranking'])} candidates (seeds), validation-start successes "
+        *([f"  select: {len(st['select']['ranking'])} candidates (seeds), {st['select']['starts']}-start successes "
            + ", ".join(f"{r['successes']}/{r['n']}" for r in st['select']['ranking'])
            + f" (best first); chosen {st['select']['chosen']} ({st['select']['seconds']} s)"] if "select" in st else []),
         f"  eval:   {e['successes']}/{e['n']} closed-loop reproductions succeeded ({100 * e['success_rate']:.0f} %,"

@@ -61,12 +61,12 @@ class EvalConfig:
     # policy function: eval.cpu_backend), "auto" = mjx on an accelerator, cpu where JAX has only the CPU
     backend: str = "mjx"
     # Whose first 10 rows start the reproductions: the run's held-out "test" demos (results), or its
-    # "valid" demos (choosing among candidates, eval.select, without looking at the test starts).
+    # "valid" or "train" demos (choosing among candidates, eval.select, without looking at the test starts).
     starts: str = "test"
 
 
 BACKENDS = ("auto", "mjx", "cpu")
-START_SETS = ("test", "valid")
+START_SETS = ("test", "valid", "train")
 
 
 def resolve_backend(name: str) -> str:

@@ -11,7 +11,6 @@ that report the result stay unseen; the candidates must therefore share one spli
 from __future__ import annotations
 
 import json
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -19,18 +18,20 @@ import numpy as np
 
 from .run import EvalConfig, evaluate
 
+SELECT_STARTS = ("valid", "train")
 
-def shared_split(workdirs: list[str]) -> dict[str, list[str]]:
-    """The candidates' common split (test and valid demo names); a clear error if they differ."""
+
+def shared_split(workdirs: list[str], starts: str) -> dict[str, list[str]]:
+    """The candidates' common split (test demos and the `starts` demos); a clear error if they differ."""
     splits = []
     for wd in workdirs:
         path = Path(wd) / "summary.json"
         if not path.exists():
             raise FileNotFoundError(f"{path}: not a finished training workdir (python -m train)")
         s = json.loads(path.read_text())
-        if not s.get("valid_demos"):
-            raise ValueError(f"{path}: no valid_demos (trained before they were listed); retrain it")
-        splits.append(dict(test=s["test_demos"], valid=s["valid_demos"]))
+        if not s.get(f"{starts}_demos"):
+            raise ValueError(f"{path}: no {starts}_demos (trained before they were listed); retrain it")
+        splits.append(dict(test=s["test_demos"], starts=s[f"{starts}_demos"]))
     for wd, sp in zip(workdirs[1:], splits[1:]):
         if sp != splits[0]:
             raise ValueError(f"{wd}: its split differs from {workdirs[0]}'s; candidates must share one "
@@ -46,12 +47,15 @@ def score(ev: dict[str, Any]) -> tuple[int, float]:
 
 def select_by_rollout(workdirs: list[str], data: str, cfg: EvalConfig, out: str | None = None,
                       progress: bool = True) -> dict[str, Any]:
-    """Each candidate reproduced from the validation starts (`cfg` with starts="valid"); the ranking,
-    best first, and the chosen workdir. Written to `out`/selection.json when `out` is given."""
+    """Each candidate reproduced from `cfg.starts` ("valid" or "train"; never "test", which reports
+    the result); the ranking, best first, and the chosen workdir. Written to `out`/selection.json."""
     if not workdirs:
         raise ValueError("select: no candidates")
-    split = shared_split(workdirs)
-    vcfg = replace(cfg, starts="valid")
+    if cfg.starts not in SELECT_STARTS:
+        raise ValueError(f"select: starts must be one of {', '.join(SELECT_STARTS)} (the test starts report the "
+                         f"result and must stay unseen), got {cfg.starts!r}")
+    split = shared_split(workdirs, cfg.starts)
+    vcfg = cfg
     rows = []
     for i, wd in enumerate(workdirs):
         ev = evaluate(wd, data, vcfg, out=None if out is None else str(Path(out) / f"candidate_{i}"), progress=progress)
@@ -60,8 +64,8 @@ def select_by_rollout(workdirs: list[str], data: str, cfg: EvalConfig, out: str 
                          mean_position_error=round(-neg_err, 4), outcomes=ev["outcomes"], by_start=ev["by_start"],
                          seconds=ev["seconds"]))
     order = sorted(range(len(rows)), key=lambda i: (-rows[i]["successes"], rows[i]["mean_position_error"], i))
-    res = dict(chosen=rows[order[0]]["workdir"], ranking=[rows[i] for i in order], starts="valid",
-               valid_demos=split["valid"], n=cfg.n, backend=ev["backend"], horizon=ev["config"]["horizon"])
+    res = dict(chosen=rows[order[0]]["workdir"], ranking=[rows[i] for i in order], starts=cfg.starts,
+               start_demos=split["starts"], n=cfg.n, backend=ev["backend"], horizon=ev["config"]["horizon"])
     if out:
         Path(out).mkdir(parents=True, exist_ok=True)
         (Path(out) / "selection.json").write_text(json.dumps(res, indent=1))
@@ -69,7 +73,7 @@ def select_by_rollout(workdirs: list[str], data: str, cfg: EvalConfig, out: str 
 
 
 def format_selection(s: dict[str, Any]) -> str:
-    lines = [f"rollout selection on {len(s['valid_demos'])} validation starts, {s['n']} reproductions a candidate"
+    lines = [f"rollout selection from {len(s['start_demos'])} {s['starts']} starts, {s['n']} reproductions a candidate"
              f" ({s['backend']}):"]
     for r in s["ranking"]:
         mark = "*" if r["workdir"] == s["chosen"] else " "

@@ -310,7 +310,9 @@ def test_rollout_selection_ranks_candidates_from_the_validation_starts_only(trai
     a, b = (json.loads((Path(w) / "summary.json").read_text()) for w in (trained / "run", other))
     assert a["valid_demos"] == b["valid_demos"] and a["test_demos"] == b["test_demos"]
     assert not set(a["valid_demos"]) & set(a["test_demos"])
-    cfg = replace(CFG, backend="cpu", n=4, batch=4)
+    cfg = replace(CFG, backend="cpu", n=4, batch=4, starts="valid")
+    with pytest.raises(ValueError, match="test starts report the result"):
+        select_by_rollout([str(trained / "run"), str(other)], data, replace(cfg, starts="test"), progress=False)
     s = select_by_rollout([str(trained / "run"), str(other)], data, cfg, out=str(tmp_path / "sel"), progress=False)
     assert s["chosen"] == s["ranking"][0]["workdir"] and {r["workdir"] for r in s["ranking"]} == {str(trained / "run"), str(other)}
     keys = [(-r["successes"], r["mean_position_error"]) for r in s["ranking"]]

@@ -181,6 +181,7 @@ def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool 
     out: dict[str, Any] = dict(data=str(data), workdir=str(wd), devices=jax.device_count(), processes=jax.process_count(),
                                backend=jax.default_backend(), demos=len(seqs), split=dict(train=len(tr), valid=len(va), test=len(te)),
                                test_demos=[seqs[i].name for i in te], valid_demos=[seqs[i].name for i in va],
+                               train_demos=[seqs[i].name for i in tr],
                                config=asdict(cfg), nets={})
     for net in nets:
         mcfg = net_model(cfg, net)
