@@ -142,8 +142,8 @@ def main(argv: list[str] | None = None) -> int:
     sl.add_argument("--workdir", action="append", required=True, help="a candidate training workdir (repeat the flag)")
     sl.add_argument("--data", default=None, help="the dataset; default: the one the first candidate was trained on")
     sl.add_argument("--seed", type=int, default=0)
-    sl.add_argument("--starts", choices=("valid", "train"), default="valid",
-                    help="whose first 10 rows judge the candidates: the validation demos (default) or the training demos")
+    sl.add_argument("--starts", choices=("train", "valid"), default="train",
+                    help="whose first 10 rows judge the candidates: the training demos (default) or the validation demos")
     sl.add_argument("--out", default=None, help="folder for selection.json and each candidate's records")
     _eval_flags(sl)
     sw = sub.add_parser("sweep", help="a grid of conditions (runs x yaw ranges x seeds), resumable, with a plot")
@@ -203,8 +203,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="nets trained (seeds seed..seed+K-1, one split); the best from the validation starts is "
                          "evaluated (eval select). 1: no selection")
     pl.add_argument("--select-reproductions", type=positive_int, default=8, help="reproductions a candidate")
-    pl.add_argument("--select-starts", choices=("valid", "train"), default="valid",
-                    help="whose starts judge the candidates (never the test demos')")
+    pl.add_argument("--select-starts", choices=("train", "valid"), default="train",
+                    help="whose starts judge the candidates (never the test demos'): the training demos' (default; "
+                         "many more than the validation demos)")
     pl.add_argument("--backend", choices=("auto", "mjx", "cpu"), default="auto",
                     help="the reproductions' simulator (eval reproduce --backend); auto: CPU MuJoCo without a GPU")
     pl.add_argument("--out", default="outputs/pipeline")

@@ -35,7 +35,7 @@ class PipelineConfig:
     # most from the select_starts is evaluated on the test starts (eval.select). 1: no selection.
     candidates: int = 1
     select_reproductions: int = 8  # reproductions a candidate
-    select_starts: str = "valid"  # whose starts judge the candidates: "valid" or "train" demos (never test)
+    select_starts: str = "train"  # whose starts judge the candidates: "train" or "valid" demos (never test)
     backend: str = "auto"  # eval.run.EvalConfig.backend: CPU MuJoCo where there is no GPU
     out: str = "outputs/pipeline"
     pictures: bool = True

@@ -19,7 +19,7 @@ to 0..1000 by default, which equals clamping each joint to its range.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Union
 
 import numpy as np
@@ -259,6 +259,19 @@ def _thumb_pre(yaw_deg: float, roll_deg: float) -> tuple[Segment, ...]:
     return (FixedRot(tuple(float(v) for v in q)),)
 
 
+def on_wrist(hand: HandSpec, offset: tuple[float, float, float]) -> HandSpec:
+    """The hand moved rigidly by `offset` (m) in the wrist's frame: the palm and every finger base."""
+    o = np.asarray(offset, dtype=float)
+    bones = tuple(replace(b, pos=tuple(float(v) for v in np.add(b.pos, o))) if b.parent is None else b for b in hand.bones)
+    return replace(hand, bones=bones, palm_pos=tuple(float(v) for v in np.add(hand.palm_pos, o)))
+
+
+# Fitted (record fit-hand on the 100 iCub/hammer demos, 5-fold): the iCub prefab's palm sits 0.13 m
+# from the wrist (§2.7) and the recorded wrist poses put its fingers there, not where the link table
+# alone puts them. Held-out kinematic grasp agreement 1% -> 65% (folds agree within 4 mm).
+ICUB_WRIST_OFFSET = (0.051, -0.071, 0.001)
+
+
 def _icub() -> HandSpec:
     # iCub link lengths (§2.7): proximal, distal; a middle phalanx of 0.6 x distal is added.
     links = {"index": (0.0148, 0.0259), "middle": (0.0150, 0.0285), "ring": (0.0148, 0.0259), "little": (0.0149, 0.0218)}
@@ -290,16 +303,21 @@ def _icub() -> HandSpec:
         lengths = (l1, l2, 0.6 * l2)
         bones += _robot_finger(name, f, bases[name], lengths, first, ((ph2, 0.0, 90.0), (ph2, 0.0, 90.0)))
         tips.append((f, f"{name}_3", (0.6 * l2 + 0.004, 0.0, -0.003)))
-    return HandSpec(
+    return on_wrist(HandSpec(
         name="icub", bones=tuple(bones), tips=tuple(tips),
         palm_pos=(0.035, 0.0, -0.006), palm_half=(0.03, 0.026, 0.008),
         capsule_radius=0.007, tip_radius=0.007, finger_kp=0.6, mass_palm=0.3,
-    )
+    ), ICUB_WRIST_OFFSET)
 
 
 # Vizzy's three motor values (§2.7) from the glove's channels, and the recorded columns holding each.
 VIZZY_COMPOSITES = ((10, 1, 0), (3, 2), (7, 6, 5, 4))  # T: palm arch, thumb ph1, ph2; I: index; M: ring + middle
 VIZZY_COLUMNS = ((0,), (1,), tuple(range(2, N_CHANNELS)))
+
+
+# Fitted (record fit-hand on the 99 grasped Vizzy/hammer demos, 5-fold, after the T/I/M columns): the
+# fingers 2 cm further along the back of the hand; held-out kinematic grasp agreement 3% -> 60%.
+VIZZY_WRIST_OFFSET = (-0.003, -0.008, 0.02)
 
 
 def _vizzy() -> HandSpec:
@@ -321,12 +339,12 @@ def _vizzy() -> HandSpec:
         first = (_hinge(f"{name}_1_flex", _Y, ch, 0.0, 80.0),)
         bones += _robot_finger(name, f, base, lengths, first, ((ch, 0.0, 90.0), (ch, 0.0, 60.0)))
         tips.append((f, f"{name}_3", (0.03, 0.0, -0.005)))
-    return HandSpec(
+    return on_wrist(HandSpec(
         name="vizzy", bones=tuple(bones), tips=tuple(tips),
         palm_pos=(0.065, 0.0, -0.012), palm_half=(0.05, 0.035, 0.008),
         capsule_radius=0.009, tip_radius=0.009, finger_kp=1.5, mass_palm=0.5,
         composites=VIZZY_COMPOSITES, composite_columns=VIZZY_COLUMNS,
-    )
+    ), VIZZY_WRIST_OFFSET)
 
 
 HANDS: dict[str, HandSpec] = {"skeletal": _skeletal(), "icub": _icub(), "vizzy": _vizzy()}

@@ -8,6 +8,7 @@
   replay         drive our VE open loop through a dataset's demos (CPU MuJoCo)
   fit-report     where fingertips touched at the grasp and where objects were released (fitting evidence)
   fit-geometry   search the shift/yaw/scale of a task's object that best explains a dataset's grasps
+  fit-hand       fit the hand's offset on the wrist to a dataset's grasps, with k-fold held-out validation
   synth          the scripted virtual demonstrator through the glove emulator + recorder
   session        record with a glove: a person (/dev/ttyUSB0) or headless (emulate:SCRIPT, direct:SCRIPT)
 """
@@ -81,6 +82,13 @@ def main(argv: list[str] | None = None) -> int:
     fg.add_argument("dataset")
     fg.add_argument("--no-search", action="store_true", help="only score the task table's current geometry")
     fg.add_argument("--json", action="store_true")
+    fh = sub.add_parser("fit-hand", help="fit where the hand model's fingers sit on the wrist to a dataset's grasps "
+                        "(one rigid offset, kinematic grasp agreement), with k-fold held-out validation")
+    fh.add_argument("dataset")
+    fh.add_argument("--folds", type=positive_int, default=5, help="folds of the held-out validation (default 5)")
+    fh.add_argument("--seed", type=int, default=0, help="the folds' shuffle")
+    fh.add_argument("--hand", default=None, choices=HAND_NAMES, help="the hand model to fit (default: the dataset's)")
+    fh.add_argument("--json", action="store_true")
     fa = sub.add_parser("fit-all", help="re-run the fit evidence on the six shared thesis sets (import, report, geometry)")
     fa.add_argument("folder", nargs="?", default="../shared/thesis-demos")
     fa.add_argument("-o", "--out", default="outputs/fit")
@@ -133,6 +141,12 @@ def main(argv: list[str] | None = None) -> int:
 
         s = fit_geometry(args.dataset, search=not args.no_search)
         _print(s, args.json, format_fit_geometry(s))
+        return 0
+    if args.command == "fit-hand":
+        from .fit_hand import fit_hand, format_fit_hand
+
+        s = fit_hand(args.dataset, folds=args.folds, seed=args.seed, hand=args.hand)
+        _print(s, args.json, format_fit_hand(s))
         return 0
     if args.command == "fit-all":
         return _fit_all(args)
