@@ -1,0 +1,88 @@
+"""The VE against the real demonstrations: every shared thesis set imported and replayed open loop in
+CPU MuJoCo (free object, and pinned until the grasp), written to benchmarks/results/replay_thesis.json.
+
+    python benchmarks/replay_thesis.py [--sections tasks,held_out,hands] [--modes free,pinned]
+        [--shared ../shared/thesis-demos] [--work outputs/replay_thesis] [--out FILE]
+
+Sections: `tasks` the six with-haptics sets (what the VE was fitted on), `held_out` the six no-haptics
+sets (never fitted on: the fit's own check), `hands` iCub and Vizzy hammer. A section not run keeps
+its rows from the existing file, so one section can be refreshed alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+SETS = {  # section -> (name, task, folder under shared, hand, haptic)
+    "tasks": [("hammer_shelf", "hammer_shelf", "hammerShelf", "skeletal", "on"),
+              ("bottle_base", "bottle_base", "bottlePlace", "skeletal", "on"),
+              ("can_box", "can_box", "canDrop", "skeletal", "on"),
+              ("knife_base", "knife_base", "knifePlace", "skeletal", "on"),
+              ("mug_base", "mug_base", "mugPlace", "skeletal", "on"),
+              ("cube_slot", "cube_slot", "cubeFit", "skeletal", "on")],
+    "held_out": [("hammer_shelf", "hammer_shelf", "hammerNoHap", "skeletal", "off"),
+                 ("bottle_base", "bottle_base", "bottleNoHap", "skeletal", "off"),
+                 ("can_box", "can_box", "canNoHap", "skeletal", "off"),
+                 ("knife_base", "knife_base", "knifeNoHap", "skeletal", "off"),
+                 ("mug_base", "mug_base", "mugNoHap", "skeletal", "off"),
+                 ("cube_slot", "cube_slot", "cubeNoHap", "skeletal", "off")],
+    "hands": [("icub_hammer", "hammer_shelf", "iCub/hammer", "icub", "on"),
+              ("vizzy_hammer", "hammer_shelf", "Vizzy/hammer", "vizzy", "on")],
+}
+MODES = {"free": False, "pinned": True}
+KEYS = ("demos", "success", "success_without_grasp", "grasp_agreement", "grasped", "released", "outcomes", "seconds")
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--sections", default="tasks,held_out,hands")
+    p.add_argument("--modes", default="free,pinned")
+    p.add_argument("--shared", default=str(REPO.parent / "shared" / "thesis-demos"))
+    p.add_argument("--work", default=str(REPO / "outputs" / "replay_thesis"))
+    p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "replay_thesis.json"))
+    args = p.parse_args()
+    sections = [s for s in args.sections.split(",") if s]
+    modes = [m for m in args.modes.split(",") if m]
+    bad = [s for s in sections if s not in SETS] + [m for m in modes if m not in MODES]
+    if bad:
+        print(f"error: unknown section(s) or mode(s) {bad}; sections {list(SETS)}, modes {list(MODES)}", file=sys.stderr)
+        return 2
+
+    from record.dataset import Dataset
+    from record.import_thesis import import_thesis
+    from record.replay import replay_dataset
+
+    out = Path(args.out)
+    res = json.loads(out.read_text()) if out.exists() else {}
+    res["command"] = ("python benchmarks/replay_thesis.py (each shared set imported with record import-thesis, "
+                      "then python -m record replay DATA [--pin-until-grasp] --json: every demo, CPU MuJoCo)")
+    res["date"] = time.strftime("%Y-%m-%d")
+    rows = []
+    for section in sections:
+        res[section] = {}
+        for name, task, folder, hand, haptic in SETS[section]:
+            ds = Path(args.work) / section / name
+            if not (ds / "manifest.json").exists() or len(Dataset(ds)) == 0:
+                import_thesis(Path(args.shared) / folder, ds, task, hand=hand, haptic=haptic, progress=False)
+            entry = dict(folder=folder, task=task, hand=hand, haptic=haptic)
+            for mode in modes:
+                s = replay_dataset(str(ds), None, progress=False, pin_until_grasp=MODES[mode])
+                entry["free" if mode == "free" else "pinned_until_grasp"] = {k: s[k] for k in KEYS if k in s}
+                rows.append((section, name, mode, s))
+                print(f"{section:9s} {name:13s} {mode:6s} success {s['success']:.1%}  grasp ±2 {s['grasp_agreement']:.1%}"
+                      f"  {s['outcomes']}  ({s['seconds']} s)", flush=True)
+            res[section][name] = entry
+            out.write_text(json.dumps(res, indent=1))  # after every set: a long run keeps what it finished
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
