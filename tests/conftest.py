@@ -67,7 +67,8 @@ SLOW_FIXTURES = ("trained_cube", "mjx_sim", "tiny_run")
 GROUPED_FIXTURES = ("trained_cube", "tiny_run", "imported", "synth_cube", "nohap")
 SLOW_TESTS = {  # module: tests that train or compile without those fixtures
     "test_main_job.py": ("test_demo_grasps_lifts_and_places_every_task_and_pictures_each_scene",
-                         "test_pipeline_runs_scenes_record_train_eval_end_to_end"),
+                         "test_pipeline_runs_scenes_record_train_eval_end_to_end",
+                         "test_pipeline_with_candidates_picks_one_by_rollouts_from_training_starts"),
     "test_train.py": ("test_resume_after_kill_9_equals_an_uninterrupted_run", "test_sweep_does_not_redo_a_finished_condition",
                       "test_an_ensemble_trains_saves_and_reloads"),
     "test_cli_errors.py": ("test_a_damaged_checkpoint_falls_back_to_the_intact_step",),

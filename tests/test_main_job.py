@@ -3,8 +3,10 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 from PIL import Image
 
@@ -61,3 +63,25 @@ def test_pipeline_runs_scenes_record_train_eval_end_to_end(tmp_path):
     assert 8 - ev["outcomes"].get("never_grasped", 0) >= 6, ev["outcomes"]
     assert ev["successes"] >= 1, ev["outcomes"]
     assert (out / "eval" / "records.parquet").exists() and (out / "run" / "checkpoints" / "manip" / "best").exists()
+
+
+@pytest.mark.timeout(900)
+def test_pipeline_with_candidates_picks_one_by_rollouts_from_training_starts(tmp_path):
+    """`eval pipeline --candidates 2`: two nets on one split (seeds 0 and 1, split seed 0), each judged by
+    closed-loop rollouts from its training demos' starts (never the test demos'), the chosen one
+    evaluated; tiny sizes, the wiring is what is tested (the selection itself: tests/test_eval.py)."""
+    from eval.pipeline import PipelineConfig, run_pipeline
+
+    out = tmp_path / "pipe"
+    s = run_pipeline(PipelineConfig(demos=10, epochs=2, hidden=8, reproductions=2, horizon=15, candidates=2,
+                                    select_reproductions=2, backend="cpu", pictures=False, out=str(out)), progress=False)
+    sel = s["stages"]["select"]
+    runs = {str(out / "run" / "seed_0"), str(out / "run" / "seed_1")}
+    assert sel["starts"] == "train" and {r["workdir"] for r in sel["ranking"]} == runs and sel["chosen"] in runs
+    assert s["stages"]["eval"]["workdir"] == sel["chosen"] and s["stages"]["train"]["candidates"] == 2
+    summaries = [json.loads((Path(r) / "summary.json").read_text()) for r in sorted(runs)]
+    assert summaries[0]["test_demos"] == summaries[1]["test_demos"] and summaries[0]["config"]["seed"] == 0
+    assert summaries[1]["config"]["seed"] == 1 and summaries[1]["config"]["split_seed"] == 0
+    recs = pq.read_table(out / "select" / "candidate_0" / "records.parquet").to_pylist()
+    assert {r["start_demo"] for r in recs} <= set(summaries[0]["train_demos"])
+    assert json.loads((out / "summary.json").read_text())["stages"]["select"]["chosen"] == sel["chosen"]
