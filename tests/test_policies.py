@@ -23,7 +23,7 @@ from eval.reproduce import (
 from eval.run import EvalConfig, eval_scene, start_windows
 from mjx_scenes.control import Command
 from mjx_scenes.cpu_sim import CpuSim
-from record.iteration import CHANNELS
+from record.iteration import CHANNELS, DELTA_P, QUAT
 from train.data import (
     WINDOW,
     closing_row_of,
@@ -67,7 +67,7 @@ def test_a_lead_label_is_the_pose_rows_ahead_and_the_loop_moves_a_share_of_the_w
     last = np.r_[np.zeros(13), 0.1, 0.2, 0.3, 1.0, 0.0, 0.0, 0.0]
     far = last + np.r_[np.full(13, 7.0), 5 * np.array([0.01, -0.02, 0.0]), np.zeros(4)]
     nxt = next_from_lead(far, last, 5)
-    assert np.allclose(nxt[13:16], last[13:16] + [0.01, -0.02, 0.0]) and np.array_equal(nxt[:13], far[:13])
+    assert np.allclose(nxt[DELTA_P], last[DELTA_P] + [0.01, -0.02, 0.0]) and np.array_equal(nxt[CHANNELS], far[CHANNELS])
     assert np.array_equal(next_from_lead(far, last, 1), far)
     with pytest.raises(ValueError, match="lead"):
         labelled_windows(seqs, "reach", lead=0)
@@ -249,6 +249,6 @@ def test_dagger_labels_a_demos_own_states_with_its_next_rows(trained):
     assert nearest_ahead(path, np.array([2.2, 0, 0]), 0, 12) == 2
     assert nearest_ahead(path, np.array([0.1, 0, 0]), 2, 12) == 4 and nearest_ahead(path, np.array([0.1, 0, 0]), 1, 1) == 1
     flipped = wins[0].copy()
-    flipped[-1, 16:20] *= -1
+    flipped[-1, QUAT] *= -1
     _, yf, _ = label_rollout([flipped], s, ahead=12)
-    assert np.allclose(yf[0, 16:20], -s.manip[1, 16:20]) and np.allclose(yf[0, :16], s.manip[1, :16])
+    assert np.allclose(yf[0, QUAT], -s.manip[1, QUAT]) and np.allclose(yf[0, :QUAT.start], s.manip[1, :QUAT.start])
