@@ -5,7 +5,8 @@
 #   STAGE=eval   NEVAL=2048 (reads $W from a warm machine, or the carried .gpu_carry/cl.tar)
 #   REAL="hammer_shelf:hammerShelf:hammer_real ..." imports real thesis sets (task:folder under
 #   .gpu_carry/thesis:name) beside the synthetic ones; ONLY="name ..." trains/evaluates only those
-#   datasets; NEVAL_THESIS=512 spawns for the thesis-loop variants; PAR=4 evals at a time
+#   datasets; NEVAL_THESIS=512 spawns for the thesis-loop variants; PAR=4 evals at a time;
+#   SELECT="s0 s1 s2" NSELECT=512: rollout selection among those variants from the training starts
 # Everything lands in $W and is packed into $OUT/closed_loop.tar (no checkpoints' TensorBoard, no
 # training demos: the eval needs only the manifest and the held-out demos).
 set -uo pipefail
@@ -58,6 +59,13 @@ else
     while [ $(jobs -rp | wc -l) -ge ${PAR:-4} ]; do sleep 2; done
   done; done; wait
   echo "eval done $(( $(date +%s) - t0 )) s"
+  # SELECT="s0 s1 s2": those variants (trained with --set seed=K --set split_seed=0) judged by rollouts
+  # from the training starts (eval select); the test rows above say whether the choice was the best
+  if [ -n "${SELECT:-}" ]; then for t in ${ONLY:-$(ls $W/run)}; do
+    args=""; for v in $SELECT; do [ -d $W/run/$t/$v ] && args="$args --workdir $W/run/$t/$v"; done
+    [ -n "$args" ] && timeout ${EVAL_TIMEOUT:-420} python3 -m eval select --starts train $args --n ${NSELECT:-512} --batch ${NSELECT:-512} --json --out $W/sel/$t > $W/select_$t.json 2> $W/select_$t.err
+    python3 -c "import json; s=json.load(open('$W/select_$t.json')); print('select $t', [(r['workdir'].split('/')[-1], r['successes'], r['n']) for r in s['ranking']])" 2>&1 | tail -1
+  done; fi
   for f in $W/eval_*.json; do python3 -c "
 import json; s=json.load(open('$f')); print('$f'.split('/')[-1], s['successes'], '/', s['n'], s['outcomes'], s.get('policy'), 'horizon', s['config']['horizon'], 'run_s', s['run_s'], 'compile_s', s['compile_s'])" 2>&1 | tail -1; done
 fi
