@@ -3,9 +3,11 @@
 Why: one-step error does not predict closed-loop success, and candidates that differ only in their
 initialisation spread it widely (the main job's 40 demos, 64 spawns: seeds 0 / 1 / 2 gave 38 / 0 / 20
 successes; `benchmarks/results/closed_loop/candidates_cpu.json`). robomimic picks its checkpoints by
-rollouts for the same reason. The choice is made on the run's *validation* starts, so the test starts
-that report the result stay unseen; the candidates must therefore share one split
-(`train.experiment.ExperimentConfig.split_seed`).
+rollouts for the same reason. The choice is made from the run's training (default) or validation starts,
+so the test starts that report the result stay unseen; the candidates must therefore share one split
+(`train.experiment.ExperimentConfig.split_seed`). The training starts are many more (the main job's 32
+against 4) and, measured, rank the seeds as the test starts do (10 / 6 / 2 of 32 against 38 / 18 / 6
+of 64), where 4 validation starts could not (1, 1, 0 of 16).
 """
 
 from __future__ import annotations
@@ -55,10 +57,9 @@ def select_by_rollout(workdirs: list[str], data: str, cfg: EvalConfig, out: str 
         raise ValueError(f"select: starts must be one of {', '.join(SELECT_STARTS)} (the test starts report the "
                          f"result and must stay unseen), got {cfg.starts!r}")
     split = shared_split(workdirs, cfg.starts)
-    vcfg = cfg
     rows = []
     for i, wd in enumerate(workdirs):
-        ev = evaluate(wd, data, vcfg, out=None if out is None else str(Path(out) / f"candidate_{i}"), progress=progress)
+        ev = evaluate(wd, data, cfg, out=None if out is None else str(Path(out) / f"candidate_{i}"), progress=progress)
         ok, neg_err = score(ev)
         rows.append(dict(workdir=str(wd), successes=ok, n=ev["n"], success_rate=ev["success_rate"],
                          mean_position_error=round(-neg_err, 4), outcomes=ev["outcomes"], by_start=ev["by_start"],
