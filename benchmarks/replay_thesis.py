@@ -63,10 +63,11 @@ def main() -> int:
     res = json.loads(out.read_text()) if out.exists() else {}
     res["command"] = ("python benchmarks/replay_thesis.py (each shared set imported with record import-thesis, "
                       "then python -m record replay DATA [--pin-until-grasp] --json: every demo, CPU MuJoCo)")
-    res["date"] = time.strftime("%Y-%m-%d")
+    today = time.strftime("%Y-%m-%d")
     rows = []
     for section in sections:
         res[section] = {}
+        res.setdefault("section_dates", {})[section] = today
         for name, task, folder, hand, haptic in SETS[section]:
             ds = Path(args.work) / section / name
             if not (ds / "manifest.json").exists() or len(Dataset(ds)) == 0:
