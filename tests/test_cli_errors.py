@@ -157,6 +157,13 @@ def test_horizon_0_still_means_auto_and_mjx_is_quiet(tmp_path):
 # --- data: exit 1 ----------------------------------------------------------------------------------
 
 
+def test_eval_select_names_a_missing_candidate_and_refuses_the_test_starts(tmp_path):
+    proc = run("eval", "select", "--workdir", str(tmp_path / "nowhere"), ok=(1,))
+    assert str(tmp_path / "nowhere" / "summary.json") in proc.stderr and "not a finished training workdir" in proc.stderr
+    proc = run("eval", "select", "--workdir", str(tmp_path), "--starts", "test", ok=(2,))
+    assert "invalid choice: 'test'" in proc.stderr
+
+
 def test_replay_of_a_demo_past_the_end(nohap):
     proc = run("record", "replay", str(nohap[0]), "--demo", "200", ok=(1,))
     assert proc.stderr.strip() == f"error: {nohap[0]}: no demo 200; it holds 200 demos (indices 0..199)"
