@@ -305,7 +305,7 @@ def test_rollout_selection_ranks_candidates_from_the_validation_starts_only(trai
 
     data = str(trained / "cube")
     other = tmp_path / "seed1"
-    run_experiment(data, override(PRESETS["small"], ["model.hidden=16", "optim.max_epochs=3", "seed=1", "split_seed=0"]),
+    run_experiment(data, override(PRESETS["small"], ["model.hidden=16", "optim.max_epochs=1", "seed=1", "split_seed=0"]),
                    str(other), progress=False)
     a, b = (json.loads((Path(w) / "summary.json").read_text()) for w in (trained / "run", other))
     assert a["valid_demos"] == b["valid_demos"] and a["test_demos"] == b["test_demos"]

@@ -73,7 +73,7 @@ def test_pipeline_with_candidates_picks_one_by_rollouts_from_training_starts(tmp
     from eval.pipeline import PipelineConfig, run_pipeline
 
     out = tmp_path / "pipe"
-    s = run_pipeline(PipelineConfig(demos=10, epochs=2, hidden=8, reproductions=2, horizon=15, candidates=2,
+    s = run_pipeline(PipelineConfig(demos=6, epochs=2, hidden=8, reproductions=2, horizon=15, candidates=2,
                                     select_reproductions=2, backend="cpu", pictures=False, out=str(out)), progress=False)
     sel = s["stages"]["select"]
     runs = {str(out / "run" / "seed_0"), str(out / "run" / "seed_1")}
