@@ -20,19 +20,13 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+# task -> (the with-haptics folder the VE was fitted on, the no-haptics folder it never saw)
+SKELETAL = {"hammer_shelf": ("hammerShelf", "hammerNoHap"), "bottle_base": ("bottlePlace", "bottleNoHap"),
+            "can_box": ("canDrop", "canNoHap"), "knife_base": ("knifePlace", "knifeNoHap"),
+            "mug_base": ("mugPlace", "mugNoHap"), "cube_slot": ("cubeFit", "cubeNoHap")}
 SETS = {  # section -> (name, task, folder under shared, hand, haptic)
-    "tasks": [("hammer_shelf", "hammer_shelf", "hammerShelf", "skeletal", "on"),
-              ("bottle_base", "bottle_base", "bottlePlace", "skeletal", "on"),
-              ("can_box", "can_box", "canDrop", "skeletal", "on"),
-              ("knife_base", "knife_base", "knifePlace", "skeletal", "on"),
-              ("mug_base", "mug_base", "mugPlace", "skeletal", "on"),
-              ("cube_slot", "cube_slot", "cubeFit", "skeletal", "on")],
-    "held_out": [("hammer_shelf", "hammer_shelf", "hammerNoHap", "skeletal", "off"),
-                 ("bottle_base", "bottle_base", "bottleNoHap", "skeletal", "off"),
-                 ("can_box", "can_box", "canNoHap", "skeletal", "off"),
-                 ("knife_base", "knife_base", "knifeNoHap", "skeletal", "off"),
-                 ("mug_base", "mug_base", "mugNoHap", "skeletal", "off"),
-                 ("cube_slot", "cube_slot", "cubeNoHap", "skeletal", "off")],
+    "tasks": [(t, t, on, "skeletal", "on") for t, (on, _) in SKELETAL.items()],
+    "held_out": [(t, t, off, "skeletal", "off") for t, (_, off) in SKELETAL.items()],
     "hands": [("icub_hammer", "hammer_shelf", "iCub/hammer", "icub", "on"),
               ("vizzy_hammer", "hammer_shelf", "Vizzy/hammer", "vizzy", "on")],
 }

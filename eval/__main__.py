@@ -43,7 +43,7 @@ from record.cli_errors import (
 )
 from train import distributed
 
-from .flags import POLICIES, physics_flags, solver_overrides
+from .flags import POLICIES, SELECT_STARTS, START_SETS, physics_flags, solver_overrides
 
 
 def _hands() -> tuple[str, ...]:
@@ -134,15 +134,16 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--yaw", type=float, default=0.0, help="spawn yaw range ± in degrees")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--out", default=None)
-    r.add_argument("--starts", choices=("test", "valid"), default="test",
-                   help="whose first 10 rows start the envs: the run's held-out test demos (default) or its validation demos")
+    r.add_argument("--starts", choices=START_SETS, default="test",
+                   help="whose first 10 rows start the envs: the run's held-out test demos (default), its validation "
+                        "or its training demos")
     _eval_flags(r)
-    sl = sub.add_parser("select", help="rollout-based selection: each candidate run reproduced from the validation "
-                        "starts, the best kept (candidates trained with one split_seed)")
+    sl = sub.add_parser("select", help="rollout-based selection: each candidate run reproduced from its training "
+                        "(or validation) starts, the best kept (candidates trained with one split_seed)")
     sl.add_argument("--workdir", action="append", required=True, help="a candidate training workdir (repeat the flag)")
     sl.add_argument("--data", default=None, help="the dataset; default: the one the first candidate was trained on")
     sl.add_argument("--seed", type=int, default=0)
-    sl.add_argument("--starts", choices=("train", "valid"), default="train",
+    sl.add_argument("--starts", choices=SELECT_STARTS, default="train",
                     help="whose first 10 rows judge the candidates: the training demos (default) or the validation demos")
     sl.add_argument("--out", default=None, help="folder for selection.json and each candidate's records")
     _eval_flags(sl)
@@ -200,10 +201,10 @@ def main(argv: list[str] | None = None) -> int:
     pl.add_argument("--horizon", type=nonnegative_int, default=0, help="control steps; 0 (default): from the demos' length")
     pl.add_argument("--seed", type=int, default=0)
     pl.add_argument("--candidates", type=positive_int, default=1,
-                    help="nets trained (seeds seed..seed+K-1, one split); the best from the validation starts is "
+                    help="nets trained (seeds seed..seed+K-1, one split); the best from the --select-starts is "
                          "evaluated (eval select). 1: no selection")
     pl.add_argument("--select-reproductions", type=positive_int, default=8, help="reproductions a candidate")
-    pl.add_argument("--select-starts", choices=("train", "valid"), default="train",
+    pl.add_argument("--select-starts", choices=SELECT_STARTS, default="train",
                     help="whose starts judge the candidates (never the test demos'): the training demos' (default; "
                          "many more than the validation demos)")
     pl.add_argument("--backend", choices=("auto", "mjx", "cpu"), default="auto",

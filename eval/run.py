@@ -28,6 +28,7 @@ from record.iteration import iteration
 from train import distributed
 from train.data import WINDOW
 
+from .flags import START_SETS
 from .grasp_contacts import batch_snaps, object_radius, snap_closure
 from .grasp_quality import summarize_closures
 from .metrics import wilson
@@ -66,7 +67,6 @@ class EvalConfig:
 
 
 BACKENDS = ("auto", "mjx", "cpu")
-START_SETS = ("test", "valid", "train")
 
 
 def resolve_backend(name: str) -> str:
@@ -263,16 +263,16 @@ def prepare(workdir: str, data: str, cfg: EvalConfig, hand: str | None = None) -
     if cfg.starts not in START_SETS:
         raise ValueError(f"starts must be one of {', '.join(START_SETS)}, got {cfg.starts!r}")
     key = f"{cfg.starts}_demos"
-    test_names = json.loads(summary_path.read_text()).get(key)
-    if not test_names:
-        raise ValueError(f"{summary_path}: no {key} (a run trained before its validation demos were listed, or "
-                         f"with none); retrain it to start reproductions from them")
+    start_names = json.loads(summary_path.read_text()).get(key)
+    if not start_names:
+        raise ValueError(f"{summary_path}: no {key} (a run trained before they were listed, or with none); "
+                         f"retrain it to start reproductions from them")
     policy: Policy = load_policy(workdir, data, cfg.policy, cfg.event_threshold)
     if cfg.horizon <= 0:
         cfg = replace(cfg, horizon=auto_horizon(data))
     ds = Dataset(data)
     scene = eval_scene(ds.manifest.task, hand or ds.manifest.hand, cfg)
-    wins, used = start_windows(data, test_names, policy.convention)
+    wins, used = start_windows(data, start_names, policy.convention)
     pos, quat = spawns(scene, cfg)
     starts = np.arange(cfg.n) % len(wins)
     return Prepared(cfg, str(workdir), str(data), policy, ds, scene, wins[starts], used, starts, pos, quat)

@@ -18,9 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from .flags import SELECT_STARTS
 from .run import EvalConfig, evaluate
-
-SELECT_STARTS = ("valid", "train")
 
 
 def shared_split(workdirs: list[str], starts: str) -> dict[str, list[str]]:
@@ -41,12 +40,6 @@ def shared_split(workdirs: list[str], starts: str) -> dict[str, list[str]]:
     return splits[0]
 
 
-def score(ev: dict[str, Any]) -> tuple[int, float]:
-    """Successes first; among equals, the smaller mean distance of the object from its goal at the end."""
-    errs = [r["position_error"] for r in ev["records"]]
-    return ev["successes"], -float(np.mean(errs)) if errs else 0.0
-
-
 def select_by_rollout(workdirs: list[str], data: str, cfg: EvalConfig, out: str | None = None,
                       progress: bool = True) -> dict[str, Any]:
     """Each candidate reproduced from `cfg.starts` ("valid" or "train"; never "test", which reports
@@ -60,10 +53,11 @@ def select_by_rollout(workdirs: list[str], data: str, cfg: EvalConfig, out: str 
     rows = []
     for i, wd in enumerate(workdirs):
         ev = evaluate(wd, data, cfg, out=None if out is None else str(Path(out) / f"candidate_{i}"), progress=progress)
-        ok, neg_err = score(ev)
-        rows.append(dict(workdir=str(wd), successes=ok, n=ev["n"], success_rate=ev["success_rate"],
-                         mean_position_error=round(-neg_err, 4), outcomes=ev["outcomes"], by_start=ev["by_start"],
+        err = float(np.mean([r["position_error"] for r in ev["records"]]))
+        rows.append(dict(workdir=str(wd), successes=ev["successes"], n=ev["n"], success_rate=ev["success_rate"],
+                         mean_position_error=round(err, 4), outcomes=ev["outcomes"], by_start=ev["by_start"],
                          seconds=ev["seconds"]))
+    # successes first; among equals the smaller mean distance of the object from its goal at the end
     order = sorted(range(len(rows)), key=lambda i: (-rows[i]["successes"], rows[i]["mean_position_error"], i))
     res = dict(chosen=rows[order[0]]["workdir"], ranking=[rows[i] for i in order], starts=cfg.starts,
                start_demos=split["starts"], n=cfg.n, backend=ev["backend"], horizon=ev["config"]["horizon"])

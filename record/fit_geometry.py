@@ -15,16 +15,15 @@ import itertools
 from dataclasses import dataclass
 from typing import Any
 
-import mujoco
 import numpy as np
 
 from mjx_scenes.frames import quat_conj, quat_rotate
-from mjx_scenes.hands import FINGERS, joint_targets
 from mjx_scenes.scene import make_scene
 from mjx_scenes.tasks import Fit, Part, lowest_z
 
 from .dataset import Dataset
 from .fit_report import fit_report
+from .hand_tips import in_frame, tips_world
 
 AGREEMENT_ROWS = 2
 SHIFTS = np.arange(-0.08, 0.0801, 0.02)
@@ -45,23 +44,12 @@ class TipTracks:
 def tip_tracks(path: str) -> TipTracks:
     ds = Dataset(path)
     scene = make_scene(ds.manifest.task, ds.manifest.hand)
-    m, d = scene.model, mujoco.MjData(scene.model)
-    sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{f}_tip") for f in FINGERS]
     tips, rows = [], []
     for demo in ds:
         g = demo.grasp_row - 1
         if g < 0:
             continue
-        qi = quat_conj(demo.object_quat[0])
-        track = np.full((g + 1, len(FINGERS), 3), np.inf)
-        for r in range(g + 1):
-            d.qpos[scene.hand_qpos] = np.concatenate([demo.hand_pos[r], demo.hand_quat[r]])
-            d.qpos[scene.finger_qpos] = joint_targets(demo.channels[r], scene.cmap)
-            mujoco.mj_kinematics(m, d)
-            for k, s in enumerate(sites):
-                if s >= 0:
-                    track[r, k] = quat_rotate(qi, d.site_xpos[s] - demo.object_pos[0])
-        tips.append(track)
+        tips.append(in_frame(tips_world(scene, demo, range(g + 1)), demo.object_pos[0], demo.object_quat[0]))
         rows.append(g)
     return TipTracks(tips, np.array(rows), scene.hand.tip_radius)
 
@@ -84,23 +72,36 @@ def part_distance(points: np.ndarray, part: Part) -> np.ndarray:
     raise ValueError(f"unknown part kind {part.kind!r}")
 
 
-def predicted_grasp_rows(tracks: TipTracks, parts: tuple[Part, ...], margin: float = 0.0) -> np.ndarray:
-    """Per demo, the first reach row where the thumb and another tip touch the parts (-1: never)."""
-    flat = np.concatenate(tracks.tips)  # (sum rows, 5, 3)
-    dist = np.min([part_distance(flat, p) for p in parts], axis=0)
-    touch = dist <= tracks.tip_radius + margin
+def first_grasp_rows(points: np.ndarray, seg: np.ndarray, parts: tuple[Part, ...], tip_radius: float,
+                     margin: float = 0.0) -> np.ndarray:
+    """The grasp rule on kinematic tips: per demo, the first row where the thumb and another tip touch
+    the parts (-1: never). points: every demo's rows stacked (rows, 5, 3), object frame; seg: the demos'
+    row offsets (n + 1)."""
+    dist = np.min([part_distance(points, p) for p in parts], axis=0)
+    touch = dist <= tip_radius + margin  # a missing (inf) tip never touches
     fires = touch[:, 0] & touch[:, 1:].any(-1)
-    out, start = np.full(len(tracks.tips), -1), 0
-    for i, t in enumerate(tracks.tips):
-        hit = np.flatnonzero(fires[start:start + len(t)])
-        out[i] = hit[0] if len(hit) else -1
-        start += len(t)
+    counts = np.diff(seg)
+    demo = np.repeat(np.arange(len(counts)), counts)
+    row = np.arange(len(fires)) - np.repeat(seg[:-1], counts)  # the row's number within its demo
+    out = np.full(len(counts), -1)
+    hit_demo, first = np.unique(demo[fires], return_index=True)  # rows are in demo order: each demo's first hit
+    out[hit_demo] = row[fires][first]
     return out
 
 
+def predicted_grasp_rows(tracks: TipTracks, parts: tuple[Part, ...], margin: float = 0.0) -> np.ndarray:
+    """Per demo, the first reach row where the thumb and another tip touch the parts (-1: never)."""
+    seg = np.r_[0, np.cumsum([len(t) for t in tracks.tips])]
+    return first_grasp_rows(np.concatenate(tracks.tips), seg, parts, tracks.tip_radius, margin)
+
+
+def agreement_rate(pred: np.ndarray, grasp_rows: np.ndarray) -> float:
+    """The share of demos whose predicted grasp lies within ±AGREEMENT_ROWS of the recorded one."""
+    return float(np.mean((pred >= 0) & (np.abs(pred - grasp_rows) <= AGREEMENT_ROWS))) if len(pred) else 0.0
+
+
 def agreement(tracks: TipTracks, parts: tuple[Part, ...]) -> float:
-    pred = predicted_grasp_rows(tracks, parts)
-    return float(np.mean((pred >= 0) & (np.abs(pred - tracks.grasp_rows) <= AGREEMENT_ROWS)))
+    return agreement_rate(predicted_grasp_rows(tracks, parts), tracks.grasp_rows)
 
 
 def fit_object(tracks: TipTracks, parts: tuple[Part, ...]) -> dict[str, Any]:

@@ -19,16 +19,15 @@ import itertools
 from dataclasses import dataclass
 from typing import Any
 
-import mujoco
 import numpy as np
 
 from mjx_scenes.frames import quat_conj, quat_mul, quat_rotate
-from mjx_scenes.hands import FINGERS, joint_targets
 from mjx_scenes.scene import make_scene
 from mjx_scenes.tasks import Part
 
 from .dataset import Dataset, DatasetError
-from .fit_geometry import AGREEMENT_ROWS, part_distance
+from .fit_geometry import AGREEMENT_ROWS, agreement_rate, first_grasp_rows
+from .hand_tips import in_frame, tips_world
 
 COARSE = np.arange(-0.08, 0.0801, 0.02)  # m, per axis of the wrist frame
 FINE = np.arange(-0.015, 0.01501, 0.005)
@@ -37,79 +36,57 @@ FINER = np.arange(-0.004, 0.00401, 0.002)
 
 @dataclass(frozen=True)
 class WristTracks:
-    """Per grasped demo: its reach rows' tips in the wrist frame, and the wrist's pose in the object's frame."""
+    """Every grasped demo's reach rows, stacked: the tips in the wrist's frame and the wrist's pose in the
+    object's frame at spawn; `seg` holds each demo's first row (n + 1 offsets)."""
 
-    tips_wrist: list[np.ndarray]  # (rows, 5, 3); inf for a finger the hand lacks
-    wrist_pos_obj: list[np.ndarray]  # (rows, 3)
-    wrist_quat_obj: list[np.ndarray]  # (rows, 4)
-    grasp_rows: np.ndarray  # the recorded grasp row of each demo
+    tips: np.ndarray  # (rows, 5, 3); inf for a finger the hand lacks
+    wrist_pos: np.ndarray  # (rows, 3)
+    wrist_quat: np.ndarray  # (rows, 4)
+    seg: np.ndarray  # (n + 1,)
+    grasp_rows: np.ndarray  # (n,) the recorded grasp row of each demo
     names: list[str]
     tip_radius: float
 
-    def flat(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Every demo's rows stacked (tips, wrist pos, wrist quat) and the demos' row offsets (n + 1)."""
-        if not hasattr(self, "_flat"):
-            seg = np.r_[0, np.cumsum([len(t) for t in self.tips_wrist])]
-            object.__setattr__(self, "_flat", (np.concatenate(self.tips_wrist), np.concatenate(self.wrist_pos_obj),
-                                               np.concatenate(self.wrist_quat_obj), seg))
-        return self._flat
-
     def subset(self, idx: np.ndarray) -> WristTracks:
-        return WristTracks([self.tips_wrist[i] for i in idx], [self.wrist_pos_obj[i] for i in idx],
-                           [self.wrist_quat_obj[i] for i in idx], self.grasp_rows[idx], [self.names[i] for i in idx],
-                           self.tip_radius)
+        rows = np.concatenate([np.arange(self.seg[i], self.seg[i + 1]) for i in idx])
+        seg = np.r_[0, np.cumsum(np.diff(self.seg)[idx])]
+        return WristTracks(self.tips[rows], self.wrist_pos[rows], self.wrist_quat[rows], seg, self.grasp_rows[idx],
+                           [self.names[i] for i in idx], self.tip_radius)
 
 
 def wrist_tracks(path: str, hand: str | None = None) -> WristTracks:
     ds = Dataset(path)
     scene = make_scene(ds.manifest.task, hand or ds.manifest.hand)
-    m, d = scene.model, mujoco.MjData(scene.model)
-    sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{f}_tip") for f in FINGERS]
     tips, wp, wq, rows, names = [], [], [], [], []
     for name in ds.names():
         demo = ds.load(name)
         g = demo.grasp_row - 1
         if g < 0:
             continue
-        track = np.full((g + 1, len(FINGERS), 3), np.inf)
-        for r in range(g + 1):
-            d.qpos[scene.hand_qpos] = np.concatenate([demo.hand_pos[r], demo.hand_quat[r]])
-            d.qpos[scene.finger_qpos] = joint_targets(demo.channels[r], scene.cmap)
-            mujoco.mj_kinematics(m, d)
-            qi = quat_conj(demo.hand_quat[r])
-            for k, s in enumerate(sites):
-                if s >= 0:
-                    track[r, k] = quat_rotate(qi, d.site_xpos[s] - demo.hand_pos[r])
+        world = tips_world(scene, demo, range(g + 1))
+        tips.append(in_frame(world, demo.hand_pos[:g + 1, None], demo.hand_quat[:g + 1, None]))
         oi = quat_conj(demo.object_quat[0])
-        tips.append(track)
         wp.append(quat_rotate(oi, demo.hand_pos[:g + 1] - demo.object_pos[0]))
         wq.append(quat_mul(np.broadcast_to(oi, (g + 1, 4)), demo.hand_quat[:g + 1]))
         rows.append(g)
         names.append(name)
-    return WristTracks(tips, wp, wq, np.array(rows, dtype=int), names, scene.hand.tip_radius)
+    if not names:
+        raise DatasetError(f"{path}: no grasped demo to fit the hand to")
+    seg = np.r_[0, np.cumsum([len(t) for t in tips])]
+    return WristTracks(np.concatenate(tips), np.concatenate(wp), np.concatenate(wq), seg, np.array(rows, dtype=int),
+                       names, scene.hand.tip_radius)
 
 
 def predicted_rows(tr: WristTracks, parts: tuple[Part, ...], offset: np.ndarray) -> np.ndarray:
-    """Per demo, the first reach row where the thumb and another tip touch the object (-1: never),
-    with the hand moved by `offset` (m) in the wrist's frame. All demos' rows at once."""
-    tips, p, q, seg = tr.flat()
-    finite = np.isfinite(tips[..., 0])
-    local = np.where(finite[..., None], tips, 0.0) + offset
-    pts = p[:, None, :] + quat_rotate(q[:, None, :], local)
-    dist = np.min([part_distance(pts, part) for part in parts], axis=0)
-    touch = (dist <= tr.tip_radius) & finite
-    fires = touch[:, 0] & touch[:, 1:].any(-1)
-    row = np.arange(len(fires)) - np.repeat(seg[:-1], np.diff(seg))  # row number within its demo
-    out = np.full(len(seg) - 1, -1)
-    demo = np.repeat(np.arange(len(seg) - 1), np.diff(seg))[fires]
-    first = np.unique(demo, return_index=True)  # fires is in demo order: the first hit of each demo
-    out[first[0]] = row[fires][first[1]]
-    return out
+    """Per demo, the first reach row of the grasp rule (fit_geometry.first_grasp_rows) with the hand
+    moved by `offset` (m) in the wrist's frame."""
+    finite = np.isfinite(tr.tips[..., :1])
+    pts = tr.wrist_pos[:, None, :] + quat_rotate(tr.wrist_quat[:, None, :], np.where(finite, tr.tips, 0.0) + offset)
+    return first_grasp_rows(np.where(finite, pts, np.inf), tr.seg, parts, tr.tip_radius)
 
 
 def agreement(tr: WristTracks, parts: tuple[Part, ...], offset: np.ndarray) -> float:
-    pred = predicted_rows(tr, parts, offset)
-    return float(np.mean((pred >= 0) & (np.abs(pred - tr.grasp_rows) <= AGREEMENT_ROWS))) if len(pred) else 0.0
+    return agreement_rate(predicted_rows(tr, parts, offset), tr.grasp_rows)
 
 
 def fit_offset(tr: WristTracks, parts: tuple[Part, ...]) -> tuple[np.ndarray, float]:
@@ -136,7 +113,7 @@ def fit_hand(path: str, folds: int = 5, seed: int = 0, hand: str | None = None) 
     scene = make_scene(ds.manifest.task, hand or ds.manifest.hand)
     parts = scene.task.object_parts
     tr = wrist_tracks(path, hand)
-    n = len(tr.names)
+    n = len(tr.grasp_rows)
     if n < folds:
         raise DatasetError(f"{path}: {n} grasped demos, fewer than the {folds} folds of the validation")
     order = np.random.default_rng(seed).permutation(n)

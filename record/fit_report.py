@@ -14,15 +14,15 @@ from __future__ import annotations
 
 from typing import Any
 
-import mujoco
 import numpy as np
 
 from mjx_scenes.frames import quat_conj, quat_rotate
-from mjx_scenes.hands import FINGERS, joint_targets
+from mjx_scenes.hands import FINGERS
 from mjx_scenes.rules import sum_sensors
 from mjx_scenes.scene import make_scene
 
 from .dataset import Dataset
+from .hand_tips import in_frame, tips_world
 
 RELEASE_FINGERS = np.array([True, True, True, False, False])
 
@@ -35,23 +35,17 @@ def _stats(a: np.ndarray) -> dict[str, list[float]]:
 def fit_report(path: str) -> dict[str, Any]:
     ds = Dataset(path)
     scene = make_scene(ds.manifest.task, ds.manifest.hand)
-    m = scene.model
-    d = mujoco.MjData(m)
-    tips = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{f}_tip") for f in FINGERS]
-    at_grasp: dict[str, list[np.ndarray]] = {f: [] for f, s in zip(FINGERS, tips) if s >= 0}
+    at_grasp: dict[str, list[np.ndarray]] = {f: [] for f, on in zip(FINGERS, scene.hand.finger_present) if on}
     release_rel, release_rows, never = [], [], 0
     for demo in ds:
         g = demo.grasp_row - 1  # the flagged last reach row: the grasp fired there
         if g < 0:
             never += 1
             continue
-        d.qpos[scene.hand_qpos] = np.concatenate([demo.hand_pos[g], demo.hand_quat[g]])
-        d.qpos[scene.finger_qpos] = joint_targets(demo.channels[g], scene.cmap)
-        mujoco.mj_kinematics(m, d)
-        qi = quat_conj(demo.object_quat[g])
-        for f, s in zip(FINGERS, tips):
-            if s >= 0:
-                at_grasp[f].append(quat_rotate(qi, d.site_xpos[s] - demo.object_pos[g]))
+        local = in_frame(tips_world(scene, demo, [g])[0], demo.object_pos[g], demo.object_quat[g])
+        for k, f in enumerate(FINGERS):
+            if f in at_grasp:
+                at_grasp[f].append(local[k])
         s0 = sum_sensors(demo.channels[g + 1], RELEASE_FINGERS)
         drop = np.flatnonzero(sum_sensors(demo.channels[g + 1:], RELEASE_FINGERS) < s0 - 1000.0)
         if len(drop):

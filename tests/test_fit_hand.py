@@ -31,7 +31,7 @@ def test_the_icub_fit_generalises_and_recovers_the_offset_from_the_unfitted_mode
     tr = wrist_tracks(str(ds))
     parts = make_scene("hammer_shelf", "icub").task.object_parts
     d = np.asarray(ICUB_WRIST_OFFSET)
-    before = replace(tr, tips_wrist=[t - d for t in tr.tips_wrist])  # the rigid offset undone: the model before the fit
+    before = replace(tr, tips=tr.tips - d)  # the rigid offset undone: the model before the fit
     assert agreement(before, parts, np.zeros(3)) < 0.1
     found, a = fit_offset(before, parts)
     np.testing.assert_allclose(found, d, atol=0.006)
