@@ -205,46 +205,25 @@ def _sweep_cmd(run, out, yaws: str, n: int = CFG.n) -> list[str]:
             "--batch", str(CFG.batch), "--horizon", str(CFG.horizon), "--out", str(out), "--json"]
 
 
-def _two_devices() -> dict[str, str]:
-    return dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu",
-                JAX_COMPILATION_CACHE_DIR=str(REPO / ".jax_cache"), PYTHONPATH=str(REPO))
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("localhost", 0))
+        return sock.getsockname()[1]
 
 
-def test_sweep_on_two_devices_resumes_after_kill_and_matches_one_device(trained, tmp_path):
-    """A sweep killed (SIGKILL) after its first condition: the rerun reads the finished ones back and
-    runs only the rest; the env batch sharded over 2 virtual devices gives the 1-device outcomes."""
-    run, out = trained / "run", tmp_path / "sweep"
-    p = subprocess.Popen(_sweep_cmd(run, out, "0,10,20,30"), env=_two_devices(), stdout=subprocess.DEVNULL,
-                         stderr=subprocess.DEVNULL, cwd=REPO)
-    first = out / "cube__yaw0__seed0" / "summary.json"
-    deadline = time.time() + 600
-    while not first.exists() and p.poll() is None and time.time() < deadline:
-        time.sleep(0.02)
-    p.kill()
-    p.wait()
-    assert first.exists(), "the sweep never finished its first condition"
-    done_before = {c.name for c in out.iterdir() if (c / "summary.json").exists()}
-    assert 1 <= len(done_before) < 4 and not (out / "sweep.json").exists()
-    stamp = first.stat().st_mtime_ns
-    r = subprocess.run(_sweep_cmd(run, out, "0,10,20,30"), env=_two_devices(), capture_output=True, text=True,
-                       cwd=REPO, check=True)
-    s = json.loads(r.stdout)
-    assert s["conditions"] == 4 and s["ran_now"] == 4 - len(done_before)
-    assert {row["key"] for row in s["rows"] if not row["ran_now"]} == done_before
-    assert first.stat().st_mtime_ns == stamp and (out / "sweep.png").stat().st_size > 0
-    assert all(row["devices"] == 2 and row["n"] == CFG.n for row in s["rows"])
-    report = subprocess.run(_sweep_cmd(run, out, "0,10,20,30,45") + ["--finished-only"], env=_two_devices(),
-                            capture_output=True, text=True, cwd=REPO, check=True)
-    s = json.loads(report.stdout)  # a sweep cut short, reported as it stands: nothing run, the rest listed
-    assert s["ran_now"] == 0 and len(s["rows"]) == 4 and s["missing"] == ["cube__yaw45__seed0"]
-    assert not (out / "cube__yaw45__seed0").exists()
-    other = subprocess.run(_sweep_cmd(run, out, "0", n=CFG.n + 1), env=_two_devices(), capture_output=True, text=True,
-                           cwd=REPO)
-    assert other.returncode == 1 and "finished with other settings" in other.stderr  # never mixed into old results
-    # the same spawns, seeds and nets on one device (this process): the same per-env results
-    one = evaluate(str(run), str(trained / "cube"), CFG, progress=False)["records"]
-    two = pq.read_table(out / "cube__yaw0__seed0" / "records.parquet").to_pylist()
-    assert [(r["outcome"], r["grasp_step"]) for r in one] == [(r["outcome"], r["grasp_step"]) for r in two]
+def _two_processes(run, outs, yaws: str, logs) -> list[subprocess.Popen]:
+    """The sweep over 2 jax.distributed processes on this host, each with its own folder (as hosts
+    without a shared file system) and log file (a process blocked on a full pipe would stall the other)."""
+    env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(REPO / ".jax_cache"), PYTHONPATH=str(REPO))
+    port = _free_port()
+    return [subprocess.Popen(_sweep_cmd(run, outs[i], yaws) + ["--coordinator", f"localhost:{port}", "--num-processes",
+                                                                "2", "--process-id", str(i)],
+                             env=env, stdout=logs[i].open("w"), stderr=subprocess.STDOUT, cwd=REPO)
+            for i in range(2)]
+
+
 def test_a_sweep_packs_conditions_into_one_chunk_and_gets_their_separate_results(trained, tmp_path):
     """n below the batch: the sweep runs two yaw conditions of one run in one chunk of 2n envs; each
     condition's records are those it gets alone (same spawns, start demos and outcomes)."""
@@ -265,32 +244,47 @@ def test_a_sweep_packs_conditions_into_one_chunk_and_gets_their_separate_results
                 .to_pylist()}) == CFG.n  # yaw 10 spawns really are rotated, each its own way
 
 
-def test_two_processes_share_one_sweep(trained, tmp_path):
-    """jax.distributed over 2 processes, each with its own folder (as hosts without a shared file
-    system): process 0's folder already holds the yaw-0 condition, so both skip it on process 0's word
-    and run yaw 10 together, the env batch sharded over both; only process 0 writes and reports, and the
-    per-env results equal this process's 1-device run."""
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("localhost", 0))
-        port = sock.getsockname()[1]
+def test_two_processes_share_one_sweep_and_resume_it_after_a_kill(trained, tmp_path):
+    """jax.distributed over 2 processes, each with its own folder: process 0's folder already holds the
+    yaw-0 condition, so both skip it on process 0's word and run the rest together, the env batch
+    sharded over both; only process 0 writes. Killed (SIGKILL) after its first new condition, the rerun
+    reads the finished ones back and runs only the rest; the per-env results equal this process's
+    1-device run. One compile of the 2-process program serves both runs (the compilation cache)."""
     run, outs = trained / "run", [tmp_path / "host0", tmp_path / "host1"]
     evaluate(str(run), str(trained / "cube"), CFG, out=str(outs[0] / "cube__yaw0__seed0"), progress=False)
-    env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(REPO / ".jax_cache"), PYTHONPATH=str(REPO))
     logs = [tmp_path / f"p{i}.log" for i in range(2)]
-    procs = [subprocess.Popen(_sweep_cmd(run, outs[i], "0,10") + ["--coordinator", f"localhost:{port}",
-                                                                  "--num-processes", "2", "--process-id", str(i)],
-                              env=env, stdout=logs[i].open("w"), stderr=subprocess.STDOUT, cwd=REPO)
-             for i in range(2)]  # files, not pipes: a process blocked on a full pipe would stall the other
+    procs = _two_processes(run, outs, "0,10,20,30", logs)
+    first = outs[0] / "cube__yaw10__seed0" / "summary.json"
+    deadline = time.time() + 600
+    while not first.exists() and all(p.poll() is None for p in procs) and time.time() < deadline:
+        time.sleep(0.02)
+    for p in procs:
+        p.kill()
+        p.wait()
+    assert first.exists(), [f.read_text()[-2000:] for f in logs]
+    done_before = {c.name for c in outs[0].iterdir() if (c / "summary.json").exists()}
+    assert 2 <= len(done_before) < 4 and not (outs[0] / "sweep.json").exists()
+    stamp = first.stat().st_mtime_ns
+    procs = _two_processes(run, outs, "0,10,20,30", logs)
     codes = [p.wait(timeout=900) for p in procs]
     text = [f.read_text() for f in logs]
     assert codes == [0, 0], text
     s = json.JSONDecoder().raw_decode(text[0][text[0].index("{\n"):])[0]  # after gloo's connection logs
-    assert s["conditions"] == 2 and s["ran_now"] == 1
-    assert [(r["key"], r["ran_now"], r["devices"]) for r in s["rows"]] == [("cube__yaw0__seed0", False, 1),
-                                                                          ("cube__yaw10__seed0", True, 2)]
+    assert s["conditions"] == 4 and s["ran_now"] == 4 - len(done_before)
+    assert {row["key"] for row in s["rows"] if not row["ran_now"]} == done_before
+    assert first.stat().st_mtime_ns == stamp and (outs[0] / "sweep.png").stat().st_size > 0
+    assert {(r["key"], r["devices"]) for r in s["rows"] if r["key"] != "cube__yaw0__seed0"} == {
+        (f"cube__yaw{y}__seed0", 2) for y in (10, 20, 30)}
     assert '"conditions"' not in text[1] and not any(outs[1].rglob("*.parquet"))  # process 0 alone writes
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO))
+    report = subprocess.run(_sweep_cmd(run, outs[0], "0,10,20,30,45") + ["--finished-only"], env=env,
+                            capture_output=True, text=True, cwd=REPO, check=True)
+    s = json.loads(report.stdout)  # a sweep cut short, reported as it stands: nothing run, the rest listed
+    assert s["ran_now"] == 0 and len(s["rows"]) == 4 and s["missing"] == ["cube__yaw45__seed0"]
+    assert not (outs[0] / "cube__yaw45__seed0").exists()
+    other = subprocess.run(_sweep_cmd(run, outs[0], "0", n=CFG.n + 1), env=env, capture_output=True, text=True,
+                           cwd=REPO)
+    assert other.returncode == 1 and "finished with other settings" in other.stderr  # never mixed into old results
     one = evaluate(str(run), str(trained / "cube"), replace(CFG, yaw_deg=10.0), progress=False)["records"]
     two = pq.read_table(outs[0] / "cube__yaw10__seed0" / "records.parquet").to_pylist()
     assert [(r["outcome"], r["grasp_step"]) for r in one] == [(r["outcome"], r["grasp_step"]) for r in two]
