@@ -43,7 +43,7 @@ from record.cli_errors import (
 )
 from train import distributed
 
-from .flags import POLICIES, SELECT_STARTS, START_SETS, physics_flags, solver_overrides
+from .flags import EXPERTS, POLICIES, SELECT_STARTS, START_SETS, physics_flags, solver_overrides
 
 
 def _hands() -> tuple[str, ...]:
@@ -171,6 +171,9 @@ def main(argv: list[str] | None = None) -> int:
     da.add_argument("--data", default=None)
     da.add_argument("--out", required=True, help="folder for iter_<k>/ (complete runs) and dagger.json")
     da.add_argument("--iterations", type=positive_int, default=1)
+    da.add_argument("--expert", choices=EXPERTS, default="demos",
+                    help="who labels the loop's states: the rollout's own demo, or the place planner (the synthetic "
+                         "demonstrator's rule: over the demos' release pose, down, let go)")
     da.add_argument("--horizon", type=nonnegative_int, default=0, help="control steps a rollout; 0: from the demos")
     da.add_argument("--json", action="store_true")
     da.set_defaults(coordinator=None)
@@ -270,7 +273,7 @@ def main(argv: list[str] | None = None) -> int:
             from .sweep import parse_run
 
             run = parse_run(args.workdir, args.data)
-            s = dagger(run.workdir, run.data, args.out, DaggerConfig(iterations=args.iterations, horizon=args.horizon),
+            s = dagger(run.workdir, run.data, args.out, DaggerConfig(iterations=args.iterations, horizon=args.horizon, expert=args.expert),
                        progress=not args.json)
             fmt = _format_dagger
         elif args.command == "select":

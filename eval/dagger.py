@@ -32,10 +32,13 @@ from record.dataset import Dataset
 from record.iteration import DELTA_P, N_FEATURES, QUAT, iteration
 from train.data import RESIDUAL, WINDOW, DemoSeq, phase_data
 
+from .flags import EXPERTS
+
 
 @dataclass(frozen=True)
 class DaggerConfig:
     iterations: int = 1
+    expert: str = "demos"  # who labels: the rollout's own demo ("demos") or the place planner ("planner")
     search_ahead: int = 12  # demo rows the nearest-row search may move forward per step
     release_near: float = 0.01  # m: a state is labelled "release" only this near the demo's release pose
     horizon: int = 0  # control steps per rollout; 0 = the evaluator's (1.2 x the longest demo)
@@ -74,6 +77,70 @@ def label_rollout(wins: list[np.ndarray], seq: DemoSeq, ahead: int,
     if not xs:
         return np.zeros((0, WINDOW, N_FEATURES)), np.zeros((0, N_FEATURES)), np.zeros(0, np.float32)
     return np.stack(xs), np.stack(ys), np.asarray(ls, np.float32)
+
+
+@dataclass(frozen=True)
+class PlaceGoal:
+    """The place planner's goal in the manip net's pose space (its frame and convention), measured on
+    the training demos: where they let go, how high above it they came in, their step sizes."""
+
+    release_dp: np.ndarray  # (3,) the median pose at the demos' release rows
+    release_q: np.ndarray  # (4,)
+    up: np.ndarray  # (3,) the Δp of "higher" (the thesis' Δp = p_ref - p: up is -z; the object frame's: its -z)
+    approach: float  # m above the release pose where the demos were last away from it sideways
+    step: float  # m per row: the demos' median moving step
+    turn: float  # rad per row: the demos' median turning step
+
+
+def place_goal(seqs: list[DemoSeq]) -> PlaceGoal:
+    """The training demos' release poses and pace (see PlaceGoal)."""
+    rel = [s for s in seqs if s.grasp_row >= 0 and s.release_row > s.grasp_row]
+    if not rel:
+        raise ValueError("the place planner needs training demos that released (none did)")
+    ats = [min(s.release_row - s.grasp_row, len(s.manip) - 1) for s in rel]
+    dps = np.stack([s.manip[a, DELTA_P] for s, a in zip(rel, ats)])
+    qs = np.stack([s.manip[a, QUAT] * np.sign(np.dot(s.manip[a, QUAT], rel[0].manip[ats[0], QUAT]) or 1.0)
+                   for s, a in zip(rel, ats)])
+    dp_r, q_r = np.median(dps, 0), np.median(qs, 0)
+    q_r = q_r / np.linalg.norm(q_r)
+    up = np.array([0.0, 0.0, -1.0])  # Δp = p_ref - p in world (thesis) or target (object) axes: z up both
+    heights, steps, turns = [], [], []
+    for s, a in zip(rel, ats):
+        path = s.manip[: a + 1, DELTA_P]
+        side = np.linalg.norm((path - path[-1])[:, :2], axis=1)
+        away = np.nonzero(side > 0.01)[0]
+        if len(away):
+            heights.append(float(np.dot(path[away[-1]] - path[-1], up)))
+        d = np.linalg.norm(np.diff(s.manip[:, DELTA_P], axis=0), axis=1)
+        steps += d[d > 0.002].tolist()
+        q = s.manip[:, QUAT]
+        turns += (2 * np.arccos(np.clip(np.abs(np.sum(q[1:] * q[:-1], axis=1)), 0, 1))).tolist()
+    moving_turns = [t for t in turns if t > 1e-3]
+    return PlaceGoal(dp_r, q_r, up, float(np.median(heights)) if heights else 0.05,
+                     float(np.median(steps)) if steps else 0.02, float(np.median(moving_turns)) if moving_turns else 0.1)
+
+
+def planner_label(w: np.ndarray, goal: PlaceGoal, near: float) -> tuple[np.ndarray, float]:
+    """The planner's next iteration from a manip window (its last row) and its release label: over
+    the release pose at the demos' approach height first, then straight down onto it, at the demos'
+    pace; let go there (within `near`), as the synthetic demonstrator does (record/synth.py)."""
+    x, q = w[-1, DELTA_P], w[-1, QUAT]
+    off = x - goal.release_dp
+    side = np.linalg.norm(off[:2])
+    above = goal.release_dp + goal.approach * goal.up
+    # sideways far off: towards the approach point (no lower than it); aligned: down onto the release pose
+    lift = max(0.0, float(np.dot(x - above, goal.up)))  # already higher than the approach: stay there
+    tgt = goal.release_dp if side < 0.01 else above + lift * goal.up
+    d = tgt - x
+    dist = float(np.linalg.norm(d))
+    y = w[-1].copy()
+    y[DELTA_P] = x + (d if dist <= goal.step else d * goal.step / dist)
+    qt = goal.release_q if np.dot(goal.release_q, q) >= 0 else -goal.release_q
+    ang = 2 * np.arccos(min(1.0, abs(float(np.dot(qt, q)))))
+    s = 1.0 if ang <= goal.turn else goal.turn / ang
+    qn = (1 - s) * q + s * qt  # nlerp: steps of a few degrees
+    y[QUAT] = qn / np.linalg.norm(qn)
+    return y, float(np.linalg.norm(off) < near)
 
 
 def rollout_manip_windows(workdir: str, data: str, names: list[str], horizon: int,
@@ -154,9 +221,17 @@ def dagger(workdir: str, data: str, out: str, cfg: DaggerConfig = DaggerConfig()
     src, rounds, extra = Path(workdir), [], []
     seqs, parts = split_sequences(data, load_config(src))  # the same demos and split every round
     train = {seqs[i].name: seqs[i] for i in parts["train"]}
+    if cfg.expert not in EXPERTS:
+        raise ValueError(f"unknown DAgger expert {cfg.expert!r}; choose one of {', '.join(EXPERTS)}")
+    goal = place_goal(list(train.values())) if cfg.expert == "planner" else None
     for k in range(1, cfg.iterations + 1):
         wins, stats = rollout_manip_windows(str(src), data, list(train), horizon, progress)
-        extra += [label_rollout(w, train[n], cfg.search_ahead, cfg.release_near) for n, w in wins.items() if w]
+        if goal is None:
+            extra += [label_rollout(w, train[n], cfg.search_ahead, cfg.release_near) for n, w in wins.items() if w]
+        else:
+            for w in (w for ws in wins.values() for w in ws):
+                y, lab = planner_label(w, goal, cfg.release_near)
+                extra.append((w[None], y[None], np.asarray([lab], np.float32)))
         dst = Path(out) / f"iter_{k}"
         if dst.exists():
             shutil.rmtree(dst)
@@ -174,4 +249,4 @@ def dagger(workdir: str, data: str, out: str, cfg: DaggerConfig = DaggerConfig()
     return summary
 
 
-__all__ = ["DaggerConfig", "dagger", "label_rollout", "nearest_ahead", "rollout_manip_windows"]
+__all__ = ["EXPERTS", "DaggerConfig", "PlaceGoal", "place_goal", "planner_label", "dagger", "label_rollout", "nearest_ahead", "rollout_manip_windows"]

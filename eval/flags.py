@@ -27,6 +27,7 @@ def solver_overrides(args: argparse.Namespace) -> dict[str, Any]:
 # The closed-loop policy families (eval.policies owns them; named here so that the CLI can offer
 # them without importing mujoco before the GL backend is chosen).
 POLICIES = ("grounded", "thesis")
+EXPERTS = ("demos", "planner")  # who labels the loop's states in eval dagger (eval.dagger)
 
 # Whose first 10 rows start the reproductions (eval.run.EvalConfig.starts): a run's held-out test demos
 # report results; its training or validation demos judge candidates (eval.select), never the test ones.
