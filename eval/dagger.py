@@ -12,6 +12,10 @@ the demo's clock moves on with the loop's): a step
 back onto the demonstrated path at its own pace, and the demo's release label there. The channels
 (hidden from a `pose`-input net) are the demo's grip.
 
+`--expert planner` labels instead with the synthetic demonstrator's place rule (record/synth.py), in the
+manip net's own frame and measured on the training demos (PlaceGoal): a step over the release pose, then
+down onto it, and "release" there; it needs no demo to follow, so it labels any state the loop reaches.
+
 Each iteration: roll the current pair out in CPU MuJoCo on the training demos, label, add the
 windows to the manip net's training set, retrain the manip net into a new workdir. The reach net,
 the scaler and the step scale are kept, so the new workdir evaluates like any other.
