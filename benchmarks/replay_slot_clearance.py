@@ -1,0 +1,56 @@
+"""Cube replays against the slot's clearance (issue 16: "revisit the cube slot clearance against the
+release spread"). Measurement only: each run rebuilds cube_slot with its hole widened by EXTRA m a side
+in this process; the shipped geometry (mjx_scenes/tasks.py) is untouched.
+
+    python benchmarks/replay_slot_clearance.py DATASET EXTRA [--json]    (DATASET: record import-thesis cubeFit)
+Writes benchmarks/results/replay_slot_clearance/extra_<EXTRA>.json.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import mjx_scenes.tasks as tasks
+
+SHIPPED = "0.02 * CUBE_FIT.scale + 0.006"  # the hole's half-width in tasks._cube: the cube's + 6 mm
+
+
+def widened_cube(extra: float) -> tasks.TaskSpec:
+    code = inspect.getsource(tasks._cube)
+    if SHIPPED not in code:
+        raise SystemExit(f"tasks._cube no longer computes the hole as {SHIPPED!r}: update this benchmark")
+    ns = dict(vars(tasks))
+    exec(code.replace(SHIPPED, f"{SHIPPED} + {extra}"), ns)  # noqa: S102 - our own source, one number changed
+    return ns["_cube"]()
+
+
+def main() -> None:
+    data, extra = sys.argv[1], float(sys.argv[2])
+    tasks.TASKS["cube_slot"] = widened_cube(extra)
+    from record.replay import replay_dataset
+
+    r = replay_dataset(data, progress=False)
+    pe = np.array([d["position_error"] for d in r["per_demo"] if d["outcome"] == "misplaced"])
+    row = dict(extra_clearance_m=extra, hole_half_width_m=0.02 * tasks.CUBE_FIT.scale + 0.006 + extra, demos=r["demos"],
+               success=r["success"], grasp_agreement=r["grasp_agreement"], outcomes=r["outcomes"],
+               misplaced_position_error_m=dict(median=round(float(np.median(pe)), 4), p10=round(float(np.percentile(pe, 10)), 4),
+                                               p90=round(float(np.percentile(pe, 90)), 4), within_goal_tol=int((pe < 0.008).sum()))
+               if len(pe) else None, seconds=r["seconds"], command=" ".join(["python"] + sys.argv))
+    out = Path(__file__).parent / "results" / "replay_slot_clearance" / f"extra_{extra:g}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(row, indent=1))
+    if "--json" in sys.argv:
+        print(json.dumps(row, indent=1))
+    else:
+        m = row["misplaced_position_error_m"] or {}
+        print(f"hole +{extra * 1000:.0f} mm a side: success {row['success']:.1%}, outcomes {row['outcomes']}, "
+              f"misplaced median {m.get('median')} m from the goal ({m.get('within_goal_tol')} within 8 mm)")
+
+
+if __name__ == "__main__":
+    main()
