@@ -8,6 +8,7 @@ Writes benchmarks/results/replay_slot_clearance/extra_<EXTRA>.json.
 
 from __future__ import annotations
 
+import argparse
 import inspect
 import json
 import sys
@@ -30,12 +31,24 @@ def widened_cube(extra: float) -> tasks.TaskSpec:
 
 
 def main() -> None:
-    data, extra = sys.argv[1], float(sys.argv[2])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("dataset", help="an imported cubeFit set (python -m record import-thesis --task cube_slot ...)")
+    ap.add_argument("extra", type=float, help="m added to the hole's half-width")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    data, extra = args.dataset, args.extra
     tasks.TASKS["cube_slot"] = widened_cube(extra)
+    from record.dataset import Dataset, DatasetError
     from record.replay import replay_dataset
 
-    r = replay_dataset(data, progress=False)
-    pe = np.array([d["position_error"] for d in r["per_demo"] if d["outcome"] == "misplaced"])
+    try:
+        if Dataset(data).manifest.task != "cube_slot":
+            ap.error(f"{data}: not a cube_slot dataset")
+        r = replay_dataset(data, progress=False)
+    except DatasetError as e:
+        ap.exit(1, f"error: {e}\n")
+    # the demos replay counts (those the thesis grasped), as its outcomes do
+    pe = np.array([d["position_error"] for d in r["per_demo"] if d["outcome"] == "misplaced" and d["recorded_grasp_row"] >= 0])
     row = dict(extra_clearance_m=extra, hole_half_width_m=0.02 * tasks.CUBE_FIT.scale + 0.006 + extra, demos=r["demos"],
                success=r["success"], grasp_agreement=r["grasp_agreement"], outcomes=r["outcomes"],
                misplaced_position_error_m=dict(median=round(float(np.median(pe)), 4), p10=round(float(np.percentile(pe, 10)), 4),
@@ -44,7 +57,7 @@ def main() -> None:
     out = Path(__file__).parent / "results" / "replay_slot_clearance" / f"extra_{extra:g}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(row, indent=1))
-    if "--json" in sys.argv:
+    if args.json:
         print(json.dumps(row, indent=1))
     else:
         m = row["misplaced_position_error_m"] or {}

@@ -26,7 +26,7 @@ from __future__ import annotations
 import json
 import shutil
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -120,28 +120,32 @@ def place_goal(seqs: list[DemoSeq]) -> PlaceGoal:
         q = s.manip[:, QUAT]
         turns += (2 * np.arccos(np.clip(np.abs(np.sum(q[1:] * q[:-1], axis=1)), 0, 1))).tolist()
     moving_turns = [t for t in turns if t > 1e-3]
-    return PlaceGoal(dp_r, q_r, up, float(np.median(heights)) if heights else 0.05,
+    # the approach point stays over the release pose (2 cm at least), or far-off states would be led
+    # sideways into the target
+    return PlaceGoal(dp_r, q_r, up, max(0.02, float(np.median(heights))) if heights else 0.05,
                      float(np.median(steps)) if steps else 0.02, float(np.median(moving_turns)) if moving_turns else 0.1)
 
 
-def planner_label(w: np.ndarray, goal: PlaceGoal, near: float) -> tuple[np.ndarray, float]:
-    """The planner's next iteration from a manip window (its last row) and its release label: over
-    the release pose at the demos' approach height first, then straight down onto it, at the demos'
-    pace; let go there (within `near`), as the synthetic demonstrator does (record/synth.py)."""
+def planner_label(w: np.ndarray, goal: PlaceGoal, near: float, lead: int = 1) -> tuple[np.ndarray, float]:
+    """The planner's next iteration from a manip window (its last row) and its release label: in a
+    straight line to the point over the release pose at the demos' approach height (no lower than
+    now), then straight down onto it, at the demos' pace; let go there (within `near`). A
+    simplification of the synthetic demonstrator (record/synth.py), which lifts straight up first.
+    lead: the net's label is `lead` rows ahead (ModelConfig.lead), so the step is `lead` demo steps."""
     x, q = w[-1, DELTA_P], w[-1, QUAT]
     off = x - goal.release_dp
-    side = np.linalg.norm(off[:2])
+    side = np.linalg.norm(off - np.dot(off, goal.up) * goal.up)  # off the release pose across "up"
     above = goal.release_dp + goal.approach * goal.up
     # sideways far off: towards the approach point (no lower than it); aligned: down onto the release pose
     lift = max(0.0, float(np.dot(x - above, goal.up)))  # already higher than the approach: stay there
-    tgt = goal.release_dp if side < 0.01 else above + lift * goal.up
+    tgt = goal.release_dp if side < min(0.01, near) else above + lift * goal.up
     d = tgt - x
-    dist = float(np.linalg.norm(d))
+    dist, step = float(np.linalg.norm(d)), lead * goal.step
     y = w[-1].copy()
-    y[DELTA_P] = x + (d if dist <= goal.step else d * goal.step / dist)
+    y[DELTA_P] = x + (d if dist <= step else d * step / dist)
     qt = goal.release_q if np.dot(goal.release_q, q) >= 0 else -goal.release_q
     ang = 2 * np.arccos(min(1.0, abs(float(np.dot(qt, q)))))
-    s = 1.0 if ang <= goal.turn else goal.turn / ang
+    s = 1.0 if ang <= lead * goal.turn else lead * goal.turn / ang
     qn = (1 - s) * q + s * qt  # nlerp: steps of a few degrees
     y[QUAT] = qn / np.linalg.norm(qn)
     return y, float(np.linalg.norm(off) < near)
@@ -215,7 +219,7 @@ def augmented_manip_data(run: Path, data: str, extra: list[tuple[np.ndarray, np.
 def dagger(workdir: str, data: str, out: str, cfg: DaggerConfig = DaggerConfig(), progress: bool = True) -> dict[str, Any]:
     """`iterations` rounds of rollouts, labels and a retrained manip net; each round's workdir is
     `out`/iter_<k> (a complete run: evaluate it with `eval reproduce --workdir`)."""
-    from train.experiment import load_config, split_sequences
+    from train.experiment import load_config, net_model, split_sequences
     from train.loop import Trainer
 
     from .run import auto_horizon
@@ -228,13 +232,14 @@ def dagger(workdir: str, data: str, out: str, cfg: DaggerConfig = DaggerConfig()
     if cfg.expert not in EXPERTS:
         raise ValueError(f"unknown DAgger expert {cfg.expert!r}; choose one of {', '.join(EXPERTS)}")
     goal = place_goal(list(train.values())) if cfg.expert == "planner" else None
+    lead = net_model(load_config(src), "manip").lead
     for k in range(1, cfg.iterations + 1):
         wins, stats = rollout_manip_windows(str(src), data, list(train), horizon, progress)
         if goal is None:
             extra += [label_rollout(w, train[n], cfg.search_ahead, cfg.release_near) for n, w in wins.items() if w]
         else:
             for w in (w for ws in wins.values() for w in ws):
-                y, lab = planner_label(w, goal, cfg.release_near)
+                y, lab = planner_label(w, goal, cfg.release_near, lead)
                 extra.append((w[None], y[None], np.asarray([lab], np.float32)))
         dst = Path(out) / f"iter_{k}"
         if dst.exists():
@@ -246,7 +251,9 @@ def dagger(workdir: str, data: str, out: str, cfg: DaggerConfig = DaggerConfig()
         rounds.append(dict(iteration=k, workdir=str(dst), added_windows=int(sum(len(e[0]) for e in extra)),
                            rollouts=stats, manip_epochs=res.epochs, manip_valid=round(res.best_valid_loss, 5)))
         src = dst
-    summary = dict(workdir=str(workdir), data=str(data), out=str(out), horizon=horizon, rounds=rounds,
+    summary = dict(workdir=str(workdir), data=str(data), out=str(out), horizon=horizon, expert=cfg.expert,
+                   place_goal=None if goal is None else {k: np.asarray(v).tolist() for k, v in asdict(goal).items()},
+                   rounds=rounds,
                    seconds=round(time.perf_counter() - t0, 1))
     Path(out).mkdir(parents=True, exist_ok=True)
     (Path(out) / "dagger.json").write_text(json.dumps(summary, indent=1))

@@ -249,24 +249,33 @@ def test_two_processes_share_one_sweep_and_resume_it_after_a_kill(trained, tmp_p
     yaw-0 condition, so both skip it on process 0's word and run the rest together, the env batch
     sharded over both; only process 0 writes. Killed (SIGKILL) after its first new condition, the rerun
     reads the finished ones back and runs only the rest; the per-env results equal this process's
-    1-device run. One compile of the 2-process program serves both runs (the compilation cache)."""
+    1-device run."""
     run, outs = trained / "run", [tmp_path / "host0", tmp_path / "host1"]
     evaluate(str(run), str(trained / "cube"), CFG, out=str(outs[0] / "cube__yaw0__seed0"), progress=False)
     logs = [tmp_path / f"p{i}.log" for i in range(2)]
     procs = _two_processes(run, outs, "0,10,20,30", logs)
-    first = outs[0] / "cube__yaw10__seed0" / "summary.json"
-    deadline = time.time() + 600
-    while not first.exists() and all(p.poll() is None for p in procs) and time.time() < deadline:
-        time.sleep(0.02)
-    for p in procs:
-        p.kill()
-        p.wait()
+    try:
+        first = outs[0] / "cube__yaw10__seed0" / "summary.json"
+        deadline = time.time() + 600
+        while not first.exists() and all(p.poll() is None for p in procs) and time.time() < deadline:
+            time.sleep(0.02)
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
     assert first.exists(), [f.read_text()[-2000:] for f in logs]
     done_before = {c.name for c in outs[0].iterdir() if (c / "summary.json").exists()}
     assert 2 <= len(done_before) < 4 and not (outs[0] / "sweep.json").exists()
     stamp = first.stat().st_mtime_ns
+    logs = [tmp_path / f"p{i}_resume.log" for i in range(2)]
     procs = _two_processes(run, outs, "0,10,20,30", logs)
-    codes = [p.wait(timeout=900) for p in procs]
+    try:
+        codes = [p.wait(timeout=900) for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
     text = [f.read_text() for f in logs]
     assert codes == [0, 0], text
     s = json.JSONDecoder().raw_decode(text[0][text[0].index("{\n"):])[0]  # after gloo's connection logs

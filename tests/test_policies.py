@@ -279,7 +279,15 @@ def test_dagger_planner_labels_lead_over_the_release_pose_then_down_and_let_go_t
     win[-1, DELTA_P] = over
     y, lab = planner_label(win, g, near=0.01)
     assert lab == 0.0 and np.allclose((y[DELTA_P] - over) / g.step, -g.up)  # straight down
-    win[-1, DELTA_P] = g.release_dp + 0.004 * g.up
+    win[-1, DELTA_P] = g.release_dp + min(0.004, 0.5 * g.step) * g.up  # within near and a step
     y, lab = planner_label(win, g, near=0.01)
     assert lab == 1.0 and np.allclose(y[DELTA_P], g.release_dp)
     assert abs(np.linalg.norm(y[QUAT]) - 1) < 1e-9 and np.allclose(y[CHANNELS], win[-1, CHANNELS])
+    high = g.release_dp + (g.approach + 0.1) * g.up + np.array([0.3, 0.0, 0.0])  # higher than the approach
+    win[-1, DELTA_P] = high
+    y, _ = planner_label(win, g, near=0.01, lead=2)
+    step = y[DELTA_P] - high
+    assert np.linalg.norm(step) == pytest.approx(2 * g.step) and abs(np.dot(step, g.up)) < 1e-9  # level, twice
+    win[-1, QUAT] = -g.release_q
+    y, _ = planner_label(win, g, near=0.01)
+    assert np.allclose(y[QUAT], -g.release_q)  # on the window's side of the double cover
