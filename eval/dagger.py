@@ -92,6 +92,8 @@ class PlaceGoal:
     release_q: np.ndarray  # (4,)
     up: np.ndarray  # (3,) the Δp of "higher" (the thesis' Δp = p_ref - p: up is -z; the object frame's: its -z)
     approach: float  # m above the release pose where the demos were last away from it sideways
+    carry: float  # m above the release pose: the demos' highest point of the carry (they lift to it first)
+    carry_side: float  # m sideways from the release pose at that highest point
     step: float  # m per row: the demos' median moving step
     turn: float  # rad per row: the demos' median turning step
 
@@ -108,9 +110,12 @@ def place_goal(seqs: list[DemoSeq]) -> PlaceGoal:
     dp_r, q_r = np.median(dps, 0), np.median(qs, 0)
     q_r = q_r / np.linalg.norm(q_r)
     up = np.array([0.0, 0.0, -1.0])  # Δp = p_ref - p in world (thesis) or target (object) axes: z up both
-    heights, steps, turns = [], [], []
+    heights, tops, steps, turns = [], [], [], []
     for s, a in zip(rel, ats):
         path = s.manip[: a + 1, DELTA_P]
+        rel_h = (path - path[-1]) @ up
+        top = int(np.argmax(rel_h))
+        tops.append((float(rel_h[top]), float(np.linalg.norm((path[top] - path[-1])[:2]))))
         side = np.linalg.norm((path - path[-1])[:, :2], axis=1)
         away = np.nonzero(side > 0.01)[0]
         if len(away):
@@ -122,15 +127,18 @@ def place_goal(seqs: list[DemoSeq]) -> PlaceGoal:
     moving_turns = [t for t in turns if t > 1e-3]
     # the approach point stays over the release pose (2 cm at least), or far-off states would be led
     # sideways into the target
-    return PlaceGoal(dp_r, q_r, up, max(0.02, float(np.median(heights))) if heights else 0.05,
+    approach = max(0.02, float(np.median(heights))) if heights else 0.05
+    top_h, top_side = np.median(np.asarray(tops), axis=0)
+    return PlaceGoal(dp_r, q_r, up, approach, max(approach, float(top_h)), max(0.01, float(top_side)),
                      float(np.median(steps)) if steps else 0.02, float(np.median(moving_turns)) if moving_turns else 0.1)
 
 
 def planner_label(w: np.ndarray, goal: PlaceGoal, near: float, lead: int = 1) -> tuple[np.ndarray, float]:
-    """The planner's next iteration from a manip window (its last row) and its release label: in a
-    straight line to the point over the release pose at the demos' approach height (no lower than
-    now), then straight down onto it, at the demos' pace; let go there (within `near`). A
-    simplification of the synthetic demonstrator (record/synth.py), which lifts straight up first.
+    """The planner's next iteration from a manip window (its last row) and its release label, the
+    demos' path in three legs (record/synth.py's): straight up while below the line from the demos'
+    highest carry point down to the point over the release pose at their approach height, then in a
+    straight line to that point (no lower than now), then straight down onto the release pose, at the
+    demos' pace; let go there (within `near`).
     lead: the net's label is `lead` rows ahead (ModelConfig.lead), so the step is `lead` demo steps."""
     x, q = w[-1, DELTA_P], w[-1, QUAT]
     off = x - goal.release_dp
@@ -138,7 +146,12 @@ def planner_label(w: np.ndarray, goal: PlaceGoal, near: float, lead: int = 1) ->
     above = goal.release_dp + goal.approach * goal.up
     # sideways far off: towards the approach point (no lower than it); aligned: down onto the release pose
     lift = max(0.0, float(np.dot(x - above, goal.up)))  # already higher than the approach: stay there
-    tgt = goal.release_dp if side < min(0.01, near) else above + lift * goal.up
+    height = float(np.dot(off, goal.up))  # above the release pose
+    floor = goal.approach + (goal.carry - goal.approach) * min(1.0, side / goal.carry_side)  # the demos' carry line
+    if side >= min(0.01, near) and height < floor - 0.005:  # below it (just picked up): straight up
+        tgt = x + (floor - height) * goal.up
+    else:
+        tgt = goal.release_dp if side < min(0.01, near) else above + lift * goal.up
     d = tgt - x
     dist, step = float(np.linalg.norm(d)), lead * goal.step
     y = w[-1].copy()

@@ -256,8 +256,9 @@ def test_dagger_labels_a_demos_own_states_with_its_next_rows(trained):
 
 def test_dagger_planner_labels_lead_over_the_release_pose_then_down_and_let_go_there(trained):
     """eval.dagger's place planner, measured on the real cubeFit demos: its goal is where they let go;
-    a state far off sideways steps towards the point over it (no lower), at the demos' pace; a state
-    over it steps straight down; release is labelled only at the release pose."""
+    a state far off sideways and low (just picked up) steps straight up, one higher than the demos'
+    carry steps level towards the point over the release pose, at the demos' pace; a state over it
+    steps straight down; release is labelled only at the release pose."""
     from eval.dagger import place_goal, planner_label
     from train.data import manip_prefix
 
@@ -266,15 +267,14 @@ def test_dagger_planner_labels_lead_over_the_release_pose_then_down_and_let_go_t
     rel = [q for q in seqs if q.release_row > q.grasp_row]
     final = np.stack([q.manip[min(q.release_row - q.grasp_row, len(q.manip) - 1), DELTA_P] for q in rel])
     assert np.allclose(g.release_dp, np.median(final, 0)) and abs(np.linalg.norm(g.release_q) - 1) < 1e-9
-    assert 0.0 < g.approach < 0.5 and 0.0 < g.step < 0.1 and 0.0 < g.turn < 1.0
+    assert 0.0 < g.approach <= g.carry < 0.5 and 0.0 < g.step < 0.1 and 0.0 < g.turn < 1.0 and g.carry_side > 0
     s = rel[0]
     win = np.concatenate([manip_prefix(s, "shifted"), s.manip])[:WINDOW].copy()
     far = g.release_dp + np.array([0.3, 0.0, 0.0])  # level with the release pose, 30 cm aside
     win[-1, DELTA_P] = far
     y, lab = planner_label(win, g, near=0.01)
     step = y[DELTA_P] - far
-    assert lab == 0.0 and np.linalg.norm(step) == pytest.approx(g.step) and step[0] < 0
-    assert np.dot(step, g.up) > 0  # up first: towards the approach point, above the release pose
+    assert lab == 0.0 and np.allclose(step / g.step, g.up)  # picked up far off: straight up first
     over = g.release_dp + 3 * g.step * g.up
     win[-1, DELTA_P] = over
     y, lab = planner_label(win, g, near=0.01)
@@ -283,11 +283,11 @@ def test_dagger_planner_labels_lead_over_the_release_pose_then_down_and_let_go_t
     y, lab = planner_label(win, g, near=0.01)
     assert lab == 1.0 and np.allclose(y[DELTA_P], g.release_dp)
     assert abs(np.linalg.norm(y[QUAT]) - 1) < 1e-9 and np.allclose(y[CHANNELS], win[-1, CHANNELS])
-    high = g.release_dp + (g.approach + 0.1) * g.up + np.array([0.3, 0.0, 0.0])  # higher than the approach
+    high = g.release_dp + (g.carry + 0.05) * g.up + np.array([0.3, 0.0, 0.0])  # higher than the demos' carry
     win[-1, DELTA_P] = high
     y, _ = planner_label(win, g, near=0.01, lead=2)
     step = y[DELTA_P] - high
-    assert np.linalg.norm(step) == pytest.approx(2 * g.step) and abs(np.dot(step, g.up)) < 1e-9  # level, twice
+    assert np.linalg.norm(step) == pytest.approx(2 * g.step) and abs(np.dot(step, g.up)) < 1e-9 and step[0] < 0
     win[-1, QUAT] = -g.release_q
     y, _ = planner_label(win, g, near=0.01)
     assert np.allclose(y[QUAT], -g.release_q)  # on the window's side of the double cover
