@@ -1,6 +1,6 @@
 """Cube replays against the slot's clearance (issue 16: "revisit the cube slot clearance against the
-release spread"). Measurement only: each run rebuilds cube_slot with its hole widened by EXTRA m a side
-in this process; the shipped geometry (mjx_scenes/tasks.py) is untouched.
+release spread"). Measurement only: each run builds cube_slot with its hole widened by EXTRA m a side
+(tasks._cube's clearance) in this process; the shipped geometry (mjx_scenes/tasks.py) is untouched.
 
     python benchmarks/replay_slot_clearance.py DATASET EXTRA [--json]    (DATASET: record import-thesis cubeFit)
 Writes benchmarks/results/replay_slot_clearance/extra_<EXTRA>.json.
@@ -9,7 +9,6 @@ Writes benchmarks/results/replay_slot_clearance/extra_<EXTRA>.json.
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import sys
 from pathlib import Path
@@ -18,18 +17,6 @@ import numpy as np
 
 import mjx_scenes.tasks as tasks
 
-SHIPPED = "0.02 * CUBE_FIT.scale + 0.006"  # the hole's half-width in tasks._cube: the cube's + 6 mm
-
-
-def widened_cube(extra: float) -> tasks.TaskSpec:
-    code = inspect.getsource(tasks._cube)
-    if SHIPPED not in code:
-        raise SystemExit(f"tasks._cube no longer computes the hole as {SHIPPED!r}: update this benchmark")
-    ns = dict(vars(tasks))
-    exec(code.replace(SHIPPED, f"{SHIPPED} + {extra}"), ns)  # noqa: S102 - our own source, one number changed
-    return ns["_cube"]()
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("dataset", help="an imported cubeFit set (python -m record import-thesis --task cube_slot ...)")
@@ -37,7 +24,7 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     data, extra = args.dataset, args.extra
-    tasks.TASKS["cube_slot"] = widened_cube(extra)
+    tasks.TASKS["cube_slot"] = tasks._cube(tasks.CUBE_SLOT_CLEARANCE + extra)
     from record.dataset import Dataset, DatasetError
     from record.replay import replay_dataset
 
@@ -49,7 +36,7 @@ def main() -> None:
         ap.exit(1, f"error: {e}\n")
     # the demos replay counts (those the thesis grasped), as its outcomes do
     pe = np.array([d["position_error"] for d in r["per_demo"] if d["outcome"] == "misplaced" and d["recorded_grasp_row"] >= 0])
-    row = dict(extra_clearance_m=extra, hole_half_width_m=0.02 * tasks.CUBE_FIT.scale + 0.006 + extra, demos=r["demos"],
+    row = dict(extra_clearance_m=extra, hole_half_width_m=0.02 * tasks.CUBE_FIT.scale + tasks.CUBE_SLOT_CLEARANCE + extra, demos=r["demos"],
                success=r["success"], grasp_agreement=r["grasp_agreement"], outcomes=r["outcomes"],
                misplaced_position_error_m=dict(median=round(float(np.median(pe)), 4), p10=round(float(np.percentile(pe, 10)), 4),
                                                p90=round(float(np.percentile(pe, 90)), 4), within_goal_tol=int((pe < 0.008).sum()))

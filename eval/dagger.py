@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from mjx_scenes.frames import quat_angle, quat_conj, quat_mean, quat_mul, quat_slerp
 from record.dataset import Dataset
 from record.iteration import DELTA_P, N_FEATURES, QUAT, iteration
 from train.data import RESIDUAL, WINDOW, DemoSeq, phase_data
@@ -98,32 +99,33 @@ class PlaceGoal:
     turn: float  # rad per row: the demos' median turning step
 
 
+def _across(v: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """The length of v (..., 3) across `up`: how far sideways."""
+    return np.linalg.norm(v - (v @ up)[..., None] * up, axis=-1)
+
+
 def place_goal(seqs: list[DemoSeq]) -> PlaceGoal:
     """The training demos' release poses and pace (see PlaceGoal)."""
     rel = [s for s in seqs if s.grasp_row >= 0 and s.release_row > s.grasp_row]
     if not rel:
         raise ValueError("the place planner needs training demos that released (none did)")
     ats = [min(s.release_row - s.grasp_row, len(s.manip) - 1) for s in rel]
-    dps = np.stack([s.manip[a, DELTA_P] for s, a in zip(rel, ats)])
-    qs = np.stack([s.manip[a, QUAT] * np.sign(np.dot(s.manip[a, QUAT], rel[0].manip[ats[0], QUAT]) or 1.0)
-                   for s, a in zip(rel, ats)])
-    dp_r, q_r = np.median(dps, 0), np.median(qs, 0)
-    q_r = q_r / np.linalg.norm(q_r)
+    dp_r = np.median(np.stack([s.manip[a, DELTA_P] for s, a in zip(rel, ats)]), 0)
+    q_r = quat_mean(np.stack([s.manip[a, QUAT] for s, a in zip(rel, ats)]))
     up = np.array([0.0, 0.0, -1.0])  # Δp = p_ref - p in world (thesis) or target (object) axes: z up both
     heights, tops, steps, turns = [], [], [], []
     for s, a in zip(rel, ats):
-        path = s.manip[: a + 1, DELTA_P]
-        rel_h = (path - path[-1]) @ up
+        off = s.manip[: a + 1, DELTA_P] - s.manip[a, DELTA_P]
+        rel_h, side = off @ up, _across(off, up)
         top = int(np.argmax(rel_h))
-        tops.append((float(rel_h[top]), float(np.linalg.norm((path[top] - path[-1])[:2]))))
-        side = np.linalg.norm((path - path[-1])[:, :2], axis=1)
+        tops.append((float(rel_h[top]), float(side[top])))
         away = np.nonzero(side > 0.01)[0]
         if len(away):
-            heights.append(float(np.dot(path[away[-1]] - path[-1], up)))
+            heights.append(float(rel_h[away[-1]]))
         d = np.linalg.norm(np.diff(s.manip[:, DELTA_P], axis=0), axis=1)
         steps += d[d > 0.002].tolist()
         q = s.manip[:, QUAT]
-        turns += (2 * np.arccos(np.clip(np.abs(np.sum(q[1:] * q[:-1], axis=1)), 0, 1))).tolist()
+        turns += quat_angle(quat_mul(quat_conj(q[:-1]), q[1:])).tolist()
     moving_turns = [t for t in turns if t > 1e-3]
     # the approach point stays over the release pose (2 cm at least), or far-off states would be led
     # sideways into the target
@@ -142,7 +144,7 @@ def planner_label(w: np.ndarray, goal: PlaceGoal, near: float, lead: int = 1) ->
     lead: the net's label is `lead` rows ahead (ModelConfig.lead), so the step is `lead` demo steps."""
     x, q = w[-1, DELTA_P], w[-1, QUAT]
     off = x - goal.release_dp
-    side = np.linalg.norm(off - np.dot(off, goal.up) * goal.up)  # off the release pose across "up"
+    side = float(_across(off, goal.up))  # off the release pose sideways
     above = goal.release_dp + goal.approach * goal.up
     # sideways far off: towards the approach point (no lower than it); aligned: down onto the release pose
     lift = max(0.0, float(np.dot(x - above, goal.up)))  # already higher than the approach: stay there
@@ -156,11 +158,8 @@ def planner_label(w: np.ndarray, goal: PlaceGoal, near: float, lead: int = 1) ->
     dist, step = float(np.linalg.norm(d)), lead * goal.step
     y = w[-1].copy()
     y[DELTA_P] = x + (d if dist <= step else d * step / dist)
-    qt = goal.release_q if np.dot(goal.release_q, q) >= 0 else -goal.release_q
-    ang = 2 * np.arccos(min(1.0, abs(float(np.dot(qt, q)))))
-    s = 1.0 if ang <= lead * goal.turn else lead * goal.turn / ang
-    qn = (1 - s) * q + s * qt  # nlerp: steps of a few degrees
-    y[QUAT] = qn / np.linalg.norm(qn)
+    ang = float(quat_angle(quat_mul(quat_conj(q), goal.release_q)))
+    y[QUAT] = quat_slerp(q, goal.release_q, 1.0 if ang <= lead * goal.turn else lead * goal.turn / ang)  # q's side
     return y, float(np.linalg.norm(off) < near)
 
 
@@ -240,20 +239,21 @@ def dagger(workdir: str, data: str, out: str, cfg: DaggerConfig = DaggerConfig()
     t0 = time.perf_counter()
     horizon = cfg.horizon or auto_horizon(data)
     src, rounds, extra = Path(workdir), [], []
-    seqs, parts = split_sequences(data, load_config(src))  # the same demos and split every round
-    train = {seqs[i].name: seqs[i] for i in parts["train"]}
     if cfg.expert not in EXPERTS:
         raise ValueError(f"unknown DAgger expert {cfg.expert!r}; choose one of {', '.join(EXPERTS)}")
+    run_cfg = load_config(src)
+    seqs, parts = split_sequences(data, run_cfg)  # the same demos and split every round
+    train = {seqs[i].name: seqs[i] for i in parts["train"]}
     goal = place_goal(list(train.values())) if cfg.expert == "planner" else None
-    lead = net_model(load_config(src), "manip").lead
+    lead = net_model(run_cfg, "manip").lead
     for k in range(1, cfg.iterations + 1):
         wins, stats = rollout_manip_windows(str(src), data, list(train), horizon, progress)
         if goal is None:
             extra += [label_rollout(w, train[n], cfg.search_ahead, cfg.release_near) for n, w in wins.items() if w]
         else:
-            for w in (w for ws in wins.values() for w in ws):
-                y, lab = planner_label(w, goal, cfg.release_near, lead)
-                extra.append((w[None], y[None], np.asarray([lab], np.float32)))
+            for ws in (ws for ws in wins.values() if ws):  # one (windows, labels, events) block per rollout
+                ys, labs = zip(*(planner_label(w, goal, cfg.release_near, lead) for w in ws))
+                extra.append((np.stack(ws), np.stack(ys), np.asarray(labs, np.float32)))
         dst = Path(out) / f"iter_{k}"
         if dst.exists():
             shutil.rmtree(dst)

@@ -326,12 +326,15 @@ def _mug() -> TaskSpec:
 
 
 CUBE_FIT = Fit((-0.01, -0.01, 0.014), 45.0, 1.375)
+# m a side between the fitted cube and its hole. Wider does not replay the thesis' cubes better (cubeFit,
+# free: +0/+10/+30 mm give 2.0/0.5/1.0 %: they fall in off-centre or tilted; benchmarks/replay_slot_clearance.py)
+CUBE_SLOT_CLEARANCE = 0.006
 
 
-def _cube() -> TaskSpec:
+def _cube(clearance: float = CUBE_SLOT_CLEARANCE) -> TaskSpec:
     obj = _station(0.0, -0.08, 0.02)
     tgt = (obj[0] + 0.042, obj[1] + 0.32, TABLE_TOP_Z)
-    hole, wall, floor_t, h = 0.02 * CUBE_FIT.scale + 0.006, 0.04, 0.01, 0.05
+    hole, wall, floor_t, h = 0.02 * CUBE_FIT.scale + clearance, 0.04, 0.01, 0.05
     outer = hole + wall
     spec = TaskSpec(
         name="cube_slot", object_name="cube", target_name="slot",
