@@ -68,6 +68,9 @@ def _eval_flags(p: argparse.ArgumentParser) -> None:
                         "head) or thesis (the thesis' loop, echoed channels, release by channel drift)")
     p.add_argument("--event-threshold", type=float, default=0.5,
                    help="grounded loop: the event heads' probability at which the hand closes / lets go")
+    p.add_argument("--temporal-ensemble", action="store_true",
+                   help="nets trained with model.chunk > 1: execute the mean of every chunk's prediction for the "
+                        "step (ACT's temporal ensembling) instead of the newest window's next pose")
     p.add_argument("--backend", choices=("auto", "mjx", "cpu"), default="mjx",
                    help="mjx (batched; GPUs), cpu (CPU MuJoCo one env at a time, the same policy: faster than "
                         "MJX without a GPU), auto (cpu where JAX has only the CPU)")
@@ -91,7 +94,8 @@ def eval_config(args: argparse.Namespace, **kw):
     from .run import EvalConfig
 
     return EvalConfig(n=args.n, batch=args.batch, horizon=args.horizon, policy=args.policy,
-                      event_threshold=args.event_threshold, pos_range=args.pos_range,
+                      event_threshold=args.event_threshold, temporal_ensemble=args.temporal_ensemble,
+                      pos_range=args.pos_range,
                       spawn=args.spawn, backend=args.backend,
                       wrist_max_speed=args.wrist_max_speed, wrist_max_turn_deg=args.wrist_max_turn,
                       **solver_overrides(args), **kw)

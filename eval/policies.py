@@ -46,9 +46,9 @@ import jax.numpy as jnp
 from mjx_scenes.control import Command
 from mjx_scenes.frames import IDENTITY_QUAT, quat_conj, quat_mul, quat_rotate
 from mjx_scenes.rules import FINGER_CHANNEL_MATRIX
-from record.iteration import CHANNELS, N_CHANNELS, hand_pose_from_iteration, iteration_from_poses
-from train.data import WINDOW, next_from_lead, prefix_from_reach, to_absolute
-from train.models import ModelConfig, build, predict, event_logit
+from record.iteration import CHANNELS, N_CHANNELS, N_POSE, POSE, hand_pose_from_iteration, iteration_from_poses
+from train.data import WINDOW, chunk_to_absolute, next_from_lead, prefix_from_reach, to_absolute
+from train.models import ModelConfig, build, event_logit, predict, predict_chunk
 
 from .flags import POLICIES
 
@@ -74,13 +74,38 @@ class PolicyFn(Protocol):
     def act(self, params: Any, carry: Any, obs: Observation) -> tuple[Command, Any]: ...
 
 
-def net_output(cfg: ModelConfig, params: Any, lo: Any, span: Any, step: Any, win: Any) -> tuple[Any, Any]:
+def net_outputs(cfg: ModelConfig, params: Any, lo: Any, span: Any, step: Any, win: Any) -> tuple[Any, Any, Any]:
     """One window (10, 20) -> the next iteration, unscaled (the Scaler's arithmetic, traceable; a
-    residual net's step added to the last row), and the release head's logit (-1e9 without one)."""
+    residual net's step added to the last row), the release head's logit (-1e9 without one), and the
+    (chunk, 7) poses it predicts for the next `cfg.chunk` rows (the first is the next iteration's)."""
     x = ((win - lo) / span)[None].astype(jnp.float32)
     raw = build(cfg).apply(params, x)
-    out = to_absolute(predict(cfg, raw)[0], x[0], step if cfg.residual else None, jnp) * span + lo
-    return next_from_lead(out, win[-1], cfg.lead, jnp), event_logit(cfg, raw)[0]
+    st = step if cfg.residual else None
+    out = to_absolute(predict(cfg, raw)[0], x[0], st, jnp) * span + lo
+    out = next_from_lead(out, win[-1], cfg.lead, jnp)
+    later = chunk_to_absolute(predict_chunk(cfg, raw)[0], x[0], st, jnp) * span[POSE] + lo[POSE]
+    return out, event_logit(cfg, raw)[0], jnp.concatenate([out[None, POSE], later], axis=0)
+
+
+def net_output(cfg: ModelConfig, params: Any, lo: Any, span: Any, step: Any, win: Any) -> tuple[Any, Any]:
+    """`net_outputs` without the chunk: the next iteration and the release logit."""
+    return net_outputs(cfg, params, lo, span, step, win)[:2]
+
+
+def ensemble_plan(plan: Any, weight: Any, chunk: Any, valid: Any) -> tuple[Any, Any, Any]:
+    """ACT's temporal ensembling, one control step: the running sums of the poses predicted for the
+    next rows (`plan` (C, 7), `weight` (C,)) move on a row, the new chunk (C, 7; `valid` (C,) masks a
+    shorter net's padding) joins them, and the pose for the next row is the mean of every prediction
+    made for it (its rotation: the sign-aligned quaternion mean, renormalised)."""
+    plan = jnp.concatenate([plan[1:], jnp.zeros_like(plan[:1])])
+    weight = jnp.concatenate([weight[1:], jnp.zeros_like(weight[:1])])
+    q = chunk[:, 3:]
+    q = jnp.where(jnp.sum(q * plan[:, 3:], axis=-1, keepdims=True) < 0, -q, q)
+    plan = plan + valid[:, None] * jnp.concatenate([chunk[:, :3], q], axis=1)
+    weight = weight + valid
+    mean = plan[0] / jnp.maximum(weight[0], 1e-9)
+    quat = mean[3:] / jnp.maximum(jnp.linalg.norm(mean[3:]), 1e-9)
+    return jnp.concatenate([mean[:3], quat]), plan, weight
 
 
 def switch_window(win: Any, it_manip: Any, strategy: str, xp: Any = jnp) -> Any:
@@ -102,6 +127,8 @@ class LoopCarry(NamedTuple):
     rel_quat: Any  # (4,)
     last_hand: Any  # (3,) the hand's and the object's positions a step ago (is it still moving?)
     last_obj: Any
+    plan: Any  # (C, 7) chunked nets: the sums of the poses predicted for the next C rows (ensemble_plan)
+    plan_weight: Any  # (C,) how many predictions each sum holds
 
 
 @dataclass(frozen=True)
@@ -113,6 +140,12 @@ class ThesisLoop:
     convention: str
     phase_start: str
     manip_frame: str = "hand"  # whose pose the manip net's iterations give (record.iteration)
+    # Chunked nets (train.models.ModelConfig.chunk): execute the mean of every chunk's prediction for
+    # the step (ACT's temporal ensembling) rather than the newest window's next pose. Measured on the
+    # main job's cube demos, 32 training starts: ensembled 0/32 (the carry slows and stops 8-24 cm
+    # short: the far predictions' shrinkage reaches the hand), the newest prediction 18/32 (the
+    # chunk then only shapes what the net learnt). Off by default.
+    temporal_ensemble: bool = False
     name: str = "thesis"
 
     def init(self, params: Any, win0: Any) -> LoopCarry:
@@ -120,7 +153,12 @@ class ThesisLoop:
         no, one = jnp.asarray(False), jnp.asarray(IDENTITY_QUAT, f)
         far = jnp.full(3, 1e3, f)
         return LoopCarry(win0.astype(f), no, jnp.asarray(True), jnp.zeros(N_CHANNELS, f), no, no, jnp.zeros(3, f), one,
-                         jnp.zeros(3, f), one, far, far)
+                         jnp.zeros(3, f), one, far, far, jnp.zeros((self.n_plan, N_POSE), f), jnp.zeros(self.n_plan, f))
+
+    @property
+    def n_plan(self) -> int:
+        """The rows ahead the chunked nets predict (1: no chunks, each step acts on its own prediction)."""
+        return max(self.reach_cfg.chunk, self.manip_cfg.chunk)
 
     def observe(self, a: Any, c: LoopCarry, obs: Observation) -> LoopCarry:
         """The measured iteration joins the window (in the manip frame once grasped; at the grasp the
@@ -138,12 +176,34 @@ class ThesisLoop:
         rel_quat = quat_mul(quat_conj(obs.hand_quat, jnp), obs.obj_quat, jnp)
         rel_pos = quat_rotate(quat_conj(obs.hand_quat, jnp), obs.obj_pos - obs.hand_pos, jnp)
         return c._replace(win=win.astype(c.win.dtype), phase=phase, fresh=jnp.asarray(False), grip=grip,
-                          rel_pos=jnp.where(switch, rel_pos, c.rel_pos), rel_quat=jnp.where(switch, rel_quat, c.rel_quat))
+                          rel_pos=jnp.where(switch, rel_pos, c.rel_pos), rel_quat=jnp.where(switch, rel_quat, c.rel_quat),
+                          # a new phase, a new frame: the reach net's plans do not carry over
+                          plan=jnp.where(switch, 0.0, c.plan), plan_weight=jnp.where(switch, 0.0, c.plan_weight))
+
+    def predict_all(self, a: Any, c: LoopCarry) -> tuple[Any, Any, Any, Any]:
+        """The current phase's net: the next iteration, the event logit, its chunk padded to (C, 7)
+        and the chunk's valid rows (C,)."""
+        n = self.n_plan
+
+        def one(cfg: ModelConfig, params: Any, lo: Any, span: Any, step: Any) -> tuple[Any, Any, Any, Any]:
+            it, z, chunk = net_outputs(cfg, params, lo, span, step, c.win)
+            pad = jnp.broadcast_to(chunk[-1:], (n - cfg.chunk, N_POSE))
+            return it, z, jnp.concatenate([chunk, pad]), jnp.arange(n) < cfg.chunk
+
+        m = one(self.manip_cfg, a.manip, a.manip_lo, a.manip_span, a.manip_step)
+        r = one(self.reach_cfg, a.reach, a.reach_lo, a.reach_span, a.reach_step)
+        return tuple(jnp.where(c.phase, mi, ri) for mi, ri in zip(m, r))
 
     def predict(self, a: Any, c: LoopCarry) -> tuple[Any, Any]:
-        it_m, z_m = net_output(self.manip_cfg, a.manip, a.manip_lo, a.manip_span, a.manip_step, c.win)
-        it_r, z_r = net_output(self.reach_cfg, a.reach, a.reach_lo, a.reach_span, a.reach_step, c.win)
-        return jnp.where(c.phase, it_m, it_r), jnp.where(c.phase, z_m, z_r)
+        return self.predict_all(a, c)[:2]
+
+    def planned(self, a: Any, c: LoopCarry) -> tuple[Any, Any, LoopCarry]:
+        """The next iteration and event logit; with chunked nets its pose is the temporal ensemble."""
+        it, z, chunk, valid = self.predict_all(a, c)
+        if self.n_plan == 1 or not self.temporal_ensemble:
+            return it, z, c
+        pose, plan, weight = ensemble_plan(c.plan, c.plan_weight, chunk, valid.astype(chunk.dtype))
+        return jnp.concatenate([it[:POSE.start], pose]), z, c._replace(plan=plan, plan_weight=weight)
 
     def wrist(self, a: Any, c: LoopCarry, it: Any, obs: Observation) -> tuple[Any, Any]:
         ref_pos = jnp.where(c.phase, a.target_pos, obs.obj_pos)
@@ -157,8 +217,7 @@ class ThesisLoop:
         return hp, hq
 
     def act(self, a: Any, carry: LoopCarry, obs: Observation) -> tuple[Command, LoopCarry]:
-        c = self.observe(a, carry, obs)
-        it, _ = self.predict(a, c)
+        it, _, c = self.planned(a, self.observe(a, carry, obs))
         hp, hq = self.wrist(a, c, it, obs)
         return Command(hp, hq, it[CHANNELS]), c
 
@@ -177,8 +236,7 @@ class GroundedLoop(ThesisLoop):
     name: str = "grounded"
 
     def act(self, a: Any, carry: LoopCarry, obs: Observation) -> tuple[Command, LoopCarry]:
-        c = self.observe(a, carry, obs)
-        it, z = self.predict(a, c)
+        it, z, c = self.planned(a, self.observe(a, carry, obs))
         lo = jnp.where(c.phase, a.manip_lo, a.reach_lo)
         it = jnp.clip(it, lo, lo + jnp.where(c.phase, a.manip_span, a.reach_span))
         hp, hq = self.wrist(a, c, it, obs)
@@ -203,13 +261,15 @@ class GroundedLoop(ThesisLoop):
 
 
 def make_policy(name: str, reach_cfg: ModelConfig, manip_cfg: ModelConfig, convention: str,
-                phase_start: str, manip_frame: str = "hand", threshold: float = GroundedLoop.threshold) -> ThesisLoop:
+                phase_start: str, manip_frame: str = "hand", threshold: float = GroundedLoop.threshold,
+                temporal_ensemble: bool = False) -> ThesisLoop:
     if name == "thesis":
-        return ThesisLoop(reach_cfg, manip_cfg, convention, phase_start, manip_frame)
+        return ThesisLoop(reach_cfg, manip_cfg, convention, phase_start, manip_frame, temporal_ensemble)
     if name == "grounded":
         if not 0.0 < threshold < 1.0:
             raise ValueError(f"event threshold {threshold}: must be a probability strictly between 0 and 1")
-        return GroundedLoop(reach_cfg, manip_cfg, convention, phase_start, manip_frame, threshold=threshold)
+        return GroundedLoop(reach_cfg, manip_cfg, convention, phase_start, manip_frame, temporal_ensemble,
+                            threshold=threshold)
     raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(POLICIES)}")
 
 
@@ -219,4 +279,4 @@ def default_policy(manip_cfg: ModelConfig) -> str:
 
 
 __all__ = ["POLICIES", "WINDOW", "GroundedLoop", "LoopCarry", "Observation", "PolicyFn", "ThesisLoop",
-           "default_policy", "make_policy", "net_output", "switch_window"]
+           "default_policy", "ensemble_plan", "make_policy", "net_output", "net_outputs", "switch_window"]

@@ -39,6 +39,7 @@ DELTA_P = slice(N_CHANNELS, N_CHANNELS + 3)
 QUAT = slice(N_CHANNELS + 3, N_CHANNELS + 7)
 POSE = slice(N_CHANNELS, N_CHANNELS + 7)
 N_FEATURES = N_CHANNELS + 7
+N_POSE = 7  # a pose within POSE: position [0:3], quaternion [3:7] (w-first)
 
 
 def reference_pose(demo: Demo) -> tuple[np.ndarray, np.ndarray]:

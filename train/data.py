@@ -24,7 +24,7 @@ import numpy as np
 
 from mjx_scenes.rules import GraspRules, sum_sensors
 from record.dataset import Dataset
-from record.iteration import CHANNELS, N_CHANNELS, N_FEATURES, POSE, QUAT, iteration
+from record.iteration import CHANNELS, N_CHANNELS, N_FEATURES, N_POSE, POSE, QUAT, iteration
 
 WINDOW = 10
 PHASE_STARTS = ("reach", "repeat", "shifted")
@@ -194,12 +194,16 @@ def windows(seqs: list[DemoSeq], phase: str, strategy: str = "shifted") -> tuple
 
 
 def labelled_windows(seqs: list[DemoSeq], phase: str, strategy: str = "shifted",
-                     lead: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     lead: int = 1, chunk: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """`windows` and (N,) event labels: 1 where the next row is at or past the phase's event (the
     reach: the final closing; the manip: the release). lead: the pose of the label is that of the
-    row `lead` rows ahead (the phase's last row where it ends sooner); the channels stay the next row's."""
+    row `lead` rows ahead (the phase's last row where it ends sooner); the channels stay the next row's.
+    chunk: y gains (chunk - 1) x 7 columns, the poses of the chunk - 1 rows after the next one (the
+    phase's last row where it ends sooner), unscaled (train.models.ModelConfig.chunk)."""
     if lead < 1:
         raise ValueError(f"lead {lead}: must be at least 1 row")
+    if chunk < 1 or (chunk > 1 and lead > 1):
+        raise ValueError(f"chunk {chunk} (lead {lead}): a chunk is at least 1 row, and a chunked label has lead 1")
     xs, ys, ls = [], [], []
     for s in seqs:
         rows, first = phase_rows(s, phase, strategy)
@@ -209,13 +213,14 @@ def labelled_windows(seqs: list[DemoSeq], phase: str, strategy: str = "shifted",
         xs.append(np.stack([rows[i - WINDOW:i] for i in idx]))
         y = rows[idx].copy()
         y[:, POSE] = rows[np.minimum(idx + lead - 1, len(rows) - 1)][:, POSE]
-        ys.append(y)
+        ahead = [rows[np.minimum(idx + k, len(rows) - 1)][:, POSE] for k in range(1, chunk)]
+        ys.append(np.concatenate([y, *ahead], axis=1))
         # the row index in the demo: manip sequences start WINDOW - 1 prefix rows before the grasp row
         demo_row = idx + (s.grasp_row - (WINDOW - 1) if phase == "manip" else 0)
         event = s.release_row if phase == "manip" else s.closing_row if phase == "reach" else -1
         ls.append(((event >= 0) & (demo_row >= event)).astype(np.float32))
     if not xs:
-        return np.zeros((0, WINDOW, N_FEATURES)), np.zeros((0, N_FEATURES)), np.zeros(0, np.float32)
+        return np.zeros((0, WINDOW, N_FEATURES)), np.zeros((0, N_FEATURES + N_POSE * (chunk - 1))), np.zeros(0, np.float32)
     return np.concatenate(xs), np.concatenate(ys), np.concatenate(ls)
 
 
@@ -276,23 +281,51 @@ def next_from_lead(out: Any, last: Any, lead: int, xp: Any = np) -> Any:
     return xp.where(pose, last + (out - last) / lead, out)
 
 
+def chunk_divisor(chunk: int, step_scale: Any, xp: Any = np) -> Any:
+    """(chunk - 1, 7): a residual chunk's unit per later row, k + 1 steps' spread for the row k + 1
+    ahead, so that each pose of the chunk is learnt at the scale of one step (a steady speed gives
+    one value for all of them)."""
+    k = xp.arange(2, chunk + 1, dtype=xp.float32)[:, None]
+    return k * xp.asarray(step_scale)[POSE][None]
+
+
+def chunk_to_absolute(pred: Any, x: Any, step_scale: Any, xp: Any = np) -> Any:
+    """(B, chunk - 1, 7) scaled chunk outputs -> the poses of the rows after the next, scaled."""
+    if step_scale is None:
+        return pred
+    return x[..., -1, None, POSE] + pred * chunk_divisor(pred.shape[-2] + 1, step_scale, xp)
+
+
+def label_shift_of_last_row(shift: Any, step_scale: Any, chunk: int, event_head: bool, xp: Any = np) -> Any:
+    """(B, label columns): how a residual label changes when the window's last row moves by `shift`
+    (B, 20), scaled (the trainer's input noise): each step is measured from that row."""
+    it = xp.where(xp.asarray(RESIDUAL), -shift / xp.asarray(step_scale), 0.0)
+    parts = [it] + ([xp.zeros_like(it[:, :1])] if event_head else [])
+    if chunk > 1:
+        parts.append((-shift[:, None, POSE] / chunk_divisor(chunk, step_scale, xp)).reshape(shift.shape[0], -1))
+    return xp.concatenate(parts, axis=1)
+
+
 def phase_data(seqs: list[DemoSeq], parts: dict[str, np.ndarray], phase: str, strategy: str,
-               event_head: bool = False, residual: bool = False, lead: int = 1) -> PhaseData:
+               event_head: bool = False, residual: bool = False, lead: int = 1, chunk: int = 1) -> PhaseData:
     """event_head: y gains a 21st column, the event label (unscaled 0/1). residual: y's 20
     values are the step from the window's last row, in units of the training steps' spread.
-    lead: the label's pose is `lead` rows ahead (train.models.ModelConfig.lead)."""
+    lead: the label's pose is `lead` rows ahead (train.models.ModelConfig.lead). chunk: the poses of
+    the chunk - 1 rows after the next follow (after the event label), residual as `chunk_divisor` says."""
     train = [seqs[i] for i in parts["train"]]
     sc = Scaler.fit(scaler_rows(train, phase))
-    x, y = {}, {}
+    lo, span = sc.lo[POSE], sc.span[POSE]
+    x, y, ahead, events = {}, {}, {}, {}
     for name, idx in parts.items():
-        xi, yi, li = labelled_windows([seqs[i] for i in idx], phase, strategy, lead)
+        xi, yi, events[name] = labelled_windows([seqs[i] for i in idx], phase, strategy, lead, chunk)
         x[name] = sc.scale(xi).astype(np.float32)
-        y[name] = sc.scale(yi).astype(np.float32)
-        if event_head:
-            y[name] = np.concatenate([y[name], li[:, None]], axis=1)
+        y[name] = sc.scale(yi[:, :N_FEATURES]).astype(np.float32)
+        ahead[name] = ((yi[:, N_FEATURES:].reshape(len(yi), chunk - 1, N_POSE) - lo) / span).astype(np.float32)
     step = step_scale_of(x["train"], y["train"]) if residual else None
-    if residual:
-        for name in y:
-            y[name][:, :N_FEATURES] = np.where(RESIDUAL, (y[name][:, :N_FEATURES] - x[name][:, -1]) / step,
-                                               y[name][:, :N_FEATURES])
+    for name in y:
+        if residual:
+            y[name] = np.where(RESIDUAL, (y[name] - x[name][:, -1]) / step, y[name]).astype(np.float32)
+            ahead[name] = ((ahead[name] - x[name][:, -1, None, POSE]) / chunk_divisor(chunk, step)).astype(np.float32)
+        cols = [y[name]] + ([events[name][:, None]] if event_head else []) + [ahead[name].reshape(len(y[name]), -1)]
+        y[name] = np.concatenate(cols, axis=1).astype(np.float32)
     return PhaseData(sc, x, y, step)

@@ -185,7 +185,8 @@ def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool 
                                config=asdict(cfg), nets={})
     for net in nets:
         mcfg = net_model(cfg, net)
-        pdata = phase_data(seqs, parts, net, cfg.phase_start, mcfg.event_head, mcfg.residual, mcfg.lead)
+        pdata = phase_data(seqs, parts, net, cfg.phase_start, mcfg.event_head, mcfg.residual, mcfg.lead,
+                           mcfg.chunk)
         trainer = Trainer(net, mcfg, cfg.optim, pdata, cfg.seed, wd, progress)
         params, res = trainer.fit(resume=resume)
         pred_fn = jax.jit(trainer.predict_fn())

@@ -21,7 +21,7 @@ import optax
 import orbax.checkpoint as ocp
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from .data import N_FEATURES, RESIDUAL, WINDOW, PhaseData
+from .data import N_FEATURES, WINDOW, PhaseData, label_shift_of_last_row
 from .models import ModelConfig, build, per_example_loss, predict
 
 
@@ -86,7 +86,8 @@ class Trainer:
                      + self.opt.input_noise * jax.random.normal(k2, x.shape, x.dtype))
             x = x + noise
             if self.data.step_scale is not None:  # a residual label is the step from the (now noisy) last row
-                y = y.at[:, :N_FEATURES].add(jnp.where(RESIDUAL, -noise[:, -1] / jnp.asarray(self.data.step_scale), 0.0))
+                y = y + label_shift_of_last_row(noise[:, -1], self.data.step_scale, self.model_cfg.chunk,
+                                                self.model_cfg.event_head, jnp)
 
         def loss(params):
             per = per_example_loss(self.model_cfg, self.model.apply(params, x), y)

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 
 from .data import N_FEATURES
-from record.iteration import CHANNELS
+from record.iteration import CHANNELS, N_POSE
 
 MODEL_KINDS = ("thesis_lstm", "mlp1", "mlp5", "bc_rnn")
 INPUTS = ("all", "pose")
@@ -63,6 +63,13 @@ class ModelConfig:
     # spawns over 12 held-out starts: 14 and 5 successes for seeds 0 and 1), measured: 3 members gave
     # 6 and 9, so it is not the default (benchmarks/results/closed_loop/candidates_cpu.json).
     members: int = 1
+    # Action chunking (ACT, Zhao et al. 2023): the net also predicts the poses of the chunk - 1 rows
+    # after the next one, and the closed loop executes, each step, the mean of every prediction made
+    # for that step by the last `chunk` windows (temporal ensembling, eval.policies). The demos pause
+    # (the synthetic cube demos hold still for two rows at the grasp, then accelerate from 1 mm a
+    # step); a one-step net that reads its speed off the window then stalls there or crawls, while
+    # a chunk predicted at the pause already holds the lift that follows it. 1 = off.
+    chunk: int = 1
 
 
 def visible(x: jnp.ndarray, inputs: str, history: int) -> jnp.ndarray:
@@ -122,9 +129,16 @@ class MLPNet(nn.Module):
         return nn.Dense(self.out, name="head")(h)
 
 
+def _n_iteration(cfg: ModelConfig) -> int:
+    """The outputs that give the next iteration (the mixture's parameters, or the 20 values)."""
+    return N_FEATURES * cfg.gmm_modes * 2 + cfg.gmm_modes if cfg.gmm_modes else N_FEATURES
+
+
 def build(cfg: ModelConfig) -> nn.Module:
-    out = N_FEATURES * cfg.gmm_modes * 2 + cfg.gmm_modes if cfg.gmm_modes else N_FEATURES
-    out += int(cfg.event_head)
+    if cfg.chunk < 1 or (cfg.chunk > 1 and (cfg.gmm_modes or cfg.lead > 1)):
+        raise ValueError(f"model chunk {cfg.chunk}: must be >= 1, and a chunked net has no mixture head and lead 1")
+    # the layout: the next iteration, the release logit (event_head), the chunk's later poses
+    out = _n_iteration(cfg) + int(cfg.event_head) + N_POSE * (cfg.chunk - 1)
     if cfg.kind in ("thesis_lstm", "bc_rnn"):
         cls, kw = LSTMNet, dict(hidden=cfg.hidden, layers=cfg.layers, out=out, inputs=cfg.inputs, history=cfg.history)
     elif cfg.kind in ("mlp1", "mlp5"):
@@ -162,14 +176,26 @@ def gmm_parts(raw: jnp.ndarray, cfg: ModelConfig) -> tuple[jnp.ndarray, jnp.ndar
 
 
 def _iteration_part(cfg: ModelConfig, raw: jnp.ndarray) -> jnp.ndarray:
-    return raw[:, :-1] if cfg.event_head else raw
+    return raw[:, :_n_iteration(cfg)]
+
+
+def _chunk_part(cfg: ModelConfig, raw: jnp.ndarray) -> jnp.ndarray:
+    start = _n_iteration(cfg) + int(cfg.event_head)
+    return raw[:, start:start + N_POSE * (cfg.chunk - 1)].reshape(raw.shape[0], cfg.chunk - 1, N_POSE)
 
 
 @_over_members
 def event_logit(cfg: ModelConfig, raw: jnp.ndarray) -> jnp.ndarray:
     """(B,) the release head's logit; a large negative constant for nets without one (never release
     on a decision: the thesis' channel rule alone does)."""
-    return raw[:, -1] if cfg.event_head else jnp.full(raw.shape[:1], -1e9, raw.dtype)
+    return raw[:, _n_iteration(cfg)] if cfg.event_head else jnp.full(raw.shape[:1], -1e9, raw.dtype)
+
+
+@_over_members
+def predict_chunk(cfg: ModelConfig, raw: jnp.ndarray) -> jnp.ndarray:
+    """(B, chunk - 1, 7) the poses of the rows after the next (scaled; residual as train.data
+    chunk_divisor says); (B, 0, 7) for an unchunked net."""
+    return _chunk_part(cfg, raw)
 
 
 @_over_members
@@ -195,7 +221,10 @@ def per_example_loss(cfg: ModelConfig, raw: jnp.ndarray, y: jnp.ndarray) -> jnp.
         logp = -0.5 * (((target[:, None] - mu) / std) ** 2 + 2 * jnp.log(std) + jnp.log(2 * jnp.pi)).sum(-1)
         loss = -jax.nn.logsumexp(jax.nn.log_softmax(logits) + logp, axis=-1)
     if cfg.event_head:
-        z, lab = raw[:, -1], y[:, N_FEATURES]
+        z, lab = raw[:, _n_iteration(cfg)], y[:, N_FEATURES]
         bce = jnp.maximum(z, 0) - z * lab + jnp.log1p(jnp.exp(-jnp.abs(z)))
         loss = loss + cfg.event_weight * bce
+    if cfg.chunk > 1:  # the chunk's later poses, each at one step's scale: as much weight as the next row
+        ahead = y[:, N_FEATURES + int(cfg.event_head):]
+        loss = loss + jnp.mean((_chunk_part(cfg, raw).reshape(ahead.shape) - ahead) ** 2, axis=-1)
     return loss
