@@ -34,7 +34,7 @@ import numpy as np
 
 from mjx_scenes.frames import quat_angle, quat_conj, quat_mean, quat_mul, quat_slerp
 from record.dataset import Dataset
-from record.iteration import DELTA_P, N_FEATURES, QUAT, iteration
+from record.iteration import DELTA_P, N_FEATURES, N_POSE, QUAT, iteration
 from train.data import RESIDUAL, WINDOW, DemoSeq, phase_data
 
 from .flags import EXPERTS
@@ -210,8 +210,6 @@ def augmented_manip_data(run: Path, data: str, extra: list[tuple[np.ndarray, np.
     cfg = load_config(run)
     seqs, parts = split_sequences(data, cfg)
     mcfg = net_model(cfg, "manip")
-    if mcfg.chunk > 1:
-        raise ValueError(f"{run}: the manip net predicts chunks of {mcfg.chunk} rows; DAgger labels one step")
     pd = phase_data(seqs, parts, "manip", cfg.phase_start, mcfg.event_head, mcfg.residual, mcfg.lead)
     x = np.concatenate([e[0] for e in extra]) if extra else np.zeros((0, WINDOW, N_FEATURES))
     y = np.concatenate([e[1] for e in extra]) if extra else np.zeros((0, N_FEATURES))
@@ -225,6 +223,8 @@ def augmented_manip_data(run: Path, data: str, extra: list[tuple[np.ndarray, np.
         ys[:, :N_FEATURES] = np.where(RESIDUAL, np.clip(ys[:, :N_FEATURES], base.min(0), base.max(0)), ys[:, :N_FEATURES])
     if mcfg.event_head:
         ys = np.concatenate([ys, lab[:, None]], axis=1)
+    # the experts label one step: a chunked net's later rows are left unlabelled (NaN, masked in the loss)
+    ys = np.concatenate([ys, np.full((len(ys), N_POSE * (mcfg.chunk - 1)), np.nan, np.float32)], axis=1)
     pd.x["train"] = np.concatenate([pd.x["train"], xs])
     pd.y["train"] = np.concatenate([pd.y["train"], ys])
     return cfg, mcfg, pd

@@ -124,6 +124,14 @@ def test_a_chunked_net_learns_its_labels_and_gives_the_loop_its_chunk(chunked):
     win = jnp.asarray(pd.scaler.unscale(pd.x["train"][0]))
     it, z, chunk = net_outputs(cfg, params, lo, span, jnp.asarray(pd.step_scale), win)
     assert chunk.shape == (5, 7) and np.allclose(chunk[0], it[POSE]) and np.isfinite(float(z))
+    # a window labelled one step only (eval.dagger's): NaN chunk labels count for nothing
+    y = jnp.asarray(pd.y["train"][:8])
+    one_step = y.at[:, N_FEATURES + 1:].set(jnp.nan)
+    raw = build(cfg).apply(params, jnp.asarray(pd.x["train"][:8]))
+    unchunked = ModelConfig(hidden=16, event_head=True, residual=True)
+    np.testing.assert_allclose(per_example_loss(cfg, raw, one_step), per_example_loss(unchunked, raw[:, :N_FEATURES + 1],
+                                                                                      y[:, :N_FEATURES + 1]), rtol=1e-6)
+    assert np.all(np.asarray(per_example_loss(cfg, raw, y)) > np.asarray(per_example_loss(cfg, raw, one_step)))
 
 
 def test_the_loop_executes_the_newest_prediction_unless_asked_to_ensemble(chunked):

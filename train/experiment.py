@@ -45,6 +45,7 @@ class ExperimentConfig:
     phase_split: bool = True  # False: one LSTM over whole demos (a baseline)
     manip_frame: str = "hand"  # "object": manip rows give the held object's pose (record.iteration)
     residual_nets: str = "reach,manip"  # the nets that model.residual applies to (comma-separated)
+    chunk_nets: str = "manip"  # the nets that model.chunk applies to (the others predict one row)
     # model fields set for one net only: "manip:history=3,lead=2;reach:hidden=32" (model.* for both)
     net_overrides: str = ""
     seed: int = 0  # the nets' initialisation and minibatch order, and the split unless split_seed is set
@@ -130,7 +131,8 @@ def net_model(cfg: ExperimentConfig, net: str) -> ModelConfig:
     """The model of one net (the event head is that of a phase: none for a net over whole demos)."""
     m = override(cfg.model, net_overrides(cfg.net_overrides).get(net, []))
     return dataclasses.replace(m, event_head=m.event_head and net in ("reach", "manip"),
-                               residual=m.residual and net in cfg.residual_nets.split(","))
+                               residual=m.residual and net in cfg.residual_nets.split(","),
+                               chunk=m.chunk if net in cfg.chunk_nets.split(",") else 1)
 
 
 def _split_sizes(cfg: ExperimentConfig, n: int) -> tuple[int, int]:

@@ -226,5 +226,7 @@ def per_example_loss(cfg: ModelConfig, raw: jnp.ndarray, y: jnp.ndarray) -> jnp.
         loss = loss + cfg.event_weight * bce
     if cfg.chunk > 1:  # the chunk's later poses, each at one step's scale: as much weight as the next row
         ahead = y[:, N_FEATURES + int(cfg.event_head):]
-        loss = loss + jnp.mean((_chunk_part(cfg, raw).reshape(ahead.shape) - ahead) ** 2, axis=-1)
+        known = ~jnp.isnan(ahead)  # NaN: no chunk label (eval.dagger's windows label one step)
+        err = jnp.where(known, _chunk_part(cfg, raw).reshape(ahead.shape) - jnp.where(known, ahead, 0.0), 0.0)
+        loss = loss + jnp.sum(err ** 2, axis=-1) / jnp.maximum(jnp.sum(known, axis=-1), 1)
     return loss
