@@ -144,7 +144,8 @@ class ThesisLoop:
     # the step (ACT's temporal ensembling) rather than the newest window's next pose. Measured on the
     # main job's cube demos, 32 training starts: ensembled 0/32 (the carry slows and stops 8-24 cm
     # short: the far predictions' shrinkage reaches the hand), the newest prediction 18/32 (the
-    # chunk then only shapes what the net learnt). Off by default.
+    # chunk then only shapes what the net learnt; from held-out starts that net is no better than
+    # an unchunked one). Off by default.
     temporal_ensemble: bool = False
     name: str = "thesis"
 

@@ -68,7 +68,10 @@ class ModelConfig:
     # for that step by the last `chunk` windows (temporal ensembling, eval.policies). The demos pause
     # (the synthetic cube demos hold still for two rows at the grasp, then accelerate from 1 mm a
     # step); a one-step net that reads its speed off the window then stalls there or crawls, while
-    # a chunk predicted at the pause already holds the lift that follows it. 1 = off.
+    # a chunk predicted at the pause already holds the lift that follows it. 1 = off (the default:
+    # measured on the main job's data, 3 seeds, the manip net's chunks gained from the training
+    # starts, 34/96 against 18/96, and lost from the held-out ones, 49/192 against 62/192: they fit
+    # the training trajectories; benchmarks/results/closed_loop/candidates_cpu.json).
     chunk: int = 1
 
 
