@@ -19,6 +19,8 @@ from record.import_thesis import import_thesis
 from record.iteration import N_FEATURES, POSE
 from train.data import (
     RESIDUAL,
+    WINDOW,
+    DemoSeq,
     chunk_divisor,
     chunk_to_absolute,
     label_shift_of_last_row,
@@ -33,7 +35,8 @@ from .paths import thesis_demos
 
 
 @pytest.fixture(scope="module")
-def seqs(tmp_path_factory):
+def cube(tmp_path_factory):
+    """8 of the human's cubeFit demos, imported."""
     root = tmp_path_factory.mktemp("chunks")
     src, folder = thesis_demos() / "cubeFit", root / "src"
     folder.mkdir()
@@ -41,7 +44,12 @@ def seqs(tmp_path_factory):
         for part in ("reach", "manip"):
             shutil.copy(src / f"{part}{n}.txt", folder)
     import_thesis(folder, root / "cube", "cube_slot", progress=False)
-    return load_sequences(root / "cube")
+    return root / "cube"
+
+
+@pytest.fixture(scope="module")
+def seqs(cube):
+    return load_sequences(cube)
 
 
 def test_chunk_labels_are_the_poses_of_the_later_rows(seqs):
@@ -174,3 +182,43 @@ def test_temporal_ensembling_executes_the_mean_of_every_prediction_for_the_step(
     # a shorter net's padded rows do not count
     pose, plan, weight = ensemble_plan(plan, weight, b, jnp.array([1.0, 0, 0]))
     assert np.isclose(float(pose[0]), (3 + 12 + 11) / 3) and np.allclose(weight, [3, 1, 0])
+
+
+def test_a_steady_motion_gives_every_row_of_the_chunk_the_one_step_label():
+    """chunk_divisor's claim: at a constant speed the residual label of each later row (k + 1 steps
+    ahead, divided by k + 1) equals the next row's, so the chunk is learnt at one step's scale."""
+    n = 40
+    rows = np.zeros((n, N_FEATURES))
+    rows[:, 13] = 0.01 * np.arange(n)  # 1 cm a row along x, the rest still
+    rows[:, 16] = 1.0
+    rows[:, :13] = np.linspace(0, 500, n)[:, None]
+    seqs = [DemoSeq(f"d{i}", rows + i * 1e-3, 20) for i in range(3)]
+    pd = phase_data(seqs, dict(train=np.array([0]), valid=np.array([1]), test=np.array([2])), "manip", "shifted",
+                    residual=True, chunk=4)
+    y = pd.y["train"]  # the 19 windows of one demo's 20 manip rows
+    later = y[:, N_FEATURES:].reshape(len(y), 3, 7)
+    steady = slice(0, len(y) - 3)  # where the chunk's rows are all inside the phase (it then repeats its last row)
+    assert len(y) == 19 and np.ptp(y[steady, 13]) < 1e-4 * abs(y[0, 13])
+    np.testing.assert_allclose(later[steady, :, 0], np.repeat(y[steady, 13:14], 3, axis=1), rtol=1e-4)
+    assert later[-1, -1, 0] < 0.5 * y[-1, 13]  # past the end the pose stops: a shorter step per row
+
+
+def test_dagger_windows_join_a_chunked_run_with_their_chunk_unlabelled(cube, seqs, tmp_path):
+    """eval.dagger's one-step labels on a chunked manip net: the rollout windows join the training
+    set with NaN chunk columns (masked in the loss), the run's own windows keep theirs."""
+    import dataclasses
+    import json
+
+    from eval.dagger import augmented_manip_data
+    from train.experiment import PRESETS, override
+
+    cfg = override(PRESETS["small"], ["model.chunk=4", "n_test=2", "n_valid=2"])
+    (tmp_path / "config.json").write_text(json.dumps(dict(dataclasses.asdict(cfg), data=str(cube))))
+    x = np.stack([seqs[0].manip[:WINDOW]] * 3)
+    y = np.stack([seqs[0].manip[WINDOW]] * 3)
+    _, mcfg, pd = augmented_manip_data(tmp_path, str(cube), [(x, y, np.zeros(3, np.float32))])
+    assert mcfg.chunk == 4
+    ys = pd.y["train"]
+    assert ys.shape[1] == N_FEATURES + 1 + 3 * 7 and pd.y["valid"].shape[1] == ys.shape[1]
+    assert np.isnan(ys[-3:, N_FEATURES + 1:]).all() and not np.isnan(ys[:-3]).any()
+    assert np.isfinite(ys[-3:, :N_FEATURES + 1]).all()

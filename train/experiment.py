@@ -127,12 +127,19 @@ def net_overrides(text: str) -> dict[str, list[str]]:
     return out
 
 
+def _nets_named(text: str, what: str) -> list[str]:
+    names = [n for n in text.split(",") if n]
+    if bad := [n for n in names if n not in ("reach", "manip", "all")]:
+        raise ValueError(f"{what} {text!r}: unknown net(s) {bad}; name reach, manip or all, comma-separated")
+    return names
+
+
 def net_model(cfg: ExperimentConfig, net: str) -> ModelConfig:
     """The model of one net (the event head is that of a phase: none for a net over whole demos)."""
     m = override(cfg.model, net_overrides(cfg.net_overrides).get(net, []))
     return dataclasses.replace(m, event_head=m.event_head and net in ("reach", "manip"),
-                               residual=m.residual and net in cfg.residual_nets.split(","),
-                               chunk=m.chunk if net in cfg.chunk_nets.split(",") else 1)
+                               residual=m.residual and net in _nets_named(cfg.residual_nets, "residual_nets"),
+                               chunk=m.chunk if net in _nets_named(cfg.chunk_nets, "chunk_nets") else 1)
 
 
 def _split_sizes(cfg: ExperimentConfig, n: int) -> tuple[int, int]:
@@ -172,8 +179,9 @@ def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool 
     resolved = dict(asdict(cfg), data=str(data), data_fingerprint=fp)
     if resume and cfg_path.exists():
         old = json.loads(cfg_path.read_text())
-        if old.get("data_fingerprint") != fp or {k: v for k, v in old.items() if k != "data"} != \
-                {k: v for k, v in resolved.items() if k != "data"}:
+        # the old run's config with the fields added since at their defaults (what it was trained with)
+        filled = dict(asdict(load_config(wd)), data_fingerprint=old.get("data_fingerprint"))
+        if old.get("data_fingerprint") != fp or filled != {k: v for k, v in resolved.items() if k != "data"}:
             raise ValueError(f"{cfg_path}: --resume with a different config or dataset than the run it resumes")
     if jax.process_index() == 0:
         cfg_path.write_text(json.dumps(resolved, indent=1))
