@@ -179,6 +179,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="who labels the loop's states: the rollout's own demo, or the place planner (the synthetic "
                          "demonstrator's rule: over the demos' release pose, down, let go)")
     da.add_argument("--horizon", type=nonnegative_int, default=0, help="control steps a rollout; 0: from the demos")
+    da.add_argument("--fine-tune", action="store_true",
+                    help="retrain each round's manip net from the previous round's, not from a fresh initialisation")
     da.add_argument("--json", action="store_true")
     da.set_defaults(coordinator=None)
     se = sub.add_parser("sensitivity", help="per-env outcome agreement when each spawn moves by a tiny shift")
@@ -277,7 +279,8 @@ def main(argv: list[str] | None = None) -> int:
             from .sweep import parse_run
 
             run = parse_run(args.workdir, args.data)
-            s = dagger(run.workdir, run.data, args.out, DaggerConfig(iterations=args.iterations, horizon=args.horizon, expert=args.expert),
+            s = dagger(run.workdir, run.data, args.out, DaggerConfig(iterations=args.iterations, horizon=args.horizon, expert=args.expert,
+                                                                  fine_tune=args.fine_tune),
                        progress=not args.json)
             fmt = _format_dagger
         elif args.command == "select":

@@ -48,6 +48,10 @@ class DaggerConfig:
     release_near: float = 0.01  # m: a state is labelled "release" only this near the demo's release pose
     horizon: int = 0  # control steps per rollout; 0 = the evaluator's (1.2 x the longest demo)
     seed: int = 0
+    # Retrain each round's manip net from the previous round's (the run's own for round 1) instead of a
+    # fresh initialisation (seed + round): a round is then not also a new draw of the seed lottery,
+    # which alone spread closed-loop success 2-10/32 on the main job's data.
+    fine_tune: bool = False
 
 
 def nearest_ahead(path: np.ndarray, pos: np.ndarray, start: int, ahead: int) -> int:
@@ -233,7 +237,7 @@ def augmented_manip_data(run: Path, data: str, extra: list[tuple[np.ndarray, np.
 def dagger(workdir: str, data: str, out: str, cfg: DaggerConfig = DaggerConfig(), progress: bool = True) -> dict[str, Any]:
     """`iterations` rounds of rollouts, labels and a retrained manip net; each round's workdir is
     `out`/iter_<k> (a complete run: evaluate it with `eval reproduce --workdir`)."""
-    from train.experiment import load_config, net_model, split_sequences
+    from train.experiment import load_config, load_trained, net_model, split_sequences
     from train.loop import Trainer
 
     from .run import auto_horizon
@@ -262,11 +266,13 @@ def dagger(workdir: str, data: str, out: str, cfg: DaggerConfig = DaggerConfig()
         shutil.copytree(src, dst, ignore=shutil.ignore_patterns("tensorboard"))
         shutil.rmtree(dst / "checkpoints" / "manip", ignore_errors=True)
         ecfg, mcfg, pd = augmented_manip_data(dst, data, extra)
-        _, res = Trainer("manip", mcfg, ecfg.optim, pd, ecfg.seed + k, dst, progress).fit()
+        init = load_trained(src, "manip").params if cfg.fine_tune else None
+        _, res = Trainer("manip", mcfg, ecfg.optim, pd, ecfg.seed + k, dst, progress, init_params=init).fit()
         rounds.append(dict(iteration=k, workdir=str(dst), added_windows=int(sum(len(e[0]) for e in extra)),
                            rollouts=stats, manip_epochs=res.epochs, manip_valid=round(res.best_valid_loss, 5)))
         src = dst
     summary = dict(workdir=str(workdir), data=str(data), out=str(out), horizon=horizon, expert=cfg.expert,
+                   fine_tune=cfg.fine_tune,
                    place_goal=None if goal is None else {k: np.asarray(v).tolist() for k, v in asdict(goal).items()},
                    rounds=rounds,
                    seconds=round(time.perf_counter() - t0, 1))

@@ -93,6 +93,27 @@ def test_scaler_is_fitted_on_the_training_demos_only(cube):
     np.testing.assert_allclose(pd.scaler.lo, raw.min(0), rtol=1e-6)
 
 
+def test_a_trainer_fine_tunes_from_given_parameters_or_refuses_ones_that_do_not_fit(cube, tmp_path):
+    """eval.dagger --fine-tune: a round's manip net starts from the previous round's parameters (its
+    loss is that net's, not a fresh initialisation's); parameters of another architecture are refused."""
+    from train.loop import OptimConfig, Trainer
+
+    seqs = load_sequences(cube)
+    tr, va, te = split(len(seqs), 20, 18, 0)
+    pd = phase_data(seqs, dict(train=tr, valid=va, test=te), "reach", "shifted")
+    cfg, opt = ModelConfig(hidden=8), OptimConfig(max_epochs=2, batch_size=256)
+    first = Trainer("reach", cfg, opt, pd, 0, tmp_path / "a", progress=False)
+    params, _ = first.fit()
+    again = Trainer("reach", cfg, opt, pd, 5, tmp_path / "b", progress=False, init_params=params)
+    start = again.init_state()["params"]
+    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(start), jax.tree.leaves(params)))
+    fresh = Trainer("reach", cfg, opt, pd, 5, tmp_path / "c", progress=False).init_state()["params"]
+    tuned = again.valid_loss(start)
+    assert tuned == pytest.approx(first.valid_loss(params)) and tuned < first.valid_loss(fresh)
+    with pytest.raises(ValueError, match="do not fit"):
+        Trainer("reach", ModelConfig(hidden=16), opt, pd, 0, tmp_path / "d", progress=False, init_params=params).init_state()
+
+
 @pytest.mark.parametrize("kind", MODEL_KINDS)
 def test_every_model_maps_a_window_to_the_next_iteration_inside_scan(kind):
     cfg = ModelConfig(kind=kind, hidden=8, layers=2 if kind == "bc_rnn" else 1, gmm_modes=5 if kind == "bc_rnn" else 0)

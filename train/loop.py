@@ -64,9 +64,11 @@ class Trainer:
     """Trains one net on one PhaseData; state is a plain pytree so orbax saves and restores it."""
 
     def __init__(self, net: str, model_cfg: ModelConfig, opt: OptimConfig, data: PhaseData, seed: int,
-                 workdir: Path, progress: bool = True):
+                 workdir: Path, progress: bool = True, init_params: Any = None):
+        """init_params: start from these parameters (fine-tuning, eval.dagger) instead of the seed's
+        initialisation; the seed still orders the minibatches."""
         self.net, self.model_cfg, self.opt, self.data, self.seed = net, model_cfg, opt, data, seed
-        self.workdir, self.progress = Path(workdir), progress
+        self.workdir, self.progress, self.init_params = Path(workdir), progress, init_params
         self.model = build(model_cfg)
         self.tx = optax.adam(opt.lr)
         self.mesh = device_mesh()
@@ -104,6 +106,11 @@ class Trainer:
     def init_state(self) -> dict:
         key = jax.random.fold_in(jax.random.PRNGKey(self.seed), sum(map(ord, self.net)))
         params = self.model.init(key, jnp.zeros((1, WINDOW, N_FEATURES), jnp.float32))
+        if self.init_params is not None:
+            if jax.tree.structure(self.init_params) != jax.tree.structure(params) or any(
+                    a.shape != b.shape for a, b in zip(jax.tree.leaves(self.init_params), jax.tree.leaves(params))):
+                raise ValueError(f"{self.net}: the parameters to fine-tune from do not fit this net's architecture")
+            params = jax.tree.map(jnp.asarray, self.init_params)
         return jax.device_put(dict(params=params, opt_state=self.tx.init(params)), self.repl)
 
     @staticmethod
