@@ -197,6 +197,16 @@ def test_a_bad_calibration_file(tmp_path):
     assert proc.stderr.strip() == f"error: {tmp_path / 'none.json'}: No such file or directory"
 
 
+@pytest.mark.parametrize("setting, message", [
+    ("model.chunk=0", "error: model chunk 0: must be >= 1"),
+    ("chunk_nets=mainp", "error: chunk_nets 'mainp': unknown net(s) ['mainp']"),
+])
+def test_a_bad_model_setting_fails_before_anything_is_written(nohap, tmp_path, setting, message):
+    proc = run("train", "--data", str(nohap[0]), "--config", "small", "--set", setting, "--workdir",
+               str(tmp_path / "run"), ok=(1,))
+    assert proc.stderr.startswith(message) and not (tmp_path / "run").exists()
+
+
 def test_a_truncated_demo_is_named_by_train_and_by_check(nohap, tmp_path):
     ds = _copy(nohap[0], tmp_path)
     run("record", "check", str(ds), ok=(0,))

@@ -171,6 +171,11 @@ def one_step_errors(pred: np.ndarray, true: np.ndarray) -> dict[str, float]:
 def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool = False,
                    progress: bool = True) -> dict[str, Any]:
     check_phase_start(cfg.phase_start)
+    nets = ("reach", "manip") if cfg.phase_split else ("all",)
+    if cfg.model.chunk < 1:
+        raise ValueError(f"model chunk {cfg.model.chunk}: must be >= 1")
+    for net in nets:  # a bad model setting fails before anything is written or trained
+        build(net_model(cfg, net))
     t0 = time.perf_counter()
     wd = Path(workdir)
     wd.mkdir(parents=True, exist_ok=True)
@@ -187,7 +192,6 @@ def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool 
         cfg_path.write_text(json.dumps(resolved, indent=1))
     seqs, parts = split_sequences(data, cfg)
     tr, va, te = parts["train"], parts["valid"], parts["test"]
-    nets = ("reach", "manip") if cfg.phase_split else ("all",)
     out: dict[str, Any] = dict(data=str(data), workdir=str(wd), devices=jax.device_count(), processes=jax.process_count(),
                                backend=jax.default_backend(), demos=len(seqs), split=dict(train=len(tr), valid=len(va), test=len(te)),
                                test_demos=[seqs[i].name for i in te], valid_demos=[seqs[i].name for i in va],
