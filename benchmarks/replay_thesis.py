@@ -31,7 +31,7 @@ SETS = {  # section -> (name, task, folder under shared, hand, haptic)
               ("vizzy_hammer", "hammer_shelf", "Vizzy/hammer", "vizzy", "on")],
 }
 MODES = {"free": False, "pinned": True}
-KEYS = ("demos", "success", "success_without_grasp", "grasp_agreement", "grasped", "released", "outcomes", "seconds")
+KEYS = ("demos", "carry", "success", "success_without_grasp", "grasp_agreement", "grasped", "released", "outcomes", "release", "seconds")
 
 
 def main() -> int:
@@ -41,6 +41,8 @@ def main() -> int:
     p.add_argument("--shared", default=str(REPO.parent / "shared" / "thesis-demos"))
     p.add_argument("--work", default=str(REPO / "outputs" / "replay_thesis"))
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "replay_thesis.json"))
+    p.add_argument("--carry", default="kinematic", choices=("kinematic", "weld"),
+                   help="how a held object follows the hand (mjx_scenes.builder.SceneConfig.carry)")
     args = p.parse_args()
     sections = [s for s in args.sections.split(",") if s]
     modes = [m for m in args.modes.split(",") if m]
@@ -56,7 +58,7 @@ def main() -> int:
     out = Path(args.out)
     res = json.loads(out.read_text()) if out.exists() else {}
     res["command"] = ("python benchmarks/replay_thesis.py (each shared set imported with record import-thesis, "
-                      "then python -m record replay DATA [--pin-until-grasp] --json: every demo, CPU MuJoCo)")
+                      "then python -m record replay DATA [--pin-until-grasp] [--carry MODE] --json: every demo, CPU MuJoCo)")
     today = time.strftime("%Y-%m-%d")
     rows = []
     for section in sections:
@@ -68,7 +70,8 @@ def main() -> int:
                 import_thesis(Path(args.shared) / folder, ds, task, hand=hand, haptic=haptic, progress=False)
             entry = dict(folder=folder, task=task, hand=hand, haptic=haptic)
             for mode in modes:
-                s = replay_dataset(str(ds), None, progress=False, pin_until_grasp=MODES[mode])
+                s = replay_dataset(str(ds), None, progress=False, pin_until_grasp=MODES[mode], carry=args.carry)
+                (ds.parent / f"{name}_{mode}.json").write_text(json.dumps(s))  # per demo, beside the dataset
                 entry["free" if mode == "free" else "pinned_until_grasp"] = {k: s[k] for k in KEYS if k in s}
                 rows.append((section, name, mode, s))
                 print(f"{section:9s} {name:13s} {mode:6s} success {s['success']:.1%}  grasp ±2 {s['grasp_agreement']:.1%}"

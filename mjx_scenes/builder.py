@@ -30,7 +30,8 @@ WRIST_MODES = ("mocap", "joints")
 PRISM_SIDES = 20
 # Controller settings: control.py reads them every control step; the MjModel does not depend on them,
 # so `build_model` leaves them out of its cache key (a new wrist limit reuses the compiled model).
-CONTROLLER_FIELDS = ("wrist_max_speed", "wrist_max_angular_speed")
+CONTROLLER_FIELDS = ("wrist_max_speed", "wrist_max_angular_speed", "carry")
+CARRY_MODES = ("kinematic", "weld")
 
 
 @dataclass(frozen=True)
@@ -60,8 +61,17 @@ class SceneConfig:
     wrist_max_speed: float = float("inf")  # m/s
     wrist_max_angular_speed: float = float("inf")  # rad/s
     grasp_weld_solref: tuple[float, float] = (0.01, 1.0)
+    # How a held object follows the hand (CARRY_MODES). "kinematic": every substep it is put at the hand
+    # pose times the grasp's relpose with zero velocity, so nothing pushes or tilts it while held and it
+    # is released at rest, as Unity's held object (kinematic, parented to the hand; thesis-system.md
+    # §2.1.2-2.1.4). "weld": the soft `grasp_weld` constraint (the pipeline's design up to 2026-12): the
+    # fingers, the table and the target push and tilt the object while held, and the release gives it the
+    # hand's velocity. Measured in record replay on the shared thesis sets (benchmarks/results/replay_thesis.json).
+    carry: str = "kinematic"
 
     def __post_init__(self) -> None:
+        if self.carry not in CARRY_MODES:
+            raise ValueError(f"unknown carry mode {self.carry!r}; choose one of {', '.join(CARRY_MODES)}")
         if self.wrist not in WRIST_MODES:
             raise ValueError(f"unknown wrist mode {self.wrist!r}; choose one of {', '.join(WRIST_MODES)}")
 

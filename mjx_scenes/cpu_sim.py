@@ -22,7 +22,7 @@ from .control import (
 )
 from .frames import HAND_REST_QUAT
 from .hands import N_CHANNELS
-from .rules import GraspState, RuleEvents, initial_grasp_state
+from .rules import GraspState, RuleEvents, carried_pose, initial_grasp_state
 from .scene import Scene
 from .success import GoalCheck, check_goal
 
@@ -105,9 +105,13 @@ class CpuSim:
             d.mocap_quat[s.mocap_id] = command.wrist_quat
         else:
             d.ctrl[s.wrist_actuators] = wrist_joint_targets(command, d.qpos[s.wrist_qpos[3:]], np)
-        d.eq_active[s.grasp_weld] = bool(self.state.held)
+        held, kinematic = bool(self.state.held), s.config.carry == "kinematic"
+        d.eq_active[s.grasp_weld] = held and not kinematic
         m.eq_data[s.grasp_weld, 3:10] = self.state.weld_relpose
         mujoco.mj_step(m, d)
+        if held and kinematic:  # the held object rides on the hand, at rest relative to it (SceneConfig.carry)
+            d.qpos[s.object_qpos] = carried_pose(*self.hand_pose(), np.asarray(self.state.weld_relpose), np)
+            d.qvel[s.object_qvel] = 0.0
         if self.pin_until_grasp and not bool(self.state.held) and not bool(self.state.released):
             d.qpos[s.object_qpos] = self._pin  # immovable until the grasp (replay assumption)
             d.qvel[s.object_qvel] = 0.0

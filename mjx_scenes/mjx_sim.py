@@ -30,7 +30,7 @@ from .control import (
     wrist_rate_limited,
     wrist_waypoint,
 )
-from .rules import GraspState, initial_grasp_state
+from .rules import GraspState, carried_pose, initial_grasp_state
 from .scene import Scene
 from .success import GoalCheck, check_goal
 
@@ -157,11 +157,17 @@ class MjxSim:
         first = events.grasped & ~env.snap.valid
         snap = jax.tree.map(lambda new, old: jnp.where(first, new, old), _snap_of(d, s.object_body, jnp.asarray(True)),
                             env.snap)
-        d = d.replace(ctrl=ctrl, eq_active=d.eq_active.at[s.grasp_weld].set(grasp.held))
+        weld_on = grasp.held & (s.config.carry != "kinematic")
+        d = d.replace(ctrl=ctrl, eq_active=d.eq_active.at[s.grasp_weld].set(weld_on))
         m = c.model.replace(eq_data=c.model.eq_data.at[s.grasp_weld, 3:10].set(grasp.weld_relpose))
         # The cast keeps the carry's types where mjx.step widens (contact indices are int64 under
         # jax_enable_x64, int32 from put_data).
         d_next = jax.tree.map(lambda new, old: new.astype(old.dtype), mjx.step(m, d), d)
+        if s.config.carry == "kinematic":  # as CpuSim.substep: the held object rides on the hand, at rest
+            q = carried_pose(d_next.xpos[s.hand_body], d_next.xquat[s.hand_body], grasp.weld_relpose, jnp)
+            d_next = d_next.replace(
+                qpos=jnp.where(grasp.held, d_next.qpos.at[s.object_qpos].set(q.astype(d_next.qpos.dtype)), d_next.qpos),
+                qvel=jnp.where(grasp.held, d_next.qvel.at[s.object_qvel].set(0.0), d_next.qvel))
         return EnvState(d_next, grasp, env.numerical_failure, snap), events
 
     def step_env(self, c: SimConsts, env: EnvState, command: Command) -> tuple[EnvState, StepLog]:

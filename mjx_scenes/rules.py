@@ -125,6 +125,13 @@ def weld_relpose(hand_pos: Any, hand_quat: Any, obj_pos: Any, obj_quat: Any, xp:
     return xp.concatenate([quat_rotate(qi, obj_pos - hand_pos, xp), quat_mul(qi, obj_quat, xp)], axis=-1)
 
 
+def carried_pose(hand_pos: Any, hand_quat: Any, relpose: Any, xp: Any = np) -> Any:
+    """The held object's pose (7,: pos, quat) for a hand pose: `weld_relpose`'s inverse. A kinematic carry
+    (builder.SceneConfig.carry) puts the object there every substep, as Unity's parented object was."""
+    return xp.concatenate([hand_pos + quat_rotate(hand_quat, relpose[..., :3], xp),
+                           quat_mul(hand_quat, relpose[..., 3:], xp)], axis=-1)
+
+
 def update_grasp(
     state: GraspState,
     touch: Any,

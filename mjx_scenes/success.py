@@ -26,6 +26,7 @@ class GoalCheck(NamedTuple):
     fell_off: Any
     position_error: Any  # metres, the object's goal centre to the goal (target frame)
     tilt_deg: Any
+    offset: Any  # (3,) metres: the object's goal centre minus the goal, target frame (position_error's vector)
 
 
 def fell_off_table(obj_pos: Any, xp: Any = np) -> Any:
@@ -75,7 +76,7 @@ def check_goal(
     fell = fell_off_table(center, xp)
     success = in_position & orientation_ok & at_rest & released & contact_ok & ~fell
     return GoalCheck(success, in_position, orientation_ok, at_rest, released, xp.asarray(touching_target), fell,
-                     xp.linalg.norm(err, axis=-1), tilt)
+                     xp.linalg.norm(err, axis=-1), tilt, err)
 
 
 def classify_outcome(success: bool, grasped: bool, released: bool, touching: bool, fell: bool,

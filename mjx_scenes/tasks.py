@@ -235,8 +235,13 @@ def _bottle() -> TaskSpec:
             # batched runs); the foot gives box-box support, its bottom level with the body's. The
             # grasp rows fix the body's middle; its top stays below the rig's start pose (the demos
             # start with the hand 4.4 cm above the Unity pivot, clear of the bottle), so no neck.
+            # The foot is an octagon (two square boxes, one turned 45 deg) as wide as the body, as a bottle's
+            # bottom is: on a 2.2 cm square foot the bottle tipped over at ~12 deg, and the demonstrators let
+            # go of it tilted by a median 9 deg (record replay --pin-until-grasp --json: `release`): replay
+            # success 24.0 -> 37.0 % pinned, 8.5 -> 22.0 % free (kinematic carry).
             Part("body", "capsule", (0.033, 0.045), (0.0, 0.0, -0.03), _UP, rgba=BLUE),
-            Part("foot", "box", (0.022, 0.022, 0.012), (0.0, 0.0, -0.098), rgba=BLUE),
+            Part("foot", "box", (0.03, 0.03, 0.012), (0.0, 0.0, -0.098), rgba=BLUE),
+            Part("foot45", "box", (0.03, 0.03, 0.012), (0.0, 0.0, -0.098), _q((0.0, 0.0, 1.0), 45.0), rgba=BLUE),
         ),
         object_mass=0.3, object_pos=obj, object_quat=IDENTITY_QUAT,
         target_parts=(Part("plate", "box", (0.06, 0.06, 0.005), (0.0, 0.0, 0.005), rgba=WHITE),),
@@ -255,8 +260,13 @@ def _bottle() -> TaskSpec:
 def _can() -> TaskSpec:
     obj = _station(0.0, -0.08, 0.06)
     tgt = (obj[0] + 0.07, obj[1] + 0.29, TABLE_TOP_Z)
-    wall_h, t = 0.07, 0.006
-    inner = (0.09, 0.055)
+    # The box fitted to where the canDrop demonstrators let go (record replay --pin-until-grasp --json,
+    # kinematic carry: `release`): its inner half sizes hold 90 % of the released can centres (0.09 x 0.055
+    # held 63 %), its walls are as tall as the lowest tenth of the releases (0.065 m above the can's resting
+    # centre: the demonstrators dropped the cans from above the rim, "canDrop"; at 0.07 m most cans hit the
+    # rim and bounced out), and it sits at their median (below, the second target shift).
+    wall_h, t = 0.10, 0.006
+    inner = (0.13, 0.09)
     spec = TaskSpec(
         name="can_box", object_name="can", target_name="box",
         object_parts=(Part("body", "capsule", (0.033, 0.027), (0.0, 0.0, 0.0), _UP, rgba=RED),  # as the bottle
@@ -277,8 +287,10 @@ def _can() -> TaskSpec:
         hand_start_offset=(0.102, -0.209, 0.088),
         notes="can 0.12 m tall must end on its side inside an open box",
     )
-    # Fitted (canDrop, 200 demos): agreement 0% -> 66%; can centres released (+0.038, -0.006) m off.
-    return apply_fit(spec, Fit((0.085, 0.015, -0.05), 0.0, 0.9), (0.0378, -0.0055), rest_height=0.033)
+    # Fitted (canDrop, 200 demos): agreement 0% -> 66%; can centres released (+0.038, -0.006) m off (soft-weld
+    # carry), then a further median (+0.032, +0.030) m with the kinematic carry (the box above): replay success
+    # 11.0 -> 30.0 % free, 15.5 -> 37.5 % pinned (9.0 / 9.5 % with the kinematic carry and the old box).
+    return apply_fit(spec, Fit((0.085, 0.015, -0.05), 0.0, 0.9), (0.0378 + 0.032, -0.0055 + 0.030), rest_height=0.033)
 
 
 def _knife() -> TaskSpec:

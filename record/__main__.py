@@ -27,6 +27,7 @@ def _print(summary: dict, as_json: bool, text: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from mjx_scenes.builder import CARRY_MODES, SceneConfig
     from mjx_scenes.hands import HAND_NAMES
     from mjx_scenes.tasks import TASK_NAMES
 
@@ -74,6 +75,9 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("--viewer", action="store_true", help="watch the replay in mujoco's viewer, in real time")
     rep.add_argument("--pin-until-grasp", action="store_true",
                      help="the object cannot be pushed before the grasp (isolates our hand model's differences)")
+    rep.add_argument("--carry", choices=CARRY_MODES, default=SceneConfig.carry,
+                     help="how a held object follows the hand: kinematic (as Unity: rides on the hand, released "
+                          "at rest; default) or weld (the soft weld constraint)")
     rep.add_argument("--json", action="store_true")
     fit = sub.add_parser("fit-report", help="grasp and release statistics of a dataset, for fitting the VE")
     fit.add_argument("dataset")
@@ -298,14 +302,17 @@ def _replay(args: argparse.Namespace) -> int:
     from .replay import replay_dataset
 
     s = replay_dataset(args.dataset, args.demo, progress=not args.json, video=args.video, viewer=args.viewer,
-                       pin_until_grasp=args.pin_until_grasp)
+                       pin_until_grasp=args.pin_until_grasp, carry=args.carry)
     lines = [f"{s['dataset']} ({s['task']}, {s['hand']}): {s['demos']} demos replayed in {s['seconds']} s"
-             f"{' (object pinned until the grasp)' if s['pin_until_grasp'] else ''},"
+             f"{' (object pinned until the grasp)' if s['pin_until_grasp'] else ''}, {s['carry']} carry,"
              f" {s['excluded_never_grasped_in_thesis']} never grasped in the thesis (excluded)",
              f"grasp within ±2 rows of the recorded grasp: {100 * s['grasp_agreement']:.1f} %;"
              f" grasped at all {100 * s['grasped']:.1f} %; released {100 * s['released']:.1f} %;"
              f" task success {100 * s['success']:.1f} %",
              f"outcomes: {s['outcomes']}",
+             *([f"released at (object minus goal, target frame, m) median {s['release']['offset_p50']},"
+                f" p10 {s['release']['offset_p10']}, p90 {s['release']['offset_p90']}; tilt median"
+                f" {s['release']['tilt_deg_p50']} deg"] if s["release"] else []),
              f"{'demo':12s}{'rows':>6s}{'rec grasp':>11s}{'grasp':>7s}{'release':>9s}  outcome"]
     lines += [f"{r['demo']:12s}{r['rows']:>6d}{r['recorded_grasp_row']:>11d}{r['grasp_row']:>7d}{r['release_row']:>9d}"
               f"  {r['outcome']}" for r in s["per_demo"]]

@@ -43,6 +43,11 @@ class ReplayResult:
     outcome: str  # success / success_without_grasp / never_grasped / never_released / dropped / misplaced / ...
     position_error: float
     fingers_at_grasp: list[str]
+    # Where the release let the object go: its goal centre minus the goal (target frame, metres; z = how high
+    # above its resting height) and its tilt, at the end of the release step; None when never released.
+    # The evidence the targets are fitted on (tasks.py).
+    release_offset: list[float] | None = None
+    release_tilt_deg: float | None = None
 
 
 def _video(sim: CpuSim, path: str) -> Mp4Writer:
@@ -74,10 +79,13 @@ def replay_demo(sim: CpuSim, demo: Demo, name: str = "", video: Mp4Writer | _Vie
     sim.reset(np.asarray(demo.info["spawn_pos"]), np.asarray(demo.info["spawn_quat"]))
     grasped, released = [], []
     fingers: list[str] = []
+    at_release = None
     for r in range(len(demo)):
         rep = sim.control_step(Command(demo.hand_pos[r], demo.hand_quat[r], demo.channels[r]))
         if rep.grasped:  # fires once (no re-grasp)
             fingers = [f for f, t in zip(FINGERS, sim.state.frozen) if t]
+        if rep.released:
+            at_release = sim.goal()
         grasped.append(rep.grasped)
         released.append(rep.released)
         if video is not None:
@@ -103,14 +111,18 @@ def replay_demo(sim: CpuSim, demo: Demo, name: str = "", video: Mp4Writer | _Vie
         grasp_agrees=rec >= 0 and grasp_row >= 0 and abs(grasp_row - rec) <= GRASP_AGREEMENT_ROWS,
         released=release_row >= 0, success=outcome == "success", success_without_grasp=no_grasp, outcome=outcome,
         position_error=float(goal.position_error), fingers_at_grasp=fingers,
+        release_offset=None if at_release is None else [round(float(v), 4) for v in at_release.offset],
+        release_tilt_deg=None if at_release is None else round(float(at_release.tilt_deg), 1),
     )
 
 
 def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = True,
-                   video: str | None = None, viewer: bool = False, pin_until_grasp: bool = False) -> dict[str, Any]:
+                   video: str | None = None, viewer: bool = False, pin_until_grasp: bool = False,
+                   carry: str = SceneConfig.carry) -> dict[str, Any]:
     """Replay demos (all by default) and summarise as the issue's replay table row.
 
     video: an MP4 path; the replayed demos are rendered into it one after another (CPU MuJoCo).
+    carry: how the held object follows the hand (builder.SceneConfig.carry: kinematic or weld).
     """
     from tqdm import tqdm
 
@@ -120,7 +132,8 @@ def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = T
     bad = [i for i in idx if not 0 <= i < len(ds)]
     if bad:
         raise DatasetError(f"{ds.path}: no demo {bad[0]}; it holds {len(ds)} demos (indices 0..{len(ds) - 1})")
-    scene = make_scene(ds.manifest.task, ds.manifest.hand, SceneConfig(control_period=ds.manifest.sample_period))
+    scene = make_scene(ds.manifest.task, ds.manifest.hand,
+                       SceneConfig(control_period=ds.manifest.sample_period, carry=carry))
     sim = CpuSim(scene, pin_until_grasp=pin_until_grasp)
     results = []
     vid = _video(sim, video) if video else (_Viewer(sim) if viewer else None)
@@ -133,18 +146,23 @@ def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = T
             vid.close()
     counted = [r for r in results if r.recorded_grasp_row >= 0]
     n = max(1, len(counted))
+    offsets = np.array([r.release_offset for r in counted if r.release_offset is not None]).reshape(-1, 3)
+    tilts = [r.release_tilt_deg for r in counted if r.release_tilt_deg is not None]
+    spread = None if not len(offsets) else dict(
+        n=len(offsets), **{f"offset_p{q}": np.percentile(offsets, q, axis=0).round(4).tolist() for q in (10, 50, 90)},
+        tilt_deg_p50=round(float(np.median(tilts)), 1))
     outcomes: dict[str, int] = {}
     for r in counted:
         outcomes[r.outcome] = outcomes.get(r.outcome, 0) + 1
     return dict(
         dataset=str(path), task=ds.manifest.task, hand=ds.manifest.hand, demos=len(results),
-        pin_until_grasp=pin_until_grasp,
+        pin_until_grasp=pin_until_grasp, carry=carry,
         excluded_never_grasped_in_thesis=len(results) - len(counted),
         grasp_agreement=round(sum(r.grasp_agrees for r in counted) / n, 4),
         grasped=round(sum(r.grasp_row >= 0 for r in counted) / n, 4),
         released=round(sum(r.released for r in counted) / n, 4),
         success=round(sum(r.success for r in counted) / n, 4),
         success_without_grasp=round(sum(r.success_without_grasp for r in counted) / n, 4),
-        outcomes=outcomes, seconds=round(time.perf_counter() - t0, 2), video=video,
+        outcomes=outcomes, release=spread, seconds=round(time.perf_counter() - t0, 2), video=video,
         per_demo=[asdict(r) for r in results],
     )

@@ -310,3 +310,41 @@ def test_replay_video_has_one_frame_per_control_step(imported, tmp_path, gl_back
     assert len(frames) == s["per_demo"][0]["rows"] + SETTLE_STEPS
     assert reader.get_meta_data()["fps"] == 5
     assert frames[0].std() > 5  # a rendered scene, not a blank frame
+
+
+@pytest.mark.parametrize("carry", ["kinematic", "weld"])
+def test_a_held_object_rides_on_the_hand_as_in_unity_only_when_carried_kinematically(imported, carry):
+    """Unity parented the grasped object to the hand as a kinematic body (thesis-system.md §2.1.2): it kept
+    its grasp pose in the hand and was let go at rest. A real bottle demo (demo_00002) replayed with the
+    kinematic carry keeps the grasp relpose to the end; with the soft weld the fingers and the base push it
+    over by more than 10 degrees in the hand before the release (this was why bottles fell)."""
+    from mjx_scenes.builder import SceneConfig
+    from mjx_scenes.control import Command
+    from mjx_scenes.cpu_sim import CpuSim
+    from mjx_scenes.rules import weld_relpose
+    from mjx_scenes.scene import make_scene
+
+    root, _ = imported
+    ds = Dataset(root / "bottle_base")
+    demo = ds.load(ds.names().index("demo_00002"))
+    sim = CpuSim(make_scene("bottle_base", "skeletal", SceneConfig(carry=carry)), pin_until_grasp=True)
+    sim.reset(np.asarray(demo.info["spawn_pos"]), np.asarray(demo.info["spawn_quat"]))
+    worst_turn, worst_shift, speed_before_release, held_rows = 0.0, 0.0, None, 0
+    for r in range(len(demo)):
+        was_held = bool(sim.state.held)
+        rep = sim.control_step(Command(demo.hand_pos[r], demo.hand_quat[r], demo.channels[r]))
+        if rep.released:
+            break
+        if was_held and bool(sim.state.held):
+            held_rows += 1
+            now = weld_relpose(*sim.hand_pose(), *sim.object_pose())
+            ref = np.asarray(sim.state.weld_relpose)
+            worst_shift = max(worst_shift, float(np.linalg.norm(now[:3] - ref[:3])))
+            worst_turn = max(worst_turn, quat_angle(quat_mul(quat_conj(ref[3:]), now[3:])))
+            speed_before_release = float(np.linalg.norm(sim.data.qvel[sim.scene.object_qvel]))
+    assert rep.released and held_rows >= 10, (held_rows, r)
+    if carry == "kinematic":
+        assert worst_shift < 0.002 and np.degrees(worst_turn) < 1.0, (worst_shift, np.degrees(worst_turn))
+        assert speed_before_release == 0.0
+    else:
+        assert np.degrees(worst_turn) > 10.0, np.degrees(worst_turn)
