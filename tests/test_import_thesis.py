@@ -244,8 +244,8 @@ def test_fit_report_locates_the_cube_between_thumb_and_index(imported):
 # rules or the importer moved away from what made these human demonstrations work.
 SUCCEEDING = {
     "hammer_shelf": (False, ["demo_00002", "demo_00003"]), "bottle_base": (False, ["demo_00004", "demo_00009"]),
-    "can_box": (False, ["demo_00009", "demo_00013"]), "knife_base": (False, ["demo_00002", "demo_00005"]),
-    "mug_base": (True, ["demo_00006", "demo_00009"]), "cube_slot": (False, ["demo_00056", "demo_00143"]),
+    "can_box": (False, ["demo_00007", "demo_00013"]), "knife_base": (False, ["demo_00002", "demo_00007"]),
+    "mug_base": (True, ["demo_00004", "demo_00006"]), "cube_slot": (False, ["demo_00014", "demo_00143"]),
 }
 
 
@@ -277,6 +277,16 @@ def test_replay_of_real_demos_reports_grasp_and_outcome(imported):
         assert r["outcome"] in ("success", "success_without_grasp", "never_grasped", "never_released", "dropped",
                                 "misplaced", "fell_off")
         assert r["recorded_grasp_row"] > 0 and (r["release_row"] < 0 or r["release_row"] > r["grasp_row"])
+        # where the release let the object go (the targets' fitting evidence): set exactly when it was released
+        assert (r["release_offset"] is None) == (r["release_row"] < 0) == (r["release_tilt_deg"] is None)
+        if r["release_offset"] is not None:
+            assert len(r["release_offset"]) == 3 and 0.0 <= r["release_tilt_deg"] <= 180.0
+    released = [r for r in rows if r["release_row"] >= 0]
+    assert (s["release"] is None) == (not released)
+    if released:
+        assert s["release"]["n"] == len(released)
+        med = np.median([r["release_offset"] for r in released], axis=0)
+        assert np.allclose(s["release"]["offset_p50"], med, atol=1e-4)
 
 
 def test_replay_counts_a_placement_without_the_grasp_apart(imported):
@@ -315,7 +325,7 @@ def test_replay_video_has_one_frame_per_control_step(imported, tmp_path, gl_back
 @pytest.mark.parametrize("carry", ["kinematic", "weld"])
 def test_a_held_object_rides_on_the_hand_as_in_unity_only_when_carried_kinematically(imported, carry):
     """Unity parented the grasped object to the hand as a kinematic body (thesis-system.md §2.1.2): it kept
-    its grasp pose in the hand and was let go at rest. A real bottle demo (demo_00002) replayed with the
+    its grasp pose in the hand and was let go at rest. A real bottle demo (demo_00008) replayed with the
     kinematic carry keeps the grasp relpose to the end; with the soft weld the fingers and the base push it
     over by more than 10 degrees in the hand before the release (this was why bottles fell)."""
     from mjx_scenes.builder import SceneConfig
@@ -326,7 +336,7 @@ def test_a_held_object_rides_on_the_hand_as_in_unity_only_when_carried_kinematic
 
     root, _ = imported
     ds = Dataset(root / "bottle_base")
-    demo = ds.load(ds.names().index("demo_00002"))
+    demo = ds.load(ds.names().index("demo_00008"))
     sim = CpuSim(make_scene("bottle_base", "skeletal", SceneConfig(carry=carry)), pin_until_grasp=True)
     sim.reset(np.asarray(demo.info["spawn_pos"]), np.asarray(demo.info["spawn_quat"]))
     worst_turn, worst_shift, speed_before_release, held_rows = 0.0, 0.0, None, 0
