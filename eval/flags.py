@@ -6,7 +6,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-SOLVER_FLAGS = ("timestep", "solver_iterations", "ls_iterations")  # eval.run.EvalConfig fields
+SOLVER_FLAGS = ("timestep", "solver_iterations", "ls_iterations", "carry")  # eval.run.EvalConfig fields
+CARRY_MODES = ("kinematic", "weld")  # mjx_scenes.builder.CARRY_MODES (not imported: no mujoco before the GL choice)
 
 
 def physics_flags(p: argparse.ArgumentParser) -> None:
@@ -17,6 +18,8 @@ def physics_flags(p: argparse.ArgumentParser) -> None:
                    help="physics step, s (divides the 0.2 s period; default 0.005)")
     p.add_argument("--solver-iterations", type=positive_int, default=None, help="default 10")
     p.add_argument("--ls-iterations", type=positive_int, default=None, help="line-search iterations (default 10)")
+    p.add_argument("--carry", choices=CARRY_MODES, default=None,
+                   help="how a held object follows the hand: kinematic (as Unity; default) or weld (the soft weld)")
 
 
 def solver_overrides(args: argparse.Namespace) -> dict[str, Any]:

@@ -59,6 +59,7 @@ class EvalConfig:
     timestep: float = SceneConfig.timestep  # s; the control period (0.2 s) must be a whole number of them
     solver_iterations: int = SceneConfig.iterations
     ls_iterations: int = SceneConfig.ls_iterations
+    carry: str = SceneConfig.carry  # how a held object follows the hand (SceneConfig.carry: kinematic / weld)
     # the simulator: "mjx" (batched, jitted: GPUs), "cpu" (CPU MuJoCo one env at a time, the same
     # policy function: eval.cpu_backend), "auto" = mjx on an accelerator, cpu where JAX has only the CPU
     backend: str = "mjx"
@@ -103,7 +104,7 @@ def eval_scene(task: str, hand: str, cfg: EvalConfig) -> Scene:
     return make_scene(task, hand, SceneConfig(wrist_max_speed=float(cfg.wrist_max_speed),
                                               wrist_max_angular_speed=float(np.radians(cfg.wrist_max_turn_deg)),
                                               timestep=float(cfg.timestep), iterations=int(cfg.solver_iterations),
-                                              ls_iterations=int(cfg.ls_iterations)))
+                                              ls_iterations=int(cfg.ls_iterations), carry=cfg.carry))
 
 
 _REPROS: dict[tuple, BatchedReproduction] = {}

@@ -34,11 +34,15 @@ from mjx_scenes.success import goal_origin
 
 from .calibration import THESIS_CALIBRATION, Calibration
 from .glove_emulator import GloveFrame
-from .recorder import KEY_SPEED, Keys
+from .recorder import KEY_SPEED, Keys, RecorderConfig
 from .scripted import ScriptConfig, plan_grasp_and_place
 
 # Channels driven by each finger's closure (thumb, index, middle, ring, little); 12 = abduction mean.
 FINGER_CHANNELS = ((0, 1, 10, 11), (2, 3), (4, 5), (6, 7), (8, 9))
+MAX_WAIT_ROWS = 40  # rows (8 s) the demonstrator waits, at most, for a let-go object to come to rest
+# rows at rest before the demonstrator ends the demo: more than the recorder's rows_after_success, so a
+# success is seen before the end key
+REST_ROWS = RecorderConfig.rows_after_success + 1
 
 
 @dataclass(frozen=True)
@@ -97,6 +101,7 @@ class Demonstrator:
         self.wait = int(rng.integers(0, cfg.max_pause_steps + 1))
         self.end = False
         self.idle = 0
+        self.rest_rows = 0  # consecutive rows the let-go object has been at rest
 
     # ---- motion --------------------------------------------------------------------------
     def _go(self, pos: np.ndarray, quat: np.ndarray, min_steps: int = 1) -> None:
@@ -156,8 +161,11 @@ class Demonstrator:
             self.stage = "retreat"
             self._go(self._pos + np.array([0.0, 0.0, 0.08]), self._quat, 2)
         elif self.stage == "retreat" and done:
+            # Wait for the let-go object to come to rest (a can on its side rolls along the box floor for a
+            # second or two), as a person would before ending the demo, at most MAX_WAIT_ROWS.
             self.idle += 1
-            self.end = self.idle > 4
+            self.rest_rows = self.rest_rows + 1 if self._object_at_rest(sim) else 0
+            self.end = (self.idle > 4 and self.rest_rows > REST_ROWS) or self.idle > MAX_WAIT_ROWS
         elif self.stage == "give_up":
             self.idle += 1
             self.end = self.idle > 2
@@ -195,6 +203,10 @@ class Demonstrator:
 
     def _thumb_felt_nothing(self) -> bool:
         return bool(self.stopped[0] and self.felt_since[0] < 0)
+
+    def _object_at_rest(self, sim: CpuSim) -> bool:
+        g, v = self.scene.task.goal, sim.data.qvel[self.scene.object_qvel]
+        return bool(np.linalg.norm(v[:3]) <= g.max_lin_speed and np.linalg.norm(v[3:]) <= g.max_ang_speed)
 
     def _object_lifted(self, sim: CpuSim) -> bool:
         return bool(sim.object_pose()[0][2] > self.scene.task.object_pos[2] + 0.03)

@@ -189,3 +189,13 @@ def test_hand_moves_at_the_commands_speed_not_the_welds(max_speed):
         assert 0.8 < speed < 1.3 and 0.0 < lag < 0.03, (speed, lag)
     else:
         assert speed < 0.1 and abs(lag) < 0.005, (speed, lag)
+
+
+def test_the_cli_carry_choices_are_the_scene_builders():
+    """eval's --carry names the modes without importing mujoco; they must stay builder.CARRY_MODES."""
+    from eval.flags import CARRY_MODES as CLI
+    from mjx_scenes.builder import CARRY_MODES, SceneConfig
+
+    assert CLI == CARRY_MODES and SceneConfig.carry in CARRY_MODES
+    with pytest.raises(ValueError, match="unknown carry mode"):
+        SceneConfig(carry="glue")
