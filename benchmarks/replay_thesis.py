@@ -41,7 +41,9 @@ def main() -> int:
     p.add_argument("--shared", default=str(REPO.parent / "shared" / "thesis-demos"))
     p.add_argument("--work", default=str(REPO / "outputs" / "replay_thesis"))
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "replay_thesis.json"))
-    p.add_argument("--carry", default="kinematic", choices=("kinematic", "weld"),
+    from mjx_scenes.builder import CARRY_MODES, SceneConfig
+
+    p.add_argument("--carry", default=SceneConfig.carry, choices=CARRY_MODES,
                    help="how a held object follows the hand (mjx_scenes.builder.SceneConfig.carry)")
     args = p.parse_args()
     sections = [s for s in args.sections.split(",") if s]

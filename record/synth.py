@@ -164,7 +164,7 @@ class Demonstrator:
             # Wait for the let-go object to come to rest (a can on its side rolls along the box floor for a
             # second or two), as a person would before ending the demo, at most MAX_WAIT_ROWS.
             self.idle += 1
-            self.rest_rows = self.rest_rows + 1 if self._object_at_rest(sim) else 0
+            self.rest_rows = self.rest_rows + 1 if bool(sim.goal().at_rest) else 0
             self.end = (self.idle > 4 and self.rest_rows > REST_ROWS) or self.idle > MAX_WAIT_ROWS
         elif self.stage == "give_up":
             self.idle += 1
@@ -203,10 +203,6 @@ class Demonstrator:
 
     def _thumb_felt_nothing(self) -> bool:
         return bool(self.stopped[0] and self.felt_since[0] < 0)
-
-    def _object_at_rest(self, sim: CpuSim) -> bool:
-        g, v = self.scene.task.goal, sim.data.qvel[self.scene.object_qvel]
-        return bool(np.linalg.norm(v[:3]) <= g.max_lin_speed and np.linalg.norm(v[3:]) <= g.max_ang_speed)
 
     def _object_lifted(self, sim: CpuSim) -> bool:
         return bool(sim.object_pose()[0][2] > self.scene.task.object_pos[2] + 0.03)
