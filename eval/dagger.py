@@ -214,7 +214,8 @@ def augmented_manip_data(run: Path, data: str, extra: list[tuple[np.ndarray, np.
     cfg = load_config(run)
     seqs, parts = split_sequences(data, cfg)
     mcfg = net_model(cfg, "manip")
-    pd = phase_data(seqs, parts, "manip", cfg.phase_start, mcfg.event_head, mcfg.residual, mcfg.lead, mcfg.chunk)
+    pd = phase_data(seqs, parts, "manip", cfg.phase_start, mcfg.event_head, mcfg.residual, mcfg.lead, mcfg.chunk,
+                    cfg.release_hold)
     x = np.concatenate([e[0] for e in extra]) if extra else np.zeros((0, WINDOW, N_FEATURES))
     y = np.concatenate([e[1] for e in extra]) if extra else np.zeros((0, N_FEATURES))
     lab = np.concatenate([e[2] for e in extra]) if extra else np.zeros(0, np.float32)

@@ -135,8 +135,9 @@ def diagnose(workdir: str, data: str, cfg: EvalConfig, envs: int, out: str | Non
         t = trace_env(p, i, act, predict, arrays, sim)
         t["nearest_demo"] = nearest_demo(p, i, spawns)
         traces.append(t)
-    curves = prediction_curves(workdir, data, p.used, min(cfg.horizon, 40))
-    res = dict(workdir=workdir, data=data, policy=p.policy.loop.name, horizon=cfg.horizon,
+    # p.cfg, not cfg: prepare() resolves the automatic horizon (0) to the data's
+    curves = prediction_curves(workdir, data, p.used, min(p.cfg.horizon, 40))
+    res = dict(workdir=workdir, data=data, policy=p.policy.loop.name, horizon=p.cfg.horizon,
                release_drop=p.scene.rules.release_drop, envs=traces, prediction=curves)
     if out:
         o = Path(out)

@@ -129,6 +129,7 @@ class LoopCarry(NamedTuple):
     last_obj: Any
     plan: Any  # (C, 7) chunked nets: the sums of the poses predicted for the next C rows (ensemble_plan)
     plan_weight: Any  # (C,) how many predictions each sum holds
+    armed: Any  # (2,) bool: the close, the release was decided, the wrist holds until it is still (GroundedLoop.latch)
 
 
 @dataclass(frozen=True)
@@ -154,7 +155,8 @@ class ThesisLoop:
         no, one = jnp.asarray(False), jnp.asarray(IDENTITY_QUAT, f)
         far = jnp.full(3, 1e3, f)
         return LoopCarry(win0.astype(f), no, jnp.asarray(True), jnp.zeros(N_CHANNELS, f), no, no, jnp.zeros(3, f), one,
-                         jnp.zeros(3, f), one, far, far, jnp.zeros((self.n_plan, N_POSE), f), jnp.zeros(self.n_plan, f))
+                         jnp.zeros(3, f), one, far, far, jnp.zeros((self.n_plan, N_POSE), f), jnp.zeros(self.n_plan, f),
+                         jnp.zeros(2, bool))
 
     @property
     def n_plan(self) -> int:
@@ -234,6 +236,13 @@ class GroundedLoop(ThesisLoop):
     # cube demos hold still two rows at 3.6 cm above the slot); a net's rising probability alone
     # let go while still descending, 6-7 cm up, onto the slot's rim.
     settle: float = 0.003  # m per control step (1.5 cm/s)
+    # latch: the event head's decision is kept once made, and the wrist holds from it until the
+    # hand (reaching) or the held object has settled, then the event fires. Without it a decision
+    # made while the hand still moves is lost when the probability falls again: measured, the nets
+    # then circle the object or the target (approach, overshoot, back off, approach) and never
+    # close or let go.
+    latch_close: bool = False
+    latch_release: bool = False
     name: str = "grounded"
 
     def act(self, a: Any, carry: LoopCarry, obs: Observation) -> tuple[Command, LoopCarry]:
@@ -243,8 +252,11 @@ class GroundedLoop(ThesisLoop):
         hp, hq = self.wrist(a, c, it, obs)
         fire = jax.nn.sigmoid(z) > self.threshold
         still = lambda now, last: jnp.sum((now - last) ** 2) < self.settle ** 2  # noqa: E731
-        close = c.close | (~c.phase & fire & still(obs.hand_pos, c.last_hand))
-        release = c.release | (c.phase & fire & still(obs.obj_pos, c.last_obj))
+        latch = jnp.asarray([self.latch_close, self.latch_release])
+        armed = c.armed | (latch & jnp.stack([~c.phase & fire, c.phase & fire]))
+        decided = armed | jnp.stack([fire, fire])
+        close = c.close | (~c.phase & decided[0] & still(obs.hand_pos, c.last_hand))
+        release = c.release | (c.phase & decided[1] & still(obs.obj_pos, c.last_obj))
         # closing, a finger that touches the object stops (the haptic signal), the others close on
         touching = (obs.touch.astype(jnp.float32) @ jnp.asarray(FINGER_CHANNEL_MATRIX, jnp.float32)) > 0
         closing = obs.channels + self.close_rate * (a.grip - obs.channels)
@@ -252,13 +264,15 @@ class GroundedLoop(ThesisLoop):
         manip_ch = jnp.where(release, a.manip_lo[CHANNELS], c.grip)
         ch = jnp.where(c.phase, manip_ch, reach_ch)
         # the wrist holds from a decision on: where it was when the closing, then the release, was decided
-        newly = (close & ~c.close) | (release & ~c.release)
+        # the wrist holds from a latched decision on, else from the event
+        newly = (close & ~c.close & ~c.armed[0]) | (release & ~c.release & ~c.armed[1])
+        newly = newly | (armed[0] & ~c.armed[0] & ~c.phase) | (armed[1] & ~c.armed[1] & c.phase)
         hold_pos = jnp.where(newly, obs.hand_pos, c.hold_pos)
         hold_quat = jnp.where(newly, obs.hand_quat, c.hold_quat)
-        held = (close & ~c.phase) | release
+        held = (close & ~c.phase) | release | (armed[0] & ~c.phase) | (armed[1] & c.phase)
         hp, hq = jnp.where(held, hold_pos, hp), jnp.where(held, hold_quat, hq)
         return Command(hp, hq, ch), c._replace(close=close, release=release, hold_pos=hold_pos, hold_quat=hold_quat,
-                                               last_hand=obs.hand_pos, last_obj=obs.obj_pos)
+                                               last_hand=obs.hand_pos, last_obj=obs.obj_pos, armed=armed)
 
 
 def make_policy(name: str, reach_cfg: ModelConfig, manip_cfg: ModelConfig, convention: str,

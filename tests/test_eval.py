@@ -333,3 +333,23 @@ def test_rollout_selection_ranks_candidates_from_the_validation_starts_only(trai
                    str(apart), progress=False)
     with pytest.raises(ValueError, match="split differs"):
         select_by_rollout([str(trained / "run"), str(apart)], data, cfg, progress=False)
+
+
+def test_diagnose_traces_envs_beside_demos_and_curves_over_the_resolved_horizon(trained, tmp_path):
+    """`eval diagnose` with the automatic horizon (0): the traces and the teacher-forced / free-running
+    curves run over the horizon prepare() resolves from the data, not over 0 steps."""
+    from eval.diagnose import diagnose, format_diagnose
+
+    cfg = replace(CFG, horizon=0, backend="cpu")
+    res = diagnose(str(trained / "run"), str(trained / "cube"), cfg, envs=1, out=str(tmp_path / "dg"), progress=False)
+    assert res["horizon"] > 0
+    env = res["envs"][0]
+    assert 0 < len(env["steps"]) <= res["horizon"] and env["outcome"] in ("success", "never_grasped", "never_released",
+                                                                           "dropped", "misplaced", "fell_off", "numerical")
+    assert env["nearest_demo"]["name"].startswith("demo_") and len(env["nearest_demo"]["distance"]) > 10
+    for net in ("reach", "manip"):
+        c = res["prediction"][net]
+        assert c["demos"] > 0 and len(c["teacher_forced_position_mm"]) == min(res["horizon"], 40)
+        assert c["teacher_forced_position_mm"][0] is not None and c["free_running_position_mm"][0] > 0
+    assert (tmp_path / "dg" / "diagnose.png").stat().st_size > 10_000
+    assert "horizon 0" not in format_diagnose(res)

@@ -210,6 +210,32 @@ def test_reaching_closes_on_the_reach_nets_decision(trained):
     np.testing.assert_allclose(ch[[2, 3]], 100.0 + 0.5 * (grip[[2, 3]] - 100.0), rtol=1e-5)  # the index closes on
 
 
+def test_a_latched_decision_made_while_moving_holds_the_wrist_and_fires_once_still(trained):
+    """latch_close: the close head fires while the hand still moves (5 cm in the last step). Unlatched
+    the decision is lost when the head falls again; latched, the wrist holds where it was decided and
+    the closing starts on the first step the hand is still, whatever the head says by then."""
+    import dataclasses
+
+    policy = load_policy(str(trained / "run"), str(trained / "cube"))
+    plain, arrays = policy.loop, policy_arrays(policy)
+    latched = dataclasses.replace(plain, latch_close=True)
+    win = np.asarray(load_sequences(trained / "cube")[0].reach[:WINDOW], np.float32)
+    moving = _obs(100.0)._replace(held=jnp.asarray(False), hand_pos=jnp.asarray([0.05, 0.0, 0.0], jnp.float32))
+    on, off = _with_event_bias(arrays, "reach", 50.0), _with_event_bias(arrays, "reach", -50.0)
+    for loop in (plain, latched):
+        act = jax.jit(loop.act)
+        cmd, c = act(on, _carry(loop, arrays, win, False), moving)
+        assert not bool(c.close)  # moving: no event yet
+        assert bool(c.armed[0]) == (loop is latched)
+        if loop is latched:
+            np.testing.assert_allclose(np.asarray(cmd.wrist_pos), [0.05, 0.0, 0.0], atol=1e-6)  # holds there
+        still = moving._replace(hand_pos=jnp.asarray(c.last_hand))
+        cmd, c = act(off, c, still)  # the head has fallen; the hand came to rest
+        assert bool(c.close) == (loop is latched)
+        ch = np.asarray(cmd.channels)
+        assert (ch[[2, 3]] > 100.0 + 1.0).all() == (loop is latched)  # latched: the index closes
+
+
 @pytest.mark.timeout(900)
 def test_per_net_model_fields_and_the_rows_a_net_sees():
     """net_overrides sets a model field for one net only; model.history hides the older rows (the

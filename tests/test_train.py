@@ -24,6 +24,8 @@ from train.data import (
     CHANNELS,
     POSE,
     WINDOW,
+    held_until_release,
+    labelled_windows,
     load_sequences,
     manip_prefix,
     phase_data,
@@ -82,6 +84,26 @@ def test_windows_and_the_three_phase_starts(cube):
     np.testing.assert_array_equal(c[:, CHANNELS], s.reach[-9:, CHANNELS])
     xm, ym = windows([s], "manip", "shifted")
     assert len(xm) == len(s.manip) - 1 and np.array_equal(xm[0, -1], s.manip[0]) and np.array_equal(ym[0], s.manip[1])
+
+
+def test_the_manip_net_can_learn_the_release_as_the_loop_meets_it(cube):
+    """release_hold: a real demo's manip rows end at its last held row, repeated, each labelled
+    "release now" with the held pose as the next pose; the let-go object's fall is no label."""
+    seqs = [q for q in load_sequences(cube, manip_frame="object") if q.release_row > q.grasp_row >= 0]
+    s = seqs[0]
+    h = held_until_release(s, 4)
+    assert len(h.rows) == s.release_row + 4 and np.array_equal(h.rows[: s.release_row], s.rows[: s.release_row])
+    assert (h.rows[s.release_row:] == s.rows[s.release_row - 1]).all()
+    x, y, ev = labelled_windows([h], "manip", "shifted")
+    assert ev[-4:].tolist() == [1.0] * 4 and ev[:-4].sum() == 0
+    np.testing.assert_array_equal(y[-1, POSE], x[-1, -1, POSE])  # stay where it is let go
+    x0, _, ev0 = labelled_windows([s], "manip", "shifted")  # the demo's own rows: labels past the release
+    assert len(x0) - len(x) == len(s.rows) - s.release_row - 4 and ev0.sum() == len(s.rows) - s.release_row
+    assert held_until_release(s, 0) is s
+    tr, va, te = split(len(seqs), 4, 4, 0)
+    parts = dict(train=tr, valid=va, test=te)
+    n_held = sum(len(labelled_windows([held_until_release(seqs[i], 4)], "manip", "shifted")[0]) for i in tr)
+    assert len(phase_data(seqs, parts, "manip", "shifted", True, True, release_hold=4).x["train"]) == n_held
 
 
 def test_scaler_is_fitted_on_the_training_demos_only(cube):

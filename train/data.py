@@ -306,12 +306,31 @@ def label_shift_of_last_row(shift: Any, step_scale: Any, chunk: int, event_head:
     return xp.concatenate(parts, axis=1)
 
 
+def held_until_release(seq: DemoSeq, hold: int) -> DemoSeq:
+    """The demo as the closed loop meets it at the release: its rows end with the last held row
+    (the object still in the hand, at rest where it is let go) repeated `hold` times, each past the
+    release (an event label of 1, a pose label of "stay"). The rows after the release in the demo
+    (the let-go object falling into the slot: 12 mm in one row for the synthetic cube) are gone; as
+    labels they taught the manip net that the next pose of a held object at its release pose is
+    lower down, and its event head that "release now" looks like an object already lying in its goal.
+    The loop never runs the net past the release. Demos without a release, or hold < 1: unchanged."""
+    if hold < 1 or seq.grasp_row < 0 or seq.release_row <= seq.grasp_row:
+        return seq
+    held = seq.rows[: seq.release_row]
+    rows = np.concatenate([held, np.repeat(held[-1:], hold, axis=0)])
+    return DemoSeq(seq.name, rows, seq.grasp_row, seq.release_row, seq.closing_row)
+
+
 def phase_data(seqs: list[DemoSeq], parts: dict[str, np.ndarray], phase: str, strategy: str,
-               event_head: bool = False, residual: bool = False, lead: int = 1, chunk: int = 1) -> PhaseData:
+               event_head: bool = False, residual: bool = False, lead: int = 1, chunk: int = 1,
+               release_hold: int = 0) -> PhaseData:
     """event_head: y gains a 21st column, the event label (unscaled 0/1). residual: y's 20
     values are the step from the window's last row, in units of the training steps' spread.
     lead: the label's pose is `lead` rows ahead (train.models.ModelConfig.lead). chunk: the poses of
-    the chunk - 1 rows after the next follow (after the event label), residual as `chunk_divisor` says."""
+    the chunk - 1 rows after the next follow (after the event label), residual as `chunk_divisor` says.
+    release_hold: the manip phase's demos end held at their release (`held_until_release`)."""
+    if phase == "manip" and release_hold > 0:
+        seqs = [held_until_release(s, release_hold) for s in seqs]
     train = [seqs[i] for i in parts["train"]]
     sc = Scaler.fit(scaler_rows(train, phase))
     lo, span = sc.lo[POSE], sc.span[POSE]

@@ -55,6 +55,10 @@ class ExperimentConfig:
     split_seed: int = -1
     n_test: int = 20  # per 200 demos (the thesis' 180/20); scaled for other sizes
     n_valid: int = 18
+    # The manip net learns the release as the loop meets it: each demo ends held at its release pose
+    # for this many rows, labelled "stay, release now" (train.data.held_until_release); 0: the demo's
+    # own rows after the release (the let-go object's fall) are its labels.
+    release_hold: int = 0
 
 
 def grounded(cfg: ExperimentConfig) -> ExperimentConfig:
@@ -200,7 +204,7 @@ def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool 
     for net in nets:
         mcfg = net_model(cfg, net)
         pdata = phase_data(seqs, parts, net, cfg.phase_start, mcfg.event_head, mcfg.residual, mcfg.lead,
-                           mcfg.chunk)
+                           mcfg.chunk, cfg.release_hold)
         trainer = Trainer(net, mcfg, cfg.optim, pdata, cfg.seed, wd, progress)
         params, res = trainer.fit(resume=resume)
         pred_fn = jax.jit(trainer.predict_fn())
