@@ -1,7 +1,7 @@
 """The VE against the real demonstrations: every shared thesis set imported and replayed open loop in
 CPU MuJoCo (free object, and pinned until the grasp), written to benchmarks/results/replay_thesis.json.
 
-    python benchmarks/replay_thesis.py [--sections tasks,held_out,hands] [--modes free,pinned]
+    python benchmarks/replay_thesis.py [--sections tasks,held_out,hands] [--modes free,pinned] [--names cube_slot,...]
         [--shared ../shared/thesis-demos] [--work outputs/replay_thesis] [--out FILE]
 
 Sections: `tasks` the six with-haptics sets (what the VE was fitted on), `held_out` the six no-haptics
@@ -38,6 +38,7 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sections", default="tasks,held_out,hands")
     p.add_argument("--modes", default="free,pinned")
+    p.add_argument("--names", default="", help="only these sets of the sections (e.g. cube_slot); the others keep their rows")
     p.add_argument("--shared", default=str(REPO.parent / "shared" / "thesis-demos"))
     p.add_argument("--work", default=str(REPO / "outputs" / "replay_thesis"))
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "replay_thesis.json"))
@@ -48,9 +49,12 @@ def main() -> int:
     args = p.parse_args()
     sections = [s for s in args.sections.split(",") if s]
     modes = [m for m in args.modes.split(",") if m]
-    bad = [s for s in sections if s not in SETS] + [m for m in modes if m not in MODES]
+    names = {n for n in args.names.split(",") if n}
+    known = {n for rows_ in SETS.values() for n, *_ in rows_}
+    bad = [s for s in sections if s not in SETS] + [m for m in modes if m not in MODES] + sorted(names - known)
     if bad:
-        print(f"error: unknown section(s) or mode(s) {bad}; sections {list(SETS)}, modes {list(MODES)}", file=sys.stderr)
+        print(f"error: unknown section(s), mode(s) or name(s) {bad}; sections {list(SETS)}, modes {list(MODES)}, "
+              f"names {sorted(known)}", file=sys.stderr)
         return 2
 
     from record.dataset import Dataset
@@ -64,9 +68,11 @@ def main() -> int:
     today = time.strftime("%Y-%m-%d")
     rows = []
     for section in sections:
-        res[section] = {}
+        res[section] = res.get(section, {}) if names else {}
         res.setdefault("section_dates", {})[section] = today
         for name, task, folder, hand, haptic in SETS[section]:
+            if names and name not in names:
+                continue
             ds = Path(args.work) / section / name
             if not (ds / "manifest.json").exists() or len(Dataset(ds)) == 0:
                 import_thesis(Path(args.shared) / folder, ds, task, hand=hand, haptic=haptic, progress=False)

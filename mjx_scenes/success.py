@@ -66,6 +66,10 @@ def check_goal(
     cos = axis_world[..., 2]
     if g.axis_either_way:
         cos = xp.abs(cos)
+    if g.face_axes:  # the face normal nearest vertical, either way
+        ups = [quat_rotate(obj_quat, xp.broadcast_to(xp.asarray(a), obj_quat.shape[:-1] + (3,)), xp)[..., 2]
+               for a in g.face_axes]
+        cos = xp.max(xp.abs(xp.stack(ups, axis=-1)), axis=-1)
     tilt = xp.degrees(xp.arccos(xp.clip(cos, -1.0, 1.0)))
     orientation_ok = (tilt >= g.min_tilt_deg) & (tilt <= g.max_tilt_deg)
     at_rest = (xp.linalg.norm(obj_linvel, axis=-1) <= g.max_lin_speed) & (

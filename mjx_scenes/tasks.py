@@ -61,6 +61,10 @@ class Goal:
     min_tilt_deg: float = 0.0
     max_tilt_deg: float = 20.0
     axis_either_way: bool = False
+    # if given: the tilt is that of whichever of these object-frame axes is nearest vertical, either
+    # way (a cube's three face normals: it lies as well on any of its six faces, and a cube that
+    # tumbled into its slot is in it); `axis` is then unused
+    face_axes: tuple[tuple[float, float, float], ...] = ()
     max_lin_speed: float = 0.05
     max_ang_speed: float = 0.5
     need_target_contact: bool = True
@@ -158,8 +162,10 @@ def apply_fit(spec: TaskSpec, fit: Fit, target_xy_shift: tuple[float, float], re
     parts = fit.parts(spec.object_parts)
     obj = (spec.object_pos[0], spec.object_pos[1], TABLE_TOP_Z - lowest_z(parts))
     g = spec.goal
+    turn = np.asarray(_q((0.0, 0.0, 1.0), fit.yaw_deg))
     goal = replace(g, center=fit.point((0.0, 0.0, 0.0)),
-                   pos=(g.pos[0], g.pos[1], g.pos[2] + (fit.scale - 1.0) * rest_height))
+                   pos=(g.pos[0], g.pos[1], g.pos[2] + (fit.scale - 1.0) * rest_height),
+                   face_axes=tuple(tuple(float(v) for v in quat_rotate(turn, np.asarray(a))) for a in g.face_axes))
     grasp = replace(spec.grasp, point=fit.point(spec.grasp.point), width=spec.grasp.width * fit.scale,
                     margin=spec.grasp.margin * fit.scale)
     tgt = (spec.target_pos[0] + target_xy_shift[0], spec.target_pos[1] + target_xy_shift[1], spec.target_pos[2])
@@ -360,7 +366,8 @@ def _cube(clearance: float = CUBE_SLOT_CLEARANCE) -> TaskSpec:
             Part("right", "box", (wall / 2, hole, h / 2), (hole + wall / 2, 0.0, h / 2), rgba=WOOD),
         ),
         target_pos=tgt, target_quat=IDENTITY_QUAT,
-        goal=Goal(pos=(0.0, 0.0, floor_t + 0.02), pos_tol=(0.008, 0.008, 0.01), max_tilt_deg=20.0),
+        goal=Goal(pos=(0.0, 0.0, floor_t + 0.02), pos_tol=(0.008, 0.008, 0.01), max_tilt_deg=20.0,
+                  face_axes=((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))),
         grasp=ScriptedGrasp(point=(0.0, 0.0, 0.0), width=0.04, wrist_quat=PALM_DOWN, close=PINCH, margin=0.02),
         hand_start_offset=(-0.029, -0.211, 0.129),
         notes="4 cm cube into a blind square hole (52 mm) of a block 0.32 m behind",

@@ -81,3 +81,24 @@ def test_object_settled_on_its_goal_in_mujoco_succeeds(task_name):
     for _ in range(100):
         mujoco.mj_step(sim.model, sim.data)
     assert not sim.goal().success
+
+
+@pytest.mark.parametrize("turn_deg", [90.0, 180.0])
+def test_a_cube_lies_in_its_slot_on_any_face(turn_deg):
+    """The cube turned over about a face normal, dropped into its slot in MuJoCo: on any face it is
+    in the slot (a cube that tumbled in succeeds). Measured before: reproductions in position to 3 mm
+    were "misplaced" at 90 deg, because only the cube's own z axis was checked. On an edge (45 deg)
+    it is not."""
+    t, _, quat = goal_pose("cube_slot")
+    assert len(t.goal.face_axes) == 3 and not get_task("hammer_shelf").goal.face_axes
+    # about a face normal of the fitted (45 deg turned) cube: it lies on another face
+    turned = quat_mul(quat, axis_angle_quat(np.asarray(t.goal.face_axes[0]), np.deg2rad(turn_deg)))
+    sim = CpuSim(make_scene("cube_slot"))
+    sim.reset(goal_origin(t, turned) + [0, 0, 0.005], turned)
+    for _ in range(300):
+        mujoco.mj_step(sim.model, sim.data)
+    res = sim.goal()
+    assert res.success and res.tilt_deg < 2.0 and res.position_error < 0.005, res
+    edge = quat_mul(quat, axis_angle_quat(np.asarray(t.goal.face_axes[0]), np.deg2rad(45.0)))
+    on_edge = check_goal(t, goal_origin(t, edge), edge, ZERO, ZERO, False, True)
+    assert not on_edge.orientation_ok and on_edge.tilt_deg == pytest.approx(45.0, abs=0.01)

@@ -38,6 +38,7 @@ from train.models import MODEL_KINDS, ModelConfig, build, event_logit, per_examp
 from .paths import thesis_demos
 
 REPO = Path(__file__).resolve().parents[1]
+N_OUT_EVENT = 21  # a net's raw output: the 20 values, then the event logit
 TINY = ["model.hidden=16", "optim.max_epochs=3", "optim.batch_size=128"]
 
 
@@ -104,6 +105,35 @@ def test_the_manip_net_can_learn_the_release_as_the_loop_meets_it(cube):
     parts = dict(train=tr, valid=va, test=te)
     n_held = sum(len(labelled_windows([held_until_release(seqs[i], 4)], "manip", "shifted")[0]) for i in tr)
     assert len(phase_data(seqs, parts, "manip", "shifted", True, True, release_hold=4).x["train"]) == n_held
+
+
+def test_far_negatives_teach_the_event_head_where_and_leave_the_pose_unlabelled(cube):
+    """event_negatives: each window labelled with the event gains copies moved 1.5-6 cm as a whole,
+    labelled "no event" with no pose label; the loss of such a copy is the event's cross-entropy alone."""
+    from train.data import DELTA_P, far_negatives
+
+    seqs = load_sequences(cube, manip_frame="object")[:12]
+    x, y, ev = labelled_windows(seqs, "reach", "shifted")
+    xn, yn, evn = far_negatives(x, y, ev, 3, (0.015, 0.06), np.random.default_rng(0))
+    k = int(ev.sum())
+    assert k > 0 and len(xn) == len(x) + 3 * k and evn[len(x):].sum() == 0 and np.isnan(yn[len(x):]).all()
+    src = np.repeat(np.flatnonzero(ev > 0.5), 3)
+    shift = xn[len(x):, :, DELTA_P] - x[src][:, :, DELTA_P]
+    assert np.allclose(shift, shift[:, :1])  # the whole window moves together
+    r = np.linalg.norm(shift[:, 0], axis=1)
+    assert r.min() >= 0.015 - 1e-9 and r.max() <= 0.06 + 1e-9
+    np.testing.assert_array_equal(np.delete(xn[len(x):], DELTA_P, axis=2), np.delete(x[src], DELTA_P, axis=2))
+    cfg = ModelConfig(hidden=8, event_head=True)
+    raw = jnp.asarray(np.random.default_rng(1).normal(size=(2, N_OUT_EVENT)), jnp.float32)
+    lab = jnp.asarray([[np.nan] * 20 + [0.0], [0.5] * 20 + [1.0]], jnp.float32)
+    loss = np.asarray(per_example_loss(cfg, raw, lab))
+    z = float(raw[0, 20])
+    assert np.isfinite(loss).all() and loss[0] == pytest.approx(cfg.event_weight * np.log1p(np.exp(z)), rel=1e-5)
+    tr, va, te = split(len(seqs), 2, 2, 0)
+    pd = phase_data(seqs, dict(train=tr, valid=va, test=te), "reach", "shifted", True, True, negatives=3, seed=4)
+    assert np.isfinite(pd.step_scale).all() and not np.isnan(pd.y["valid"]).any()
+    again = phase_data(seqs, dict(train=tr, valid=va, test=te), "reach", "shifted", True, True, negatives=3, seed=4)
+    np.testing.assert_array_equal(pd.x["train"], again.x["train"])  # reproducible from the seed
 
 
 def test_scaler_is_fitted_on_the_training_demos_only(cube):

@@ -24,10 +24,11 @@ import numpy as np
 
 from mjx_scenes.rules import GraspRules, sum_sensors
 from record.dataset import Dataset
-from record.iteration import CHANNELS, N_CHANNELS, N_FEATURES, N_POSE, POSE, QUAT, iteration
+from record.iteration import CHANNELS, DELTA_P, N_CHANNELS, N_FEATURES, N_POSE, POSE, QUAT, iteration
 
 WINDOW = 10
 PHASE_STARTS = ("reach", "repeat", "shifted")
+PHASE_SEED = {"reach": 0, "manip": 1, "all": 2}  # one random stream per phase's augmentation
 
 
 @dataclass(frozen=True)
@@ -255,7 +256,7 @@ def step_scale_of(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     floored so that features that never move do not blow up; 1 where not residual."""
     if len(x) == 0:
         return np.ones(N_FEATURES, np.float32)
-    s = np.maximum((y[:, :N_FEATURES] - x[:, -1]).std(0), 1e-3)
+    s = np.maximum(np.nanstd(y[:, :N_FEATURES] - x[:, -1], axis=0), 1e-3)  # NaN: unlabelled (far_negatives)
     return np.where(RESIDUAL, s, 1.0).astype(np.float32)
 
 
@@ -321,22 +322,67 @@ def held_until_release(seq: DemoSeq, hold: int) -> DemoSeq:
     return DemoSeq(seq.name, rows, seq.grasp_row, seq.release_row, seq.closing_row)
 
 
+def held_before_grasp(seq: DemoSeq, hold: int) -> DemoSeq:
+    """The demo with its last reach row (the hand still, closing) repeated `hold` more times before
+    the grasp row, each past the closing (a close label of 1, a pose label of "stay"). The closed
+    loop's hand stops where the reach net has brought it, and waits there for the close head; the
+    demos hold still for only the few rows their fingers take to close, so a still hand at the grasp
+    pose was a rare window and the head's probability hung below the threshold (0.43, measured).
+    Demos without a closing, or hold < 1: unchanged."""
+    if hold < 1 or seq.grasp_row < 1 or seq.closing_row < 0:
+        return seq
+    g = seq.grasp_row
+    rows = np.concatenate([seq.rows[:g], np.repeat(seq.rows[g - 1:g], hold, axis=0), seq.rows[g:]])
+    return DemoSeq(seq.name, rows, g + hold, seq.release_row + hold if seq.release_row >= 0 else -1, seq.closing_row)
+
+
+def far_negatives(x: np.ndarray, y: np.ndarray, events: np.ndarray, copies: int, radius: tuple[float, float],
+                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unscaled windows `x` (N, 10, 20), labels `y` (N, C) and event labels (N,) with, for each
+    window labelled 1, `copies` copies moved as a whole by a random offset of `radius` (min, max) m in
+    position: the same motion elsewhere, labelled 0, with no pose or channel label (NaN, which the
+    loss leaves out: where the hand should go from there the demos do not say).
+
+    Why: in the demos the hand (reaching) or the held object (placing) is still only where the event
+    happens, so an event head can learn "still" instead of "still here". Measured in closed loop (the
+    cube, CPU): the object came to rest 3-4 cm short of the demos' release pose and the head let go
+    there (p 0.5-0.75): on the slot's rim."""
+    pos = np.flatnonzero(events > 0.5)
+    if copies < 1 or len(pos) == 0:
+        return x, y, events
+    src = np.repeat(pos, copies)
+    d = rng.normal(size=(len(src), 3))
+    d *= (rng.uniform(radius[0], radius[1], len(src)) / np.linalg.norm(d, axis=1))[:, None]
+    xn = x[src].copy()
+    xn[:, :, DELTA_P] += d[:, None, :]
+    yn = np.full((len(src), y.shape[1]), np.nan)
+    return np.concatenate([x, xn]), np.concatenate([y, yn]), np.concatenate([events, np.zeros(len(src), events.dtype)])
+
+
 def phase_data(seqs: list[DemoSeq], parts: dict[str, np.ndarray], phase: str, strategy: str,
                event_head: bool = False, residual: bool = False, lead: int = 1, chunk: int = 1,
-               release_hold: int = 0) -> PhaseData:
+               release_hold: int = 0, close_hold: int = 0, negatives: int = 0,
+               negative_radius: tuple[float, float] = (0.015, 0.06), seed: int = 0) -> PhaseData:
     """event_head: y gains a 21st column, the event label (unscaled 0/1). residual: y's 20
     values are the step from the window's last row, in units of the training steps' spread.
     lead: the label's pose is `lead` rows ahead (train.models.ModelConfig.lead). chunk: the poses of
     the chunk - 1 rows after the next follow (after the event label), residual as `chunk_divisor` says.
-    release_hold: the manip phase's demos end held at their release (`held_until_release`)."""
+    release_hold: the manip phase's demos end held at their release (`held_until_release`);
+    close_hold: the reach phase's wait still at the grasp pose before it (`held_before_grasp`).
+    negatives: each event-labelled training window gains that many `far_negatives` (seeded by `seed`)."""
     if phase == "manip" and release_hold > 0:
         seqs = [held_until_release(s, release_hold) for s in seqs]
+    if phase == "reach" and close_hold > 0:
+        seqs = [held_before_grasp(s, close_hold) for s in seqs]
     train = [seqs[i] for i in parts["train"]]
     sc = Scaler.fit(scaler_rows(train, phase))
     lo, span = sc.lo[POSE], sc.span[POSE]
     x, y, ahead, events = {}, {}, {}, {}
     for name, idx in parts.items():
         xi, yi, events[name] = labelled_windows([seqs[i] for i in idx], phase, strategy, lead, chunk)
+        if name == "train" and event_head and negatives > 0:
+            xi, yi, events[name] = far_negatives(xi, yi, events[name], negatives, negative_radius,
+                                                 np.random.default_rng([seed, PHASE_SEED[phase]]))
         x[name] = sc.scale(xi).astype(np.float32)
         y[name] = sc.scale(yi[:, :N_FEATURES]).astype(np.float32)
         ahead[name] = ((yi[:, N_FEATURES:].reshape(len(yi), chunk - 1, N_POSE) - lo) / span).astype(np.float32)

@@ -218,7 +218,10 @@ def per_example_loss(cfg: ModelConfig, raw: jnp.ndarray, y: jnp.ndarray) -> jnp.
     it = _iteration_part(cfg, raw)
     target = y[:, :N_FEATURES]
     if not cfg.gmm_modes:
-        loss = jnp.mean((it - target) ** 2, axis=-1)
+        # NaN: a value without a label (train.data.far_negatives: only the event is labelled)
+        known = ~jnp.isnan(target)
+        err = jnp.where(known, it - jnp.where(known, target, 0.0), 0.0)
+        loss = jnp.sum(err ** 2, axis=-1) / jnp.maximum(jnp.sum(known, axis=-1), 1)
     else:
         mu, std, logits = gmm_parts(it, cfg)
         logp = -0.5 * (((target[:, None] - mu) / std) ** 2 + 2 * jnp.log(std) + jnp.log(2 * jnp.pi)).sum(-1)
