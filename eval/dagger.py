@@ -225,13 +225,16 @@ def augmented_manip_data(run: Path, data: str, extra: list[tuple[np.ndarray, np.
         # a step back onto the path no larger than the demos' own steps (a far-off state's label
         # would otherwise be a jump no demo made, and the squared error would be all about it)
         base = pd.y["train"][:, :N_FEATURES]
-        ys[:, :N_FEATURES] = np.where(RESIDUAL, np.clip(ys[:, :N_FEATURES], base.min(0), base.max(0)), ys[:, :N_FEATURES])
+        lo_, hi_ = np.nanmin(base, axis=0), np.nanmax(base, axis=0)  # NaN: unlabelled windows (far_negatives)
+        ys[:, :N_FEATURES] = np.where(RESIDUAL, np.clip(ys[:, :N_FEATURES], lo_, hi_), ys[:, :N_FEATURES])
     if mcfg.event_head:
         ys = np.concatenate([ys, lab[:, None]], axis=1)
     # the experts label one step: a chunked net's later rows are left unlabelled (NaN, masked in the loss)
     ys = np.concatenate([ys, np.full((len(ys), N_POSE * (mcfg.chunk - 1)), np.nan, np.float32)], axis=1)
     pd.x["train"] = np.concatenate([pd.x["train"], xs])
     pd.y["train"] = np.concatenate([pd.y["train"], ys])
+    if pd.train_weight is not None:  # the rollout windows weigh 1
+        pd.train_weight = np.concatenate([pd.train_weight, np.ones(len(xs), np.float32)])
     return cfg, mcfg, pd
 
 

@@ -136,6 +136,28 @@ def test_far_negatives_teach_the_event_head_where_and_leave_the_pose_unlabelled(
     np.testing.assert_array_equal(pd.x["train"], again.x["train"])  # reproducible from the seed
 
 
+def test_the_windows_before_an_event_can_weigh_more_and_the_trainer_uses_the_weights(cube, tmp_path):
+    """approach_weight: the last rows before each demo's release, and the release's first window,
+    weigh more in the training loss; the other windows and the validation loss weigh 1."""
+    from train.data import approach_weights
+    from train.loop import OptimConfig, Trainer
+
+    ev = np.array([0, 0, 0, 0, 1, 1, 0, 0, 1], float)  # two demos' windows one after another
+    assert approach_weights(ev, 2, 4.0).tolist() == [1, 1, 4, 4, 4, 1, 4, 4, 4]
+    seqs = [q for q in load_sequences(cube, manip_frame="object") if q.release_row > q.grasp_row >= 0][:10]
+    tr, va, te = split(len(seqs), 2, 2, 0)
+    parts = dict(train=tr, valid=va, test=te)
+    pd = phase_data(seqs, parts, "manip", "shifted", True, True, approach=(3, 4.0))
+    n_events = sum(int(labelled_windows([seqs[i]], "manip")[2].max()) for i in tr)
+    assert (pd.train_weight == 4.0).sum() == 4 * n_events and len(pd.train_weight) == len(pd.x["train"])
+    assert phase_data(seqs, parts, "manip", "shifted", True, True).train_weight is None
+    t = Trainer("manip", ModelConfig(hidden=8, event_head=True, residual=True), OptimConfig(batch_size=1024), pd, 0,
+                tmp_path, progress=False)
+    order = np.arange(len(pd.x["train"]))
+    _, _, w = next(t._batches(pd.x["train"], pd.y["train"], order, pd.train_weight))
+    np.testing.assert_array_equal(np.asarray(w)[:len(order)], pd.train_weight[:1024])
+
+
 def test_scaler_is_fitted_on_the_training_demos_only(cube):
     seqs = load_sequences(cube)
     tr, va, te = split(len(seqs), 20, 18, 0)

@@ -245,6 +245,23 @@ class PhaseData:
     x: dict[str, np.ndarray]
     y: dict[str, np.ndarray]
     step_scale: np.ndarray | None = None  # (20,) residual nets: y is (next - last) / step_scale, scaled units
+    train_weight: np.ndarray | None = None  # (N,) per training window (approach_weights); None: all 1
+
+
+def approach_weights(events: np.ndarray, rows: int, weight: float) -> np.ndarray:
+    """(N,) weights for windows whose event labels are `events` (demos' windows one after another):
+    `weight` for the `rows` windows before each event's first and that first one, 1 elsewhere.
+
+    Why: the last rows before the grasp and the release are where a few millimetres decide (the
+    cube's hole has 6 mm to spare); a net fitted to the whole carry with one weight per window
+    stopped the held cube 2 cm short of the demos' release pose in closed loop (CPU, measured)."""
+    w = np.ones(len(events), np.float32)
+    starts = np.flatnonzero((events[1:] > 0.5) & (events[:-1] < 0.5)) + 1
+    for s in starts:
+        idx = np.arange(max(0, s - rows), s + 1)
+        idx = idx[(events[idx] < 0.5) | (idx == s)]  # never into the last demo's own event rows
+        w[idx] = weight
+    return w
 
 
 RESIDUAL = np.zeros(N_FEATURES, bool)
@@ -362,14 +379,16 @@ def far_negatives(x: np.ndarray, y: np.ndarray, events: np.ndarray, copies: int,
 def phase_data(seqs: list[DemoSeq], parts: dict[str, np.ndarray], phase: str, strategy: str,
                event_head: bool = False, residual: bool = False, lead: int = 1, chunk: int = 1,
                release_hold: int = 0, close_hold: int = 0, negatives: int = 0,
-               negative_radius: tuple[float, float] = (0.015, 0.06), seed: int = 0) -> PhaseData:
+               negative_radius: tuple[float, float] = (0.015, 0.06), seed: int = 0,
+               approach: tuple[int, float] = (0, 1.0)) -> PhaseData:
     """event_head: y gains a 21st column, the event label (unscaled 0/1). residual: y's 20
     values are the step from the window's last row, in units of the training steps' spread.
     lead: the label's pose is `lead` rows ahead (train.models.ModelConfig.lead). chunk: the poses of
     the chunk - 1 rows after the next follow (after the event label), residual as `chunk_divisor` says.
     release_hold: the manip phase's demos end held at their release (`held_until_release`);
     close_hold: the reach phase's wait still at the grasp pose before it (`held_before_grasp`).
-    negatives: each event-labelled training window gains that many `far_negatives` (seeded by `seed`)."""
+    negatives: each event-labelled training window gains that many `far_negatives` (seeded by `seed`).
+    approach: (rows, weight) of `approach_weights` for the training windows; (0, 1.0): all weigh 1."""
     if phase == "manip" and release_hold > 0:
         seqs = [held_until_release(s, release_hold) for s in seqs]
     if phase == "reach" and close_hold > 0:
@@ -393,4 +412,5 @@ def phase_data(seqs: list[DemoSeq], parts: dict[str, np.ndarray], phase: str, st
             ahead[name] = ((ahead[name] - x[name][:, -1, None, POSE]) / chunk_divisor(chunk, step)).astype(np.float32)
         cols = [y[name]] + ([events[name][:, None]] if event_head else []) + [ahead[name].reshape(len(y[name]), -1)]
         y[name] = np.concatenate(cols, axis=1).astype(np.float32)
-    return PhaseData(sc, x, y, step)
+    weight = approach_weights(events["train"], *approach) if approach[0] > 0 and approach[1] != 1.0 else None
+    return PhaseData(sc, x, y, step, weight)

@@ -65,6 +65,10 @@ class ExperimentConfig:
     # Each event-labelled training window gains this many copies moved 1.5-6 cm away, labelled "not
     # here" (train.data.far_negatives): the event heads learn where, not only "still".
     event_negatives: int = 0
+    # The training windows of the last `approach_rows` rows before each event, and the event's first,
+    # weigh `approach_weight` in the loss (train.data.approach_weights); 1.0: every window alike.
+    approach_rows: int = 5
+    approach_weight: float = 1.0
 
 
 def grounded(cfg: ExperimentConfig) -> ExperimentConfig:
@@ -213,7 +217,8 @@ def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool 
             raise ValueError(f"event_negatives {cfg.event_negatives}: for nets with an event head and no mixture "
                              f"output (the {net} net has gmm_modes={mcfg.gmm_modes}, event_head={mcfg.event_head})")
         pdata = phase_data(seqs, parts, net, cfg.phase_start, mcfg.event_head, mcfg.residual, mcfg.lead,
-                           mcfg.chunk, cfg.release_hold, cfg.close_hold, cfg.event_negatives, seed=cfg.seed)
+                           mcfg.chunk, cfg.release_hold, cfg.close_hold, cfg.event_negatives, seed=cfg.seed,
+                           approach=(cfg.approach_rows, cfg.approach_weight))
         trainer = Trainer(net, mcfg, cfg.optim, pdata, cfg.seed, wd, progress)
         params, res = trainer.fit(resume=resume)
         pred_fn = jax.jit(trainer.predict_fn())

@@ -124,11 +124,14 @@ class Trainer:
         local = a.shape[0] // n_proc
         return jax.make_array_from_process_local_data(self.shard, a[pid * local:(pid + 1) * local], a.shape)
 
-    def _batches(self, x: np.ndarray, y: np.ndarray, order: np.ndarray):
+    def _batches(self, x: np.ndarray, y: np.ndarray, order: np.ndarray, weight: np.ndarray | None = None):
+        """weight: (N,) per window (the training windows' PhaseData.train_weight), else all 1."""
         b = self.batch
         for i in range(0, len(order), b):
             idx = order[i:i + b]
             w = np.ones(b, np.float32)
+            if weight is not None:
+                w[:len(idx)] = weight[idx]
             if len(idx) < b:  # the last, partial batch: padded, padding weighted 0
                 w[len(idx):] = 0.0
                 idx = np.concatenate([idx, np.zeros(b - len(idx), dtype=idx.dtype)])
@@ -180,7 +183,7 @@ class Trainer:
             te = time.perf_counter()
             losses = []
             ekey = jax.random.fold_in(jax.random.PRNGKey(self.seed), epoch)  # reproducible, resume included
-            for i, (bx, by, bw) in enumerate(self._batches(x, y, order)):
+            for i, (bx, by, bw) in enumerate(self._batches(x, y, order, self.data.train_weight)):
                 state, loss = self._step(state, bx, by, bw, jax.random.fold_in(ekey, i))
                 losses.append(loss)  # kept on the device: no host sync per step
             steps0 += len(losses)
