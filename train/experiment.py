@@ -74,9 +74,11 @@ class ExperimentConfig:
 def grounded(cfg: ExperimentConfig) -> ExperimentConfig:
     """The closed-loop design (eval.policies.GroundedLoop) on top of an architecture: event heads,
     residual poses, no channel history in, noisy training windows, the held object's pose after
-    the grasp. Each was measured in closed loop (benchmarks/results/closed_loop/)."""
+    the grasp, the windows before the close and the release weighing 5 (approach_weight: on the
+    main job's cube demos, 5 seeds x 64 held-out spawns, 132/320 against 73/320). Each was measured
+    in closed loop (benchmarks/results/closed_loop/)."""
     return dataclasses.replace(
-        cfg, manip_frame="object",
+        cfg, manip_frame="object", approach_weight=5.0,
         model=dataclasses.replace(cfg.model, event_head=True, residual=True, inputs="pose"),
         optim=dataclasses.replace(cfg.optim, input_offset_noise=0.02, input_noise=0.005))
 
