@@ -35,7 +35,7 @@ import numpy as np
 from mjx_scenes.frames import quat_angle, quat_conj, quat_mean, quat_mul, quat_slerp
 from record.dataset import Dataset
 from record.iteration import DELTA_P, N_FEATURES, N_POSE, QUAT, iteration
-from train.data import RESIDUAL, WINDOW, DemoSeq, phase_data
+from train.data import RESIDUAL, WINDOW, DemoSeq
 
 from .flags import EXPERTS
 
@@ -209,13 +209,12 @@ def rollout_manip_windows(workdir: str, data: str, names: list[str], horizon: in
 def augmented_manip_data(run: Path, data: str, extra: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> Any:
     """The run's own manip PhaseData (its split, scaler and step scale) with the labelled rollout
     windows added to the training set, in the trainer's scaled (residual) units."""
-    from train.experiment import load_config, net_model, split_sequences
+    from train.experiment import load_config, net_model, net_phase_data, split_sequences
 
     cfg = load_config(run)
     seqs, parts = split_sequences(data, cfg)
     mcfg = net_model(cfg, "manip")
-    pd = phase_data(seqs, parts, "manip", cfg.phase_start, mcfg.event_head, mcfg.residual, mcfg.lead, mcfg.chunk,
-                    cfg.release_hold)
+    pd = net_phase_data(cfg, seqs, parts, "manip")
     x = np.concatenate([e[0] for e in extra]) if extra else np.zeros((0, WINDOW, N_FEATURES))
     y = np.concatenate([e[1] for e in extra]) if extra else np.zeros((0, N_FEATURES))
     lab = np.concatenate([e[2] for e in extra]) if extra else np.zeros(0, np.float32)

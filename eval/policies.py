@@ -129,7 +129,7 @@ class LoopCarry(NamedTuple):
     last_obj: Any
     plan: Any  # (C, 7) chunked nets: the sums of the poses predicted for the next C rows (ensemble_plan)
     plan_weight: Any  # (C,) how many predictions each sum holds
-    armed: Any  # (2,) bool: the close, the release was decided, the wrist holds until it is still (GroundedLoop.latch)
+    armed: Any  # (2,) bool: the close, the release was decided and latched (GroundedLoop.latch_close, latch_release)
 
 
 @dataclass(frozen=True)
@@ -238,9 +238,11 @@ class GroundedLoop(ThesisLoop):
     settle: float = 0.003  # m per control step (1.5 cm/s)
     # latch: the event head's decision is kept once made, and the wrist holds from it until the
     # hand (reaching) or the held object has settled, then the event fires. Without it a decision
-    # made while the hand still moves is lost when the probability falls again: measured, the nets
-    # then circle the object or the target (approach, overshoot, back off, approach) and never
-    # close or let go.
+    # made while the hand still moves is lost when the probability falls again, and some nets circle
+    # the object or the target (approach, overshoot, back off). Measured (main job's cube demos, 4
+    # seeds x 64): latching the close grasps where one seed circled, and that seed then never lets go
+    # (52 -> 52 successes); latching the release too lets go where the head first passes the
+    # threshold, short of the slot (52 -> 34). Both off.
     latch_close: bool = False
     latch_release: bool = False
     name: str = "grounded"
@@ -263,8 +265,8 @@ class GroundedLoop(ThesisLoop):
         reach_ch = jnp.where(close & ~touching, closing, obs.channels)
         manip_ch = jnp.where(release, a.manip_lo[CHANNELS], c.grip)
         ch = jnp.where(c.phase, manip_ch, reach_ch)
-        # the wrist holds from a decision on: where it was when the closing, then the release, was decided
-        # the wrist holds from a latched decision on, else from the event
+        # the wrist holds from a decision on: where it was when the closing, then the release, was
+        # decided (latched: when the head decided; else when the event fired)
         newly = (close & ~c.close & ~c.armed[0]) | (release & ~c.release & ~c.armed[1])
         newly = newly | (armed[0] & ~c.armed[0] & ~c.phase) | (armed[1] & ~c.armed[1] & c.phase)
         hold_pos = jnp.where(newly, obs.hand_pos, c.hold_pos)

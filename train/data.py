@@ -254,7 +254,9 @@ def approach_weights(events: np.ndarray, rows: int, weight: float) -> np.ndarray
 
     Why: the last rows before the grasp and the release are where a few millimetres decide (the
     cube's hole has 6 mm to spare); a net fitted to the whole carry with one weight per window
-    stopped the held cube 2 cm short of the demos' release pose in closed loop (CPU, measured)."""
+    stopped the held cube 2-4 cm short of the demos' release pose in closed loop and let go there.
+    Measured (main job's cube demos, 5 seeds x 64 held-out spawns, CPU MuJoCo): weight 5 over 5 rows
+    132/320 against 73/320; the closed-loop design's default (train.experiment.grounded)."""
     w = np.ones(len(events), np.float32)
     starts = np.flatnonzero((events[1:] > 0.5) & (events[:-1] < 0.5)) + 1
     for s in starts:
@@ -331,26 +333,14 @@ def held_until_release(seq: DemoSeq, hold: int) -> DemoSeq:
     (the let-go object falling into the slot: 12 mm in one row for the synthetic cube) are gone; as
     labels they taught the manip net that the next pose of a held object at its release pose is
     lower down, and its event head that "release now" looks like an object already lying in its goal.
-    The loop never runs the net past the release. Demos without a release, or hold < 1: unchanged."""
+    The loop never runs the net past the release. Demos without a release, or hold < 1: unchanged.
+    Measured (main job's cube demos, seed 0, hold 5): 0/64 against 5/64; the held cube stopped 8-10 cm
+    short and stayed (a still window now meant "stay"). Off by default."""
     if hold < 1 or seq.grasp_row < 0 or seq.release_row <= seq.grasp_row:
         return seq
     held = seq.rows[: seq.release_row]
     rows = np.concatenate([held, np.repeat(held[-1:], hold, axis=0)])
     return DemoSeq(seq.name, rows, seq.grasp_row, seq.release_row, seq.closing_row)
-
-
-def held_before_grasp(seq: DemoSeq, hold: int) -> DemoSeq:
-    """The demo with its last reach row (the hand still, closing) repeated `hold` more times before
-    the grasp row, each past the closing (a close label of 1, a pose label of "stay"). The closed
-    loop's hand stops where the reach net has brought it, and waits there for the close head; the
-    demos hold still for only the few rows their fingers take to close, so a still hand at the grasp
-    pose was a rare window and the head's probability hung below the threshold (0.43, measured).
-    Demos without a closing, or hold < 1: unchanged."""
-    if hold < 1 or seq.grasp_row < 1 or seq.closing_row < 0:
-        return seq
-    g = seq.grasp_row
-    rows = np.concatenate([seq.rows[:g], np.repeat(seq.rows[g - 1:g], hold, axis=0), seq.rows[g:]])
-    return DemoSeq(seq.name, rows, g + hold, seq.release_row + hold if seq.release_row >= 0 else -1, seq.closing_row)
 
 
 def far_negatives(x: np.ndarray, y: np.ndarray, events: np.ndarray, copies: int, radius: tuple[float, float],
@@ -363,7 +353,8 @@ def far_negatives(x: np.ndarray, y: np.ndarray, events: np.ndarray, copies: int,
     Why: in the demos the hand (reaching) or the held object (placing) is still only where the event
     happens, so an event head can learn "still" instead of "still here". Measured in closed loop (the
     cube, CPU): the object came to rest 3-4 cm short of the demos' release pose and the head let go
-    there (p 0.5-0.75): on the slot's rim."""
+    there (p 0.5-0.75): on the slot's rim. With 4 copies the heads refused there (p 0.17 at 2 cm), but
+    the pose net did not bring the object nearer: 0/128 against 19/128 (2 seeds). Off by default."""
     pos = np.flatnonzero(events > 0.5)
     if copies < 1 or len(pos) == 0:
         return x, y, events
@@ -378,21 +369,18 @@ def far_negatives(x: np.ndarray, y: np.ndarray, events: np.ndarray, copies: int,
 
 def phase_data(seqs: list[DemoSeq], parts: dict[str, np.ndarray], phase: str, strategy: str,
                event_head: bool = False, residual: bool = False, lead: int = 1, chunk: int = 1,
-               release_hold: int = 0, close_hold: int = 0, negatives: int = 0,
+               release_hold: int = 0, negatives: int = 0,
                negative_radius: tuple[float, float] = (0.015, 0.06), seed: int = 0,
                approach: tuple[int, float] = (0, 1.0)) -> PhaseData:
     """event_head: y gains a 21st column, the event label (unscaled 0/1). residual: y's 20
     values are the step from the window's last row, in units of the training steps' spread.
     lead: the label's pose is `lead` rows ahead (train.models.ModelConfig.lead). chunk: the poses of
     the chunk - 1 rows after the next follow (after the event label), residual as `chunk_divisor` says.
-    release_hold: the manip phase's demos end held at their release (`held_until_release`);
-    close_hold: the reach phase's wait still at the grasp pose before it (`held_before_grasp`).
+    release_hold: the manip phase's demos end held at their release (`held_until_release`).
     negatives: each event-labelled training window gains that many `far_negatives` (seeded by `seed`).
     approach: (rows, weight) of `approach_weights` for the training windows; (0, 1.0): all weigh 1."""
     if phase == "manip" and release_hold > 0:
         seqs = [held_until_release(s, release_hold) for s in seqs]
-    if phase == "reach" and close_hold > 0:
-        seqs = [held_before_grasp(s, close_hold) for s in seqs]
     train = [seqs[i] for i in parts["train"]]
     sc = Scaler.fit(scaler_rows(train, phase))
     lo, span = sc.lo[POSE], sc.span[POSE]

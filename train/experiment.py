@@ -22,6 +22,7 @@ from record.iteration import CHANNELS, DELTA_P, QUAT
 from .data import (
     N_FEATURES,
     DemoSeq,
+    PhaseData,
     WINDOW,
     Scaler,
     check_phase_start,
@@ -59,9 +60,6 @@ class ExperimentConfig:
     # for this many rows, labelled "stay, release now" (train.data.held_until_release); 0: the demo's
     # own rows after the release (the let-go object's fall) are its labels.
     release_hold: int = 0
-    # The reach net likewise: each demo waits still at its grasp pose this many rows more, labelled
-    # "stay, close now" (train.data.held_before_grasp); 0: the demos' own few closing rows.
-    close_hold: int = 0
     # Each event-labelled training window gains this many copies moved 1.5-6 cm away, labelled "not
     # here" (train.data.far_negatives): the event heads learn where, not only "still".
     event_negatives: int = 0
@@ -69,6 +67,13 @@ class ExperimentConfig:
     # weigh `approach_weight` in the loss (train.data.approach_weights); 1.0: every window alike.
     approach_rows: int = 5
     approach_weight: float = 1.0
+
+
+def net_phase_data(cfg: ExperimentConfig, seqs: list[DemoSeq], parts: dict[str, np.ndarray], net: str) -> PhaseData:
+    """One net's training windows as its config says (the trainer's and eval.dagger's one recipe)."""
+    m = net_model(cfg, net)
+    return phase_data(seqs, parts, net, cfg.phase_start, m.event_head, m.residual, m.lead, m.chunk, cfg.release_hold,
+                      cfg.event_negatives, seed=cfg.seed, approach=(cfg.approach_rows, cfg.approach_weight))
 
 
 def grounded(cfg: ExperimentConfig) -> ExperimentConfig:
@@ -218,9 +223,7 @@ def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool 
         if cfg.event_negatives and (mcfg.gmm_modes or not mcfg.event_head):
             raise ValueError(f"event_negatives {cfg.event_negatives}: for nets with an event head and no mixture "
                              f"output (the {net} net has gmm_modes={mcfg.gmm_modes}, event_head={mcfg.event_head})")
-        pdata = phase_data(seqs, parts, net, cfg.phase_start, mcfg.event_head, mcfg.residual, mcfg.lead,
-                           mcfg.chunk, cfg.release_hold, cfg.close_hold, cfg.event_negatives, seed=cfg.seed,
-                           approach=(cfg.approach_rows, cfg.approach_weight))
+        pdata = net_phase_data(cfg, seqs, parts, net)
         trainer = Trainer(net, mcfg, cfg.optim, pdata, cfg.seed, wd, progress)
         params, res = trainer.fit(resume=resume)
         pred_fn = jax.jit(trainer.predict_fn())
