@@ -68,6 +68,12 @@ def _eval_flags(p: argparse.ArgumentParser) -> None:
                         "head) or thesis (the thesis' loop, echoed channels, release by channel drift)")
     p.add_argument("--event-threshold", type=float, default=0.5,
                    help="grounded loop: the event heads' probability at which the hand closes / lets go")
+    p.add_argument("--latch-close", action="store_true",
+                   help="grounded loop: keep the close decision once the head makes it and hold the wrist until "
+                        "the hand is still (eval.policies.GroundedLoop.latch_close)")
+    p.add_argument("--latch-release", action="store_true",
+                   help="grounded loop: likewise for the release (measured: bottle 31 -> 96 of 192, cube 132 -> "
+                        "104 of 320; task-dependent, off by default)")
     p.add_argument("--temporal-ensemble", action="store_true",
                    help="nets trained with model.chunk > 1: execute the mean of every chunk's prediction for the "
                         "step (ACT's temporal ensembling) instead of the newest window's next pose")
@@ -95,6 +101,7 @@ def eval_config(args: argparse.Namespace, **kw):
 
     return EvalConfig(n=args.n, batch=args.batch, horizon=args.horizon, policy=args.policy,
                       event_threshold=args.event_threshold, temporal_ensemble=args.temporal_ensemble,
+                      latch_close=args.latch_close, latch_release=args.latch_release,
                       pos_range=args.pos_range,
                       spawn=args.spawn, backend=args.backend,
                       wrist_max_speed=args.wrist_max_speed, wrist_max_turn_deg=args.wrist_max_turn,

@@ -279,14 +279,17 @@ class GroundedLoop(ThesisLoop):
 
 def make_policy(name: str, reach_cfg: ModelConfig, manip_cfg: ModelConfig, convention: str,
                 phase_start: str, manip_frame: str = "hand", threshold: float = GroundedLoop.threshold,
-                temporal_ensemble: bool = False) -> ThesisLoop:
+                temporal_ensemble: bool = False, latch: tuple[bool, bool] = (False, False)) -> ThesisLoop:
+    """latch: (close, release) decisions kept once made (GroundedLoop.latch_close, latch_release)."""
     if name == "thesis":
+        if any(latch):
+            raise ValueError("--latch-close / --latch-release: only the grounded loop decides by event heads")
         return ThesisLoop(reach_cfg, manip_cfg, convention, phase_start, manip_frame, temporal_ensemble)
     if name == "grounded":
         if not 0.0 < threshold < 1.0:
             raise ValueError(f"event threshold {threshold}: must be a probability strictly between 0 and 1")
         return GroundedLoop(reach_cfg, manip_cfg, convention, phase_start, manip_frame, temporal_ensemble,
-                            threshold=threshold)
+                            threshold=threshold, latch_close=bool(latch[0]), latch_release=bool(latch[1]))
     raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(POLICIES)}")
 
 

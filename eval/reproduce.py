@@ -48,7 +48,7 @@ class Policy:
 
 
 def load_policy(workdir: str, data: str, loop: str | None = None, threshold: float = 0.5,
-                temporal_ensemble: bool = False) -> Policy:
+                temporal_ensemble: bool = False, latch: tuple[bool, bool] = (False, False)) -> Policy:
     """loop: "grounded" or "thesis"; None takes the grounded loop where the manip net has a release
     head, else the thesis' loop. temporal_ensemble: chunked nets execute ACT's ensemble of their chunks."""
     reach, manip = load_trained(workdir, "reach"), load_trained(workdir, "manip")
@@ -59,7 +59,7 @@ def load_policy(workdir: str, data: str, loop: str | None = None, threshold: flo
     # its test demos (what travels to a GPU machine) still serves
     d0 = ds.load(json.loads((Path(workdir) / "summary.json").read_text())["test_demos"][0])
     fn = make_policy(loop or default_policy(manip.model_cfg), reach.model_cfg, manip.model_cfg, reach.convention,
-                     manip.phase_start, manip.manip_frame, threshold, temporal_ensemble)
+                     manip.phase_start, manip.manip_frame, threshold, temporal_ensemble, latch)
     ident = np.asarray(IDENTITY_QUAT)
     return Policy(reach, manip, reach.convention, manip.phase_start,
                   np.asarray(frames.get("object", ident), float) if thesis else ident,

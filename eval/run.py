@@ -45,6 +45,8 @@ class EvalConfig:
     policy: str | None = None  # eval.policies: "grounded", "thesis"; None = grounded where the nets allow
     event_threshold: float = 0.5  # the grounded loop: the event heads' probability that decides
     temporal_ensemble: bool = False  # chunked nets: ACT's temporal ensembling (eval.policies.ThesisLoop)
+    latch_close: bool = False  # the grounded loop keeps its decisions (eval.policies.GroundedLoop.latch_*)
+    latch_release: bool = False
     yaw_deg: float = 0.0  # spawn yaw range ±
     pos_range: float | None = None  # spawn position range ± (default: the task's 0.1 m)
     seed: int = 0
@@ -269,7 +271,8 @@ def prepare(workdir: str, data: str, cfg: EvalConfig, hand: str | None = None) -
     if not start_names:
         raise ValueError(f"{summary_path}: no {key} (a run trained before they were listed, or with none); "
                          f"retrain it to start reproductions from them")
-    policy: Policy = load_policy(workdir, data, cfg.policy, cfg.event_threshold, cfg.temporal_ensemble)
+    policy: Policy = load_policy(workdir, data, cfg.policy, cfg.event_threshold, cfg.temporal_ensemble,
+                                 (cfg.latch_close, cfg.latch_release))
     if cfg.horizon <= 0:
         cfg = replace(cfg, horizon=auto_horizon(data))
     ds = Dataset(data)

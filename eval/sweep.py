@@ -159,7 +159,7 @@ def _finished(done: Path) -> bool:
 # what changes the results (not batch); a key an older summary lacks had its default then
 RESULT_KEYS = ("n", "horizon", "yaw_deg", "pos_range", "seed", "spawn", "wrist_max_speed", "wrist_max_turn_deg",
                "timestep", "solver_iterations", "ls_iterations", "policy",
-               "event_threshold", "temporal_ensemble")
+               "event_threshold", "temporal_ensemble", "latch_close", "latch_release")
 
 
 def _check_same(path: Path, s: dict[str, Any], cfg: EvalConfig, c: Condition, hand: str | None) -> None:

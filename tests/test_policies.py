@@ -4,6 +4,8 @@ agreement on the manip net's first window and on residual predictions."""
 
 from __future__ import annotations
 
+import argparse
+
 from dataclasses import dataclass
 from typing import Any
 
@@ -234,6 +236,18 @@ def test_a_latched_decision_made_while_moving_holds_the_wrist_and_fires_once_sti
         assert bool(c.close) == (loop is latched)
         ch = np.asarray(cmd.channels)
         assert (ch[[2, 3]] > 100.0 + 1.0).all() == (loop is latched)  # latched: the index closes
+    # the evaluator's flags reach the loop (eval ... --latch-release), and the thesis' loop refuses them
+    from eval.__main__ import _eval_flags, eval_config
+    from eval.policies import make_policy
+
+    ap = argparse.ArgumentParser()
+    _eval_flags(ap)
+    cfg = eval_config(ap.parse_args(["--latch-release"]))
+    assert cfg.latch_release and not cfg.latch_close
+    loop = load_policy(str(trained / "run"), str(trained / "cube"), latch=(cfg.latch_close, cfg.latch_release)).loop
+    assert loop.latch_release and not loop.latch_close
+    with pytest.raises(ValueError, match="grounded"):
+        make_policy("thesis", plain.reach_cfg, plain.manip_cfg, "thesis", "shifted", latch=(False, True))
 
 
 @pytest.mark.timeout(900)
