@@ -267,11 +267,11 @@ class GroundedLoop(ThesisLoop):
         ch = jnp.where(c.phase, manip_ch, reach_ch)
         # the wrist holds from a decision on: where it was when the closing, then the release, was
         # decided (latched: when the head decided; else when the event fired)
-        newly = (close & ~c.close & ~c.armed[0]) | (release & ~c.release & ~c.armed[1])
-        newly = newly | (armed[0] & ~c.armed[0] & ~c.phase) | (armed[1] & ~c.armed[1] & c.phase)
+        holding = lambda cl, rel, arm: ((cl | arm[0]) & ~c.phase) | rel | (arm[1] & c.phase)  # noqa: E731
+        held = holding(close, release, armed)
+        newly = held & ~holding(c.close, c.release, c.armed)
         hold_pos = jnp.where(newly, obs.hand_pos, c.hold_pos)
         hold_quat = jnp.where(newly, obs.hand_quat, c.hold_quat)
-        held = (close & ~c.phase) | release | (armed[0] & ~c.phase) | (armed[1] & c.phase)
         hp, hq = jnp.where(held, hold_pos, hp), jnp.where(held, hold_quat, hq)
         return Command(hp, hq, ch), c._replace(close=close, release=release, hold_pos=hold_pos, hold_quat=hold_quat,
                                                last_hand=obs.hand_pos, last_obj=obs.obj_pos, armed=armed)
