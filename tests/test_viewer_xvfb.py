@@ -117,7 +117,9 @@ def test_viewer_session_on_a_real_display_records_glove_and_keys_and_draws_the_s
             while _skin(before := _window_picture(env, wid)).sum() < 100 and time.monotonic() < deadline:
                 time.sleep(0.5)
             Image.fromarray(before).save(tmp_path / "before.png")
-            assert len(np.unique(before[::4, ::4].reshape(-1, 3), axis=0)) > 200, "a blank or flat picture"
+            # a blank or flat window has a handful of colours; the drawn viewer ~1,000 (panels' text, lit scene).
+            # Counted at full resolution: a 1-in-4 subsample gave 200-213, too near any threshold (CI failed at 200)
+            assert len(np.unique(before.reshape(-1, 3), axis=0)) > 100, "a blank or flat picture"
             assert _skin(before).sum() >= 100, f"the hand is not on screen (see {tmp_path / 'before.png'})"
             white = (before.min(-1) > 235).mean()
             assert 0.02 < white < 0.9, f"the white table should fill part of the window, not {white:.0%}"
