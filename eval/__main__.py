@@ -74,6 +74,10 @@ def _eval_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--latch-release", action="store_true",
                    help="grounded loop: likewise for the release (measured: bottle 31 -> 96 of 192, cube 132 -> "
                         "104 of 320; task-dependent, off by default)")
+    p.add_argument("--keypose", type=keypose_arg, default=None, metavar="FAR,NEAR,ARRIVE|off",
+                   help="grounded loop: the keypose servo's distances in m (default 0.10,0.03,0.005): from FAR of "
+                        "the demos' grasp / release pose the wrist blends to it, fully from NEAR; within ARRIVE "
+                        "and still the event is decided. off: the nets alone (eval.policies.GroundedLoop)")
     p.add_argument("--temporal-ensemble", action="store_true",
                    help="nets trained with model.chunk > 1: execute the mean of every chunk's prediction for the "
                         "step (ACT's temporal ensembling) instead of the newest window's next pose")
@@ -96,12 +100,33 @@ def _eval_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true")
 
 
+def keypose_arg(v: str) -> tuple[float, float, float]:
+    """--keypose FAR,NEAR,ARRIVE (metres) or off."""
+    from .policies import check_keypose
+
+    if v.strip().lower() == "off":
+        return (0.0, 0.0, 0.0)
+    try:
+        far, near, arrive = (float(x) for x in v.split(","))
+        check_keypose(far, near, arrive)
+    except ValueError as e:
+        msg = str(e) if "keypose" in str(e) else "expected FAR,NEAR,ARRIVE in metres (e.g. 0.10,0.03,0.005) or off"
+        raise argparse.ArgumentTypeError(f"{v!r}: {msg}") from None
+    return far, near, arrive
+
+
+def keypose_fields(k: tuple[float, float, float] | None) -> dict[str, float]:
+    """EvalConfig's keypose fields from the flag (absent: the defaults; the thesis loop refuses others)."""
+    return {} if k is None else dict(keypose_far=k[0], keypose_near=k[1], keypose_arrive=k[2])
+
+
 def eval_config(args: argparse.Namespace, **kw):
     from .run import EvalConfig
 
     return EvalConfig(n=args.n, batch=args.batch, horizon=args.horizon, policy=args.policy,
                       event_threshold=args.event_threshold, temporal_ensemble=args.temporal_ensemble,
                       latch_close=args.latch_close, latch_release=args.latch_release,
+                      **keypose_fields(args.keypose),
                       pos_range=args.pos_range,
                       spawn=args.spawn, backend=args.backend,
                       wrist_max_speed=args.wrist_max_speed, wrist_max_turn_deg=args.wrist_max_turn,

@@ -44,7 +44,7 @@ import jax
 import jax.numpy as jnp
 
 from mjx_scenes.control import Command
-from mjx_scenes.frames import IDENTITY_QUAT, quat_conj, quat_mul, quat_rotate
+from mjx_scenes.frames import IDENTITY_QUAT, quat_conj, quat_mul, quat_rotate, quat_slerp
 from mjx_scenes.rules import FINGER_CHANNEL_MATRIX
 from record.iteration import CHANNELS, N_CHANNELS, N_POSE, POSE, hand_pose_from_iteration, iteration_from_poses
 from train.data import WINDOW, chunk_to_absolute, next_from_lead, prefix_from_reach, to_absolute
@@ -208,16 +208,24 @@ class ThesisLoop:
         pose, plan, weight = ensemble_plan(c.plan, c.plan_weight, chunk, valid.astype(chunk.dtype))
         return jnp.concatenate([it[:POSE.start], pose]), z, c._replace(plan=plan, plan_weight=weight)
 
-    def wrist(self, a: Any, c: LoopCarry, it: Any, obs: Observation) -> tuple[Any, Any]:
+    def frame_pose(self, a: Any, c: LoopCarry, it: Any, obs: Observation) -> tuple[Any, Any]:
+        """The world pose an iteration asks for: the hand's while reaching; after the grasp the manip
+        frame's (the hand's, or the held object's)."""
         ref_pos = jnp.where(c.phase, a.target_pos, obs.obj_pos)
         ref_quat = jnp.where(c.phase, a.target_quat, obs.obj_quat)
         c_ref = jnp.where(c.phase, a.c_tgt, a.c_obj)
-        hp, hq = hand_pose_from_iteration(it, ref_pos, ref_quat, c_ref, self.convention, jnp)
-        if self.manip_frame == "object":  # the pose asked for is the held object's: the hand that puts it there
-            q_h = quat_mul(hq, quat_conj(c.rel_quat, jnp), jnp)
-            p_h = hp - quat_rotate(q_h, c.rel_pos, jnp)
-            hp, hq = jnp.where(c.phase, p_h, hp), jnp.where(c.phase, q_h, hq)
-        return hp, hq
+        return hand_pose_from_iteration(it, ref_pos, ref_quat, c_ref, self.convention, jnp)
+
+    def to_hand(self, c: LoopCarry, p: Any, q: Any) -> tuple[Any, Any]:
+        """The wrist pose that puts the manip frame at (p, q)."""
+        if self.manip_frame != "object":
+            return p, q
+        q_h = quat_mul(q, quat_conj(c.rel_quat, jnp), jnp)  # the held object's pose asked for: the hand that puts it there
+        p_h = p - quat_rotate(q_h, c.rel_pos, jnp)
+        return jnp.where(c.phase, p_h, p), jnp.where(c.phase, q_h, q)
+
+    def wrist(self, a: Any, c: LoopCarry, it: Any, obs: Observation) -> tuple[Any, Any]:
+        return self.to_hand(c, *self.frame_pose(a, c, it, obs))
 
     def act(self, a: Any, carry: LoopCarry, obs: Observation) -> tuple[Command, LoopCarry]:
         it, _, c = self.planned(a, self.observe(a, carry, obs))
@@ -245,7 +253,33 @@ class GroundedLoop(ThesisLoop):
     # threshold, short of the slot (52 -> 34). Both off.
     latch_close: bool = False
     latch_release: bool = False
+    # The keypose servo: where the event happens is known from the demos (train.data.keyposes: the
+    # hand's pose at the grasp in the object's frame, at the release in the target's, 2-12 mm of spread
+    # over the synthetic demos). Within `keypose_far` of it the wrist blends from the net's pose to the
+    # keypose, fully from `keypose_near`; arrived within `keypose_arrive` and still, the event is decided
+    # (as the head would). Why: the reach is the net's own autoregression (the wrist goes where it is
+    # told and the object stands still), and its fixed point need not be the grasp: a hammer net settled
+    # 3 cm off the handle in every env (object frame [-30, 1, 13] mm) and circled there (±4 cm, period
+    # ~28 steps); the fingers then closed on air. keypose_far 0: off (the nets alone).
+    keypose_far: float = 0.10  # m
+    keypose_near: float = 0.03
+    keypose_arrive: float = 0.005  # 0: the heads alone decide
     name: str = "grounded"
+
+    def keypose(self, a: Any, c: LoopCarry, obs: Observation) -> tuple[Any, Any, Any]:
+        """The current phase's keypose in the world, and whether there is one to servo to."""
+        ref_pos = jnp.where(c.phase, a.target_pos, obs.obj_pos)
+        ref_quat = jnp.where(c.phase, a.target_quat, obs.obj_quat)
+        key = jnp.where(c.phase, a.manip_key, a.reach_key)
+        on = (jnp.where(c.phase, a.key_on[1], a.key_on[0]) > 0) & (self.keypose_far > 0)
+        return ref_pos + quat_rotate(ref_quat, key[:3], jnp), quat_mul(ref_quat, key[3:], jnp), on
+
+    def wrist(self, a: Any, c: LoopCarry, it: Any, obs: Observation) -> tuple[Any, Any]:
+        p, q = self.frame_pose(a, c, it, obs)
+        kp, kq, on = self.keypose(a, c, obs)
+        far, near = self.keypose_far, self.keypose_near
+        w = jnp.where(on, jnp.clip((far - jnp.linalg.norm(p - kp)) / max(far - near, 1e-9), 0.0, 1.0), 0.0)
+        return self.to_hand(c, p + w * (kp - p), quat_slerp(q, kq, w, jnp))
 
     def act(self, a: Any, carry: LoopCarry, obs: Observation) -> tuple[Command, LoopCarry]:
         it, z, c = self.planned(a, self.observe(a, carry, obs))
@@ -256,7 +290,11 @@ class GroundedLoop(ThesisLoop):
         still = lambda now, last: jnp.sum((now - last) ** 2) < self.settle ** 2  # noqa: E731
         latch = jnp.asarray([self.latch_close, self.latch_release])
         armed = c.armed | (latch & jnp.stack([~c.phase & fire, c.phase & fire]))
-        decided = armed | jnp.stack([fire, fire])
+        # arrived at the phase's keypose (the manip frame's measured position within keypose_arrive)
+        kp, _, on = self.keypose(a, c, obs)
+        frame_pos = jnp.where(c.phase & (self.manip_frame == "object"), obs.obj_pos, obs.hand_pos)
+        arrived = on & (self.keypose_arrive > 0) & (jnp.linalg.norm(frame_pos - kp) < self.keypose_arrive)
+        decided = armed | jnp.stack([fire, fire]) | arrived
         close = c.close | (~c.phase & decided[0] & still(obs.hand_pos, c.last_hand))
         release = c.release | (c.phase & decided[1] & still(obs.obj_pos, c.last_obj))
         # closing, a finger that touches the object stops (the haptic signal), the others close on
@@ -279,18 +317,36 @@ class GroundedLoop(ThesisLoop):
 
 def make_policy(name: str, reach_cfg: ModelConfig, manip_cfg: ModelConfig, convention: str,
                 phase_start: str, manip_frame: str = "hand", threshold: float = GroundedLoop.threshold,
-                temporal_ensemble: bool = False, latch: tuple[bool, bool] = (False, False)) -> ThesisLoop:
-    """latch: (close, release) decisions kept once made (GroundedLoop.latch_close, latch_release)."""
+                temporal_ensemble: bool = False, latch: tuple[bool, bool] = (False, False),
+                keypose: tuple[float, float, float] | None = None) -> ThesisLoop:
+    """latch: (close, release) decisions kept once made (GroundedLoop.latch_close, latch_release).
+    keypose: (far, near, arrive) of the grounded loop's keypose servo; None: its defaults."""
     if name == "thesis":
         if any(latch):
             raise ValueError("--latch-close / --latch-release: only the grounded loop decides by event heads")
+        if keypose is not None:
+            raise ValueError("--keypose: only the grounded loop servos to the demos' keyposes")
         return ThesisLoop(reach_cfg, manip_cfg, convention, phase_start, manip_frame, temporal_ensemble)
     if name == "grounded":
         if not 0.0 < threshold < 1.0:
             raise ValueError(f"event threshold {threshold}: must be a probability strictly between 0 and 1")
+        far, near, arrive = keypose if keypose is not None else (GroundedLoop.keypose_far, GroundedLoop.keypose_near,
+                                                                   GroundedLoop.keypose_arrive)
+        check_keypose(far, near, arrive)
         return GroundedLoop(reach_cfg, manip_cfg, convention, phase_start, manip_frame, temporal_ensemble,
-                            threshold=threshold, latch_close=bool(latch[0]), latch_release=bool(latch[1]))
+                            threshold=threshold, latch_close=bool(latch[0]), latch_release=bool(latch[1]),
+                            keypose_far=float(far), keypose_near=float(near), keypose_arrive=float(arrive))
     raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(POLICIES)}")
+
+
+def check_keypose(far: float, near: float, arrive: float) -> None:
+    """The servo's distances: all finite and >= 0, and near < far unless far is 0 (off)."""
+    import math
+
+    if not all(math.isfinite(v) and v >= 0 for v in (far, near, arrive)):
+        raise ValueError(f"keypose servo (far {far}, near {near}, arrive {arrive}): distances must be finite and >= 0 m")
+    if far > 0 and not near < far:
+        raise ValueError(f"keypose servo: near ({near} m) must be less than far ({far} m); far 0 turns it off")
 
 
 def default_policy(manip_cfg: ModelConfig) -> str:

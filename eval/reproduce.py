@@ -10,7 +10,7 @@ the end the task predicate gives the outcome.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable, Any, NamedTuple
 
@@ -27,6 +27,7 @@ from mjx_scenes.rules import first_step
 from mjx_scenes.scene import Scene
 from record.dataset import Dataset
 from record.iteration import CHANNELS, hand_pose_from_iteration
+from train.data import keyposes
 from train.experiment import TrainedNet, load_trained
 
 from .policies import Observation, PolicyFn, default_policy, make_policy, net_output
@@ -48,18 +49,20 @@ class Policy:
 
 
 def load_policy(workdir: str, data: str, loop: str | None = None, threshold: float = 0.5,
-                temporal_ensemble: bool = False, latch: tuple[bool, bool] = (False, False)) -> Policy:
+                temporal_ensemble: bool = False, latch: tuple[bool, bool] = (False, False),
+                keypose: tuple[float, float, float] | None = None) -> Policy:
     """loop: "grounded" or "thesis"; None takes the grounded loop where the manip net has a release
     head, else the thesis' loop. temporal_ensemble: chunked nets execute ACT's ensemble of their chunks."""
     reach, manip = load_trained(workdir, "reach"), load_trained(workdir, "manip")
     ds = Dataset(data)
+    reach, manip = with_keyposes(workdir, ds, reach, manip)
     frames = ds.manifest.provenance.get("unity_frames") or {}
     thesis = reach.convention == "thesis"
     # the target's start pose (fixed in every demo), read from a held-out demo: a dataset cut down to
     # its test demos (what travels to a GPU machine) still serves
     d0 = ds.load(json.loads((Path(workdir) / "summary.json").read_text())["test_demos"][0])
     fn = make_policy(loop or default_policy(manip.model_cfg), reach.model_cfg, manip.model_cfg, reach.convention,
-                     manip.phase_start, manip.manip_frame, threshold, temporal_ensemble, latch)
+                     manip.phase_start, manip.manip_frame, threshold, temporal_ensemble, latch, keypose)
     ident = np.asarray(IDENTITY_QUAT)
     return Policy(reach, manip, reach.convention, manip.phase_start,
                   np.asarray(frames.get("object", ident), float) if thesis else ident,
@@ -84,6 +87,9 @@ class PolicyArrays(NamedTuple):
     reach_step: Any  # residual nets' step scale (ones for nets that predict the iteration itself)
     manip_step: Any
     grip: Any  # (13,) the channels a decided closing closes to (the training demos' median grip)
+    reach_key: Any  # (7,) the grasp keypose in the object's frame (train.data.keyposes): position, quaternion
+    manip_key: Any  # (7,) the release keypose in the target's frame
+    key_on: Any  # (2,) 1.0 where the net has a keypose (reach, manip), else 0.0: no servo
 
 
 def policy_arrays(p: Policy) -> PolicyArrays:
@@ -91,8 +97,27 @@ def policy_arrays(p: Policy) -> PolicyArrays:
     return PolicyArrays(p.reach.params, p.manip.params, f(p.reach.scaler.lo), f(p.reach.scaler.span),
                         f(p.manip.scaler.lo), f(p.manip.scaler.span), f(p.c_obj), f(p.c_tgt), f(p.target_pos),
                         f(p.target_quat), f(_step(p.reach)), f(_step(p.manip)),
-                        f(p.reach.grip if p.reach.grip is not None else p.reach.scaler.hi[CHANNELS]))
+                        f(p.reach.grip if p.reach.grip is not None else p.reach.scaler.hi[CHANNELS]),
+                        f(_key(p.reach)), f(_key(p.manip)),
+                        f([p.reach.keypose is not None, p.manip.keypose is not None]))
 
+
+def _key(net: TrainedNet) -> np.ndarray:
+    k = net.keypose
+    return np.concatenate([np.zeros(3), IDENTITY_QUAT]) if k is None else np.concatenate([k.pos, k.quat])
+
+
+
+def with_keyposes(workdir: str, ds: Dataset, reach: TrainedNet, manip: TrainedNet) -> tuple[TrainedNet, TrainedNet]:
+    """A run trained before its nets stored their keyposes: computed here from its training demos,
+    where the dataset still holds them (a dataset cut down to its test demos leaves them None: no servo)."""
+    if reach.keypose is not None and manip.keypose is not None:
+        return reach, manip
+    names = json.loads((Path(workdir) / "summary.json").read_text()).get("train_demos") or []
+    if not names or not set(names) <= {e["name"] for e in ds.manifest.demos}:
+        return reach, manip
+    keys = keyposes(ds.path, names, manip.manip_frame)
+    return (replace(reach, keypose=reach.keypose or keys["reach"]), replace(manip, keypose=manip.keypose or keys["manip"]))
 
 def _step(net: TrainedNet) -> np.ndarray:
     return np.ones(len(net.scaler.lo)) if net.step_scale is None else net.step_scale

@@ -32,6 +32,7 @@ from .flags import START_SETS
 from .grasp_contacts import batch_snaps, object_radius, snap_closure
 from .grasp_quality import summarize_closures
 from .metrics import wilson
+from .policies import GroundedLoop
 from .reproduce import BatchedReproduction, Policy, PolicyArrays, load_policy, policy_arrays
 
 
@@ -47,6 +48,12 @@ class EvalConfig:
     temporal_ensemble: bool = False  # chunked nets: ACT's temporal ensembling (eval.policies.ThesisLoop)
     latch_close: bool = False  # the grounded loop keeps its decisions (eval.policies.GroundedLoop.latch_*)
     latch_release: bool = False
+    # the grounded loop's keypose servo (eval.policies.GroundedLoop.keypose_*): from `keypose_far` m of
+    # the demos' event pose the wrist blends to it, fully from `keypose_near`; within `keypose_arrive`
+    # and still the event is decided. keypose_far 0: off, the nets alone
+    keypose_far: float = GroundedLoop.keypose_far
+    keypose_near: float = GroundedLoop.keypose_near
+    keypose_arrive: float = GroundedLoop.keypose_arrive
     yaw_deg: float = 0.0  # spawn yaw range ±
     pos_range: float | None = None  # spawn position range ± (default: the task's 0.1 m)
     seed: int = 0
@@ -260,6 +267,13 @@ class Prepared:
         return reproduction_for(self.scene, self.policy, self.cfg.horizon)
 
 
+def keypose_of(cfg: EvalConfig) -> tuple[float, float, float] | None:
+    """The servo's distances for make_policy; None where they are the grounded loop's defaults (the
+    thesis loop has no servo and refuses settings other than those)."""
+    k = (cfg.keypose_far, cfg.keypose_near, cfg.keypose_arrive)
+    return None if k == (GroundedLoop.keypose_far, GroundedLoop.keypose_near, GroundedLoop.keypose_arrive) else k
+
+
 def prepare(workdir: str, data: str, cfg: EvalConfig, hand: str | None = None) -> Prepared:
     summary_path = Path(workdir) / "summary.json"
     if not summary_path.exists():
@@ -272,7 +286,7 @@ def prepare(workdir: str, data: str, cfg: EvalConfig, hand: str | None = None) -
         raise ValueError(f"{summary_path}: no {key} (a run trained before they were listed, or with none); "
                          f"retrain it to start reproductions from them")
     policy: Policy = load_policy(workdir, data, cfg.policy, cfg.event_threshold, cfg.temporal_ensemble,
-                                 (cfg.latch_close, cfg.latch_release))
+                                 (cfg.latch_close, cfg.latch_release), keypose_of(cfg))
     if cfg.horizon <= 0:
         cfg = replace(cfg, horizon=auto_horizon(data))
     ds = Dataset(data)

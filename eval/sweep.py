@@ -159,7 +159,10 @@ def _finished(done: Path) -> bool:
 # what changes the results (not batch); a key an older summary lacks had its default then
 RESULT_KEYS = ("n", "horizon", "yaw_deg", "pos_range", "seed", "spawn", "wrist_max_speed", "wrist_max_turn_deg",
                "timestep", "solver_iterations", "ls_iterations", "policy",
-               "event_threshold", "temporal_ensemble", "latch_close", "latch_release")
+               "event_threshold", "temporal_ensemble", "latch_close", "latch_release",
+               "keypose_far", "keypose_near", "keypose_arrive")
+# a key older summaries lack that then had another value than today's default: the servo came later
+LEGACY = {"keypose_far": 0.0}
 
 
 def _check_same(path: Path, s: dict[str, Any], cfg: EvalConfig, c: Condition, hand: str | None) -> None:
@@ -167,7 +170,7 @@ def _check_same(path: Path, s: dict[str, Any], cfg: EvalConfig, c: Condition, ha
     same folder would silently mix results."""
     want = {k: getattr(cfg, k) for k in RESULT_KEYS}
     default = EvalConfig()
-    got = {k: s["config"].get(k, getattr(default, k)) for k in RESULT_KEYS}
+    got = {k: s["config"].get(k, LEGACY.get(k, getattr(default, k))) for k in RESULT_KEYS}
     if want["horizon"] <= 0:  # "from the data": compare with what it resolved to
         want["horizon"] = got["horizon"]
     if want["policy"] is None:  # the run's default loop

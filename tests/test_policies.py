@@ -331,3 +331,86 @@ def test_dagger_planner_labels_lead_over_the_release_pose_then_down_and_let_go_t
     win[-1, QUAT] = -g.release_q
     y, _ = planner_label(win, g, near=0.01)
     assert np.allclose(y[QUAT], -g.release_q)  # on the window's side of the double cover
+
+
+def test_the_keypose_servo_blends_the_wrist_to_the_demos_event_pose_and_arrival_decides(trained):
+    """Training stores each net's keypose (the human's hand at the grasp in the cube's frame, at the
+    release in the target's); the grounded loop leaves the net's wrist pose alone beyond keypose_far
+    of it, blends in between and goes to it within keypose_near; a hand arrived there and still
+    decides the event though the head says no, unless keypose_arrive is 0."""
+    import dataclasses
+    import json
+
+    from mjx_scenes.frames import quat_angle, quat_conj, quat_mul
+
+    meta = json.loads((trained / "run" / "model_reach.json").read_text())
+    key = meta["keypose"]
+    assert key["demos"] >= 100 and 0 < key["spread_mm"] < 60, key  # the human's grasps: spread, but one place
+    assert 0.05 < np.linalg.norm(key["pos"]) < 0.3  # the wrist stands off the cube's centre
+    assert json.loads((trained / "run" / "model_manip.json").read_text())["keypose"]["demos"] == key["demos"]
+    policy = load_policy(str(trained / "run"), str(trained / "cube"))
+    loop, arrays = policy.loop, policy_arrays(policy)
+    assert loop.keypose_far == 0.10 and np.asarray(arrays.key_on).tolist() == [1.0, 1.0]
+    win = np.asarray(load_sequences(trained / "cube")[0].reach[:WINDOW], np.float32)
+    obs = _obs(100.0)._replace(held=jnp.asarray(False), hand_pos=jnp.asarray([0.3, 0.3, 0.3], jnp.float32))
+    no = _with_event_bias(arrays, "reach", -50.0)
+    carry = _carry(loop, arrays, win, False)._replace(last_hand=obs.hand_pos)
+    bare = jax.jit(dataclasses.replace(loop, keypose_far=0.0).act)
+    p0 = np.asarray(bare(no, carry, obs)[0].wrist_pos)
+    turn = np.asarray([np.cos(0.2), 0.0, 0.0, np.sin(0.2)], np.float32)  # 23 deg about z from identity
+    act = jax.jit(loop.act)
+    u = np.asarray([0.6, 0.0, 0.8], np.float32)
+    for d, share in ((0.2, 0.0), (0.065, 0.5), (0.02, 1.0)):
+        kp = p0 + d * u  # the object at the origin, unrotated: its frame is the world's
+        a = no._replace(reach_key=jnp.asarray(np.concatenate([kp, turn])))
+        cmd, c = act(a, carry, obs)
+        np.testing.assert_allclose(np.asarray(cmd.wrist_pos), p0 + share * d * u, atol=2e-4)
+        if share == 1.0:
+            assert float(quat_angle(quat_mul(quat_conj(np.asarray(cmd.wrist_quat, float)), turn))) < 1e-3
+        assert not bool(c.close)  # the hand is far from it: no arrival
+    off = no._replace(key_on=jnp.asarray([0.0, 0.0]), reach_key=jnp.asarray(np.concatenate([p0 + 0.02 * u, turn])))
+    np.testing.assert_allclose(np.asarray(act(off, carry, obs)[0].wrist_pos), p0, atol=1e-6)  # no keypose: no servo
+    # arrived: the hand 3 mm from the keypose and still; the head says no
+    kp = np.asarray([0.1, -0.15, 0.09], np.float32)
+    a = no._replace(reach_key=jnp.asarray(np.concatenate([kp, turn])))
+    there = obs._replace(hand_pos=jnp.asarray(kp + [0.003, 0, 0]))
+    c0 = carry._replace(last_hand=there.hand_pos)
+    assert bool(act(a, c0, there)[1].close)
+    assert not bool(jax.jit(dataclasses.replace(loop, keypose_arrive=0.0).act)(a, c0, there)[1].close)
+    assert not bool(act(a, c0._replace(last_hand=there.hand_pos - 0.01), there)[1].close)  # still moving
+    # held: arrival at the release keypose (the target's frame) lets go
+    m_no = _with_event_bias(arrays, "manip", -50.0)
+    tp, tq = np.asarray(arrays.target_pos), np.asarray(arrays.target_quat)
+    from mjx_scenes.frames import quat_rotate
+
+    rk = np.asarray(arrays.manip_key)
+    world = tp + quat_rotate(tq, rk[:3])
+    assert loop.manip_frame == "object"  # the default design: the release keypose is the held cube's
+    held = _obs(600.0)._replace(obj_pos=jnp.asarray(world, jnp.float32), hand_pos=jnp.asarray(world + 0.05, jnp.float32))
+    cm = _carry(loop, arrays, win, True)._replace(last_hand=held.hand_pos, last_obj=held.obj_pos)
+    assert bool(act(m_no, cm, held)[1].release)
+    away = held._replace(obj_pos=held.obj_pos + 0.02)
+    assert not bool(act(m_no, cm._replace(last_obj=away.obj_pos), away)[1].release)
+
+
+def test_keypose_flags_reach_the_loop_and_bad_ones_are_refused(trained, capsys):
+    """--keypose FAR,NEAR,ARRIVE or off reaches EvalConfig and the loop; bad values are an argparse
+    error naming the problem, and the thesis' loop (no servo) refuses settings."""
+    from eval.__main__ import _eval_flags, eval_config
+    from eval.policies import make_policy
+    from eval.run import keypose_of
+
+    ap = argparse.ArgumentParser()
+    _eval_flags(ap)
+    cfg = eval_config(ap.parse_args(["--keypose", "off"]))
+    assert (cfg.keypose_far, cfg.keypose_near, cfg.keypose_arrive) == (0.0, 0.0, 0.0)
+    cfg = eval_config(ap.parse_args(["--keypose", "0.2,0.05,0.01"]))
+    loop = load_policy(str(trained / "run"), str(trained / "cube"), keypose=keypose_of(cfg)).loop
+    assert (loop.keypose_far, loop.keypose_near, loop.keypose_arrive) == (0.2, 0.05, 0.01)
+    assert keypose_of(eval_config(ap.parse_args([]))) is None  # the loop's defaults
+    for bad, says in (("0.03,0.1,0", "near"), ("0.1,0.03", "FAR,NEAR,ARRIVE"), ("0.1,nan,0", "finite")):
+        with pytest.raises(SystemExit):
+            ap.parse_args(["--keypose", bad])
+        assert says in capsys.readouterr().err
+    with pytest.raises(ValueError, match="grounded"):
+        make_policy("thesis", loop.reach_cfg, loop.manip_cfg, "thesis", "shifted", keypose=(0.0, 0.0, 0.0))

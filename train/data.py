@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from mjx_scenes.frames import quat_conj, quat_mean, quat_mul, quat_rotate
 from mjx_scenes.rules import GraspRules, sum_sensors
 from record.dataset import Dataset
 from record.iteration import CHANNELS, DELTA_P, N_CHANNELS, N_FEATURES, N_POSE, POSE, QUAT, iteration
@@ -114,6 +115,60 @@ def grip_channels(seqs: list[DemoSeq], after: int = 2) -> np.ndarray:
     finger that meets the object stops there (the haptic signal), one that does not must reach on."""
     rows = [s.rows[min(s.grasp_row + after, len(s.rows) - 1), CHANNELS] for s in seqs if s.grasp_row >= 0]
     return np.max(np.stack(rows), axis=0).astype(np.float32) if rows else np.full(N_CHANNELS, 1000.0, np.float32)
+
+
+@dataclass(frozen=True)
+class Keypose:
+    """Where the demonstrators' hand was at an event, in the reference's body frame: the grasp against
+    the object (at its grasp row), the release against the target's start pose (the manip frame's
+    pose, hand or held object, at the release row). The mean over the training demos, and their
+    spread: tight for the synthetic demonstrator (2-12 mm), wider for a human's."""
+
+    pos: np.ndarray  # (3,) m
+    quat: np.ndarray  # (4,) w-first
+    spread_mm: float  # RMS distance of the demos' event positions from `pos`
+    demos: int
+
+    def to_json(self) -> dict[str, Any]:
+        return dict(pos=self.pos.tolist(), quat=self.quat.tolist(), spread_mm=round(self.spread_mm, 2), demos=self.demos)
+
+    @staticmethod
+    def from_json(d: dict[str, Any] | None) -> Keypose | None:
+        if not d:
+            return None
+        return Keypose(np.asarray(d["pos"], np.float32), np.asarray(d["quat"], np.float32), float(d["spread_mm"]),
+                       int(d["demos"]))
+
+
+def keyposes(path: str | Path, names: list[str], manip_frame: str = "hand") -> dict[str, Keypose | None]:
+    """The grasp keypose (reach net) and the release keypose (manip net) of the named demos; None for
+    a phase no demo reaches. The release row: the thesis' rule (release_row_of), else the last row."""
+    ds = Dataset(path)
+    index = {e["name"]: i for i, e in enumerate(ds.manifest.demos)}
+    grasp: list[tuple[np.ndarray, np.ndarray]] = []
+    release: list[tuple[np.ndarray, np.ndarray]] = []
+    for name in names:
+        d = ds.load(index[name])
+        g = d.grasp_row
+        if g < 0:
+            continue
+        qo = d.object_quat[g]
+        grasp.append((quat_rotate(quat_conj(qo), d.hand_pos[g] - d.object_pos[g]), quat_mul(quat_conj(qo), d.hand_quat[g])))
+        r = release_row_of(d.channels, d.touch, g)
+        r = r if r >= 0 else len(d) - 1
+        p, q = (d.object_pos[r], d.object_quat[r]) if manip_frame == "object" else (d.hand_pos[r], d.hand_quat[r])
+        qt = d.target_quat[0]
+        release.append((quat_rotate(quat_conj(qt), p - d.target_pos[0]), quat_mul(quat_conj(qt), q)))
+
+    def mean(ev: list[tuple[np.ndarray, np.ndarray]]) -> Keypose | None:
+        if not ev:
+            return None
+        pos = np.stack([e[0] for e in ev])
+        m = pos.mean(0)
+        spread = 1000.0 * float(np.sqrt(np.mean(np.sum((pos - m) ** 2, axis=1))))
+        return Keypose(m.astype(np.float32), quat_mean(np.stack([e[1] for e in ev])).astype(np.float32), spread, len(ev))
+
+    return dict(reach=mean(grasp), manip=mean(release))
 
 
 def load_sequences(path: str | Path, convention: str = "thesis", successful_only: bool = True,

@@ -30,6 +30,8 @@ from .data import (
     load_sequences,
     phase_data,
     grip_channels,
+    Keypose,
+    keyposes,
     split,
     to_absolute,
 )
@@ -218,6 +220,7 @@ def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool 
                                test_demos=[seqs[i].name for i in te], valid_demos=[seqs[i].name for i in va],
                                train_demos=[seqs[i].name for i in tr],
                                config=asdict(cfg), nets={})
+    keys = keyposes(data, [seqs[i].name for i in tr], cfg.manip_frame)  # the grounded loop's keypose servo
     for net in nets:
         mcfg = net_model(cfg, net)
         if cfg.event_negatives and (mcfg.gmm_modes or not mcfg.event_head):
@@ -239,6 +242,7 @@ def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool 
         meta = dict(net=net, model=asdict(mcfg), scaler=pdata.scaler.to_json(), convention=cfg.convention,
                     step_scale=None if pdata.step_scale is None else pdata.step_scale.tolist(),
                     grip_channels=grip_channels([seqs[i] for i in tr]).tolist(),
+                    keypose=None if keys[net] is None else keys[net].to_json(),
                     phase_start=cfg.phase_start, data_fingerprint=fp, window=WINDOW, manip_frame=cfg.manip_frame)
         if jax.process_index() == 0:
             (wd / f"model_{net}.json").write_text(json.dumps(meta, indent=1))
@@ -264,6 +268,7 @@ class TrainedNet:
     step_scale: np.ndarray | None = None  # residual nets (train.data.PhaseData.step_scale)
     grip: np.ndarray | None = None  # (13,) the training demos' median grip (train.data.grip_channels)
     manip_frame: str = "hand"
+    keypose: Keypose | None = None  # the training demos' event pose (train.data.keyposes); None: trained before
 
     def predict_scaled(self, windows: jnp.ndarray) -> jnp.ndarray:
         """Scaled windows (B, 10, 20) -> the next iterations, scaled (a residual net's step added)."""
@@ -285,4 +290,5 @@ def load_trained(workdir: str | Path, net: str) -> TrainedNet:
     grip = meta.get("grip_channels")
     return TrainedNet(net, mcfg, params, Scaler.from_json(meta["scaler"]), meta["convention"], meta["phase_start"],
                       None if step is None else np.asarray(step, np.float32),
-                      None if grip is None else np.asarray(grip, np.float32), meta.get("manip_frame", "hand"))
+                      None if grip is None else np.asarray(grip, np.float32), meta.get("manip_frame", "hand"),
+                      Keypose.from_json(meta.get("keypose")))
