@@ -74,10 +74,11 @@ def _eval_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--latch-release", action="store_true",
                    help="grounded loop: likewise for the release (measured: bottle 31 -> 96 of 192, cube 132 -> "
                         "104 of 320; task-dependent, off by default)")
-    p.add_argument("--keypose", type=keypose_arg, default=None, metavar="FAR,NEAR,ARRIVE|off",
+    p.add_argument("--keypose", type=keypose_arg, default=None, metavar="FAR,NEAR,ARRIVE|off|only",
                    help="grounded loop: the keypose servo's distances in m (default 0.10,0.03,0.005): from FAR of "
                         "the demos' grasp / release pose the wrist blends to it, fully from NEAR; within ARRIVE "
-                        "and still the event is decided. off: the nets alone (eval.policies.GroundedLoop)")
+                        "and still the event is decided. off: the nets alone; only: the servo everywhere, the "
+                        "nets' poses unused (a baseline for what the nets add; eval.policies.GroundedLoop)")
     p.add_argument("--temporal-ensemble", action="store_true",
                    help="nets trained with model.chunk > 1: execute the mean of every chunk's prediction for the "
                         "step (ACT's temporal ensembling) instead of the newest window's next pose")
@@ -101,11 +102,13 @@ def _eval_flags(p: argparse.ArgumentParser) -> None:
 
 
 def keypose_arg(v: str) -> tuple[float, float, float]:
-    """--keypose FAR,NEAR,ARRIVE (metres) or off."""
-    from .policies import check_keypose
+    """--keypose FAR,NEAR,ARRIVE (metres), off, or only (the baseline: the servo everywhere)."""
+    from .policies import KEYPOSE_ONLY, check_keypose
 
     if v.strip().lower() == "off":
         return (0.0, 0.0, 0.0)
+    if v.strip().lower() == "only":
+        return KEYPOSE_ONLY
     try:
         far, near, arrive = (float(x) for x in v.split(","))
         check_keypose(far, near, arrive)

@@ -31,7 +31,12 @@ Two families over the same trained pair of nets (reach, manip):
      let go, then open to the most open channels of its data: the release is a decision, not an
      MSE drift of the channels 1000 below the grip;
   3. once released, the wrist holds still (the demonstrations end at the release; the nets never
-     saw what comes after, and a wandering open hand knocks the placed object).
+     saw what comes after, and a wandering open hand knocks the placed object);
+  4. the keypose servo: near the demos' grasp pose (in the object's frame) and release pose (in the
+     target's), learnt from the training demos (train.data.keyposes), the wrist goes there, and a
+     hand arrived there and still decides the event. Reaching, the wrist goes where the net says
+     and the object stands still, so the reach is the net's own autoregression; its fixed point was
+     centimetres off the grasp (and circled there) for every task but the cube.
   The poses the nets predict are clipped to the range they were trained on.
 """
 
@@ -337,6 +342,12 @@ def make_policy(name: str, reach_cfg: ModelConfig, manip_cfg: ModelConfig, conve
                             threshold=threshold, latch_close=bool(latch[0]), latch_release=bool(latch[1]),
                             keypose_far=float(far), keypose_near=float(near), keypose_arrive=float(arrive))
     raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(POLICIES)}")
+
+
+# --keypose only: the servo within a kilometre, i.e. everywhere: straight to the grasp keypose, then to
+# the release keypose, the nets' poses unused (their heads may still decide): what the nets add is
+# measured against it
+KEYPOSE_ONLY = (1000.0, 999.0, GroundedLoop.keypose_arrive)
 
 
 def check_keypose(far: float, near: float, arrive: float) -> None:

@@ -408,6 +408,8 @@ def test_keypose_flags_reach_the_loop_and_bad_ones_are_refused(trained, capsys):
     loop = load_policy(str(trained / "run"), str(trained / "cube"), keypose=keypose_of(cfg)).loop
     assert (loop.keypose_far, loop.keypose_near, loop.keypose_arrive) == (0.2, 0.05, 0.01)
     assert keypose_of(eval_config(ap.parse_args([]))) is None  # the loop's defaults
+    only = eval_config(ap.parse_args(["--keypose", "only"]))
+    assert only.keypose_far >= 1000 and only.keypose_near >= 999  # w = 1 anywhere in a workspace
     for bad, says in (("0.03,0.1,0", "near"), ("0.1,0.03", "FAR,NEAR,ARRIVE"), ("0.1,nan,0", "finite")):
         with pytest.raises(SystemExit):
             ap.parse_args(["--keypose", bad])
