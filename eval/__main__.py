@@ -79,6 +79,10 @@ def _eval_flags(p: argparse.ArgumentParser) -> None:
                         "the demos' grasp / release pose the wrist blends to it, fully from NEAR; within ARRIVE "
                         "and still the event is decided. off: the nets alone; only: the servo everywhere, the "
                         "nets' poses unused (a baseline for what the nets add; eval.policies.GroundedLoop)")
+    p.add_argument("--keypose-imported", action="store_true",
+                   help="grounded loop: servo to the keyposes of imported demos too (record import-thesis: their "
+                        "grasps were flagged by the thesis' VE; measured on its human sets: hammer 51 -> 16, can 42 -> "
+                        "2 of 64, so off by default)")
     p.add_argument("--temporal-ensemble", action="store_true",
                    help="nets trained with model.chunk > 1: execute the mean of every chunk's prediction for the "
                         "step (ACT's temporal ensembling) instead of the newest window's next pose")
@@ -129,7 +133,7 @@ def eval_config(args: argparse.Namespace, **kw):
     return EvalConfig(n=args.n, batch=args.batch, horizon=args.horizon, policy=args.policy,
                       event_threshold=args.event_threshold, temporal_ensemble=args.temporal_ensemble,
                       latch_close=args.latch_close, latch_release=args.latch_release,
-                      **keypose_fields(args.keypose),
+                      **keypose_fields(args.keypose), keypose_imported=args.keypose_imported,
                       pos_range=args.pos_range,
                       spawn=args.spawn, backend=args.backend,
                       wrist_max_speed=args.wrist_max_speed, wrist_max_turn_deg=args.wrist_max_turn,

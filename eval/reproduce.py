@@ -50,12 +50,15 @@ class Policy:
 
 def load_policy(workdir: str, data: str, loop: str | None = None, threshold: float = 0.5,
                 temporal_ensemble: bool = False, latch: tuple[bool, bool] = (False, False),
-                keypose: tuple[float, float, float] | None = None) -> Policy:
+                keypose: tuple[float, float, float] | None = None, keypose_imported: bool = False) -> Policy:
     """loop: "grounded" or "thesis"; None takes the grounded loop where the manip net has a release
     head, else the thesis' loop. temporal_ensemble: chunked nets execute ACT's ensemble of their chunks."""
     reach, manip = load_trained(workdir, "reach"), load_trained(workdir, "manip")
     ds = Dataset(data)
     reach, manip = with_keyposes(workdir, ds, reach, manip)
+    if not keypose_imported:  # another VE's grasp poses: no servo unless asked (train.data.Keypose.imported)
+        reach, manip = (replace(n, keypose=None) if n.keypose is not None and n.keypose.imported else n
+                        for n in (reach, manip))
     frames = ds.manifest.provenance.get("unity_frames") or {}
     thesis = reach.convention == "thesis"
     # the target's start pose (fixed in every demo), read from a held-out demo: a dataset cut down to

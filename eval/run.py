@@ -54,6 +54,7 @@ class EvalConfig:
     keypose_far: float = GroundedLoop.keypose_far
     keypose_near: float = GroundedLoop.keypose_near
     keypose_arrive: float = GroundedLoop.keypose_arrive
+    keypose_imported: bool = False  # servo to the keyposes of imported demos too (train.data.Keypose.imported)
     yaw_deg: float = 0.0  # spawn yaw range ±
     pos_range: float | None = None  # spawn position range ± (default: the task's 0.1 m)
     seed: int = 0
@@ -286,7 +287,7 @@ def prepare(workdir: str, data: str, cfg: EvalConfig, hand: str | None = None) -
         raise ValueError(f"{summary_path}: no {key} (a run trained before they were listed, or with none); "
                          f"retrain it to start reproductions from them")
     policy: Policy = load_policy(workdir, data, cfg.policy, cfg.event_threshold, cfg.temporal_ensemble,
-                                 (cfg.latch_close, cfg.latch_release), keypose_of(cfg))
+                                 (cfg.latch_close, cfg.latch_release), keypose_of(cfg), cfg.keypose_imported)
     if cfg.horizon <= 0:
         cfg = replace(cfg, horizon=auto_horizon(data))
     ds = Dataset(data)

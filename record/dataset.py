@@ -100,6 +100,12 @@ class Manifest:
     schema_version: int = SCHEMA_VERSION
     demos: list[dict[str, Any]] = field(default_factory=list)
 
+    @property
+    def imported(self) -> bool:
+        """Converted from another VE's recordings (record import-thesis names itself the importer):
+        their grasp rows were flagged by that VE's rules and geometry, not by this one's."""
+        return bool(self.provenance.get("importer"))
+
 
 def _atomic_write_bytes(path: Path, data: bytes) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")

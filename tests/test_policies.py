@@ -348,7 +348,9 @@ def test_the_keypose_servo_blends_the_wrist_to_the_demos_event_pose_and_arrival_
     assert key["demos"] >= 100 and 0 < key["spread_mm"] < 60, key  # the human's grasps: spread, but one place
     assert 0.05 < np.linalg.norm(key["pos"]) < 0.3  # the wrist stands off the cube's centre
     assert json.loads((trained / "run" / "model_manip.json").read_text())["keypose"]["demos"] == key["demos"]
-    policy = load_policy(str(trained / "run"), str(trained / "cube"))
+    # the thesis' Unity VE flagged these grasps: no servo unless asked for (--keypose-imported)
+    assert key["imported"] and np.asarray(policy_arrays(load_policy(str(trained / "run"), str(trained / "cube"))).key_on).tolist() == [0, 0]
+    policy = load_policy(str(trained / "run"), str(trained / "cube"), keypose_imported=True)
     loop, arrays = policy.loop, policy_arrays(policy)
     assert loop.keypose_far == 0.10 and np.asarray(arrays.key_on).tolist() == [1.0, 1.0]
     win = np.asarray(load_sequences(trained / "cube")[0].reach[:WINDOW], np.float32)
@@ -403,7 +405,8 @@ def test_keypose_flags_reach_the_loop_and_bad_ones_are_refused(trained, capsys):
     ap = argparse.ArgumentParser()
     _eval_flags(ap)
     cfg = eval_config(ap.parse_args(["--keypose", "off"]))
-    assert (cfg.keypose_far, cfg.keypose_near, cfg.keypose_arrive) == (0.0, 0.0, 0.0)
+    assert (cfg.keypose_far, cfg.keypose_near, cfg.keypose_arrive) == (0.0, 0.0, 0.0) and not cfg.keypose_imported
+    assert eval_config(ap.parse_args(["--keypose-imported"])).keypose_imported
     cfg = eval_config(ap.parse_args(["--keypose", "0.2,0.05,0.01"]))
     loop = load_policy(str(trained / "run"), str(trained / "cube"), keypose=keypose_of(cfg)).loop
     assert (loop.keypose_far, loop.keypose_near, loop.keypose_arrive) == (0.2, 0.05, 0.01)

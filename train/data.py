@@ -128,16 +128,21 @@ class Keypose:
     quat: np.ndarray  # (4,) w-first
     spread_mm: float  # RMS distance of the demos' event positions from `pos`
     demos: int
+    # from imported demos (record.dataset.Manifest.imported): another VE flagged their grasps, and this
+    # VE's hand need not grasp there (the thesis' human demos: the nets alone grasp nearer their
+    # approach); the evaluator servos to such keyposes only when asked (--keypose-imported)
+    imported: bool = False
 
     def to_json(self) -> dict[str, Any]:
-        return dict(pos=self.pos.tolist(), quat=self.quat.tolist(), spread_mm=round(self.spread_mm, 2), demos=self.demos)
+        return dict(pos=self.pos.tolist(), quat=self.quat.tolist(), spread_mm=round(self.spread_mm, 2), demos=self.demos,
+                    imported=self.imported)
 
     @staticmethod
     def from_json(d: dict[str, Any] | None) -> Keypose | None:
         if not d:
             return None
         return Keypose(np.asarray(d["pos"], np.float32), np.asarray(d["quat"], np.float32), float(d["spread_mm"]),
-                       int(d["demos"]))
+                       int(d["demos"]), bool(d.get("imported", False)))
 
 
 def keyposes(path: str | Path, names: list[str], manip_frame: str = "hand") -> dict[str, Keypose | None]:
@@ -166,7 +171,8 @@ def keyposes(path: str | Path, names: list[str], manip_frame: str = "hand") -> d
         pos = np.stack([e[0] for e in ev])
         m = pos.mean(0)
         spread = 1000.0 * float(np.sqrt(np.mean(np.sum((pos - m) ** 2, axis=1))))
-        return Keypose(m.astype(np.float32), quat_mean(np.stack([e[1] for e in ev])).astype(np.float32), spread, len(ev))
+        return Keypose(m.astype(np.float32), quat_mean(np.stack([e[1] for e in ev])).astype(np.float32), spread, len(ev),
+                       ds.manifest.imported)
 
     return dict(reach=mean(grasp), manip=mean(release))
 
