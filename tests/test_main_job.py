@@ -47,8 +47,8 @@ def test_pipeline_runs_scenes_record_train_eval_end_to_end(tmp_path):
     """`make demo` = python -m eval pipeline: every stage runs and hands its output to the next, on the
     main job's own data (40 synthetic cube demos, seed 0) and nets (64 units), with 40 epochs and 8
     reproductions instead of 80 and 16: the grounded loop in CPU MuJoCo, from held-out starts, grasps
-    and places the cube in its slot (the main job measured 8/16; the thesis' loop 0/16). This is CI's
-    small closed loop that must succeed."""
+    and places the cube in its slot (measured 8/8 with the keypose servo; the nets alone 7/16 of the
+    main job's 16; the thesis' loop 0/16). This is CI's small closed loop that must succeed."""
     out = tmp_path / "pipe"
     proc = subprocess.run([sys.executable, "-m", "eval", "pipeline", "--epochs", "40", "--reproductions", "8",
                            "--backend", "cpu", "--no-pictures", "--out", str(out), "--json"],
@@ -61,7 +61,7 @@ def test_pipeline_runs_scenes_record_train_eval_end_to_end(tmp_path):
     ev = st["eval"]
     assert ev["n"] == 8 and sum(ev["outcomes"].values()) == 8 and ev["backend"] == "cpu_mujoco"
     assert 8 - ev["outcomes"].get("never_grasped", 0) >= 6, ev["outcomes"]
-    assert ev["successes"] >= 1, ev["outcomes"]
+    assert ev["successes"] >= 6, ev["outcomes"]
     assert (out / "eval" / "records.parquet").exists() and (out / "run" / "checkpoints" / "manip" / "best").exists()
 
 
