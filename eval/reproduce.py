@@ -73,6 +73,9 @@ def load_policy(workdir: str, data: str, loop: str | None = None, threshold: flo
                   d0.target_pos[0].copy(), d0.target_quat[0].copy(), fn)
 
 
+NO_KEYPOSE = np.concatenate([np.zeros(3), IDENTITY_QUAT]).astype(np.float32)
+
+
 class PolicyArrays(NamedTuple):
     """The numbers of a trained pair, passed to the jitted program as arguments (not baked in as
     constants), so every run of one architecture on one scene shares one compile."""
@@ -90,9 +93,11 @@ class PolicyArrays(NamedTuple):
     reach_step: Any  # residual nets' step scale (ones for nets that predict the iteration itself)
     manip_step: Any
     grip: Any  # (13,) the channels a decided closing closes to (the training demos' median grip)
-    reach_key: Any  # (7,) the grasp keypose in the object's frame (train.data.keyposes): position, quaternion
-    manip_key: Any  # (7,) the release keypose in the target's frame
-    key_on: Any  # (2,) 1.0 where the net has a keypose (reach, manip), else 0.0: no servo
+    # (7,) the grasp keypose in the object's frame (train.data.keyposes): position, quaternion; the
+    # release keypose in the target's; (2,) 1.0 where a net has one (reach, manip), else 0.0: no servo
+    reach_key: Any = NO_KEYPOSE
+    manip_key: Any = NO_KEYPOSE
+    key_on: Any = np.zeros(2, np.float32)
 
 
 def policy_arrays(p: Policy) -> PolicyArrays:
@@ -107,7 +112,7 @@ def policy_arrays(p: Policy) -> PolicyArrays:
 
 def _key(net: TrainedNet) -> np.ndarray:
     k = net.keypose
-    return np.concatenate([np.zeros(3), IDENTITY_QUAT]) if k is None else np.concatenate([k.pos, k.quat])
+    return NO_KEYPOSE if k is None else np.concatenate([k.pos, k.quat])
 
 
 

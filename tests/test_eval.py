@@ -170,9 +170,12 @@ def test_solver_settings_reach_the_scene_are_checked_and_guard_a_resumed_sweep(t
     c = Condition(RunSpec("cube", str(tmp_path), "data"), 0.0, 0)
     old = dict(workdir=str(tmp_path), hand="skeletal", config=dict(n=3, horizon=20, yaw_deg=0.0, pos_range=None,
                                                                     seed=0, spawn="uniform"))
-    _check_same(tmp_path / "summary.json", old, CFG, c, None)  # its defaults are this config's
+    before_servo = replace(CFG, keypose_far=0.0)  # it ran before the keypose servo, which was then off
+    _check_same(tmp_path / "summary.json", old, before_servo, c, None)  # its defaults are this config's
+    with pytest.raises(ValueError, match="keypose_far"):
+        _check_same(tmp_path / "summary.json", old, CFG, c, None)
     with pytest.raises(ValueError, match="timestep"):
-        _check_same(tmp_path / "summary.json", old, replace(CFG, timestep=0.01), c, None)
+        _check_same(tmp_path / "summary.json", old, replace(before_servo, timestep=0.01), c, None)
 
 
 def test_a_non_finite_env_is_isolated_and_flagged(trained):
