@@ -291,14 +291,17 @@ class GroundedLoop(ThesisLoop):
         lo = jnp.where(c.phase, a.manip_lo, a.reach_lo)
         it = jnp.clip(it, lo, lo + jnp.where(c.phase, a.manip_span, a.reach_span))
         hp, hq = self.wrist(a, c, it, obs)
-        fire = jax.nn.sigmoid(z) > self.threshold
+        # where the manip frame is against the phase's keypose: arrived within keypose_arrive decides the
+        # event; with a keypose the heads decide only within keypose_far of it (on a hammer spawned turned
+        # 30 deg the manip net's first window was new to it, and its release head fired at the grasp + 1)
+        kp, _, on = self.keypose(a, c, obs)
+        frame_pos = jnp.where(c.phase & (self.manip_frame == "object"), obs.obj_pos, obs.hand_pos)
+        to_key = jnp.linalg.norm(frame_pos - kp)
+        arrived = on & (self.keypose_arrive > 0) & (to_key < self.keypose_arrive)
+        fire = (jax.nn.sigmoid(z) > self.threshold) & (~on | (to_key < self.keypose_far))
         still = lambda now, last: jnp.sum((now - last) ** 2) < self.settle ** 2  # noqa: E731
         latch = jnp.asarray([self.latch_close, self.latch_release])
         armed = c.armed | (latch & jnp.stack([~c.phase & fire, c.phase & fire]))
-        # arrived at the phase's keypose (the manip frame's measured position within keypose_arrive)
-        kp, _, on = self.keypose(a, c, obs)
-        frame_pos = jnp.where(c.phase & (self.manip_frame == "object"), obs.obj_pos, obs.hand_pos)
-        arrived = on & (self.keypose_arrive > 0) & (jnp.linalg.norm(frame_pos - kp) < self.keypose_arrive)
         decided = armed | jnp.stack([fire, fire]) | arrived
         close = c.close | (~c.phase & decided[0] & still(obs.hand_pos, c.last_hand))
         release = c.release | (c.phase & decided[1] & still(obs.obj_pos, c.last_obj))

@@ -380,6 +380,12 @@ def test_the_keypose_servo_blends_the_wrist_to_the_demos_event_pose_and_arrival_
     assert bool(act(a, c0, there)[1].close)
     assert not bool(jax.jit(dataclasses.replace(loop, keypose_arrive=0.0).act)(a, c0, there)[1].close)
     assert not bool(act(a, c0._replace(last_hand=there.hand_pos - 0.01), there)[1].close)  # still moving
+    # with a keypose the head decides only within keypose_far of it: 20 cm away its "yes" is ignored
+    yes = _with_event_bias(arrays, "reach", 50.0)
+    for off_by, decides in ((0.2, False), (0.05, True)):
+        here = obs._replace(hand_pos=jnp.asarray(kp + [off_by, 0, 0]))
+        a_yes = yes._replace(reach_key=jnp.asarray(np.concatenate([kp, turn])))
+        assert bool(act(a_yes, carry._replace(last_hand=here.hand_pos), here)[1].close) == decides
     # held: arrival at the release keypose (the target's frame) lets go
     m_no = _with_event_bias(arrays, "manip", -50.0)
     tp, tq = np.asarray(arrays.target_pos), np.asarray(arrays.target_quat)
