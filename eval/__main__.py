@@ -107,7 +107,7 @@ def _eval_flags(p: argparse.ArgumentParser) -> None:
 
 def keypose_arg(v: str) -> tuple[float, float, float]:
     """--keypose FAR,NEAR,ARRIVE (metres), off, or only (the baseline: the servo everywhere)."""
-    from .policies import KEYPOSE_ONLY, check_keypose
+    from .flags import KEYPOSE_ONLY, check_keypose
 
     if v.strip().lower() == "off":
         return (0.0, 0.0, 0.0)

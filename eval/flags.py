@@ -36,3 +36,21 @@ EXPERTS = ("demos", "planner")  # who labels the loop's states in eval dagger (e
 # report results; its training or validation demos judge candidates (eval.select), never the test ones.
 START_SETS = ("test", "valid", "train")
 SELECT_STARTS = ("train", "valid")
+
+
+# The grounded loop's keypose servo (eval.policies.GroundedLoop.keypose_*): far, near, arrive in m
+KEYPOSE_DEFAULT = (0.10, 0.03, 0.005)
+# --keypose only: the servo within a kilometre, i.e. everywhere: straight to the grasp keypose, then to
+# the release keypose, the nets' poses unused (their heads may still decide): what the nets add is
+# measured against it
+KEYPOSE_ONLY = (1000.0, 999.0, KEYPOSE_DEFAULT[2])
+
+
+def check_keypose(far: float, near: float, arrive: float) -> None:
+    """The servo's distances: all finite and >= 0, and near < far unless far is 0 (off)."""
+    import math
+
+    if not all(math.isfinite(v) and v >= 0 for v in (far, near, arrive)):
+        raise ValueError(f"keypose servo (far {far}, near {near}, arrive {arrive}): distances must be finite and >= 0 m")
+    if far > 0 and not near < far:
+        raise ValueError(f"keypose servo: near ({near} m) must be less than far ({far} m); far 0 turns it off")

@@ -55,7 +55,7 @@ from record.iteration import CHANNELS, N_CHANNELS, N_POSE, POSE, hand_pose_from_
 from train.data import WINDOW, chunk_to_absolute, next_from_lead, prefix_from_reach, to_absolute
 from train.models import ModelConfig, build, event_logit, predict, predict_chunk
 
-from .flags import POLICIES
+from .flags import KEYPOSE_DEFAULT, POLICIES, check_keypose
 
 
 class Observation(NamedTuple):
@@ -266,9 +266,9 @@ class GroundedLoop(ThesisLoop):
     # told and the object stands still), and its fixed point need not be the grasp: a hammer net settled
     # 3 cm off the handle in every env (object frame [-30, 1, 13] mm) and circled there (±4 cm, period
     # ~28 steps); the fingers then closed on air. keypose_far 0: off (the nets alone).
-    keypose_far: float = 0.10  # m
-    keypose_near: float = 0.03
-    keypose_arrive: float = 0.005  # 0: the heads alone decide
+    keypose_far: float = KEYPOSE_DEFAULT[0]  # m (eval.flags owns the defaults: the CLI parses them without mujoco)
+    keypose_near: float = KEYPOSE_DEFAULT[1]
+    keypose_arrive: float = KEYPOSE_DEFAULT[2]  # 0: the heads alone decide
     name: str = "grounded"
 
     def keypose(self, a: Any, c: LoopCarry, obs: Observation) -> tuple[Any, Any, Any]:
@@ -345,22 +345,6 @@ def make_policy(name: str, reach_cfg: ModelConfig, manip_cfg: ModelConfig, conve
                             threshold=threshold, latch_close=bool(latch[0]), latch_release=bool(latch[1]),
                             keypose_far=float(far), keypose_near=float(near), keypose_arrive=float(arrive))
     raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(POLICIES)}")
-
-
-# --keypose only: the servo within a kilometre, i.e. everywhere: straight to the grasp keypose, then to
-# the release keypose, the nets' poses unused (their heads may still decide): what the nets add is
-# measured against it
-KEYPOSE_ONLY = (1000.0, 999.0, GroundedLoop.keypose_arrive)
-
-
-def check_keypose(far: float, near: float, arrive: float) -> None:
-    """The servo's distances: all finite and >= 0, and near < far unless far is 0 (off)."""
-    import math
-
-    if not all(math.isfinite(v) and v >= 0 for v in (far, near, arrive)):
-        raise ValueError(f"keypose servo (far {far}, near {near}, arrive {arrive}): distances must be finite and >= 0 m")
-    if far > 0 and not near < far:
-        raise ValueError(f"keypose servo: near ({near} m) must be less than far ({far} m); far 0 turns it off")
 
 
 def default_policy(manip_cfg: ModelConfig) -> str:

@@ -27,7 +27,7 @@ from mjx_scenes.rules import first_step
 from mjx_scenes.scene import Scene
 from record.dataset import Dataset
 from record.iteration import CHANNELS, hand_pose_from_iteration
-from train.data import keyposes
+from train.data import fingerprint, keyposes
 from train.experiment import TrainedNet, load_trained
 
 from .policies import Observation, PolicyFn, default_policy, make_policy, net_output
@@ -122,8 +122,9 @@ def with_keyposes(workdir: str, ds: Dataset, reach: TrainedNet, manip: TrainedNe
     if reach.keypose is not None and manip.keypose is not None:
         return reach, manip
     names = json.loads((Path(workdir) / "summary.json").read_text()).get("train_demos") or []
-    if not names or not set(names) <= {e["name"] for e in ds.manifest.demos}:
-        return reach, manip
+    trained_on = json.loads((Path(workdir) / "model_reach.json").read_text()).get("data_fingerprint")
+    if not names or not set(names) <= {e["name"] for e in ds.manifest.demos} or trained_on != fingerprint(ds.path):
+        return reach, manip  # not the dataset it was trained on (synthetic demo names repeat): no servo
     keys = keyposes(ds.path, names, manip.manip_frame)
     return (replace(reach, keypose=reach.keypose or keys["reach"]), replace(manip, keypose=manip.keypose or keys["manip"]))
 

@@ -377,6 +377,10 @@ def finish(p: Prepared, r: dict[str, Any], elapsed: float, out: str | None, cpu_
     res.update(task=scene.task.name, hand=scene.hand.name, workdir=p.workdir, data=p.data, config=asdict(cfg),
                start_demos=len(used), phase_start=policy.phase_start, convention=policy.convention,
                policy=policy.loop.name,
+               # whether each net (reach, manip) had a keypose to servo to: a run trained before keyposes were
+               # stored gets them from its training demos, where the dataset still holds them
+               keypose_used=[bool(policy.loop.name == "grounded" and cfg.keypose_far > 0 and n.keypose is not None)
+                             for n in (policy.reach, policy.manip)],
                model=policy.reach.model_cfg.kind, devices=jax.device_count(),
                backend=r.get("backend", jax.default_backend()),
                processes=jax.process_count(), seconds=round(seconds, 2), compile_s=round(compile_s, 2),

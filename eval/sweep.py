@@ -175,6 +175,12 @@ def _check_same(path: Path, s: dict[str, Any], cfg: EvalConfig, c: Condition, ha
         want["horizon"] = got["horizon"]
     if want["policy"] is None:  # the run's default loop
         want["policy"] = got["policy"] = s.get("policy", got["policy"])
+    for d in (want, got):  # settings that change nothing: a servo turned off, or the thesis' loop (no servo)
+        if d["keypose_far"] == 0:
+            d["keypose_near"] = d["keypose_arrive"] = 0.0
+        if s.get("policy") == "thesis" or d["policy"] == "thesis":
+            for k in ("keypose_far", "keypose_near", "keypose_arrive", "keypose_imported"):
+                d[k] = None
     if got != want or Path(s["workdir"]).resolve() != Path(c.run.workdir).resolve() or (hand and s["hand"] != hand):
         diff = {k: (got[k], want[k]) for k in RESULT_KEYS if got[k] != want[k]}
         raise ValueError(f"{path}: finished with other settings than this sweep asks for ({diff or 'run or hand'});"

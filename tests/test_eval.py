@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+
 import json
 import os
 import subprocess
@@ -170,10 +172,19 @@ def test_solver_settings_reach_the_scene_are_checked_and_guard_a_resumed_sweep(t
     c = Condition(RunSpec("cube", str(tmp_path), "data"), 0.0, 0)
     old = dict(workdir=str(tmp_path), hand="skeletal", config=dict(n=3, horizon=20, yaw_deg=0.0, pos_range=None,
                                                                     seed=0, spawn="uniform"))
-    before_servo = replace(CFG, keypose_far=0.0)  # it ran before the keypose servo, which was then off
+    # it ran before the keypose servo, which was then off: as `--keypose off` asks
+    from eval.__main__ import _eval_flags, eval_config
+
+    ap = argparse.ArgumentParser()
+    _eval_flags(ap)
+    off = eval_config(ap.parse_args(["--keypose", "off"]))
+    before_servo = replace(CFG, **{k: getattr(off, k) for k in ("keypose_far", "keypose_near", "keypose_arrive")})
     _check_same(tmp_path / "summary.json", old, before_servo, c, None)  # its defaults are this config's
     with pytest.raises(ValueError, match="keypose_far"):
         _check_same(tmp_path / "summary.json", old, CFG, c, None)
+    # the thesis' loop never servos: its old summaries resume whatever the servo's settings
+    thesis = dict(old, policy="thesis", config=dict(old["config"], policy="thesis"))
+    _check_same(tmp_path / "summary.json", thesis, replace(CFG, policy="thesis"), c, None)
     with pytest.raises(ValueError, match="timestep"):
         _check_same(tmp_path / "summary.json", old, replace(before_servo, timestep=0.01), c, None)
 

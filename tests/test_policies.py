@@ -372,6 +372,26 @@ def test_the_keypose_servo_blends_the_wrist_to_the_demos_event_pose_and_arrival_
         assert not bool(c.close)  # the hand is far from it: no arrival
     off = no._replace(key_on=jnp.asarray([0.0, 0.0]), reach_key=jnp.asarray(np.concatenate([p0 + 0.02 * u, turn])))
     np.testing.assert_allclose(np.asarray(act(off, carry, obs)[0].wrist_pos), p0, atol=1e-6)  # no keypose: no servo
+    # the loop's keypose in the world is the stored one put back in each demo's object frame: over the
+    # training demos' grasp rows, turned 40 deg about z with their world, it misses their hand by the
+    # stored spread (an inverted rotation or product order would not)
+    from mjx_scenes.frames import quat_rotate, yaw_quat
+    from record.dataset import Dataset
+
+    ds, turn40 = Dataset(trained / "cube"), yaw_quat(np.radians(40.0))
+    names = set(json.loads((trained / "run" / "summary.json").read_text())["train_demos"])
+    keypose = jax.jit(loop.keypose)
+    miss = []
+    for e, d in zip(ds.manifest.demos, ds):
+        if e["name"] not in names or d.grasp_row < 0:
+            continue
+        g = d.grasp_row
+        at = obs._replace(obj_pos=jnp.asarray(quat_rotate(turn40, d.object_pos[g]), jnp.float32),
+                          obj_quat=jnp.asarray(quat_mul(turn40, d.object_quat[g]), jnp.float32))
+        kp_world = np.asarray(keypose(arrays, carry, at)[0])
+        miss.append(np.linalg.norm(kp_world - quat_rotate(turn40, d.hand_pos[g])))
+    assert len(miss) == key["demos"]
+    np.testing.assert_allclose(1000 * np.sqrt(np.mean(np.square(miss))), key["spread_mm"], atol=0.05)
     # arrived: the hand 3 mm from the keypose and still; the head says no
     kp = np.asarray([0.1, -0.15, 0.09], np.float32)
     a = no._replace(reach_key=jnp.asarray(np.concatenate([kp, turn])))
@@ -389,7 +409,6 @@ def test_the_keypose_servo_blends_the_wrist_to_the_demos_event_pose_and_arrival_
     # held: arrival at the release keypose (the target's frame) lets go
     m_no = _with_event_bias(arrays, "manip", -50.0)
     tp, tq = np.asarray(arrays.target_pos), np.asarray(arrays.target_quat)
-    from mjx_scenes.frames import quat_rotate
 
     rk = np.asarray(arrays.manip_key)
     world = tp + quat_rotate(tq, rk[:3])

@@ -242,7 +242,7 @@ def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool 
         meta = dict(net=net, model=asdict(mcfg), scaler=pdata.scaler.to_json(), convention=cfg.convention,
                     step_scale=None if pdata.step_scale is None else pdata.step_scale.tolist(),
                     grip_channels=grip_channels([seqs[i] for i in tr]).tolist(),
-                    keypose=None if keys[net] is None else keys[net].to_json(),
+                    keypose=None if keys.get(net) is None else keys[net].to_json(),  # an unsplit net ("all") has none
                     phase_start=cfg.phase_start, data_fingerprint=fp, window=WINDOW, manip_frame=cfg.manip_frame)
         if jax.process_index() == 0:
             (wd / f"model_{net}.json").write_text(json.dumps(meta, indent=1))
