@@ -210,7 +210,8 @@ def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
         xs = list(pooled)
         p = [100 * k / max(1, n) for k, n in pooled.values()]
         ci = [wilson(k, n) for k, n in pooled.values()]
-        err = [[pi - 100 * lo for pi, (lo, _) in zip(p, ci)], [100 * hi - pi for pi, (_, hi) in zip(p, ci)]]
+        # clipped at 0: at 128/128 the float upper bound is 1 - 1e-16, a negative error bar matplotlib refuses
+        err = [[max(0.0, pi - 100 * lo) for pi, (lo, _) in zip(p, ci)], [max(0.0, 100 * hi - pi) for pi, (_, hi) in zip(p, ci)]]
         if len(yaws) > 1:
             ax.errorbar(xs, p, yerr=err, marker="o", capsize=3, label=lab)
         else:

@@ -367,3 +367,15 @@ def test_diagnose_traces_envs_beside_demos_and_curves_over_the_resolved_horizon(
         assert c["teacher_forced_position_mm"][0] is not None and c["free_running_position_mm"][0] > 0
     assert (tmp_path / "dg" / "diagnose.png").stat().st_size > 10_000
     assert "horizon 0" not in format_diagnose(res)
+
+
+def test_the_sweep_plot_draws_conditions_that_all_succeed(tmp_path):
+    """128/128: the Wilson upper bound is 1 - 1e-16 in floats, and a negative error bar made matplotlib
+    refuse the plot after a sweep's conditions had all run (the 200-demo CPU table)."""
+    from eval.sweep import plot_sweep
+
+    for yaws in ([0.0], [0.0, 15.0]):
+        rows = [dict(label=lab, yaw_deg=y, successes=k, n=128) for lab, k in (("all", 128), ("none", 0), ("some", 83))
+                for y in yaws]
+        path = plot_sweep(rows, tmp_path / f"sweep_{len(yaws)}.png")
+        assert path.stat().st_size > 1000
