@@ -216,10 +216,13 @@ class ThesisLoop:
     def frame_pose(self, a: Any, c: LoopCarry, it: Any, obs: Observation) -> tuple[Any, Any]:
         """The world pose an iteration asks for: the hand's while reaching; after the grasp the manip
         frame's (the hand's, or the held object's)."""
-        ref_pos = jnp.where(c.phase, a.target_pos, obs.obj_pos)
-        ref_quat = jnp.where(c.phase, a.target_quat, obs.obj_quat)
+        ref_pos, ref_quat = self.reference(a, c, obs)
         c_ref = jnp.where(c.phase, a.c_tgt, a.c_obj)
         return hand_pose_from_iteration(it, ref_pos, ref_quat, c_ref, self.convention, jnp)
+
+    def reference(self, a: Any, c: LoopCarry, obs: Observation) -> tuple[Any, Any]:
+        """The current phase's reference pose: the object reaching, the target's start pose after."""
+        return jnp.where(c.phase, a.target_pos, obs.obj_pos), jnp.where(c.phase, a.target_quat, obs.obj_quat)
 
     def to_hand(self, c: LoopCarry, p: Any, q: Any) -> tuple[Any, Any]:
         """The wrist pose that puts the manip frame at (p, q)."""
@@ -273,28 +276,26 @@ class GroundedLoop(ThesisLoop):
 
     def keypose(self, a: Any, c: LoopCarry, obs: Observation) -> tuple[Any, Any, Any]:
         """The current phase's keypose in the world, and whether there is one to servo to."""
-        ref_pos = jnp.where(c.phase, a.target_pos, obs.obj_pos)
-        ref_quat = jnp.where(c.phase, a.target_quat, obs.obj_quat)
+        ref_pos, ref_quat = self.reference(a, c, obs)
         key = jnp.where(c.phase, a.manip_key, a.reach_key)
         on = (jnp.where(c.phase, a.key_on[1], a.key_on[0]) > 0) & (self.keypose_far > 0)
         return ref_pos + quat_rotate(ref_quat, key[:3], jnp), quat_mul(ref_quat, key[3:], jnp), on
 
-    def wrist(self, a: Any, c: LoopCarry, it: Any, obs: Observation) -> tuple[Any, Any]:
-        p, q = self.frame_pose(a, c, it, obs)
-        kp, kq, on = self.keypose(a, c, obs)
+    def servo(self, p: Any, q: Any, kp: Any, kq: Any, on: Any) -> tuple[Any, Any]:
+        """The net's frame pose (p, q) blended towards the keypose (kp, kq) by how near it is."""
         far, near = self.keypose_far, self.keypose_near
         w = jnp.where(on, jnp.clip((far - jnp.linalg.norm(p - kp)) / max(far - near, 1e-9), 0.0, 1.0), 0.0)
-        return self.to_hand(c, p + w * (kp - p), quat_slerp(q, kq, w, jnp))
+        return p + w * (kp - p), quat_slerp(q, kq, w, jnp)
 
     def act(self, a: Any, carry: LoopCarry, obs: Observation) -> tuple[Command, LoopCarry]:
         it, z, c = self.planned(a, self.observe(a, carry, obs))
         lo = jnp.where(c.phase, a.manip_lo, a.reach_lo)
         it = jnp.clip(it, lo, lo + jnp.where(c.phase, a.manip_span, a.reach_span))
-        hp, hq = self.wrist(a, c, it, obs)
+        kp, kq, on = self.keypose(a, c, obs)
+        hp, hq = self.to_hand(c, *self.servo(*self.frame_pose(a, c, it, obs), kp, kq, on))
         # where the manip frame is against the phase's keypose: arrived within keypose_arrive decides the
         # event; with a keypose the heads decide only within keypose_far of it (on a hammer spawned turned
         # 30 deg the manip net's first window was new to it, and its release head fired at the grasp + 1)
-        kp, _, on = self.keypose(a, c, obs)
         frame_pos = jnp.where(c.phase & (self.manip_frame == "object"), obs.obj_pos, obs.hand_pos)
         to_key = jnp.linalg.norm(frame_pos - kp)
         arrived = on & (self.keypose_arrive > 0) & (to_key < self.keypose_arrive)
@@ -338,8 +339,7 @@ def make_policy(name: str, reach_cfg: ModelConfig, manip_cfg: ModelConfig, conve
     if name == "grounded":
         if not 0.0 < threshold < 1.0:
             raise ValueError(f"event threshold {threshold}: must be a probability strictly between 0 and 1")
-        far, near, arrive = keypose if keypose is not None else (GroundedLoop.keypose_far, GroundedLoop.keypose_near,
-                                                                   GroundedLoop.keypose_arrive)
+        far, near, arrive = KEYPOSE_DEFAULT if keypose is None else keypose
         check_keypose(far, near, arrive)
         return GroundedLoop(reach_cfg, manip_cfg, convention, phase_start, manip_frame, temporal_ensemble,
                             threshold=threshold, latch_close=bool(latch[0]), latch_release=bool(latch[1]),

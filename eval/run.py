@@ -28,11 +28,10 @@ from record.iteration import iteration
 from train import distributed
 from train.data import WINDOW
 
-from .flags import START_SETS
+from .flags import KEYPOSE_DEFAULT, START_SETS
 from .grasp_contacts import batch_snaps, object_radius, snap_closure
 from .grasp_quality import summarize_closures
 from .metrics import wilson
-from .policies import GroundedLoop
 from .reproduce import BatchedReproduction, Policy, PolicyArrays, load_policy, policy_arrays
 
 
@@ -51,9 +50,9 @@ class EvalConfig:
     # the grounded loop's keypose servo (eval.policies.GroundedLoop.keypose_*): from `keypose_far` m of
     # the demos' event pose the wrist blends to it, fully from `keypose_near`; within `keypose_arrive`
     # and still the event is decided. keypose_far 0: off, the nets alone
-    keypose_far: float = GroundedLoop.keypose_far
-    keypose_near: float = GroundedLoop.keypose_near
-    keypose_arrive: float = GroundedLoop.keypose_arrive
+    keypose_far: float = KEYPOSE_DEFAULT[0]
+    keypose_near: float = KEYPOSE_DEFAULT[1]
+    keypose_arrive: float = KEYPOSE_DEFAULT[2]
     keypose_imported: bool = False  # servo to the keyposes of imported demos too (train.data.Keypose.imported)
     yaw_deg: float = 0.0  # spawn yaw range ±
     pos_range: float | None = None  # spawn position range ± (default: the task's 0.1 m)
@@ -272,7 +271,7 @@ def keypose_of(cfg: EvalConfig) -> tuple[float, float, float] | None:
     """The servo's distances for make_policy; None where they are the grounded loop's defaults (the
     thesis loop has no servo and refuses settings other than those)."""
     k = (cfg.keypose_far, cfg.keypose_near, cfg.keypose_arrive)
-    return None if k == (GroundedLoop.keypose_far, GroundedLoop.keypose_near, GroundedLoop.keypose_arrive) else k
+    return None if k == KEYPOSE_DEFAULT else k
 
 
 def prepare(workdir: str, data: str, cfg: EvalConfig, hand: str | None = None) -> Prepared:
