@@ -6,7 +6,9 @@
 #   REAL="hammer_shelf:hammerShelf:hammer_real ..." imports real thesis sets (task:folder under
 #   .gpu_carry/thesis:name) beside the synthetic ones; ONLY="name ..." trains/evaluates only those
 #   datasets; NEVAL_THESIS=512 spawns for the thesis-loop variants; PAR=4 evals at a time;
-#   SELECT="s0 s1 s2" NSELECT=512: rollout selection among those variants from the training starts
+#   SELECT="s0 s1 s2" NSELECT=512: rollout selection among those variants from the training starts;
+#   EVARIANTS="key:;off:--keypose off" eval settings per run; SWEEP="name:--yaw 0,5,10 --n 512" sweeps of
+#   each carried run (eval sweep); EVAL_ARGS extra flags for every eval (e.g. --backend cpu for a dry run)
 # Everything lands in $W and is packed into $OUT/closed_loop.tar (no checkpoints' TensorBoard, no
 # training demos: the eval needs only the manifest and the held-out demos).
 set -uo pipefail
@@ -52,12 +54,16 @@ for t in W.glob("run/*/*/tensorboard"):
     shutil.rmtree(t)
 PY
 else
-  for t in ${ONLY:-$(ls $W/run)}; do for d in $W/run/$t/*/; do
-    name=$(basename $d); pol=""; n=$NEVAL
+  # EVARIANTS="key:;off:--keypose off": eval settings per run (name:flags); a carried data/<name> is used
+  # when the run was trained elsewhere (its config names another machine's path)
+  IFS=';' read -ra EVS <<< "${EVARIANTS:-key:}"
+  for ev in "${EVS[@]}"; do for t in ${ONLY:-$(ls $W/run)}; do for d in $W/run/$t/*/; do
+    name=$(basename $d); pol=""; n=$NEVAL; evn=${ev%%:*}; evf=${ev#*:}; dat=""
+    [ -d $W/data/$t ] && dat="--data $W/data/$t"
     case $name in *thesis*) pol="--policy thesis"; n=${NEVAL_THESIS:-$NEVAL};; esac
-    timeout ${EVAL_TIMEOUT:-420} python3 -m eval reproduce --workdir $d --n $n --batch $n $pol --json --out $W/ev/$t/$name > $W/eval_${t}_$name.json 2> $W/eval_${t}_$name.err &
+    timeout ${EVAL_TIMEOUT:-420} python3 -m eval reproduce --workdir $d $dat --n $n --batch $n $pol $evf ${EVAL_ARGS:-} --json --out $W/ev/$t/${name}_$evn > $W/eval_${t}_${name}_$evn.json 2> $W/eval_${t}_${name}_$evn.err &
     while [ $(jobs -rp | wc -l) -ge ${PAR:-4} ]; do sleep 2; done
-  done; done; wait
+  done; done; done; wait
   echo "eval done $(( $(date +%s) - t0 )) s"
   # SELECT="s0 s1 s2": those variants (trained with --set seed=K --set split_seed=0) judged by rollouts
   # from the training starts (eval select); the test rows above say whether the choice was the best
@@ -66,6 +72,14 @@ else
     [ -n "$args" ] && timeout ${EVAL_TIMEOUT:-420} python3 -m eval select --starts train $args --n ${NSELECT:-512} --batch ${NSELECT:-512} --json --out $W/sel/$t > $W/select_$t.json 2> $W/select_$t.err
     python3 -c "import json; s=json.load(open('$W/select_$t.json')); print('select $t', [(r['workdir'].split('/')[-1], r['successes'], r['n']) for r in s['ranking']])" 2>&1 | tail -1
   done; fi
+  # SWEEP="rot:--yaw 0,5,10,15,20,30 --n 512 --batch 512": a sweep of each run in SWEEP_ONLY (default ONLY)
+  if [ -n "${SWEEP:-}" ]; then swn=${SWEEP%%:*}; swf=${SWEEP#*:}
+    for t in ${SWEEP_ONLY:-${ONLY:-$(ls $W/run)}}; do for d in $W/run/$t/*/; do name=$(basename $d)
+      timeout ${EVAL_TIMEOUT:-420} python3 -m eval sweep --run $t=$d@$W/data/$t $swf ${EVAL_ARGS:-} --json --out $W/sw/${t}_${name}_$swn > $W/sweep_${t}_${name}_$swn.json 2> $W/sweep_${t}_${name}_$swn.err &
+      while [ $(jobs -rp | wc -l) -ge ${PAR:-4} ]; do sleep 2; done
+    done; done; wait
+    echo "sweeps done $(( $(date +%s) - t0 )) s"
+  fi
   for f in $W/eval_*.json; do python3 -c "
 import json; s=json.load(open('$f')); print('$f'.split('/')[-1], s['successes'], '/', s['n'], s['outcomes'], s.get('policy'), 'horizon', s['config']['horizon'], 'run_s', s['run_s'], 'compile_s', s['compile_s'])" 2>&1 | tail -1; done
 fi

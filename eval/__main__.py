@@ -75,7 +75,7 @@ def _eval_flags(p: argparse.ArgumentParser) -> None:
                    help="grounded loop: likewise for the release (measured: bottle 31 -> 96 of 192, cube 132 -> "
                         "104 of 320; task-dependent, off by default)")
     p.add_argument("--keypose", type=keypose_arg, default=None, metavar="FAR,NEAR,ARRIVE|off|only",
-                   help="grounded loop: the keypose servo's distances in m (default 0.10,0.03,0.005): from FAR of "
+                   help="grounded loop: the keypose servo's distances in m (default 0.20,0.03,0.005): from FAR of "
                         "the demos' grasp / release pose the wrist blends to it, fully from NEAR; within ARRIVE "
                         "and still the event is decided. off: the nets alone; only: the servo everywhere, the "
                         "nets' poses unused (a baseline for what the nets add; eval.policies.GroundedLoop)")
@@ -117,7 +117,7 @@ def keypose_arg(v: str) -> tuple[float, float, float]:
         far, near, arrive = (float(x) for x in v.split(","))
         check_keypose(far, near, arrive)
     except ValueError as e:
-        msg = str(e) if "keypose" in str(e) else "expected FAR,NEAR,ARRIVE in metres (e.g. 0.10,0.03,0.005) or off"
+        msg = str(e) if "keypose" in str(e) else "expected FAR,NEAR,ARRIVE in metres (e.g. 0.20,0.03,0.005) or off"
         raise argparse.ArgumentTypeError(f"{v!r}: {msg}") from None
     return far, near, arrive
 

@@ -38,8 +38,11 @@ START_SETS = ("test", "valid", "train")
 SELECT_STARTS = ("train", "valid")
 
 
-# The grounded loop's keypose servo (eval.policies.GroundedLoop.keypose_*): far, near, arrive in m
-KEYPOSE_DEFAULT = (0.10, 0.03, 0.005)
+# The grounded loop's keypose servo (eval.policies.GroundedLoop.keypose_*): far, near, arrive in m.
+# Far 20 cm, chosen from the training starts (`eval reproduce --starts train --n 32`, 200 synthetic demos):
+# 10 cm left the bottle at 20/32 and the 40-demo mug at 23/32 (the carried object crawled outside it),
+# 20 cm gave 32/32 and 29/32, and 32/32 on all six tasks
+KEYPOSE_DEFAULT = (0.20, 0.03, 0.005)
 # --keypose only: the servo within a kilometre, i.e. everywhere: straight to the grasp keypose, then to
 # the release keypose, the nets' poses unused (their heads may still decide): what the nets add is
 # measured against it

@@ -352,7 +352,8 @@ def test_the_keypose_servo_blends_the_wrist_to_the_demos_event_pose_and_arrival_
     assert key["imported"] and np.asarray(policy_arrays(load_policy(str(trained / "run"), str(trained / "cube"))).key_on).tolist() == [0, 0]
     policy = load_policy(str(trained / "run"), str(trained / "cube"), keypose_imported=True)
     loop, arrays = policy.loop, policy_arrays(policy)
-    assert loop.keypose_far == 0.10 and np.asarray(arrays.key_on).tolist() == [1.0, 1.0]
+    far, near = loop.keypose_far, loop.keypose_near
+    assert (far, near) == (0.20, 0.03) and np.asarray(arrays.key_on).tolist() == [1.0, 1.0]
     win = np.asarray(load_sequences(trained / "cube")[0].reach[:WINDOW], np.float32)
     obs = _obs(100.0)._replace(held=jnp.asarray(False), hand_pos=jnp.asarray([0.3, 0.3, 0.3], jnp.float32))
     no = _with_event_bias(arrays, "reach", -50.0)
@@ -362,7 +363,7 @@ def test_the_keypose_servo_blends_the_wrist_to_the_demos_event_pose_and_arrival_
     turn = np.asarray([np.cos(0.2), 0.0, 0.0, np.sin(0.2)], np.float32)  # 23 deg about z from identity
     act = jax.jit(loop.act)
     u = np.asarray([0.6, 0.0, 0.8], np.float32)
-    for d, share in ((0.2, 0.0), (0.065, 0.5), (0.02, 1.0)):
+    for d, share in ((far + 0.05, 0.0), ((far + near) / 2, 0.5), (near - 0.01, 1.0)):
         kp = p0 + d * u  # the object at the origin, unrotated: its frame is the world's
         a = no._replace(reach_key=jnp.asarray(np.concatenate([kp, turn])))
         cmd, c = act(a, carry, obs)
@@ -400,9 +401,9 @@ def test_the_keypose_servo_blends_the_wrist_to_the_demos_event_pose_and_arrival_
     assert bool(act(a, c0, there)[1].close)
     assert not bool(jax.jit(dataclasses.replace(loop, keypose_arrive=0.0).act)(a, c0, there)[1].close)
     assert not bool(act(a, c0._replace(last_hand=there.hand_pos - 0.01), there)[1].close)  # still moving
-    # with a keypose the head decides only within keypose_far of it: 20 cm away its "yes" is ignored
+    # with a keypose the head decides only within keypose_far of it: 10 cm beyond, its "yes" is ignored
     yes = _with_event_bias(arrays, "reach", 50.0)
-    for off_by, decides in ((0.2, False), (0.05, True)):
+    for off_by, decides in ((far + 0.1, False), (0.05, True)):
         here = obs._replace(hand_pos=jnp.asarray(kp + [off_by, 0, 0]))
         a_yes = yes._replace(reach_key=jnp.asarray(np.concatenate([kp, turn])))
         assert bool(act(a_yes, carry._replace(last_hand=here.hand_pos), here)[1].close) == decides
