@@ -118,12 +118,18 @@ def _key(net: TrainedNet) -> np.ndarray:
 
 def with_keyposes(workdir: str, ds: Dataset, reach: TrainedNet, manip: TrainedNet) -> tuple[TrainedNet, TrainedNet]:
     """A run trained before its nets stored their keyposes: computed here from its training demos,
-    where the dataset still holds them (a dataset cut down to its test demos leaves them None: no servo)."""
+    where the dataset still holds them (a dataset cut down to its test demos leaves them None: no servo).
+    Keyposes stored before `Keypose.imported` existed read as this VE's: on the imported dataset the run
+    was trained on they are marked imported here (a human set's run of that time was servoed by default)."""
+    trained_on = json.loads((Path(workdir) / "model_reach.json").read_text()).get("data_fingerprint")
+    same_data = trained_on == fingerprint(ds.path)
+    if same_data and ds.manifest.imported:
+        reach, manip = (replace(n, keypose=replace(n.keypose, imported=True)) if n.keypose is not None else n
+                        for n in (reach, manip))
     if reach.keypose is not None and manip.keypose is not None:
         return reach, manip
     names = json.loads((Path(workdir) / "summary.json").read_text()).get("train_demos") or []
-    trained_on = json.loads((Path(workdir) / "model_reach.json").read_text()).get("data_fingerprint")
-    if not names or not set(names) <= {e["name"] for e in ds.manifest.demos} or trained_on != fingerprint(ds.path):
+    if not names or not set(names) <= {e["name"] for e in ds.manifest.demos} or not same_data:
         return reach, manip  # not the dataset it was trained on (synthetic demo names repeat): no servo
     keys = keyposes(ds.path, names, manip.manip_frame)
     return (replace(reach, keypose=reach.keypose or keys["reach"]), replace(manip, keypose=manip.keypose or keys["manip"]))

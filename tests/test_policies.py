@@ -333,6 +333,25 @@ def test_dagger_planner_labels_lead_over_the_release_pose_then_down_and_let_go_t
     assert np.allclose(y[QUAT], -g.release_q)  # on the window's side of the double cover
 
 
+def test_keyposes_stored_before_the_imported_flag_are_not_servoed_on_their_imported_set(trained, tmp_path):
+    """A human set's run trained before Keypose.imported existed stored its keyposes without the flag;
+    evaluated on the imported dataset it was trained on, it must not be servoed by default (it was, and a
+    session's "default" rows on the thesis' sets then ran the servo)."""
+    import json
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(trained / "run", run, ignore=shutil.ignore_patterns("tensorboard"))
+    for net in ("reach", "manip"):
+        f = run / f"model_{net}.json"
+        meta = json.loads(f.read_text())
+        assert meta["keypose"].pop("imported") is True
+        f.write_text(json.dumps(meta))
+    assert np.asarray(policy_arrays(load_policy(str(run), str(trained / "cube"))).key_on).tolist() == [0.0, 0.0]
+    asked = load_policy(str(run), str(trained / "cube"), keypose_imported=True)
+    assert np.asarray(policy_arrays(asked).key_on).tolist() == [1.0, 1.0]
+
+
 def test_the_keypose_servo_blends_the_wrist_to_the_demos_event_pose_and_arrival_decides(trained):
     """Training stores each net's keypose (the human's hand at the grasp in the cube's frame, at the
     release in the target's); the grounded loop leaves the net's wrist pose alone beyond keypose_far
