@@ -122,6 +122,17 @@ def keypose_arg(v: str) -> tuple[float, float, float]:
     return far, near, arrive
 
 
+def servo_list(v: str) -> tuple[str, ...]:
+    """--servo default,off,imported (eval select): distinct names from eval.flags.SERVO_CHOICES."""
+    from .flags import SERVO_CHOICES
+
+    names = tuple(dict.fromkeys(x.strip().lower() for x in v.split(",") if x.strip()))
+    bad = [x for x in names if x not in SERVO_CHOICES]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(f"{v!r}: expected a comma-separated list of {', '.join(SERVO_CHOICES)}")
+    return names
+
+
 def keypose_fields(k: tuple[float, float, float] | None) -> dict[str, float]:
     """EvalConfig's keypose fields from the flag (absent: the defaults; the thesis loop refuses others)."""
     return {} if k is None else dict(keypose_far=k[0], keypose_near=k[1], keypose_arrive=k[2])
@@ -189,6 +200,9 @@ def main(argv: list[str] | None = None) -> int:
     sl.add_argument("--starts", choices=SELECT_STARTS, default="train",
                     help="whose first 10 rows judge the candidates: the training demos (default) or the validation demos")
     sl.add_argument("--out", default=None, help="folder for selection.json and each candidate's records")
+    sl.add_argument("--servo", type=servo_list, default=("default",), metavar="default,off,imported",
+                    help="also judge each candidate under these loop settings: default (as the flags say), off (the "
+                         "nets alone, --keypose off), imported (--keypose-imported); the chosen one's flags are reported")
     _eval_flags(sl)
     sw = sub.add_parser("sweep", help="a grid of conditions (runs x yaw ranges x seeds), resumable, with a plot")
     sw.add_argument("--run", action="append", required=True, metavar="[LABEL=]WORKDIR[@DATA]")
@@ -328,7 +342,7 @@ def main(argv: list[str] | None = None) -> int:
 
             run = parse_run(args.workdir[0], args.data)
             s = select_by_rollout(args.workdir, run.data, eval_config(args, seed=args.seed, starts=args.starts), args.out,
-                                  progress=not args.json)
+                                  progress=not args.json, servo=args.servo)
             fmt = format_selection
         elif args.command == "sensitivity":
             from .sensitivity import format_sensitivity, outcome_sensitivity

@@ -49,6 +49,14 @@ KEYPOSE_DEFAULT = (0.20, 0.03, 0.005)
 KEYPOSE_ONLY = (1000.0, 999.0, KEYPOSE_DEFAULT[2])
 
 
+# eval select --servo: the loop settings a candidate is also judged under. default: as configured; off: the
+# nets alone (--keypose off); imported: the servo on the keyposes of imported demos too (--keypose-imported).
+# On the thesis' human sets the servo helps some tasks and hurts others (knife 0 -> 16 of 64, hammer 51 -> 21),
+# so which one a run gets is chosen by rollouts from its training starts, as candidates are
+SERVO_CHOICES = ("default", "off", "imported")
+SERVO_FLAGS = {"default": "", "off": "--keypose off", "imported": "--keypose-imported"}
+
+
 def check_keypose(far: float, near: float, arrive: float) -> None:
     """The servo's distances: all finite and >= 0, and near < far unless far is 0 (off)."""
     import math

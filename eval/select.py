@@ -8,6 +8,10 @@ so the test starts that report the result stay unseen; the candidates must there
 (`train.experiment.ExperimentConfig.split_seed`). The training starts are many more (the main job's 32
 against 4) and, measured, rank the seeds as the test starts do (10 / 6 / 2 of 32 against 38 / 18 / 6
 of 64), where 4 validation starts could not (1, 1, 0 of 16).
+
+`servo` also judges each candidate under other loop settings (eval.flags.SERVO_CHOICES): on the thesis'
+human sets the keypose servo helps some tasks and hurts others, so whether a run is servoed is chosen the
+same way, from its training starts, and the chosen flags are reported for `eval reproduce`.
 """
 
 from __future__ import annotations
@@ -16,10 +20,21 @@ import json
 from pathlib import Path
 from typing import Any
 
+from dataclasses import replace
+
 import numpy as np
 
-from .flags import SELECT_STARTS
+from .flags import SELECT_STARTS, SERVO_CHOICES, SERVO_FLAGS
 from .run import EvalConfig, evaluate
+
+
+def servo_config(cfg: EvalConfig, servo: str) -> EvalConfig:
+    """`cfg` under one of SERVO_CHOICES."""
+    if servo not in SERVO_CHOICES:
+        raise ValueError(f"select: unknown servo setting {servo!r}; choose from {', '.join(SERVO_CHOICES)}")
+    if servo == "off":
+        return replace(cfg, keypose_far=0.0, keypose_near=0.0, keypose_arrive=0.0)
+    return replace(cfg, keypose_imported=True) if servo == "imported" else cfg
 
 
 def shared_split(workdirs: list[str], starts: str) -> dict[str, list[str]]:
@@ -41,25 +56,31 @@ def shared_split(workdirs: list[str], starts: str) -> dict[str, list[str]]:
 
 
 def select_by_rollout(workdirs: list[str], data: str, cfg: EvalConfig, out: str | None = None,
-                      progress: bool = True) -> dict[str, Any]:
-    """Each candidate reproduced from `cfg.starts` ("valid" or "train"; never "test", which reports
-    the result); the ranking, best first, and the chosen workdir. Written to `out`/selection.json."""
+                      progress: bool = True, servo: tuple[str, ...] = ("default",)) -> dict[str, Any]:
+    """Each candidate, under each `servo` setting, reproduced from `cfg.starts` ("valid" or "train";
+    never "test", which reports the result); the ranking, best first, the chosen workdir and its servo
+    setting (`chosen_flags` for eval reproduce). Written to `out`/selection.json."""
     if not workdirs:
         raise ValueError("select: no candidates")
     if cfg.starts not in SELECT_STARTS:
         raise ValueError(f"select: starts must be one of {', '.join(SELECT_STARTS)} (the test starts report the "
                          f"result and must stay unseen), got {cfg.starts!r}")
+    if not servo:
+        raise ValueError("select: no servo setting")
+    cfgs = {sv: servo_config(cfg, sv) for sv in servo}
     split = shared_split(workdirs, cfg.starts)
     rows = []
-    for i, wd in enumerate(workdirs):
-        ev = evaluate(wd, data, cfg, out=None if out is None else str(Path(out) / f"candidate_{i}"), progress=progress)
+    for i, (wd, sv) in enumerate((wd, sv) for wd in workdirs for sv in servo):
+        ev = evaluate(wd, data, cfgs[sv], out=None if out is None else str(Path(out) / f"candidate_{i}"), progress=progress)
         err = float(np.mean([r["position_error"] for r in ev["records"]]))
-        rows.append(dict(workdir=str(wd), successes=ev["successes"], n=ev["n"], success_rate=ev["success_rate"],
+        rows.append(dict(workdir=str(wd), servo=sv, successes=ev["successes"], n=ev["n"], success_rate=ev["success_rate"],
                          mean_position_error=round(err, 4), outcomes=ev["outcomes"], by_start=ev["by_start"],
-                         seconds=ev["seconds"]))
+                         keypose_used=ev["keypose_used"], seconds=ev["seconds"]))
     # successes first; among equals the smaller mean distance of the object from its goal at the end
     order = sorted(range(len(rows)), key=lambda i: (-rows[i]["successes"], rows[i]["mean_position_error"], i))
-    res = dict(chosen=rows[order[0]]["workdir"], ranking=[rows[i] for i in order], starts=cfg.starts,
+    best = rows[order[0]]
+    res = dict(chosen=best["workdir"], chosen_servo=best["servo"], chosen_flags=SERVO_FLAGS[best["servo"]],
+               ranking=[rows[i] for i in order], starts=cfg.starts,
                start_demos=split["starts"], n=cfg.n, backend=ev["backend"], horizon=ev["config"]["horizon"])
     if out:
         Path(out).mkdir(parents=True, exist_ok=True)
@@ -71,8 +92,8 @@ def format_selection(s: dict[str, Any]) -> str:
     lines = [f"rollout selection from {len(s['start_demos'])} {s['starts']} starts, {s['n']} reproductions a candidate"
              f" ({s['backend']}):"]
     for r in s["ranking"]:
-        mark = "*" if r["workdir"] == s["chosen"] else " "
+        mark = "*" if r is s["ranking"][0] else " "
         lines.append(f" {mark} {r['successes']}/{r['n']} success, mean final error {r['mean_position_error']} m,"
-                     f" {r['outcomes']}  {r['workdir']}")
-    lines.append(f"chosen: {s['chosen']}")
+                     f" {r['outcomes']}  {r['workdir']} (servo: {r.get('servo', 'default')})")
+    lines.append(f"chosen: {s['chosen']} {s.get('chosen_flags', '')}".rstrip())
     return "\n".join(lines)

@@ -349,6 +349,26 @@ def test_rollout_selection_ranks_candidates_from_the_validation_starts_only(trai
         select_by_rollout([str(trained / "run"), str(apart)], data, cfg, progress=False)
 
 
+def test_rollout_selection_chooses_the_servo_setting_from_the_training_starts(trained, tmp_path):
+    """eval select --servo off,imported: one run judged under each loop setting from its training starts
+    (the thesis' human cubes: the servo is off for imported demos unless asked), the better setting
+    chosen and reported as the flags to reproduce it with."""
+    from eval.select import select_by_rollout
+
+    cfg = replace(CFG, backend="cpu", n=4, batch=4, starts="train")
+    s = select_by_rollout([str(trained / "run")], str(trained / "cube"), cfg, out=str(tmp_path / "sel"), progress=False,
+                          servo=("off", "imported"))
+    rows = {r["servo"]: r for r in s["ranking"]}
+    assert set(rows) == {"off", "imported"} and all(r["workdir"] == str(trained / "run") for r in rows.values())
+    assert rows["off"]["keypose_used"] == [False, False] and rows["imported"]["keypose_used"] == [True, True]
+    assert s["chosen_servo"] == s["ranking"][0]["servo"]
+    assert s["chosen_flags"] == {"off": "--keypose off", "imported": "--keypose-imported"}[s["chosen_servo"]]
+    keys = [(-r["successes"], r["mean_position_error"]) for r in s["ranking"]]
+    assert keys == sorted(keys)
+    with pytest.raises(ValueError, match="unknown servo"):
+        select_by_rollout([str(trained / "run")], str(trained / "cube"), cfg, progress=False, servo=("on",))
+
+
 def test_diagnose_traces_envs_beside_demos_and_curves_over_the_resolved_horizon(trained, tmp_path):
     """`eval diagnose` with the automatic horizon (0): the traces and the teacher-forced / free-running
     curves run over the horizon prepare() resolves from the data, not over 0 steps."""
