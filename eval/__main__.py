@@ -123,13 +123,17 @@ def keypose_arg(v: str) -> tuple[float, float, float]:
 
 
 def servo_list(v: str) -> tuple[str, ...]:
-    """--servo default,off,imported (eval select): distinct names from eval.flags.SERVO_CHOICES."""
-    from .flags import SERVO_CHOICES
+    """--servo default,off,imported[:FAR],only (eval select): distinct settings (eval.flags.servo_setting)."""
+    from .flags import servo_setting
 
     names = tuple(dict.fromkeys(x.strip().lower() for x in v.split(",") if x.strip()))
-    bad = [x for x in names if x not in SERVO_CHOICES]
-    if not names or bad:
-        raise argparse.ArgumentTypeError(f"{v!r}: expected a comma-separated list of {', '.join(SERVO_CHOICES)}")
+    if not names:
+        raise argparse.ArgumentTypeError(f"{v!r}: expected a comma-separated list of default, off, imported[:FAR], only")
+    for x in names:
+        try:
+            servo_setting(x)
+        except ValueError as e:
+            raise argparse.ArgumentTypeError(f"{v!r}: {e}") from None
     return names
 
 
@@ -200,9 +204,10 @@ def main(argv: list[str] | None = None) -> int:
     sl.add_argument("--starts", choices=SELECT_STARTS, default="train",
                     help="whose first 10 rows judge the candidates: the training demos (default) or the validation demos")
     sl.add_argument("--out", default=None, help="folder for selection.json and each candidate's records")
-    sl.add_argument("--servo", type=servo_list, default=("default",), metavar="default,off,imported",
+    sl.add_argument("--servo", type=servo_list, default=("default",), metavar="default,off,imported[:FAR],only",
                     help="also judge each candidate under these loop settings: default (as the flags say), off (the "
-                         "nets alone, --keypose off), imported (--keypose-imported); the chosen one's flags are reported")
+                         "nets alone, --keypose off), imported[:FAR] (--keypose-imported, the servo from FAR m), only "
+                         "(the keyposes alone, imported ones too); the chosen one's flags are reported")
     _eval_flags(sl)
     sw = sub.add_parser("sweep", help="a grid of conditions (runs x yaw ranges x seeds), resumable, with a plot")
     sw.add_argument("--run", action="append", required=True, metavar="[LABEL=]WORKDIR[@DATA]")

@@ -50,11 +50,37 @@ KEYPOSE_ONLY = (1000.0, 999.0, KEYPOSE_DEFAULT[2])
 
 
 # eval select --servo: the loop settings a candidate is also judged under. default: as configured; off: the
-# nets alone (--keypose off); imported: the servo on the keyposes of imported demos too (--keypose-imported).
-# On the thesis' human sets the servo helps some tasks and hurts others (knife 0 -> 16 of 64, hammer 51 -> 21),
-# so which one a run gets is chosen by rollouts from its training starts, as candidates are
-SERVO_CHOICES = ("default", "off", "imported")
-SERVO_FLAGS = {"default": "", "off": "--keypose off", "imported": "--keypose-imported"}
+# nets alone (--keypose off); imported[:FAR]: the servo on the keyposes of imported demos too
+# (--keypose-imported), from FAR m (default KEYPOSE_DEFAULT's); only: the keyposes alone, imported ones too.
+# On the thesis' human sets each helps some tasks and hurts others (from the training starts: the knife
+# 0 / 7 / 12 of 32 off / imported / imported:0.3, the mug 0 / 1 / 8 with only, the hammer 25 / 13 / 14
+# off / imported / only), so which one a run gets is chosen by rollouts from its training starts
+SERVO_CHOICES = ("default", "off", "imported", "only")
+
+
+def servo_setting(name: str) -> tuple[dict[str, Any], str]:
+    """One --servo name: the EvalConfig fields it sets, and the eval reproduce flags that say the same."""
+    base, _, far = name.strip().lower().partition(":")
+    if base not in SERVO_CHOICES or (far and base != "imported"):
+        raise ValueError(f"unknown servo setting {name!r}; choose from default, off, imported[:FAR], only")
+    if base == "off":
+        return dict(keypose_far=0.0, keypose_near=0.0, keypose_arrive=0.0), "--keypose off"
+    if base == "only":
+        k = KEYPOSE_ONLY
+        return dict(keypose_far=k[0], keypose_near=k[1], keypose_arrive=k[2], keypose_imported=True), \
+            "--keypose only --keypose-imported"
+    if base == "default":
+        return {}, ""
+    if not far:
+        return dict(keypose_imported=True), "--keypose-imported"
+    try:
+        f = float(far)
+        check_keypose(f, KEYPOSE_DEFAULT[1], KEYPOSE_DEFAULT[2])
+    except ValueError as e:
+        raise ValueError(f"servo setting {name!r}: {e if 'keypose' in str(e) else 'FAR must be a distance in m'}") from None
+    k = (f, KEYPOSE_DEFAULT[1], KEYPOSE_DEFAULT[2])
+    return dict(keypose_far=k[0], keypose_near=k[1], keypose_arrive=k[2], keypose_imported=True), \
+        f"--keypose-imported --keypose {k[0]:g},{k[1]:g},{k[2]:g}"
 
 
 def check_keypose(far: float, near: float, arrive: float) -> None:

@@ -9,7 +9,7 @@ so the test starts that report the result stay unseen; the candidates must there
 against 4) and, measured, rank the seeds as the test starts do (10 / 6 / 2 of 32 against 38 / 18 / 6
 of 64), where 4 validation starts could not (1, 1, 0 of 16).
 
-`servo` also judges each candidate under other loop settings (eval.flags.SERVO_CHOICES): on the thesis'
+`servo` also judges each candidate under other loop settings (eval.flags.servo_setting): on the thesis'
 human sets the keypose servo helps some tasks and hurts others, so whether a run is servoed is chosen the
 same way, from its training starts, and the chosen flags are reported for `eval reproduce`.
 """
@@ -24,17 +24,17 @@ from dataclasses import replace
 
 import numpy as np
 
-from .flags import SELECT_STARTS, SERVO_CHOICES, SERVO_FLAGS
+from .flags import SELECT_STARTS, servo_setting
 from .run import EvalConfig, evaluate
 
 
 def servo_config(cfg: EvalConfig, servo: str) -> EvalConfig:
-    """`cfg` under one of SERVO_CHOICES."""
-    if servo not in SERVO_CHOICES:
-        raise ValueError(f"select: unknown servo setting {servo!r}; choose from {', '.join(SERVO_CHOICES)}")
-    if servo == "off":
-        return replace(cfg, keypose_far=0.0, keypose_near=0.0, keypose_arrive=0.0)
-    return replace(cfg, keypose_imported=True) if servo == "imported" else cfg
+    """`cfg` under one --servo setting (eval.flags.servo_setting)."""
+    try:
+        fields, _ = servo_setting(servo)
+    except ValueError as e:
+        raise ValueError(f"select: {e}") from None
+    return replace(cfg, **fields)
 
 
 def shared_split(workdirs: list[str], starts: str) -> dict[str, list[str]]:
@@ -79,7 +79,7 @@ def select_by_rollout(workdirs: list[str], data: str, cfg: EvalConfig, out: str 
     # successes first; among equals the smaller mean distance of the object from its goal at the end
     order = sorted(range(len(rows)), key=lambda i: (-rows[i]["successes"], rows[i]["mean_position_error"], i))
     best = rows[order[0]]
-    res = dict(chosen=best["workdir"], chosen_servo=best["servo"], chosen_flags=SERVO_FLAGS[best["servo"]],
+    res = dict(chosen=best["workdir"], chosen_servo=best["servo"], chosen_flags=servo_setting(best["servo"])[1],
                ranking=[rows[i] for i in order], starts=cfg.starts,
                start_demos=split["starts"], n=cfg.n, backend=ev["backend"], horizon=ev["config"]["horizon"])
     if out:

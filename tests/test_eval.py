@@ -367,6 +367,24 @@ def test_rollout_selection_chooses_the_servo_setting_from_the_training_starts(tr
     assert keys == sorted(keys)
     with pytest.raises(ValueError, match="unknown servo"):
         select_by_rollout([str(trained / "run")], str(trained / "cube"), cfg, progress=False, servo=("on",))
+    # every setting's reported flags, given to eval reproduce, configure what the selection evaluated
+    import argparse
+    import shlex
+
+    from eval.__main__ import _eval_flags, eval_config
+    from eval.select import servo_config
+
+    ap = argparse.ArgumentParser()
+    _eval_flags(ap)
+    from eval.flags import servo_setting
+
+    for name in ("default", "off", "imported", "imported:0.3", "only"):
+        flags = servo_setting(name)[1]
+        assert eval_config(ap.parse_args(shlex.split(flags))) == servo_config(eval_config(ap.parse_args([])), name), name
+    assert servo_config(cfg, "imported:0.3").keypose_far == 0.3 and servo_config(cfg, "only").keypose_imported
+    for bad in ("off:0.3", "imported:x", "imported:0.01"):
+        with pytest.raises(ValueError, match="servo setting"):
+            servo_config(cfg, bad)
 
 
 def test_diagnose_traces_envs_beside_demos_and_curves_over_the_resolved_horizon(trained, tmp_path):
