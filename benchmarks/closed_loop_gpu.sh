@@ -58,7 +58,8 @@ else
   # when the run was trained elsewhere (its config names another machine's path)
   IFS=';' read -ra EVS <<< "${EVARIANTS:-key:}"
   for ev in "${EVS[@]}"; do for t in ${ONLY:-$(ls $W/run)}; do for d in $W/run/$t/*/; do
-    name=$(basename $d); pol=""; n=$NEVAL; evn=${ev%%:*}; evf=${ev#*:}; dat=""
+    name=$(basename $d); pol=""; n=$NEVAL; evn=${ev%%:*}; evn=${evn// /}; evf=""; dat=""
+    case $ev in *:*) evf=${ev#*:};; esac
     [ -d $W/data/$t ] && dat="--data $W/data/$t"
     case $name in *thesis*) pol="--policy thesis"; n=${NEVAL_THESIS:-$NEVAL};; esac
     timeout ${EVAL_TIMEOUT:-420} python3 -m eval reproduce --workdir $d $dat --n $n --batch $n $pol $evf ${EVAL_ARGS:-} --json --out $W/ev/$t/${name}_$evn > $W/eval_${t}_${name}_$evn.json 2> $W/eval_${t}_${name}_$evn.err &
@@ -74,8 +75,10 @@ else
   done; fi
   # SWEEP="rot:--yaw 0,5,10,15,20,30 --n 512 --batch 512": a sweep of each run in SWEEP_ONLY (default ONLY)
   if [ -n "${SWEEP:-}" ]; then swn=${SWEEP%%:*}; swf=${SWEEP#*:}
-    for t in ${SWEEP_ONLY:-${ONLY:-$(ls $W/run)}}; do for d in $W/run/$t/*/; do name=$(basename $d)
-      timeout ${EVAL_TIMEOUT:-420} python3 -m eval sweep --run $t=$d@$W/data/$t $swf ${EVAL_ARGS:-} --json --out $W/sw/${t}_${name}_$swn > $W/sweep_${t}_${name}_$swn.json 2> $W/sweep_${t}_${name}_$swn.err &
+    for t in ${SWEEP_ONLY:-${ONLY:-$(ls $W/run)}}; do for d in $W/run/$t/*/; do name=$(basename $d); pol=""; at=""
+      [ -d $W/data/$t ] && at="@$W/data/$t"
+      case $name in *thesis*) pol="--policy thesis";; esac
+      timeout ${EVAL_TIMEOUT:-420} python3 -m eval sweep --run $t=$d$at $swf $pol ${EVAL_ARGS:-} --json --out $W/sw/${t}_${name}_$swn > $W/sweep_${t}_${name}_$swn.json 2> $W/sweep_${t}_${name}_$swn.err &
       while [ $(jobs -rp | wc -l) -ge ${PAR:-4} ]; do sleep 2; done
     done; done; wait
     echo "sweeps done $(( $(date +%s) - t0 )) s"

@@ -81,8 +81,8 @@ def _eval_flags(p: argparse.ArgumentParser) -> None:
                         "nets' poses unused (a baseline for what the nets add; eval.policies.GroundedLoop)")
     p.add_argument("--keypose-imported", action="store_true",
                    help="grounded loop: servo to the keyposes of imported demos too (record import-thesis: their "
-                        "grasps were flagged by the thesis' VE; measured on its human sets: hammer 51 -> 16, can 42 -> "
-                        "2 of 64, so off by default)")
+                        "grasps were flagged by the thesis' VE; measured on its human sets from 20 cm: hammer 51 -> 21, "
+                        "can 42 -> 1, knife 0 -> 16 of 64, so off by default; eval select --servo chooses per run)")
     p.add_argument("--temporal-ensemble", action="store_true",
                    help="nets trained with model.chunk > 1: execute the mean of every chunk's prediction for the "
                         "step (ACT's temporal ensembling) instead of the newest window's next pose")
@@ -107,10 +107,10 @@ def _eval_flags(p: argparse.ArgumentParser) -> None:
 
 def keypose_arg(v: str) -> tuple[float, float, float]:
     """--keypose FAR,NEAR,ARRIVE (metres), off, or only (the baseline: the servo everywhere)."""
-    from .flags import KEYPOSE_ONLY, check_keypose
+    from .flags import KEYPOSE_OFF, KEYPOSE_ONLY, check_keypose
 
     if v.strip().lower() == "off":
-        return (0.0, 0.0, 0.0)
+        return KEYPOSE_OFF
     if v.strip().lower() == "only":
         return KEYPOSE_ONLY
     try:
@@ -123,15 +123,15 @@ def keypose_arg(v: str) -> tuple[float, float, float]:
 
 
 def servo_list(v: str) -> tuple[str, ...]:
-    """--servo default,off,imported[:FAR],only (eval select): distinct settings (eval.flags.servo_setting)."""
-    from .flags import servo_setting
+    """--servo default,off,imported[:FAR],only (eval select): distinct settings (eval.flags.servo_fields)."""
+    from .flags import SERVO_CHOICES, servo_fields
 
     names = tuple(dict.fromkeys(x.strip().lower() for x in v.split(",") if x.strip()))
     if not names:
-        raise argparse.ArgumentTypeError(f"{v!r}: expected a comma-separated list of default, off, imported[:FAR], only")
+        raise argparse.ArgumentTypeError(f"{v!r}: expected a comma-separated list of {', '.join(SERVO_CHOICES)}")
     for x in names:
         try:
-            servo_setting(x)
+            servo_fields(x)
         except ValueError as e:
             raise argparse.ArgumentTypeError(f"{v!r}: {e}") from None
     return names
@@ -139,7 +139,9 @@ def servo_list(v: str) -> tuple[str, ...]:
 
 def keypose_fields(k: tuple[float, float, float] | None) -> dict[str, float]:
     """EvalConfig's keypose fields from the flag (absent: the defaults; the thesis loop refuses others)."""
-    return {} if k is None else dict(keypose_far=k[0], keypose_near=k[1], keypose_arrive=k[2])
+    from .flags import keypose_dict
+
+    return {} if k is None else keypose_dict(k)
 
 
 def eval_config(args: argparse.Namespace, **kw):

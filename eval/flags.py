@@ -58,29 +58,46 @@ KEYPOSE_ONLY = (1000.0, 999.0, KEYPOSE_DEFAULT[2])
 SERVO_CHOICES = ("default", "off", "imported", "only")
 
 
-def servo_setting(name: str) -> tuple[dict[str, Any], str]:
-    """One --servo name: the EvalConfig fields it sets, and the eval reproduce flags that say the same."""
-    base, _, far = name.strip().lower().partition(":")
-    if base not in SERVO_CHOICES or (far and base != "imported"):
-        raise ValueError(f"unknown servo setting {name!r}; choose from default, off, imported[:FAR], only")
-    if base == "off":
-        return dict(keypose_far=0.0, keypose_near=0.0, keypose_arrive=0.0), "--keypose off"
-    if base == "only":
-        k = KEYPOSE_ONLY
-        return dict(keypose_far=k[0], keypose_near=k[1], keypose_arrive=k[2], keypose_imported=True), \
-            "--keypose only --keypose-imported"
+KEYPOSE_OFF = (0.0, 0.0, 0.0)  # --keypose off: the nets alone
+
+
+def keypose_dict(k: tuple[float, float, float]) -> dict[str, float]:
+    """EvalConfig's servo fields from (far, near, arrive)."""
+    return dict(keypose_far=k[0], keypose_near=k[1], keypose_arrive=k[2])
+
+
+def servo_fields(name: str, near: float = 0.0, arrive: float = 0.0) -> dict[str, Any]:
+    """One --servo setting as EvalConfig field overrides; imported:FAR keeps the config's near and arrive."""
+    base, sep, far = name.strip().lower().partition(":")
+    if base not in SERVO_CHOICES or (sep and base != "imported"):
+        raise ValueError(f"unknown servo setting {name!r}; choose from {', '.join(SERVO_CHOICES)} (imported:FAR too)")
     if base == "default":
-        return {}, ""
-    if not far:
-        return dict(keypose_imported=True), "--keypose-imported"
+        return {}
+    if base == "off":
+        return dict(keypose_dict(KEYPOSE_OFF), keypose_imported=False)  # no servo: whose keyposes is moot
+    if base == "only":
+        return dict(keypose_dict(KEYPOSE_ONLY), keypose_imported=True)
+    if not sep:
+        return dict(keypose_imported=True)
     try:
         f = float(far)
-        check_keypose(f, KEYPOSE_DEFAULT[1], KEYPOSE_DEFAULT[2])
+        if not f > 0:
+            raise ValueError("FAR must be > 0 (off is its own setting)")
+        check_keypose(f, near, arrive)
     except ValueError as e:
-        raise ValueError(f"servo setting {name!r}: {e if 'keypose' in str(e) else 'FAR must be a distance in m'}") from None
-    k = (f, KEYPOSE_DEFAULT[1], KEYPOSE_DEFAULT[2])
-    return dict(keypose_far=k[0], keypose_near=k[1], keypose_arrive=k[2], keypose_imported=True), \
-        f"--keypose-imported --keypose {k[0]:g},{k[1]:g},{k[2]:g}"
+        why = str(e) if "keypose" in str(e) or "FAR" in str(e) else "FAR must be a distance in m"
+        raise ValueError(f"servo setting {name!r}: {why}") from None
+    return dict(keypose_far=f, keypose_imported=True)
+
+
+def keypose_flags(far: float, near: float, arrive: float, imported: bool) -> str:
+    """The eval reproduce flags that give these servo fields whatever else was given: the whole servo state
+    (an exact repr, so the distances round-trip)."""
+    k = (far, near, arrive)
+    if far == 0:
+        return "--keypose off"
+    s = "" if k == KEYPOSE_DEFAULT else "--keypose only" if k == KEYPOSE_ONLY else "--keypose " + ",".join(repr(float(v)) for v in k)
+    return f"{s} --keypose-imported".strip() if imported else s
 
 
 def check_keypose(far: float, near: float, arrive: float) -> None:

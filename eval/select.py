@@ -9,7 +9,7 @@ so the test starts that report the result stay unseen; the candidates must there
 against 4) and, measured, rank the seeds as the test starts do (10 / 6 / 2 of 32 against 38 / 18 / 6
 of 64), where 4 validation starts could not (1, 1, 0 of 16).
 
-`servo` also judges each candidate under other loop settings (eval.flags.servo_setting): on the thesis'
+`servo` also judges each candidate under other loop settings (eval.flags.servo_fields): on the thesis'
 human sets the keypose servo helps some tasks and hurts others, so whether a run is servoed is chosen the
 same way, from its training starts, and the chosen flags are reported for `eval reproduce`.
 """
@@ -17,24 +17,27 @@ same way, from its training starts, and the chosen flags are reported for `eval 
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from dataclasses import replace
-
 import numpy as np
 
-from .flags import SELECT_STARTS, servo_setting
+from .flags import SELECT_STARTS, keypose_flags, servo_fields
 from .run import EvalConfig, evaluate
 
 
 def servo_config(cfg: EvalConfig, servo: str) -> EvalConfig:
-    """`cfg` under one --servo setting (eval.flags.servo_setting)."""
+    """`cfg` under one --servo setting (eval.flags.servo_fields)."""
     try:
-        fields, _ = servo_setting(servo)
+        return replace(cfg, **servo_fields(servo, cfg.keypose_near, cfg.keypose_arrive))
     except ValueError as e:
         raise ValueError(f"select: {e}") from None
-    return replace(cfg, **fields)
+
+
+def servo_flags(cfg: EvalConfig) -> str:
+    """The eval reproduce flags that reproduce `cfg`'s servo (its whole state, not a difference)."""
+    return keypose_flags(cfg.keypose_far, cfg.keypose_near, cfg.keypose_arrive, cfg.keypose_imported)
 
 
 def shared_split(workdirs: list[str], starts: str) -> dict[str, list[str]]:
@@ -59,7 +62,8 @@ def select_by_rollout(workdirs: list[str], data: str, cfg: EvalConfig, out: str 
                       progress: bool = True, servo: tuple[str, ...] = ("default",)) -> dict[str, Any]:
     """Each candidate, under each `servo` setting, reproduced from `cfg.starts` ("valid" or "train";
     never "test", which reports the result); the ranking, best first, the chosen workdir and its servo
-    setting (`chosen_flags` for eval reproduce). Written to `out`/selection.json."""
+    setting (`chosen_flags`: the eval reproduce flags of its whole servo state). Written to
+    `out`/selection.json; each candidate's records to `out`/candidate_<workdir index>[_<setting>]."""
     if not workdirs:
         raise ValueError("select: no candidates")
     if cfg.starts not in SELECT_STARTS:
@@ -67,20 +71,33 @@ def select_by_rollout(workdirs: list[str], data: str, cfg: EvalConfig, out: str 
                          f"result and must stay unseen), got {cfg.starts!r}")
     if not servo:
         raise ValueError("select: no servo setting")
-    cfgs = {sv: servo_config(cfg, sv) for sv in servo}
+    cfgs: dict[str, EvalConfig] = {}
+    same: dict[str, str] = {}  # a setting that gives a config already listed is judged once
+    for sv in servo:
+        c = servo_config(cfg, sv)
+        twin = next((k for k, v in cfgs.items() if v == c), None)
+        if twin is None:
+            cfgs[sv] = c
+        else:
+            same[sv] = twin
+    if cfg.policy == "thesis" and any(c != cfg for c in cfgs.values()):
+        raise ValueError("select: --servo settings need the grounded loop; the thesis' loop (--policy thesis) has no servo")
     split = shared_split(workdirs, cfg.starts)
     rows = []
-    for i, (wd, sv) in enumerate((wd, sv) for wd in workdirs for sv in servo):
-        ev = evaluate(wd, data, cfgs[sv], out=None if out is None else str(Path(out) / f"candidate_{i}"), progress=progress)
-        err = float(np.mean([r["position_error"] for r in ev["records"]]))
-        rows.append(dict(workdir=str(wd), servo=sv, successes=ev["successes"], n=ev["n"], success_rate=ev["success_rate"],
-                         mean_position_error=round(err, 4), outcomes=ev["outcomes"], by_start=ev["by_start"],
-                         keypose_used=ev["keypose_used"], seconds=ev["seconds"]))
+    for wi, wd in enumerate(workdirs):
+        for sv, c in cfgs.items():
+            name = f"candidate_{wi}" if len(cfgs) == 1 else f"candidate_{wi}_{sv.replace(':', '_')}"
+            ev = evaluate(wd, data, c, out=None if out is None else str(Path(out) / name), progress=progress)
+            err = float(np.mean([r["position_error"] for r in ev["records"]]))
+            rows.append(dict(workdir=str(wd), servo=sv, flags=servo_flags(c), folder=name, successes=ev["successes"],
+                             n=ev["n"], success_rate=ev["success_rate"], mean_position_error=round(err, 4),
+                             outcomes=ev["outcomes"], by_start=ev["by_start"], keypose_used=ev["keypose_used"],
+                             seconds=ev["seconds"]))
     # successes first; among equals the smaller mean distance of the object from its goal at the end
     order = sorted(range(len(rows)), key=lambda i: (-rows[i]["successes"], rows[i]["mean_position_error"], i))
     best = rows[order[0]]
-    res = dict(chosen=best["workdir"], chosen_servo=best["servo"], chosen_flags=servo_setting(best["servo"])[1],
-               ranking=[rows[i] for i in order], starts=cfg.starts,
+    res = dict(chosen=best["workdir"], chosen_servo=best["servo"], chosen_flags=best["flags"],
+               ranking=[rows[i] for i in order], same_as=same, starts=cfg.starts,
                start_demos=split["starts"], n=cfg.n, backend=ev["backend"], horizon=ev["config"]["horizon"])
     if out:
         Path(out).mkdir(parents=True, exist_ok=True)

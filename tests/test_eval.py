@@ -367,22 +367,33 @@ def test_rollout_selection_chooses_the_servo_setting_from_the_training_starts(tr
     assert keys == sorted(keys)
     with pytest.raises(ValueError, match="unknown servo"):
         select_by_rollout([str(trained / "run")], str(trained / "cube"), cfg, progress=False, servo=("on",))
-    # every setting's reported flags, given to eval reproduce, configure what the selection evaluated
+    assert s["chosen_flags"] == next(r["flags"] for r in s["ranking"] if r["servo"] == s["chosen_servo"])
+    # a setting that gives a config already listed is judged once
+    twice = select_by_rollout([str(trained / "run")], str(trained / "cube"), replace(cfg, keypose_imported=True),
+                              progress=False, servo=("default", "imported"))
+    assert len(twice["ranking"]) == 1 and twice["same_as"] == {"imported": "default"}
+    with pytest.raises(ValueError, match="grounded loop"):
+        select_by_rollout([str(trained / "run")], str(trained / "cube"), replace(cfg, policy="thesis"), progress=False,
+                          servo=("off",))
+    # every setting's reported flags, given to eval reproduce (alone, whatever select was given), configure
+    # what the selection evaluated: from the defaults and from a changed servo (imported:FAR keeps its near)
     import argparse
     import shlex
 
     from eval.__main__ import _eval_flags, eval_config
-    from eval.select import servo_config
+    from eval.select import servo_config, servo_flags
 
     ap = argparse.ArgumentParser()
     _eval_flags(ap)
-    from eval.flags import servo_setting
-
-    for name in ("default", "off", "imported", "imported:0.3", "only"):
-        flags = servo_setting(name)[1]
-        assert eval_config(ap.parse_args(shlex.split(flags))) == servo_config(eval_config(ap.parse_args([])), name), name
-    assert servo_config(cfg, "imported:0.3").keypose_far == 0.3 and servo_config(cfg, "only").keypose_imported
-    for bad in ("off:0.3", "imported:x", "imported:0.01"):
+    for base in ([], ["--keypose", "0.25,0.05,0.01", "--keypose-imported"]):
+        b = eval_config(ap.parse_args(base))
+        for name in ("default", "off", "imported", "imported:0.3", "imported:0.1234567", "only"):
+            c = servo_config(b, name)
+            assert eval_config(ap.parse_args(shlex.split(servo_flags(c)))) == c, (base, name)
+    c = servo_config(eval_config(ap.parse_args(base)), "imported:0.3")
+    assert (c.keypose_far, c.keypose_near, c.keypose_arrive, c.keypose_imported) == (0.3, 0.05, 0.01, True)
+    assert servo_config(cfg, "only").keypose_imported
+    for bad in ("off:0.3", "imported:x", "imported:0", "imported:", "imported:0.01"):
         with pytest.raises(ValueError, match="servo setting"):
             servo_config(cfg, bad)
 
