@@ -160,9 +160,10 @@ def _finished(done: Path) -> bool:
 RESULT_KEYS = ("n", "horizon", "yaw_deg", "pos_range", "seed", "spawn", "wrist_max_speed", "wrist_max_turn_deg",
                "timestep", "solver_iterations", "ls_iterations", "policy",
                "event_threshold", "temporal_ensemble", "latch_close", "latch_release",
-               "keypose_far", "keypose_near", "keypose_arrive", "keypose_imported")
-# a key older summaries lack that then had another value than today's default: the servo came later
-LEGACY = {"keypose_far": 0.0}
+               "keypose_far", "keypose_near", "keypose_arrive", "keypose_imported", "carry")
+# a key older summaries lack that then had another value than today's default: the servo came later, and
+# before the kinematic carry (2026-12-17) a held object rode on the soft weld
+LEGACY = {"keypose_far": 0.0, "carry": "weld"}
 
 
 def _check_same(path: Path, s: dict[str, Any], cfg: EvalConfig, c: Condition, hand: str | None) -> None:
