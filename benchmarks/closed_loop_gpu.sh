@@ -34,7 +34,8 @@ if [ "${STAGE:-train}" = train ]; then
     name=${v%%:*}; sets=${v#*:}
     [ -n "${ONLY:-}" ] && [[ " $ONLY " != *" $t "* ]] && continue
     case $name in *thesis*) [[ " $TASKS " != *" $t "* ]] && continue;; esac
-    timeout ${TRAIN_TIMEOUT:-300} python3 -m train --data $W/data/$t $sets --set optim.max_epochs=$EPOCHS --workdir $W/run/$t/$name --json > $W/train_${t}_$name.json 2> $W/train_${t}_$name.err &
+    ep=$EPOCHS; [[ " $TASKS " != *" $t "* ]] && ep=${REAL_EPOCHS:-100}  # imported sets: the small preset's own 100
+    timeout ${TRAIN_TIMEOUT:-300} python3 -m train --data $W/data/$t $sets --set optim.max_epochs=$ep --workdir $W/run/$t/$name --json > $W/train_${t}_$name.json 2> $W/train_${t}_$name.err &
   done; done; wait
   echo "train done $(( $(date +%s) - t0 )) s"
   for f in $W/synth_*.json; do python3 -c "import json; s=json.load(open('$f')); print('$f'.split('/')[-1], {k: s[k] for k in s if k in ('demos_written','successes','seconds')})"; done

@@ -167,6 +167,13 @@ def print_table(rows: list[dict[str, Any]]) -> None:
               f"{json.dumps(r['result'])}")
 
 
+
+def _shown(path: Path) -> str:
+    """The data path as the committed JSON shows it: beside the checkout (../shared/...) when it is there,
+    else as given (a set elsewhere must not end the run after its checks)."""
+    p = path.resolve()
+    return str(p.relative_to(REPO.parent)) if p.is_relative_to(REPO.parent) else str(path)
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=REPO.parent / "shared" / "thesis-demos" / "cubeFit")
@@ -189,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
                 run_check("lerobot", "dataset_tools.split_dataset", lambda: lerobot_split(lr, work)),
                 run_check("lerobot", "dataset_tools.delete_episodes", lambda: lerobot_delete(lr, work))]
     print_table(rows)
-    report = dict(command="make interop", data=str(args.data.resolve().relative_to(REPO.parent)), task=args.task,
+    report = dict(command="make interop", data=_shown(args.data), task=args.task,
                   export=exported, export_seconds=export_s, all_ok=all(r["ok"] for r in rows), rows=rows,
                   versions={p: version(p) for p in ("robomimic", "lerobot", "torch", "pandas", "pyarrow", "h5py")})
     for fmt in ("hdf5", "lerobot"):

@@ -14,6 +14,20 @@
       resumable: a condition whose folder holds summary.json is read back, not redone;
       with n below the batch, batch // n conditions of one run share each chunk
 
+  python -m eval select --workdir RUN --workdir RUN2 [...] [--data DATA] [--starts train|valid]
+                        [--servo default,off,imported[:FAR],only] [--n 64] [--out DIR] [--json]
+      rollout-based selection among candidate runs (and loop settings) from their training starts; prints
+      the chosen run and the complete `eval reproduce` flags of its setting
+
+  python -m eval diagnose --workdir RUN [--data DATA] [--envs 4] [--out DIR] [--json]
+      why reproductions fail: K envs step by step beside the nearest demo (frozen-finger sum against the
+      release threshold, distance to the reference, where each failure begins), teacher-forced against
+      free-running error on the held-out demos, and a plot
+
+  python -m eval dagger --workdir RUN --out DIR [--iterations 1] [--expert demos|planner] [--json]
+      DAgger for the manip net: closed-loop rollouts labelled by the demos (or the place planner), the net
+      retrained on them; each iteration a complete run under DIR/iter_<k>/
+
   python -m eval sensitivity --workdir RUN [--n 64] [--shifts 1e-6,1e-4,1e-3] [--out F] [--json]
       per-env outcome agreement between the spawns and the same spawns moved by each shift: the
       ceiling any per-env parity check (MJX vs CPU MuJoCo) can reach with these nets

@@ -78,6 +78,10 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("--carry", choices=CARRY_MODES, default=SceneConfig.carry,
                      help="how a held object follows the hand: kinematic (as Unity: rides on the hand, released "
                           "at rest; default) or weld (the soft weld constraint)")
+    rep.add_argument("--reference", choices=("spawn", "object"), default="spawn",
+                     help="what the reach rows are relative to: spawn (the object's spawn pose, the rows as "
+                          "imported; default) or object (where the object is now, as the thesis' own replay "
+                          "read them, so a hand that nudges it follows it)")
     rep.add_argument("--json", action="store_true")
     fit = sub.add_parser("fit-report", help="grasp and release statistics of a dataset, for fitting the VE")
     fit.add_argument("dataset")
@@ -284,7 +288,7 @@ def _check(args: argparse.Namespace) -> int:
     ds = Dataset(args.dataset)
     bad = ds.check()
     s = dict(dataset=str(ds.path), demos=len(ds), damaged=bad, orphan_files=ds.orphans())
-    lines = [f"{ds.path}: {len(ds)} demos read, {len(bad)} missing or damaged"]
+    lines = [f"{ds.path}: {len(ds) - len(bad)} of {len(ds)} demos read, {len(bad)} missing or damaged"]
     lines += [f"  {b['file']}: {b['problem']}" for b in bad]
     if s["orphan_files"]:
         lines.append(f"orphan demo files (interrupted writes, not in the manifest): {s['orphan_files']}")
@@ -302,9 +306,10 @@ def _replay(args: argparse.Namespace) -> int:
     from .replay import replay_dataset
 
     s = replay_dataset(args.dataset, args.demo, progress=not args.json, video=args.video, viewer=args.viewer,
-                       pin_until_grasp=args.pin_until_grasp, carry=args.carry)
+                       pin_until_grasp=args.pin_until_grasp, carry=args.carry,
+                       reference=args.reference)
     lines = [f"{s['dataset']} ({s['task']}, {s['hand']}): {s['demos']} demos replayed in {s['seconds']} s"
-             f"{' (object pinned until the grasp)' if s['pin_until_grasp'] else ''}, {s['carry']} carry,"
+             f"{' (object pinned until the grasp)' if s['pin_until_grasp'] else ''}, {s['carry']} carry, reach rows on the {s['reference']},"
              f" {s['excluded_never_grasped_in_thesis']} never grasped in the thesis (excluded)",
              f"grasp within ±2 rows of the recorded grasp: {100 * s['grasp_agreement']:.1f} %;"
              f" grasped at all {100 * s['grasped']:.1f} %; released {100 * s['released']:.1f} %;"

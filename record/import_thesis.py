@@ -52,11 +52,10 @@ from .dataset import (
     DatasetError,
     Demo,
 )
+from .iteration import CHANNELS, DELTA_P
+from .iteration import QUAT as QUAT_XYZW  # the same columns; a thesis file holds Unity's x, y, z, w there
 from .thesis_format import (
-    CHANNELS,
-    DELTA_P,
     FLAG,
-    QUAT_XYZW,
     ThesisFile,
     ThesisFormatError,
     read_thesis_file,

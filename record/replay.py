@@ -15,13 +15,14 @@ import numpy as np
 
 from mjx_scenes.builder import SceneConfig
 from mjx_scenes.control import Command
+from mjx_scenes.frames import quat_conj, quat_mul, quat_normalize
 from mjx_scenes.cpu_sim import CpuSim
 from mjx_scenes.render import Mp4Writer
 from mjx_scenes.rules import first_step
 from mjx_scenes.scene import make_scene
 from mjx_scenes.success import classify_outcome
 
-from .dataset import Dataset, DatasetError, Demo
+from .dataset import PHASE_REACH, Dataset, DatasetError, Demo
 
 GRASP_AGREEMENT_ROWS = 2
 SETTLE_STEPS = 5  # control steps after the last row, hand still, before the goal is judged
@@ -73,15 +74,40 @@ class _Viewer:
         self.handle.close()
 
 
-def replay_demo(sim: CpuSim, demo: Demo, name: str = "", video: Mp4Writer | _Viewer | None = None) -> ReplayResult:
+REFERENCES = ("spawn", "object")
+
+
+def reach_command(demo: Demo, r: int, obj_pos: np.ndarray, obj_quat: np.ndarray) -> Command:
+    """Row r of a reach phase re-read relative to the object where it is now, as the thesis' autopilot
+    replay did (thesis-system.md §2.1.6: p_hand = p_ref - Δp, q_hand = q_rec ⊗ q_ref⁻¹, the reference
+    the object's current pose before the grasp). The demo stores the rows resolved against the spawn
+    pose; in our frame that re-reading is pos + (p_now - p_spawn), quat ⊗ q_spawn ⊗ q_now⁻¹."""
+    p0, q0 = np.asarray(demo.info["spawn_pos"], dtype=float), np.asarray(demo.info["spawn_quat"], dtype=float)
+    quat = quat_normalize(quat_mul(quat_mul(demo.hand_quat[r], q0), quat_conj(obj_quat)))
+    return Command(demo.hand_pos[r] + (obj_pos - p0), quat, demo.channels[r])
+
+
+def replay_demo(sim: CpuSim, demo: Demo, name: str = "", video: Mp4Writer | _Viewer | None = None,
+                reference: str = "spawn") -> ReplayResult:
+    """reference: what the reach rows are relative to. "spawn": the object's spawn pose (the rows as
+    imported, world poses); "object": the object's current pose, as the thesis' own replay read them,
+    so a hand that nudges the object follows it (frozen at our grasp; manip rows stay on the target)."""
     from mjx_scenes.hands import FINGERS
 
+    if reference not in REFERENCES:
+        raise ValueError(f"reference {reference!r}: one of {REFERENCES}")
     sim.reset(np.asarray(demo.info["spawn_pos"]), np.asarray(demo.info["spawn_quat"]))
     grasped, released = [], []
     fingers: list[str] = []
     at_release = None
+    ref = None  # the object's pose at our grasp: the reach rows left are read against it
     for r in range(len(demo)):
-        rep = sim.control_step(Command(demo.hand_pos[r], demo.hand_quat[r], demo.channels[r]))
+        cmd = Command(demo.hand_pos[r], demo.hand_quat[r], demo.channels[r])
+        if reference == "object" and demo.phase[r] == PHASE_REACH:
+            cmd = reach_command(demo, r, *(sim.object_pose() if ref is None else ref))
+        rep = sim.control_step(cmd)
+        if rep.grasped and reference == "object":
+            ref = sim.object_pose()
         if rep.grasped:  # fires once (no re-grasp)
             fingers = [f for f, t in zip(FINGERS, sim.state.frozen) if t]
         if rep.released:
@@ -118,11 +144,12 @@ def replay_demo(sim: CpuSim, demo: Demo, name: str = "", video: Mp4Writer | _Vie
 
 def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = True,
                    video: str | None = None, viewer: bool = False, pin_until_grasp: bool = False,
-                   carry: str = SceneConfig.carry) -> dict[str, Any]:
+                   carry: str = SceneConfig.carry, reference: str = "spawn") -> dict[str, Any]:
     """Replay demos (all by default) and summarise as the issue's replay table row.
 
     video: an MP4 path; the replayed demos are rendered into it one after another (CPU MuJoCo).
     carry: how the held object follows the hand (builder.SceneConfig.carry: kinematic or weld).
+    reference: what the reach rows are read against (`replay_demo`): the spawn pose or the object now.
     """
     from tqdm import tqdm
 
@@ -140,7 +167,7 @@ def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = T
     try:
         for i in tqdm(idx, desc="replay", unit="demo", disable=not progress):
             entry = ds.manifest.demos[i]
-            results.append(replay_demo(sim, ds.load(i), entry["name"], vid))
+            results.append(replay_demo(sim, ds.load(i), entry["name"], vid, reference))
     finally:
         if vid is not None:
             vid.close()
@@ -156,7 +183,7 @@ def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = T
         outcomes[r.outcome] = outcomes.get(r.outcome, 0) + 1
     return dict(
         dataset=str(path), task=ds.manifest.task, hand=ds.manifest.hand, demos=len(results),
-        pin_until_grasp=pin_until_grasp, carry=carry,
+        pin_until_grasp=pin_until_grasp, carry=carry, reference=reference,
         excluded_never_grasped_in_thesis=len(results) - len(counted),
         grasp_agreement=round(sum(r.grasp_agrees for r in counted) / n, 4),
         grasped=round(sum(r.grasp_row >= 0 for r in counted) / n, 4),

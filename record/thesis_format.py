@@ -18,11 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-N_VALUES = 21
-CHANNELS = slice(0, 13)
-DELTA_P = slice(13, 16)
-QUAT_XYZW = slice(16, 20)
-FLAG = 20
+from .iteration import CHANNELS, N_FEATURES  # the file's columns are the iteration's (record.iteration owns them)
+
+FLAG = N_FEATURES  # the iteration's 20 values, then the flag
+N_VALUES = N_FEATURES + 1
 FAR_OUTSIDE = 5000.0  # a channel this far outside 0..1000 is reported (the data reach -20216)
 
 

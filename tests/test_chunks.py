@@ -16,7 +16,7 @@ import pytest
 from eval.policies import GroundedLoop, Observation, ensemble_plan, net_outputs
 from eval.reproduce import PolicyArrays
 from record.import_thesis import import_thesis
-from record.iteration import N_FEATURES, POSE
+from record.iteration import CHANNELS, DELTA_P, N_FEATURES, POSE, QUAT
 from train.data import (
     RESIDUAL,
     WINDOW,
@@ -189,9 +189,9 @@ def test_a_steady_motion_gives_every_row_of_the_chunk_the_one_step_label():
     ahead, divided by k + 1) equals the next row's, so the chunk is learnt at one step's scale."""
     n = 40
     rows = np.zeros((n, N_FEATURES))
-    rows[:, 13] = 0.01 * np.arange(n)  # 1 cm a row along x, the rest still
-    rows[:, 16] = 1.0
-    rows[:, :13] = np.linspace(0, 500, n)[:, None]
+    rows[:, DELTA_P.start] = 0.01 * np.arange(n)  # 1 cm a row along x, the rest still
+    rows[:, QUAT.start] = 1.0
+    rows[:, CHANNELS] = np.linspace(0, 500, n)[:, None]
     seqs = [DemoSeq(f"d{i}", rows + i * 1e-3, 20) for i in range(3)]
     pd = phase_data(seqs, dict(train=np.array([0]), valid=np.array([1]), test=np.array([2])), "manip", "shifted",
                     residual=True, chunk=4)

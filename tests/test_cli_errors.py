@@ -207,6 +207,23 @@ def test_a_bad_model_setting_fails_before_anything_is_written(nohap, tmp_path, s
     assert proc.stderr.startswith(message) and not (tmp_path / "run").exists()
 
 
+def test_train_names_a_missing_dataset_and_makes_no_workdir(tmp_path):
+    proc = run("train", "--data", str(tmp_path / "nodata"), "--config", "small", "--workdir", str(tmp_path / "run"),
+               ok=(1,))
+    assert proc.stderr.startswith(f"error: {tmp_path / 'nodata' / 'manifest.json'}: no manifest")
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("cmd", [("train",), ("train", "sweep")])
+@pytest.mark.parametrize("setting, problem", [
+    ("model.hidden=abc", "--set 'model.hidden=abc': hidden: 'abc' is not a valid int"),
+    ("optim.nope=1", "--set 'optim.nope=1': unknown config key 'nope'"),
+])
+def test_a_bad_set_value_is_a_usage_error_naming_the_key(tmp_path, cmd, setting, problem):
+    proc = run(*cmd, "--data", str(tmp_path / "nodata"), "--workdir", str(tmp_path / "run"), "--set", setting, ok=(2,))
+    assert problem in proc.stderr and not (tmp_path / "run").exists()
+
+
 def test_a_truncated_demo_is_named_by_train_and_by_check(nohap, tmp_path):
     ds = _copy(nohap[0], tmp_path)
     run("record", "check", str(ds), ok=(0,))

@@ -105,12 +105,13 @@ def test_vizzy_reads_the_recorded_composites_t_i_m():
 def test_vizzy_files_drive_the_index_from_column_1(tmp_path):
     """On the thesis' Vizzy hammer files, column 1 (I) differs from columns 2-12 (M): the index must
     follow column 1, not M (the old map drove it with M: 96 of 99 replays never grasped)."""
+    from record.iteration import CHANNELS
     from record.thesis_format import read_thesis_file
 
     from .paths import thesis_demos
 
     rows = np.concatenate([read_thesis_file(p).rows for p in sorted((thesis_demos() / "Vizzy" / "hammer").glob("reach*.txt"))[:20]])
-    ch = rows[:, :13]
+    ch = rows[:, CHANNELS]
     assert np.mean(np.all(ch[:, 2:13] == ch[:, [2]], axis=1)) > 0.99  # M fills columns 2-12
     differ = np.abs(ch[:, 1] - ch[:, 2]) > 50
     assert differ.sum() > 10

@@ -306,6 +306,32 @@ def test_replay_counts_a_placement_without_the_grasp_apart(imported):
     assert s["success"] == 0.5 and s["success_without_grasp"] == 0.5
 
 
+def test_reach_rows_read_against_the_object_now_keep_the_recorded_relation(imported):
+    """`--reference object` reads a reach row as the thesis' autopilot did (§2.1.6): Δp in world axes
+    and the recorded q = q_hand ⊗ q_obj kept against the object where it is now. At the spawn pose it
+    is the imported row; with the object moved and turned, those two relations still hold; and with the
+    object pinned until the grasp (it never moves) the replay is the spawn-referenced one."""
+    from mjx_scenes.frames import quat_mul, yaw_quat
+    from record.dataset import Dataset
+    from record.replay import reach_command, replay_dataset
+
+    root, _ = imported
+    d = Dataset(root / "cube_slot").load(0)
+    p0, q0 = np.asarray(d.info["spawn_pos"]), np.asarray(d.info["spawn_quat"])
+    same = reach_command(d, 5, p0, q0)
+    assert np.allclose(same.wrist_pos, d.hand_pos[5]) and np.allclose(same.wrist_quat, d.hand_quat[5])
+    p1, q1 = p0 + np.array([0.03, -0.02, 0.0]), quat_mul(yaw_quat(np.radians(10.0)), q0)
+    moved = reach_command(d, 5, p1, q1)
+    assert np.allclose(moved.wrist_pos - p1, d.hand_pos[5] - p0, atol=1e-12)
+    assert np.allclose(quat_mul(moved.wrist_quat, q1), quat_mul(d.hand_quat[5], q0), atol=1e-9)
+    assert np.array_equal(moved.channels, d.channels[5])
+    spawn, obj = (replay_dataset(str(root / "cube_slot"), demos=[0, 10], progress=False, pin_until_grasp=True,
+                                 reference=ref) for ref in ("spawn", "object"))
+    assert obj["reference"] == "object"
+    for a, b in zip(spawn["per_demo"], obj["per_demo"]):
+        assert (a["grasp_row"], a["outcome"]) == (b["grasp_row"], b["outcome"])
+
+
 @pytest.mark.timeout(300)
 def test_replay_video_has_one_frame_per_control_step(imported, tmp_path, gl_backend):
     import imageio.v2 as imageio

@@ -57,6 +57,11 @@ def main(argv: list[str] | None = None) -> int:
         unknown = [c for c in configs if c not in PRESETS]
         if unknown:
             p.error(f"argument --configs: unknown preset {unknown[0]!r} (choose from {', '.join(sorted(PRESETS))})")
+        for c in configs:  # a bad --set is a usage error, found before anything trains
+            try:
+                override(PRESETS[c], args.set)
+            except ValueError as e:
+                p.error(str(e))
         bad_grid = [g for g in args.grid if "=" not in g]
         if bad_grid:
             p.error(f"argument --grid: {bad_grid[0]!r}: expected KEY=V1,V2")
@@ -95,9 +100,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workdir", required=True)
     _common(p)
     args = p.parse_args(argv)
-    distributed.initialize(args)
     try:
         cfg = override(PRESETS[args.config], args.set)
+    except ValueError as e:
+        p.error(str(e))
+    distributed.initialize(args)
+    try:
         s = run_experiment(args.data, cfg, args.workdir, resume=args.resume, progress=not args.json)
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
+from record.dataset import Dataset
 from record.iteration import CHANNELS, DELTA_P, QUAT
 
 from .data import (
@@ -111,7 +112,10 @@ def override(cfg: Any, assignments: list[str]) -> Any:
         key, _, text = a.partition("=")
         if not _:
             raise ValueError(f"override {a!r}: expected key=value")
-        cfg = _set(cfg, key.split("."), text)
+        try:
+            cfg = _set(cfg, key.split("."), text)
+        except ValueError as e:
+            raise ValueError(f"--set {a!r}: {e}") from None
     return cfg
 
 
@@ -126,7 +130,10 @@ def _set(obj: Any, path: list[str], text: str) -> Any:
     if hint is bool:
         val: Any = text.lower() in ("1", "true", "yes", "on")
     else:
-        val = hint(text)
+        try:
+            val = hint(text)
+        except (TypeError, ValueError):
+            raise ValueError(f"{path[0]}: {text!r} is not a valid {getattr(hint, '__name__', hint)}") from None
     return dataclasses.replace(obj, **{path[0]: val})
 
 
@@ -199,6 +206,7 @@ def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool 
         raise ValueError(f"model chunk {cfg.model.chunk}: must be >= 1")
     for net in nets:  # a bad model setting fails before anything is written or trained
         build(net_model(cfg, net))
+    Dataset(data)  # a missing or unreadable dataset is named before the workdir is made
     t0 = time.perf_counter()
     wd = Path(workdir)
     wd.mkdir(parents=True, exist_ok=True)
