@@ -35,6 +35,7 @@ test-fast: lint
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 bench: $(STAMP)
 	$(VENV)/bin/python -m eval.bench scenes $(ARGS)

@@ -26,14 +26,29 @@ from typing import Any, Callable
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # local folders only: nothing to fetch from the hub
 
 REPO = Path(__file__).resolve().parents[1]
-LOW_DIM = ["channels", "delta_p", "rel_quat", "iteration", "hand_pos", "hand_quat", "object_pos", "object_quat",
-           "phase"]
+LOW_DIM = [
+    "channels",
+    "delta_p",
+    "rel_quat",
+    "iteration",
+    "hand_pos",
+    "hand_quat",
+    "object_pos",
+    "object_quat",
+    "phase",
+]
 
 
 def _cli(python: str, *args: str) -> dict[str, Any]:
     """One project CLI command with --json, from the repository root (its output is the summary)."""
-    out = subprocess.run([python, "-m", "record", *args, "--json"], cwd=REPO, check=True, capture_output=True,
-                         text=True, env={**os.environ, "JAX_PLATFORMS": "cpu"})
+    out = subprocess.run(
+        [python, "-m", "record", *args, "--json"],
+        cwd=REPO,
+        check=True,
+        capture_output=True,
+        text=True,
+        env={**os.environ, "JAX_PLATFORMS": "cpu"},
+    )
     return json.loads(out.stdout)
 
 
@@ -41,22 +56,32 @@ def export_set(python: str, data: Path, task: str, haptic: str, work: Path) -> d
     """Import the thesis folder into a temp dataset, then export it in both formats."""
     ds = work / "dataset"
     _cli(python, "import-thesis", str(data), "--task", task, "--haptic", haptic, "-o", str(ds))
-    return dict(hdf5=_cli(python, "export", str(ds), "--format", "hdf5", "-o", str(work / "set.hdf5")),
-                lerobot=_cli(python, "export", str(ds), "--format", "lerobot", "-o", str(work / "lerobot")))
+    return dict(
+        hdf5=_cli(python, "export", str(ds), "--format", "hdf5", "-o", str(work / "set.hdf5")),
+        lerobot=_cli(python, "export", str(ds), "--format", "lerobot", "-o", str(work / "lerobot")),
+    )
 
 
 def robomimic_info(h5: Path) -> dict[str, Any]:
     """robomimic/scripts/get_dataset_info.py as its users run it: it exits non-zero on actions outside [-1, 1]."""
-    p = subprocess.run([sys.executable, "-m", "robomimic.scripts.get_dataset_info", "--dataset", str(h5)],
-                       capture_output=True, text=True)
+    p = subprocess.run(
+        [sys.executable, "-m", "robomimic.scripts.get_dataset_info", "--dataset", str(h5)],
+        capture_output=True,
+        text=True,
+    )
     if p.returncode:
         raise RuntimeError(p.stderr.strip().splitlines()[-1])
-    grab = {k: re.search(rf"{k}: (\S+)", p.stdout).group(1) for k in
-            ("total transitions", "total trajectories", "action min", "action max")}
+    grab = {
+        k: re.search(rf"{k}: (\S+)", p.stdout).group(1)
+        for k in ("total transitions", "total trajectories", "action min", "action max")
+    }
     keys = re.findall(r"filter key (\w+) with (\d+) demos", p.stdout)
-    return dict(transitions=int(grab["total transitions"]), trajectories=int(grab["total trajectories"]),
-                action_bounds=[float(grab["action min"]), float(grab["action max"])],
-                filter_keys={k: int(n) for k, n in keys})
+    return dict(
+        transitions=int(grab["total transitions"]),
+        trajectories=int(grab["total trajectories"]),
+        action_bounds=[float(grab["action min"]), float(grab["action max"])],
+        filter_keys={k: int(n) for k, n in keys},
+    )
 
 
 def robomimic_sequence(h5: Path) -> dict[str, Any]:
@@ -66,13 +91,25 @@ def robomimic_sequence(h5: Path) -> dict[str, Any]:
     from robomimic.utils.dataset import SequenceDataset
 
     ObsUtils.initialize_obs_utils_with_obs_specs({"obs": {"low_dim": LOW_DIM}})
-    ds = SequenceDataset(hdf5_path=str(h5), obs_keys=LOW_DIM, dataset_keys=("actions", "rewards", "dones"),
-                         seq_length=10, filter_by_attribute="train", hdf5_cache_mode="low_dim")
-    batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=32, shuffle=True,
-                                                  generator=torch.Generator().manual_seed(0))))
-    return dict(samples=len(ds), demos=ds.n_demos, batch_actions=list(batch["actions"].shape),
-                batch_iteration=list(batch["obs"]["iteration"].shape), batch_phase=list(batch["obs"]["phase"].shape),
-                unnormalise_max_err=_unnormalise_error(h5))
+    ds = SequenceDataset(
+        hdf5_path=str(h5),
+        obs_keys=LOW_DIM,
+        dataset_keys=("actions", "rewards", "dones"),
+        seq_length=10,
+        filter_by_attribute="train",
+        hdf5_cache_mode="low_dim",
+    )
+    batch = next(
+        iter(torch.utils.data.DataLoader(ds, batch_size=32, shuffle=True, generator=torch.Generator().manual_seed(0)))
+    )
+    return dict(
+        samples=len(ds),
+        demos=ds.n_demos,
+        batch_actions=list(batch["actions"].shape),
+        batch_iteration=list(batch["obs"]["iteration"].shape),
+        batch_phase=list(batch["obs"]["phase"].shape),
+        unnormalise_max_err=_unnormalise_error(h5),
+    )
 
 
 def _unnormalise_error(h5: Path) -> float:
@@ -95,11 +132,18 @@ def lerobot_load(root: Path, task_text: str) -> dict[str, Any]:
     item = ds[len(ds) // 2]
     if item["task"] != task_text:
         raise AssertionError(f"task {item['task']!r}, expected {task_text!r}")
-    batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=64, shuffle=True,
-                                                  generator=torch.Generator().manual_seed(0))))
-    return dict(frames=len(ds), episodes=ds.num_episodes, task=item["task"], splits=ds.meta.info.splits,
-                batch_state=list(batch["observation.state"].shape), batch_action=list(batch["action"].shape),
-                stats_keys=sorted(ds.meta.stats["action"]))
+    batch = next(
+        iter(torch.utils.data.DataLoader(ds, batch_size=64, shuffle=True, generator=torch.Generator().manual_seed(0)))
+    )
+    return dict(
+        frames=len(ds),
+        episodes=ds.num_episodes,
+        task=item["task"],
+        splits=ds.meta.info.splits,
+        batch_state=list(batch["observation.state"].shape),
+        batch_action=list(batch["action"].shape),
+        stats_keys=sorted(ds.meta.stats["action"]),
+    )
 
 
 def lerobot_quantiles(root: Path) -> dict[str, Any]:
@@ -110,17 +154,27 @@ def lerobot_quantiles(root: Path) -> dict[str, Any]:
     from lerobot.processor import NormalizerProcessorStep, TransitionKey
 
     ds = LeRobotDataset("glovegrasp/interop", root=root)
-    features = {"observation.state": PolicyFeature(FeatureType.STATE, (20,)),
-                "action": PolicyFeature(FeatureType.ACTION, (20,))}
+    features = {
+        "observation.state": PolicyFeature(FeatureType.STATE, (20,)),
+        "action": PolicyFeature(FeatureType.ACTION, (20,)),
+    }
     norm = NormalizerProcessorStep.from_lerobot_dataset(
-        ds, features, {FeatureType.STATE: NormalizationMode.QUANTILES, FeatureType.ACTION: NormalizationMode.QUANTILES})
-    batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=1024, shuffle=True,
-                                                  generator=torch.Generator().manual_seed(0))))
-    out = norm({TransitionKey.OBSERVATION: {"observation.state": batch["observation.state"]},
-                TransitionKey.ACTION: batch["action"]})
+        ds, features, {FeatureType.STATE: NormalizationMode.QUANTILES, FeatureType.ACTION: NormalizationMode.QUANTILES}
+    )
+    batch = next(
+        iter(torch.utils.data.DataLoader(ds, batch_size=1024, shuffle=True, generator=torch.Generator().manual_seed(0)))
+    )
+    out = norm(
+        {
+            TransitionKey.OBSERVATION: {"observation.state": batch["observation.state"]},
+            TransitionKey.ACTION: batch["action"],
+        }
+    )
     inside = lambda x: round(float(((x >= -1) & (x <= 1)).float().mean()), 4)  # noqa: E731
-    return dict(state_in_unit_range=inside(out[TransitionKey.OBSERVATION]["observation.state"]),
-                action_in_unit_range=inside(out[TransitionKey.ACTION]))
+    return dict(
+        state_in_unit_range=inside(out[TransitionKey.OBSERVATION]["observation.state"]),
+        action_in_unit_range=inside(out[TransitionKey.ACTION]),
+    )
 
 
 def _split_ranges(splits: dict[str, str]) -> dict[str, list[int]]:
@@ -163,9 +217,10 @@ def run_check(tool: str, check: str, fn: Callable[[], dict[str, Any]]) -> dict[s
 def print_table(rows: list[dict[str, Any]]) -> None:
     print(f"\n{'tool':<10} {'check':<34} {'ok':<4} {'s':>6}  result")
     for r in rows:
-        print(f"{r['tool']:<10} {r['check']:<34} {'yes' if r['ok'] else 'NO':<4} {r['seconds']:>6}  "
-              f"{json.dumps(r['result'])}")
-
+        print(
+            f"{r['tool']:<10} {r['check']:<34} {'yes' if r['ok'] else 'NO':<4} {r['seconds']:>6}  "
+            f"{json.dumps(r['result'])}"
+        )
 
 
 def _shown(path: Path) -> str:
@@ -173,6 +228,7 @@ def _shown(path: Path) -> str:
     else as given (a set elsewhere must not end the run after its checks)."""
     p = path.resolve()
     return str(p.relative_to(REPO.parent)) if p.is_relative_to(REPO.parent) else str(path)
+
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -189,16 +245,25 @@ def main(argv: list[str] | None = None) -> int:
         export_s = round(time.perf_counter() - t, 2)
         h5, lr = work / "set.hdf5", work / "lerobot"
         task_text = f"{args.task}: grasp the object and bring it to its target"
-        rows = [run_check("robomimic", "get_dataset_info", lambda: robomimic_info(h5)),
-                run_check("robomimic", "SequenceDataset + DataLoader", lambda: robomimic_sequence(h5)),
-                run_check("lerobot", "LeRobotDataset + DataLoader", lambda: lerobot_load(lr, task_text)),
-                run_check("lerobot", "QUANTILES normaliser (q01/q99)", lambda: lerobot_quantiles(lr)),
-                run_check("lerobot", "dataset_tools.split_dataset", lambda: lerobot_split(lr, work)),
-                run_check("lerobot", "dataset_tools.delete_episodes", lambda: lerobot_delete(lr, work))]
+        rows = [
+            run_check("robomimic", "get_dataset_info", lambda: robomimic_info(h5)),
+            run_check("robomimic", "SequenceDataset + DataLoader", lambda: robomimic_sequence(h5)),
+            run_check("lerobot", "LeRobotDataset + DataLoader", lambda: lerobot_load(lr, task_text)),
+            run_check("lerobot", "QUANTILES normaliser (q01/q99)", lambda: lerobot_quantiles(lr)),
+            run_check("lerobot", "dataset_tools.split_dataset", lambda: lerobot_split(lr, work)),
+            run_check("lerobot", "dataset_tools.delete_episodes", lambda: lerobot_delete(lr, work)),
+        ]
     print_table(rows)
-    report = dict(command="make interop", data=_shown(args.data), task=args.task,
-                  export=exported, export_seconds=export_s, all_ok=all(r["ok"] for r in rows), rows=rows,
-                  versions={p: version(p) for p in ("robomimic", "lerobot", "torch", "pandas", "pyarrow", "h5py")})
+    report = dict(
+        command="make interop",
+        data=_shown(args.data),
+        task=args.task,
+        export=exported,
+        export_seconds=export_s,
+        all_ok=all(r["ok"] for r in rows),
+        rows=rows,
+        versions={p: version(p) for p in ("robomimic", "lerobot", "torch", "pandas", "pyarrow", "h5py")},
+    )
     for fmt in ("hdf5", "lerobot"):
         report["export"][fmt]["out"] = Path(report["export"][fmt]["out"]).name  # temp paths mean nothing later
         report["export"][fmt]["dataset"] = "<temp import of --data>"

@@ -17,6 +17,7 @@ import numpy as np
 
 import mjx_scenes.tasks as tasks
 
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("dataset", help="an imported cubeFit set (python -m record import-thesis --task cube_slot ...)")
@@ -35,12 +36,27 @@ def main() -> None:
     except DatasetError as e:
         ap.exit(1, f"error: {e}\n")
     # the demos replay counts (those the thesis grasped), as its outcomes do
-    pe = np.array([d["position_error"] for d in r["per_demo"] if d["outcome"] == "misplaced" and d["recorded_grasp_row"] >= 0])
-    row = dict(extra_clearance_m=extra, hole_half_width_m=0.02 * tasks.CUBE_FIT.scale + tasks.CUBE_SLOT_CLEARANCE + extra, demos=r["demos"],
-               success=r["success"], grasp_agreement=r["grasp_agreement"], outcomes=r["outcomes"],
-               misplaced_position_error_m=dict(median=round(float(np.median(pe)), 4), p10=round(float(np.percentile(pe, 10)), 4),
-                                               p90=round(float(np.percentile(pe, 90)), 4), within_goal_tol=int((pe < 0.008).sum()))
-               if len(pe) else None, seconds=r["seconds"], command=" ".join(["python"] + sys.argv))
+    pe = np.array(
+        [d["position_error"] for d in r["per_demo"] if d["outcome"] == "misplaced" and d["recorded_grasp_row"] >= 0]
+    )
+    row = dict(
+        extra_clearance_m=extra,
+        hole_half_width_m=0.02 * tasks.CUBE_FIT.scale + tasks.CUBE_SLOT_CLEARANCE + extra,
+        demos=r["demos"],
+        success=r["success"],
+        grasp_agreement=r["grasp_agreement"],
+        outcomes=r["outcomes"],
+        misplaced_position_error_m=dict(
+            median=round(float(np.median(pe)), 4),
+            p10=round(float(np.percentile(pe, 10)), 4),
+            p90=round(float(np.percentile(pe, 90)), 4),
+            within_goal_tol=int((pe < 0.008).sum()),
+        )
+        if len(pe)
+        else None,
+        seconds=r["seconds"],
+        command=" ".join(["python"] + sys.argv),
+    )
     out = Path(__file__).parent / "results" / "replay_slot_clearance" / f"extra_{extra:g}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(row, indent=1))
@@ -48,8 +64,10 @@ def main() -> None:
         print(json.dumps(row, indent=1))
     else:
         m = row["misplaced_position_error_m"] or {}
-        print(f"hole +{extra * 1000:.0f} mm a side: success {row['success']:.1%}, outcomes {row['outcomes']}, "
-              f"misplaced median {m.get('median')} m from the goal ({m.get('within_goal_tol')} within 8 mm)")
+        print(
+            f"hole +{extra * 1000:.0f} mm a side: success {row['success']:.1%}, outcomes {row['outcomes']}, "
+            f"misplaced median {m.get('median')} m from the goal ({m.get('within_goal_tol')} within 8 mm)"
+        )
 
 
 if __name__ == "__main__":

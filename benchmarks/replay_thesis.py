@@ -21,31 +21,55 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 # task -> (the with-haptics folder the VE was fitted on, the no-haptics folder it never saw)
-SKELETAL = {"hammer_shelf": ("hammerShelf", "hammerNoHap"), "bottle_base": ("bottlePlace", "bottleNoHap"),
-            "can_box": ("canDrop", "canNoHap"), "knife_base": ("knifePlace", "knifeNoHap"),
-            "mug_base": ("mugPlace", "mugNoHap"), "cube_slot": ("cubeFit", "cubeNoHap")}
+SKELETAL = {
+    "hammer_shelf": ("hammerShelf", "hammerNoHap"),
+    "bottle_base": ("bottlePlace", "bottleNoHap"),
+    "can_box": ("canDrop", "canNoHap"),
+    "knife_base": ("knifePlace", "knifeNoHap"),
+    "mug_base": ("mugPlace", "mugNoHap"),
+    "cube_slot": ("cubeFit", "cubeNoHap"),
+}
 SETS = {  # section -> (name, task, folder under shared, hand, haptic)
     "tasks": [(t, t, on, "skeletal", "on") for t, (on, _) in SKELETAL.items()],
     "held_out": [(t, t, off, "skeletal", "off") for t, (_, off) in SKELETAL.items()],
-    "hands": [("icub_hammer", "hammer_shelf", "iCub/hammer", "icub", "on"),
-              ("vizzy_hammer", "hammer_shelf", "Vizzy/hammer", "vizzy", "on")],
+    "hands": [
+        ("icub_hammer", "hammer_shelf", "iCub/hammer", "icub", "on"),
+        ("vizzy_hammer", "hammer_shelf", "Vizzy/hammer", "vizzy", "on"),
+    ],
 }
 MODES = {"free": False, "pinned": True}
-KEYS = ("demos", "carry", "success", "success_without_grasp", "grasp_agreement", "grasped", "released", "outcomes", "release", "seconds")
+KEYS = (
+    "demos",
+    "carry",
+    "success",
+    "success_without_grasp",
+    "grasp_agreement",
+    "grasped",
+    "released",
+    "outcomes",
+    "release",
+    "seconds",
+)
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sections", default="tasks,held_out,hands")
     p.add_argument("--modes", default="free,pinned")
-    p.add_argument("--names", default="", help="only these sets of the sections (e.g. cube_slot); the others keep their rows")
+    p.add_argument(
+        "--names", default="", help="only these sets of the sections (e.g. cube_slot); the others keep their rows"
+    )
     p.add_argument("--shared", default=str(REPO.parent / "shared" / "thesis-demos"))
     p.add_argument("--work", default=str(REPO / "outputs" / "replay_thesis"))
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "replay_thesis.json"))
     from mjx_scenes.builder import CARRY_MODES, SceneConfig
 
-    p.add_argument("--carry", default=SceneConfig.carry, choices=CARRY_MODES,
-                   help="how a held object follows the hand (mjx_scenes.builder.SceneConfig.carry)")
+    p.add_argument(
+        "--carry",
+        default=SceneConfig.carry,
+        choices=CARRY_MODES,
+        help="how a held object follows the hand (mjx_scenes.builder.SceneConfig.carry)",
+    )
     args = p.parse_args()
     sections = [s for s in args.sections.split(",") if s]
     modes = [m for m in args.modes.split(",") if m]
@@ -53,8 +77,11 @@ def main() -> int:
     known = {n for rows_ in SETS.values() for n, *_ in rows_}
     bad = [s for s in sections if s not in SETS] + [m for m in modes if m not in MODES] + sorted(names - known)
     if bad:
-        print(f"error: unknown section(s), mode(s) or name(s) {bad}; sections {list(SETS)}, modes {list(MODES)}, "
-              f"names {sorted(known)}", file=sys.stderr)
+        print(
+            f"error: unknown section(s), mode(s) or name(s) {bad}; sections {list(SETS)}, modes {list(MODES)}, "
+            f"names {sorted(known)}",
+            file=sys.stderr,
+        )
         return 2
 
     from record.dataset import Dataset
@@ -63,8 +90,10 @@ def main() -> int:
 
     out = Path(args.out)
     res = json.loads(out.read_text()) if out.exists() else {}
-    res["command"] = ("python benchmarks/replay_thesis.py (each shared set imported with record import-thesis, "
-                      "then python -m record replay DATA [--pin-until-grasp] [--carry MODE] --json: every demo, CPU MuJoCo)")
+    res["command"] = (
+        "python benchmarks/replay_thesis.py (each shared set imported with record import-thesis, "
+        "then python -m record replay DATA [--pin-until-grasp] [--carry MODE] --json: every demo, CPU MuJoCo)"
+    )
     today = time.strftime("%Y-%m-%d")
     rows = []
     for section in sections:
@@ -82,8 +111,11 @@ def main() -> int:
                 (ds.parent / f"{name}_{mode}.json").write_text(json.dumps(s))  # per demo, beside the dataset
                 entry["free" if mode == "free" else "pinned_until_grasp"] = {k: s[k] for k in KEYS if k in s}
                 rows.append((section, name, mode, s))
-                print(f"{section:9s} {name:13s} {mode:6s} success {s['success']:.1%}  grasp ±2 {s['grasp_agreement']:.1%}"
-                      f"  {s['outcomes']}  ({s['seconds']} s)", flush=True)
+                print(
+                    f"{section:9s} {name:13s} {mode:6s} success {s['success']:.1%}  grasp ±2 {s['grasp_agreement']:.1%}"
+                    f"  {s['outcomes']}  ({s['seconds']} s)",
+                    flush=True,
+                )
             res[section][name] = entry
             out.write_text(json.dumps(res, indent=1))  # after every set: a long run keeps what it finished
     print(f"wrote {out}")

@@ -84,12 +84,18 @@ def bench_cpu(task: str, hand: str, wrist: str, n_spawns: int, seed: int) -> dic
     for _ in range(2000):
         mujoco.mj_step(sim.model, sim.data)
     physics_rate = 2000 / (time.perf_counter() - t0)
-    return dict(task=task, hand=hand, wrist=wrist, cpu_steps_per_s=round(substeps / seconds),
-                cpu_physics_only_steps_per_s=round(physics_rate),
-                cpu_max_active_contacts=int(max_con), track_pos_rms_mm=round(1000 * float(np.sqrt(np.mean(np.square(pos_err)))), 2),
-                track_pos_p95_mm=round(1000 * float(np.percentile(pos_err, 95)), 2),
-                track_ang_rms_deg=round(float(np.sqrt(np.mean(np.square(ang_err)))), 2),
-                scripted_success=f"{success}/{n_spawns}")
+    return dict(
+        task=task,
+        hand=hand,
+        wrist=wrist,
+        cpu_steps_per_s=round(substeps / seconds),
+        cpu_physics_only_steps_per_s=round(physics_rate),
+        cpu_max_active_contacts=int(max_con),
+        track_pos_rms_mm=round(1000 * float(np.sqrt(np.mean(np.square(pos_err)))), 2),
+        track_pos_p95_mm=round(1000 * float(np.percentile(pos_err, 95)), 2),
+        track_ang_rms_deg=round(float(np.sqrt(np.mean(np.square(ang_err)))), 2),
+        scripted_success=f"{success}/{n_spawns}",
+    )
 
 
 def bench_mjx(task: str, hand: str, wrist: str, batch: int, steps: int, seed: int) -> dict[str, Any]:
@@ -115,9 +121,18 @@ def bench_mjx(task: str, hand: str, wrist: str, batch: int, steps: int, seed: in
     jax.block_until_ready(out)
     run = time.perf_counter() - t0
     n = batch * steps * scene.control_period_steps
-    return dict(task=task, hand=hand, wrist=wrist, batch=batch, control_steps=steps,
-                mjx_contact_slots=contact_slots(scene), compile_s=round(first - run, 2), run_s=round(run, 3),
-                mjx_steps_per_s=round(n / run), grasped=int(np.asarray(out[1].grasped).any(axis=1).sum()))
+    return dict(
+        task=task,
+        hand=hand,
+        wrist=wrist,
+        batch=batch,
+        control_steps=steps,
+        mjx_contact_slots=contact_slots(scene),
+        compile_s=round(first - run, 2),
+        run_s=round(run, 3),
+        mjx_steps_per_s=round(n / run),
+        grasped=int(np.asarray(out[1].grasped).any(axis=1).sum()),
+    )
 
 
 def run_scenes(args: argparse.Namespace) -> dict[str, Any]:
@@ -128,10 +143,18 @@ def run_scenes(args: argparse.Namespace) -> dict[str, Any]:
     tasks = TASK_NAMES if args.tasks == "all" else tuple(args.tasks.split(","))
     batches = [int(b) for b in str(args.batch).split(",")]
     result: dict[str, Any] = dict(
-        benchmark="scenes", machine=dict(platform=platform.platform(), python=platform.python_version(),
-                                          jax=jax.__version__, backend=jax.default_backend(),
-                                          devices=[str(d) for d in jax.devices()]),
-        cpu=[], wrist_joints=[], mjx=[], complete=False,
+        benchmark="scenes",
+        machine=dict(
+            platform=platform.platform(),
+            python=platform.python_version(),
+            jax=jax.__version__,
+            backend=jax.default_backend(),
+            devices=[str(d) for d in jax.devices()],
+        ),
+        cpu=[],
+        wrist_joints=[],
+        mjx=[],
+        complete=False,
     )
 
     def save() -> None:  # after every row, so a run cut short keeps what it measured
@@ -156,26 +179,38 @@ def run_scenes(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def format_scenes(r: dict[str, Any]) -> str:
-    lines = [f"machine: {r['machine']['platform']}, jax {r['machine']['jax']} on {r['machine']['backend']}",
-             "CPU MuJoCo (one env, physics + rules, scripted grasp-and-place):",
-             f"  {'task':14s}{'wrist':8s}{'steps/s':>10s}{'physics':>9s}{'max con':>9s}{'pos rms mm':>12s}{'p95 mm':>8s}"
-             f"{'ang rms deg':>12s}{'success':>9s}"]
+    lines = [
+        f"machine: {r['machine']['platform']}, jax {r['machine']['jax']} on {r['machine']['backend']}",
+        "CPU MuJoCo (one env, physics + rules, scripted grasp-and-place):",
+        f"  {'task':14s}{'wrist':8s}{'steps/s':>10s}{'physics':>9s}{'max con':>9s}{'pos rms mm':>12s}{'p95 mm':>8s}"
+        f"{'ang rms deg':>12s}{'success':>9s}",
+    ]
     for row in r["cpu"] + r["wrist_joints"]:
-        lines.append(f"  {row['task']:14s}{row['wrist']:8s}{row['cpu_steps_per_s']:>10d}"
-                     f"{row['cpu_physics_only_steps_per_s']:>9d}{row['cpu_max_active_contacts']:>9d}"
-                     f"{row['track_pos_rms_mm']:>12.2f}{row['track_pos_p95_mm']:>8.2f}{row['track_ang_rms_deg']:>12.2f}"
-                     f"{row['scripted_success']:>9s}")
+        lines.append(
+            f"  {row['task']:14s}{row['wrist']:8s}{row['cpu_steps_per_s']:>10d}"
+            f"{row['cpu_physics_only_steps_per_s']:>9d}{row['cpu_max_active_contacts']:>9d}"
+            f"{row['track_pos_rms_mm']:>12.2f}{row['track_pos_p95_mm']:>8.2f}{row['track_ang_rms_deg']:>12.2f}"
+            f"{row['scripted_success']:>9s}"
+        )
     if r["mjx"]:
         lines.append("MJX (jit(vmap(scan)), scripted commands):")
         lines.append(f"  {'task':14s}{'wrist':8s}{'batch':>7s}{'slots':>7s}{'compile s':>11s}{'steps/s':>10s}")
         for row in r["mjx"]:
-            lines.append(f"  {row['task']:14s}{row['wrist']:8s}{row['batch']:>7d}{row['mjx_contact_slots']:>7d}"
-                         f"{row['compile_s']:>11.2f}{row['mjx_steps_per_s']:>10d}")
+            lines.append(
+                f"  {row['task']:14s}{row['wrist']:8s}{row['batch']:>7d}{row['mjx_contact_slots']:>7d}"
+                f"{row['compile_s']:>11.2f}{row['mjx_steps_per_s']:>10d}"
+            )
     return "\n".join(lines)
 
 
-def bench_physics(task: str, hand: str, batches: list[int], steps: int, threads: int,
-                  solver: "SceneConfig | None" = None) -> list[dict[str, Any]]:  # noqa: F821
+def bench_physics(
+    task: str,
+    hand: str,
+    batches: list[int],
+    steps: int,
+    threads: int,
+    solver: "SceneConfig | None" = None,  # noqa: F821
+) -> list[dict[str, Any]]:
     """Physics alone from one state (the object grasped and lifted, contacts active): MJX vs
     `mujoco.rollout` with `threads` threads, the same number of env-steps. solver: a SceneConfig
     whose timestep and solver iterations to use (default the recorder's)."""
@@ -190,8 +225,11 @@ def bench_physics(task: str, hand: str, batches: list[int], steps: int, threads:
     from record.scripted import ScriptConfig, plan_grasp_and_place
 
     solver = solver or SceneConfig()
-    scene = make_scene(task, hand, SceneConfig(timestep=solver.timestep, iterations=solver.iterations,
-                                               ls_iterations=solver.ls_iterations))
+    scene = make_scene(
+        task,
+        hand,
+        SceneConfig(timestep=solver.timestep, iterations=solver.iterations, ls_iterations=solver.ls_iterations),
+    )
     sim = CpuSim(scene)
     p, q = np.asarray(scene.task.object_pos), np.asarray(scene.task.object_quat)
     sim.reset(p, q)
@@ -199,8 +237,10 @@ def bench_physics(task: str, hand: str, batches: list[int], steps: int, threads:
         sim.control_step(cmd)
     m, d = sim.model, sim.data
     S = mujoco.mjtState
-    spec, uspec = S.mjSTATE_FULLPHYSICS, (S.mjSTATE_CTRL | S.mjSTATE_MOCAP_POS | S.mjSTATE_MOCAP_QUAT
-                                          | S.mjSTATE_EQ_ACTIVE)
+    spec, uspec = (
+        S.mjSTATE_FULLPHYSICS,
+        (S.mjSTATE_CTRL | S.mjSTATE_MOCAP_POS | S.mjSTATE_MOCAP_QUAT | S.mjSTATE_EQ_ACTIVE),
+    )
     state, user = np.empty(mujoco.mj_stateSize(m, spec)), np.empty(mujoco.mj_stateSize(m, uspec))
     mujoco.mj_getState(m, d, state, spec)
     mujoco.mj_getState(m, d, user, uspec)  # held constant: the wrist target, the closed fingers, the weld
@@ -229,16 +269,37 @@ def bench_physics(task: str, hand: str, batches: list[int], steps: int, threads:
         jax.block_until_ready(out)
         mjx_s = time.perf_counter() - t0
         n = b * steps
-        rows.append(dict(task=task, batch=b, steps=steps, mjx_compile_s=round(comp, 2), mjx_steps_per_s=round(n / mjx_s),
-                         rollout_threads=threads, rollout_steps_per_s=round(n / cpu_s),
-                         mjx_over_rollout=round(cpu_s / mjx_s, 3),
-                         mjx_finite=bool(np.isfinite(np.asarray(out.qpos)).all()),
-                         object_z_drift_mm=dict(rollout=round(1000 * float(np.abs(st[:, -1, 1 + scene.object_qpos[2]]
-                                                                              - d.qpos[scene.object_qpos[2]]).max()), 2),
-                                                mjx=round(1000 * float(np.abs(np.asarray(out.qpos)[:, scene.object_qpos[2]]
-                                                                              - d.qpos[scene.object_qpos[2]]).max()), 2))))
-        print(f"  physics {task} B={b}: MJX {rows[-1]['mjx_steps_per_s']} steps/s, rollout x{threads}"
-              f" {rows[-1]['rollout_steps_per_s']} steps/s", file=sys.stderr)
+        rows.append(
+            dict(
+                task=task,
+                batch=b,
+                steps=steps,
+                mjx_compile_s=round(comp, 2),
+                mjx_steps_per_s=round(n / mjx_s),
+                rollout_threads=threads,
+                rollout_steps_per_s=round(n / cpu_s),
+                mjx_over_rollout=round(cpu_s / mjx_s, 3),
+                mjx_finite=bool(np.isfinite(np.asarray(out.qpos)).all()),
+                object_z_drift_mm=dict(
+                    rollout=round(
+                        1000 * float(np.abs(st[:, -1, 1 + scene.object_qpos[2]] - d.qpos[scene.object_qpos[2]]).max()),
+                        2,
+                    ),
+                    mjx=round(
+                        1000
+                        * float(
+                            np.abs(np.asarray(out.qpos)[:, scene.object_qpos[2]] - d.qpos[scene.object_qpos[2]]).max()
+                        ),
+                        2,
+                    ),
+                ),
+            )
+        )
+        print(
+            f"  physics {task} B={b}: MJX {rows[-1]['mjx_steps_per_s']} steps/s, rollout x{threads}"
+            f" {rows[-1]['rollout_steps_per_s']} steps/s",
+            file=sys.stderr,
+        )
     return rows
 
 
@@ -264,14 +325,30 @@ def run_reproduce(args: argparse.Namespace) -> dict[str, Any]:
     arrays = policy_arrays(policy)
     cores = os.cpu_count() or 1
     steps_per_repro = args.horizon * scene.control_period_steps
-    res: dict[str, Any] = dict(benchmark="reproduce", task=scene.task.name, workdir=run.workdir, horizon=args.horizon,
-                               physics_steps_per_reproduction=steps_per_repro, host_cores=cores,
-                               wrist_max_speed=cfg.wrist_max_speed, wrist_max_turn_deg=cfg.wrist_max_turn_deg,
-                               timestep=scene.config.timestep, solver_iterations=scene.config.iterations,
-                               ls_iterations=scene.config.ls_iterations,
-                               machine=dict(platform=platform.platform(), jax=jax.__version__,
-                                            backend=jax.default_backend(), devices=[str(d) for d in jax.devices()]),
-                               mjx=[], cpu=None, full=None, physics=[], complete=False)
+    res: dict[str, Any] = dict(
+        benchmark="reproduce",
+        task=scene.task.name,
+        workdir=run.workdir,
+        horizon=args.horizon,
+        physics_steps_per_reproduction=steps_per_repro,
+        host_cores=cores,
+        wrist_max_speed=cfg.wrist_max_speed,
+        wrist_max_turn_deg=cfg.wrist_max_turn_deg,
+        timestep=scene.config.timestep,
+        solver_iterations=scene.config.iterations,
+        ls_iterations=scene.config.ls_iterations,
+        machine=dict(
+            platform=platform.platform(),
+            jax=jax.__version__,
+            backend=jax.default_backend(),
+            devices=[str(d) for d in jax.devices()],
+        ),
+        mjx=[],
+        cpu=None,
+        full=None,
+        physics=[],
+        complete=False,
+    )
 
     def save() -> None:
         if args.out:
@@ -284,9 +361,16 @@ def run_reproduce(args: argparse.Namespace) -> dict[str, Any]:
         first = run_batches(repro, arrays, pos, quat, wins[st], b, progress=False)  # compile + warm
         r = run_batches(repro, arrays, pos, quat, wins[st], b, progress=False)
         run_s = float(r["run_s"])
-        res["mjx"].append(dict(batch=b, compile_s=round(float(first["compile_s"]), 2), run_s=round(run_s, 3),
-                               reproductions_per_s=round(b / run_s, 2), env_steps_per_s=round(b * steps_per_repro / run_s),
-                               success_rate=round(float(np.mean(r["success"])), 4)))
+        res["mjx"].append(
+            dict(
+                batch=b,
+                compile_s=round(float(first["compile_s"]), 2),
+                run_s=round(run_s, 3),
+                reproductions_per_s=round(b / run_s, 2),
+                env_steps_per_s=round(b * steps_per_repro / run_s),
+                success_rate=round(float(np.mean(r["success"])), 4),
+            )
+        )
         print(f"  reproduce B={b}: {res['mjx'][-1]['reproductions_per_s']} reproductions/s", file=sys.stderr)
         save()
     if args.full:
@@ -294,8 +378,12 @@ def run_reproduce(args: argparse.Namespace) -> dict[str, Any]:
         pos, quat = spawns(scene, EvalConfig(n=args.full, seed=args.seed))
         st = np.arange(args.full) % len(wins)
         r = run_batches(repro, arrays, pos, quat, wins[st], b, progress=False)
-        res["full"] = dict(n=args.full, batch=b, run_s=round(float(r["run_s"]), 2),
-                           reproductions_per_s=round(args.full / float(r["run_s"]), 2))
+        res["full"] = dict(
+            n=args.full,
+            batch=b,
+            run_s=round(float(r["run_s"]), 2),
+            reproductions_per_s=round(args.full / float(r["run_s"]), 2),
+        )
         save()
     if args.cpu_envs:
         sim = CpuSim(scene)
@@ -304,20 +392,31 @@ def run_reproduce(args: argparse.Namespace) -> dict[str, Any]:
         cpu_reproduction(sim, policy, pos[0].astype(float), quat[0].astype(float), wins[0], 2, act, arrays)  # compile
         t0 = time.perf_counter()
         for i in range(args.cpu_envs):
-            cpu_reproduction(sim, policy, pos[i].astype(float), quat[i].astype(float), wins[i % len(wins)],
-                             args.horizon, act, arrays)
+            cpu_reproduction(
+                sim, policy, pos[i].astype(float), quat[i].astype(float), wins[i % len(wins)], args.horizon, act, arrays
+            )
         sec = time.perf_counter() - t0
         per_core = args.cpu_envs / sec
-        res["cpu"] = dict(envs=args.cpu_envs, seconds=round(sec, 2), reproductions_per_s_one_core=round(per_core, 4),
-                          env_steps_per_s_one_core=round(per_core * steps_per_repro),
-                          reproductions_per_s_all_cores_ideal=round(per_core * cores, 3))
+        res["cpu"] = dict(
+            envs=args.cpu_envs,
+            seconds=round(sec, 2),
+            reproductions_per_s_one_core=round(per_core, 4),
+            env_steps_per_s_one_core=round(per_core * steps_per_repro),
+            reproductions_per_s_all_cores_ideal=round(per_core * cores, 3),
+        )
         best = max((r["reproductions_per_s"] for r in res["mjx"]), default=0.0)
         res["mjx_over_cpu_all_cores"] = round(best / (per_core * cores), 2)
         res["mjx_over_cpu_one_core"] = round(best / per_core, 2)
         save()
     if args.physics_batch:
-        res["physics"] = bench_physics(scene.task.name, scene.hand.name, [int(x) for x in args.physics_batch.split(",")],
-                                       args.physics_steps, args.threads or cores, scene.config)
+        res["physics"] = bench_physics(
+            scene.task.name,
+            scene.hand.name,
+            [int(x) for x in args.physics_batch.split(",")],
+            args.physics_steps,
+            args.threads or cores,
+            scene.config,
+        )
     res["complete"] = True
     save()
     return res
@@ -325,23 +424,33 @@ def run_reproduce(args: argparse.Namespace) -> dict[str, Any]:
 
 def format_reproduce(r: dict[str, Any]) -> str:
     m = r["machine"]
-    lines = [f"{r['task']}: closed-loop reproductions of {r['horizon']} control steps ({r['physics_steps_per_reproduction']}"
-             f" physics steps each); jax {m['jax']} on {m['backend']} ({len(m['devices'])} device(s)), {r['host_cores']} host cores",
-             f"  {'MJX batch':>10s}{'compile s':>11s}{'run s':>9s}{'repro/s':>10s}{'env-steps/s':>13s}{'success':>9s}"]
+    lines = [
+        f"{r['task']}: closed-loop reproductions of {r['horizon']} control steps ({r['physics_steps_per_reproduction']}"
+        f" physics steps each); jax {m['jax']} on {m['backend']} ({len(m['devices'])} device(s)), {r['host_cores']} host cores",
+        f"  {'MJX batch':>10s}{'compile s':>11s}{'run s':>9s}{'repro/s':>10s}{'env-steps/s':>13s}{'success':>9s}",
+    ]
     for row in r["mjx"]:
-        lines.append(f"  {row['batch']:>10d}{row['compile_s'] or 0:>11.1f}{row['run_s']:>9.2f}{row['reproductions_per_s']:>10.1f}"
-                     f"{row['env_steps_per_s']:>13d}{100 * row['success_rate']:>8.1f}%")
+        lines.append(
+            f"  {row['batch']:>10d}{row['compile_s'] or 0:>11.1f}{row['run_s']:>9.2f}{row['reproductions_per_s']:>10.1f}"
+            f"{row['env_steps_per_s']:>13d}{100 * row['success_rate']:>8.1f}%"
+        )
     if r["full"]:
         f = r["full"]
-        lines.append(f"  {f['n']} reproductions in chunks of {f['batch']}: {f['run_s']} s ({f['reproductions_per_s']} /s)")
+        lines.append(
+            f"  {f['n']} reproductions in chunks of {f['batch']}: {f['run_s']} s ({f['reproductions_per_s']} /s)"
+        )
     if r["cpu"]:
         c = r["cpu"]
-        lines.append(f"  CPU MuJoCo reference: {c['reproductions_per_s_one_core']} reproductions/s on one core"
-                     f" ({c['env_steps_per_s_one_core']} env-steps/s), x{r['host_cores']} cores ideal"
-                     f" {c['reproductions_per_s_all_cores_ideal']}/s; MJX best / all cores = {r['mjx_over_cpu_all_cores']}x")
+        lines.append(
+            f"  CPU MuJoCo reference: {c['reproductions_per_s_one_core']} reproductions/s on one core"
+            f" ({c['env_steps_per_s_one_core']} env-steps/s), x{r['host_cores']} cores ideal"
+            f" {c['reproductions_per_s_all_cores_ideal']}/s; MJX best / all cores = {r['mjx_over_cpu_all_cores']}x"
+        )
     for row in r["physics"]:
-        lines.append(f"  physics alone B={row['batch']}: MJX {row['mjx_steps_per_s']} steps/s vs mujoco.rollout"
-                     f" x{row['rollout_threads']} threads {row['rollout_steps_per_s']} steps/s = {row['mjx_over_rollout']}x")
+        lines.append(
+            f"  physics alone B={row['batch']}: MJX {row['mjx_steps_per_s']} steps/s vs mujoco.rollout"
+            f" x{row['rollout_threads']} threads {row['rollout_steps_per_s']} steps/s = {row['mjx_over_rollout']}x"
+        )
     return "\n".join(lines)
 
 
@@ -349,7 +458,9 @@ def format_grasp_quality(r: dict[str, Any]) -> str:
     return "\n".join(
         f"{x['task']:14s} {x['grasps']} grasps from {x['contact_sets']} contact sets ({x['mean_contacts']} contacts):"
         f" qhull {x['qhull_s_per_10k']} s / 10k, LP {x['lp_s_per_10k']} s / 10k; closure {x['closure_qhull']} vs"
-        f" {x['closure_lp']}" for x in r["rows"])
+        f" {x['closure_lp']}"
+        for x in r["rows"]
+    )
 
 
 def run_grasp_quality(args: argparse.Namespace) -> dict[str, Any]:
@@ -365,19 +476,34 @@ def run_grasp_quality(args: argparse.Namespace) -> dict[str, Any]:
         if not sets:
             raise ValueError(f"{data}: no demo of the first {args.demos} has contacts at its grasp")
         t0 = time.perf_counter()
-        closed = sum(grasp_closure(p, n, np.zeros(3), torque_scale=r["torque_scale"]).force_closure
-                     for p, n in (sets[i % len(sets)] for i in range(args.count)))
+        closed = sum(
+            grasp_closure(p, n, np.zeros(3), torque_scale=r["torque_scale"]).force_closure
+            for p, n in (sets[i % len(sets)] for i in range(args.count))
+        )
         hull_s = time.perf_counter() - t0
         t0 = time.perf_counter()
-        lp = sum(lp_closure(primitive_wrenches(p, n, np.zeros(3), torque_scale=r["torque_scale"]))
-                 for p, n in (sets[i % len(sets)] for i in range(args.count)))
+        lp = sum(
+            lp_closure(primitive_wrenches(p, n, np.zeros(3), torque_scale=r["torque_scale"]))
+            for p, n in (sets[i % len(sets)] for i in range(args.count))
+        )
         lp_s = time.perf_counter() - t0
-        rows.append(dict(data=data, task=r["task"], contact_sets=len(sets), grasps=args.count,
-                         mean_contacts=round(float(np.mean([len(c[0]) for c in sets])), 2),
-                         qhull_s_per_10k=round(1e4 * hull_s / args.count, 2), lp_s_per_10k=round(1e4 * lp_s / args.count, 2),
-                         closure_qhull=closed, closure_lp=lp))
-        print(f"  {r['task']}: {rows[-1]['qhull_s_per_10k']} s per 10k (qhull), {rows[-1]['lp_s_per_10k']} s (LP)",
-              file=sys.stderr)
+        rows.append(
+            dict(
+                data=data,
+                task=r["task"],
+                contact_sets=len(sets),
+                grasps=args.count,
+                mean_contacts=round(float(np.mean([len(c[0]) for c in sets])), 2),
+                qhull_s_per_10k=round(1e4 * hull_s / args.count, 2),
+                lp_s_per_10k=round(1e4 * lp_s / args.count, 2),
+                closure_qhull=closed,
+                closure_lp=lp,
+            )
+        )
+        print(
+            f"  {r['task']}: {rows[-1]['qhull_s_per_10k']} s per 10k (qhull), {rows[-1]['lp_s_per_10k']} s (LP)",
+            file=sys.stderr,
+        )
     res = dict(benchmark="grasp-quality", machine=platform.platform(), rows=rows)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
@@ -386,8 +512,9 @@ def run_grasp_quality(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m eval.bench", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m eval.bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     sc = sub.add_parser("scenes", help="CPU and MJX speed, contacts, compile time, wrist drive comparison")
     sc.add_argument("--tasks", default="all")
@@ -423,8 +550,11 @@ def main(argv: list[str] | None = None) -> int:
     gq.add_argument("--out", default=None)
     args = parser.parse_args(argv)
     if args.command in ("grasp-quality", "reproduce"):
-        run, fmt = (run_grasp_quality, format_grasp_quality) if args.command == "grasp-quality" else \
-            (run_reproduce, format_reproduce)
+        run, fmt = (
+            (run_grasp_quality, format_grasp_quality)
+            if args.command == "grasp-quality"
+            else (run_reproduce, format_reproduce)
+        )
         try:
             result = run(args)
         except (ValueError, FileNotFoundError) as e:

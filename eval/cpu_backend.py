@@ -20,16 +20,39 @@ from mjx_scenes.scene import Scene
 from .reproduce import Policy, PolicyArrays, cpu_policy_step, cpu_reproduction, cpu_start
 
 
-def run_cpu(scene: Scene, policy: Policy, arrays: PolicyArrays, pos: np.ndarray, quat: np.ndarray, wins: np.ndarray,
-            horizon: int, keep_qpos: int = 0, progress: bool = True, desc: str = "reproduce (CPU MuJoCo)") -> dict[str, Any]:
+def run_cpu(
+    scene: Scene,
+    policy: Policy,
+    arrays: PolicyArrays,
+    pos: np.ndarray,
+    quat: np.ndarray,
+    wins: np.ndarray,
+    horizon: int,
+    keep_qpos: int = 0,
+    progress: bool = True,
+    desc: str = "reproduce (CPU MuJoCo)",
+) -> dict[str, Any]:
     """All envs in CPU MuJoCo: per-env end results as arrays (run.run_batches' fields), the grasp
     contacts of each env (`snaps`), the first `keep_qpos` envs' states per control step."""
     from tqdm import tqdm
 
     sim, act = CpuSim(scene), cpu_policy_step(policy)
     n = len(pos)
-    out: dict[str, list] = {k: [] for k in ("grasp_step", "release_step", "success", "position_error", "tilt_deg",
-                                            "touching_target", "fell_off", "numerical", "qpos", "snaps")}
+    out: dict[str, list] = {
+        k: []
+        for k in (
+            "grasp_step",
+            "release_step",
+            "success",
+            "position_error",
+            "tilt_deg",
+            "touching_target",
+            "fell_off",
+            "numerical",
+            "qpos",
+            "snaps",
+        )
+    }
     t0 = time.perf_counter()
     obs, carry = cpu_start(sim, policy, arrays, pos[0].astype(float), quat[0].astype(float), wins[0])
     act(arrays, carry, obs)  # the policy's one compile, timed apart from the run
@@ -38,14 +61,21 @@ def run_cpu(scene: Scene, policy: Policy, arrays: PolicyArrays, pos: np.ndarray,
     for i in tqdm(range(n), desc=desc, unit="env", disable=not progress):
         states: list[np.ndarray] = []
         log = (lambda c, rep: states.append(sim.data.qpos.copy())) if i < keep_qpos else None  # noqa: E731
-        r = cpu_reproduction(sim, policy, pos[i].astype(float), quat[i].astype(float), wins[i], horizon, act, arrays,
-                             on_step=log)
+        r = cpu_reproduction(
+            sim, policy, pos[i].astype(float), quat[i].astype(float), wins[i], horizon, act, arrays, on_step=log
+        )
         g = r["goal"]
-        for f, v in (("grasp_step", r["grasp_step"]), ("release_step", r["release_step"]),
-                     ("success", bool(g.success)),
-                     ("position_error", float(g.position_error)), ("tilt_deg", float(g.tilt_deg)),
-                     ("touching_target", bool(g.touching_target)), ("fell_off", bool(g.fell_off)),
-                     ("numerical", bool(r["numerical"])), ("snaps", r["snap"])):
+        for f, v in (
+            ("grasp_step", r["grasp_step"]),
+            ("release_step", r["release_step"]),
+            ("success", bool(g.success)),
+            ("position_error", float(g.position_error)),
+            ("tilt_deg", float(g.tilt_deg)),
+            ("touching_target", bool(g.touching_target)),
+            ("fell_off", bool(g.fell_off)),
+            ("numerical", bool(r["numerical"])),
+            ("snaps", r["snap"]),
+        ):
             out[f].append(v)
         if i < keep_qpos:  # a numerical failure stops early: its last state stands for the rest
             states += [states[-1]] * (horizon - len(states)) if states else []

@@ -60,8 +60,9 @@ def nearest_ahead(path: np.ndarray, pos: np.ndarray, start: int, ahead: int) -> 
     return start + int(np.argmin(np.linalg.norm(path[start:stop] - pos, axis=1)))
 
 
-def label_rollout(wins: list[np.ndarray], seq: DemoSeq, ahead: int,
-                  near: float = 0.01) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def label_rollout(
+    wins: list[np.ndarray], seq: DemoSeq, ahead: int, near: float = 0.01
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(windows, next iterations, release labels) for the manip steps of one rollout, labelled from
     its demo `seq` (unscaled, the trainer's layout)."""
     manip = seq.manip
@@ -81,8 +82,13 @@ def label_rollout(wins: list[np.ndarray], seq: DemoSeq, ahead: int,
         # let go where the demo let go: past its release row *and* within `near` of its pose there
         # (the clock alone labelled "release" wherever the loop's object happened to be: misplaced)
         at = seq.release_row - seq.grasp_row
-        ls.append(float(seq.release_row >= 0 and nxt >= at
-                        and np.linalg.norm(w[-1, DELTA_P] - path[min(at, len(path) - 1)]) < near))
+        ls.append(
+            float(
+                seq.release_row >= 0
+                and nxt >= at
+                and np.linalg.norm(w[-1, DELTA_P] - path[min(at, len(path) - 1)]) < near
+            )
+        )
     if not xs:
         return np.zeros((0, WINDOW, N_FEATURES)), np.zeros((0, N_FEATURES)), np.zeros(0, np.float32)
     return np.stack(xs), np.stack(ys), np.asarray(ls, np.float32)
@@ -135,8 +141,16 @@ def place_goal(seqs: list[DemoSeq]) -> PlaceGoal:
     # sideways into the target
     approach = max(0.02, float(np.median(heights))) if heights else 0.05
     top_h, top_side = np.median(np.asarray(tops), axis=0)
-    return PlaceGoal(dp_r, q_r, up, approach, max(approach, float(top_h)), max(0.01, float(top_side)),
-                     float(np.median(steps)) if steps else 0.02, float(np.median(moving_turns)) if moving_turns else 0.1)
+    return PlaceGoal(
+        dp_r,
+        q_r,
+        up,
+        approach,
+        max(approach, float(top_h)),
+        max(0.01, float(top_side)),
+        float(np.median(steps)) if steps else 0.02,
+        float(np.median(moving_turns)) if moving_turns else 0.1,
+    )
 
 
 def planner_label(w: np.ndarray, goal: PlaceGoal, near: float, lead: int = 1) -> tuple[np.ndarray, float]:
@@ -167,8 +181,9 @@ def planner_label(w: np.ndarray, goal: PlaceGoal, near: float, lead: int = 1) ->
     return y, float(np.linalg.norm(off) < near)
 
 
-def rollout_manip_windows(workdir: str, data: str, names: list[str], horizon: int,
-                          progress: bool = True) -> tuple[dict[str, list[np.ndarray]], dict[str, Any]]:
+def rollout_manip_windows(
+    workdir: str, data: str, names: list[str], horizon: int, progress: bool = True
+) -> tuple[dict[str, list[np.ndarray]], dict[str, Any]]:
     """The manip net's windows along closed-loop rollouts from each named demo's own spawn and start
     (CPU MuJoCo, the evaluator's policy and scene), until the release is decided or the horizon."""
     from tqdm import tqdm
@@ -197,8 +212,17 @@ def rollout_manip_windows(workdir: str, data: str, names: list[str], horizon: in
             if bool(carry.phase) and not bool(carry.release):
                 wins.append(np.asarray(carry.win, np.float64))
 
-        r = cpu_reproduction(sim, pol, np.asarray(d.object_pos[0], float), np.asarray(d.object_quat[0], float),
-                             it[:WINDOW].astype(np.float32), horizon, act, arrays, on_step=keep)
+        r = cpu_reproduction(
+            sim,
+            pol,
+            np.asarray(d.object_pos[0], float),
+            np.asarray(d.object_quat[0], float),
+            it[:WINDOW].astype(np.float32),
+            horizon,
+            act,
+            arrays,
+            on_step=keep,
+        )
         out[name] = wins
         stats["rollouts"] += 1
         stats["grasped"] += int(r["grasp_step"] >= 0)
@@ -237,7 +261,9 @@ def augmented_manip_data(run: Path, data: str, extra: list[tuple[np.ndarray, np.
     return cfg, mcfg, pd
 
 
-def dagger(workdir: str, data: str, out: str, cfg: DaggerConfig = DaggerConfig(), progress: bool = True) -> dict[str, Any]:
+def dagger(
+    workdir: str, data: str, out: str, cfg: DaggerConfig = DaggerConfig(), progress: bool = True
+) -> dict[str, Any]:
     """`iterations` rounds of rollouts, labels and a retrained manip net; each round's workdir is
     `out`/iter_<k> (a complete run: evaluate it with `eval reproduce --workdir`)."""
     from train.experiment import load_config, load_trained, net_model, split_sequences
@@ -271,17 +297,41 @@ def dagger(workdir: str, data: str, out: str, cfg: DaggerConfig = DaggerConfig()
         ecfg, mcfg, pd = augmented_manip_data(dst, data, extra)
         init = load_trained(src, "manip").params if cfg.fine_tune else None
         _, res = Trainer("manip", mcfg, ecfg.optim, pd, ecfg.seed + k, dst, progress, init_params=init).fit()
-        rounds.append(dict(iteration=k, workdir=str(dst), added_windows=int(sum(len(e[0]) for e in extra)),
-                           rollouts=stats, manip_epochs=res.epochs, manip_valid=round(res.best_valid_loss, 5)))
+        rounds.append(
+            dict(
+                iteration=k,
+                workdir=str(dst),
+                added_windows=int(sum(len(e[0]) for e in extra)),
+                rollouts=stats,
+                manip_epochs=res.epochs,
+                manip_valid=round(res.best_valid_loss, 5),
+            )
+        )
         src = dst
-    summary = dict(workdir=str(workdir), data=str(data), out=str(out), horizon=horizon, expert=cfg.expert,
-                   fine_tune=cfg.fine_tune,
-                   place_goal=None if goal is None else {k: np.asarray(v).tolist() for k, v in asdict(goal).items()},
-                   rounds=rounds,
-                   seconds=round(time.perf_counter() - t0, 1))
+    summary = dict(
+        workdir=str(workdir),
+        data=str(data),
+        out=str(out),
+        horizon=horizon,
+        expert=cfg.expert,
+        fine_tune=cfg.fine_tune,
+        place_goal=None if goal is None else {k: np.asarray(v).tolist() for k, v in asdict(goal).items()},
+        rounds=rounds,
+        seconds=round(time.perf_counter() - t0, 1),
+    )
     Path(out).mkdir(parents=True, exist_ok=True)
     (Path(out) / "dagger.json").write_text(json.dumps(summary, indent=1))
     return summary
 
 
-__all__ = ["EXPERTS", "DaggerConfig", "PlaceGoal", "place_goal", "planner_label", "dagger", "label_rollout", "nearest_ahead", "rollout_manip_windows"]
+__all__ = [
+    "EXPERTS",
+    "DaggerConfig",
+    "PlaceGoal",
+    "place_goal",
+    "planner_label",
+    "dagger",
+    "label_rollout",
+    "nearest_ahead",
+    "rollout_manip_windows",
+]

@@ -49,19 +49,30 @@ def trace_env(p: Any, i: int, act: Any, predict: Any, arrays: Any, sim: CpuSim) 
         phase = bool(np.asarray(carry.phase)) or bool(rep.grasped)
         ref = np.asarray(pol.target_pos) if phase else op
         s_frozen = float(sum_sensors(cmd.channels, np.asarray(st.frozen))) if bool(st.held) else None
-        rows.append(dict(step=k, phase="manip" if phase else "reach", distance=float(np.linalg.norm(ref - hp)),
-                         object_to_target=float(np.linalg.norm(op - np.asarray(pol.target_pos))),
-                         channel_sum=float(np.sum(cmd.channels)), frozen_sum=s_frozen,
-                         grip_ref=float(st.grip_ref) if bool(st.held) else None,
-                         release_at=float(st.grip_ref) - scene.rules.release_drop if bool(st.held) else None,
-                         event_p=float(jax.nn.sigmoid(jnp.float32(z))), touch=np.asarray(rep.touch, int).tolist(),
-                         grasped=bool(rep.grasped), released=bool(rep.released), held=bool(st.held)))
+        rows.append(
+            dict(
+                step=k,
+                phase="manip" if phase else "reach",
+                distance=float(np.linalg.norm(ref - hp)),
+                object_to_target=float(np.linalg.norm(op - np.asarray(pol.target_pos))),
+                channel_sum=float(np.sum(cmd.channels)),
+                frozen_sum=s_frozen,
+                grip_ref=float(st.grip_ref) if bool(st.held) else None,
+                release_at=float(st.grip_ref) - scene.rules.release_drop if bool(st.held) else None,
+                event_p=float(jax.nn.sigmoid(jnp.float32(z))),
+                touch=np.asarray(rep.touch, int).tolist(),
+                grasped=bool(rep.grasped),
+                released=bool(rep.released),
+                held=bool(st.held),
+            )
+        )
         if rep.numerical_failure:
             break
     g = sim.goal()
     grasp, release = first_step(grasped), first_step(released)
-    outcome = classify_outcome(bool(g.success), grasp >= 0, release >= 0, bool(g.touching_target), bool(g.fell_off),
-                               sim.numerical_failure)
+    outcome = classify_outcome(
+        bool(g.success), grasp >= 0, release >= 0, bool(g.touching_target), bool(g.fell_off), sim.numerical_failure
+    )
     if outcome == "success":
         onset = None
     elif outcome == "never_grasped":
@@ -70,8 +81,16 @@ def trace_env(p: Any, i: int, act: Any, predict: Any, arrays: Any, sim: CpuSim) 
         onset = len(rows) - 1
     else:
         onset = release if release >= 0 else grasp
-    return dict(env=i, start_demo=p.used[p.starts[i]], outcome=outcome, grasp_step=grasp, release_step=release,
-                failure_onset_step=onset, position_error=float(g.position_error), steps=rows)
+    return dict(
+        env=i,
+        start_demo=p.used[p.starts[i]],
+        outcome=outcome,
+        grasp_step=grasp,
+        release_step=release,
+        failure_onset_step=onset,
+        position_error=float(g.position_error),
+        steps=rows,
+    )
 
 
 def demo_spawns(ds: Any) -> np.ndarray:
@@ -85,8 +104,12 @@ def nearest_demo(p: Any, i: int, spawns: np.ndarray) -> dict[str, Any]:
     j = int(np.argmin(np.linalg.norm(spawns - p.pos[i, :2], axis=1)))
     demo = ds.load(j)
     it = iteration(demo, p.policy.convention)
-    return dict(name=ds.names()[j], grasp_row=demo.grasp_row, distance=np.linalg.norm(it[:, DELTA_P], axis=1).tolist(),
-                channel_sum=it[:, CHANNELS].sum(1).tolist())
+    return dict(
+        name=ds.names()[j],
+        grasp_row=demo.grasp_row,
+        distance=np.linalg.norm(it[:, DELTA_P], axis=1).tolist(),
+        channel_sum=it[:, CHANNELS].sum(1).tolist(),
+    )
 
 
 def prediction_curves(workdir: str, data: str, names: list[str], horizon: int) -> dict[str, Any]:
@@ -108,7 +131,7 @@ def prediction_curves(workdir: str, data: str, names: list[str], horizon: int) -
             win = rows[:WINDOW].astype(np.float32)
             for k, t in enumerate(range(WINDOW, min(len(rows), WINDOW + horizon))):
                 free = np.asarray(f(jnp.asarray(win)))
-                forced = np.asarray(f(jnp.asarray(rows[t - WINDOW:t].astype(np.float32))))
+                forced = np.asarray(f(jnp.asarray(rows[t - WINDOW : t].astype(np.float32))))
                 fr[k].append(free - rows[t])
                 tf[k].append(forced - rows[t])
                 win = np.concatenate([win[1:], free[None]]).astype(np.float32)
@@ -116,14 +139,19 @@ def prediction_curves(workdir: str, data: str, names: list[str], horizon: int) -
         def curve(errs: list[list[np.ndarray]], sl: slice, scale: float) -> list[float | None]:
             return [round(scale * float(np.sqrt(np.mean(np.stack(e)[:, sl] ** 2))), 3) if e else None for e in errs]
 
-        out[net] = dict(demos=len(seqs), teacher_forced_channels=curve(tf, CHANNELS, 1.0),
-                        free_running_channels=curve(fr, CHANNELS, 1.0),
-                        teacher_forced_position_mm=curve(tf, DELTA_P, 1000.0),
-                        free_running_position_mm=curve(fr, DELTA_P, 1000.0))
+        out[net] = dict(
+            demos=len(seqs),
+            teacher_forced_channels=curve(tf, CHANNELS, 1.0),
+            free_running_channels=curve(fr, CHANNELS, 1.0),
+            teacher_forced_position_mm=curve(tf, DELTA_P, 1000.0),
+            free_running_position_mm=curve(fr, DELTA_P, 1000.0),
+        )
     return out
 
 
-def diagnose(workdir: str, data: str, cfg: EvalConfig, envs: int, out: str | None, progress: bool = True) -> dict[str, Any]:
+def diagnose(
+    workdir: str, data: str, cfg: EvalConfig, envs: int, out: str | None, progress: bool = True
+) -> dict[str, Any]:
     from tqdm import tqdm
 
     p = prepare(workdir, data, cfg)
@@ -137,8 +165,15 @@ def diagnose(workdir: str, data: str, cfg: EvalConfig, envs: int, out: str | Non
         traces.append(t)
     # p.cfg, not cfg: prepare() resolves the automatic horizon (0) to the data's
     curves = prediction_curves(workdir, data, p.used, min(p.cfg.horizon, 40))
-    res = dict(workdir=workdir, data=data, policy=p.policy.loop.name, horizon=p.cfg.horizon,
-               release_drop=p.scene.rules.release_drop, envs=traces, prediction=curves)
+    res = dict(
+        workdir=workdir,
+        data=data,
+        policy=p.policy.loop.name,
+        horizon=p.cfg.horizon,
+        release_drop=p.scene.rules.release_drop,
+        envs=traces,
+        prediction=curves,
+    )
     if out:
         o = Path(out)
         o.mkdir(parents=True, exist_ok=True)
@@ -161,8 +196,9 @@ def plot(res: dict[str, Any], path: Path) -> Path:
         nd = t["nearest_demo"]["distance"][WINDOW:]
         ax[0].plot(range(len(nd)), nd, ls=":", color=line.get_color())
         ax[1].plot(k, [r["frozen_sum"] if r["frozen_sum"] is not None else np.nan for r in s], color=line.get_color())
-        ax[1].plot(k, [r["release_at"] if r["release_at"] is not None else np.nan for r in s], ls="--",
-                   color=line.get_color())
+        ax[1].plot(
+            k, [r["release_at"] if r["release_at"] is not None else np.nan for r in s], ls="--", color=line.get_color()
+        )
         if t["failure_onset_step"] is not None:
             ax[0].axvline(t["failure_onset_step"], color=line.get_color(), alpha=0.3)
     ax[0].set(title="hand to reference (solid) vs nearest demo (dotted)", xlabel="control step", ylabel="m")
@@ -183,18 +219,26 @@ def format_diagnose(res: dict[str, Any]) -> str:
     lines = [f"diagnose {res['workdir']} ({res['policy']} loop, horizon {res['horizon']})"]
     for t in res["envs"]:
         s = t["steps"]
-        closest = min(r["distance"] for r in s if r["phase"] == "reach") if any(r["phase"] == "reach" for r in s) else None
-        lines.append(f"  env {t['env']:3d} from {t['start_demo']}: {t['outcome']:<14} grasp step {t['grasp_step']:4d}"
-                     f"  release step {t['release_step']:4d}  failure begins at {t['failure_onset_step']}"
-                     f"  closest reach distance {closest if closest is None else round(closest, 3)} m"
-                     f"  (nearest demo {t['nearest_demo']['name']}, grasp row {t['nearest_demo']['grasp_row']})")
+        closest = (
+            min(r["distance"] for r in s if r["phase"] == "reach") if any(r["phase"] == "reach" for r in s) else None
+        )
+        lines.append(
+            f"  env {t['env']:3d} from {t['start_demo']}: {t['outcome']:<14} grasp step {t['grasp_step']:4d}"
+            f"  release step {t['release_step']:4d}  failure begins at {t['failure_onset_step']}"
+            f"  closest reach distance {closest if closest is None else round(closest, 3)} m"
+            f"  (nearest demo {t['nearest_demo']['name']}, grasp row {t['nearest_demo']['grasp_row']})"
+        )
     for net, c in res["prediction"].items():
+
         def at(v: list, k: int) -> Any:
             return v[k] if k < len(v) else None
-        lines.append(f"  {net} net, {c['demos']} held-out demos, position error mm at 1/5/20 steps ahead: teacher-forced "
-                     f"{at(c['teacher_forced_position_mm'], 0)}/{at(c['teacher_forced_position_mm'], 4)}/"
-                     f"{at(c['teacher_forced_position_mm'], 19)}, free-running {at(c['free_running_position_mm'], 0)}/"
-                     f"{at(c['free_running_position_mm'], 4)}/{at(c['free_running_position_mm'], 19)}")
+
+        lines.append(
+            f"  {net} net, {c['demos']} held-out demos, position error mm at 1/5/20 steps ahead: teacher-forced "
+            f"{at(c['teacher_forced_position_mm'], 0)}/{at(c['teacher_forced_position_mm'], 4)}/"
+            f"{at(c['teacher_forced_position_mm'], 19)}, free-running {at(c['free_running_position_mm'], 0)}/"
+            f"{at(c['free_running_position_mm'], 4)}/{at(c['free_running_position_mm'], 19)}"
+        )
     if "plot" in res:
         lines.append(f"  plot: {res['plot']}")
     return "\n".join(lines)

@@ -14,12 +14,20 @@ def physics_flags(p: argparse.ArgumentParser) -> None:
     """The solver settings of eval.run.EvalConfig; left out, its defaults (the recorder's)."""
     from record.cli_errors import positive_float, positive_int
 
-    p.add_argument("--timestep", type=positive_float, default=None,
-                   help="physics step, s (divides the 0.2 s period; default 0.005)")
+    p.add_argument(
+        "--timestep",
+        type=positive_float,
+        default=None,
+        help="physics step, s (divides the 0.2 s period; default 0.005)",
+    )
     p.add_argument("--solver-iterations", type=positive_int, default=None, help="default 10")
     p.add_argument("--ls-iterations", type=positive_int, default=None, help="line-search iterations (default 10)")
-    p.add_argument("--carry", choices=CARRY_MODES, default=None,
-                   help="how a held object follows the hand: kinematic (as Unity; default) or weld (the soft weld)")
+    p.add_argument(
+        "--carry",
+        choices=CARRY_MODES,
+        default=None,
+        help="how a held object follows the hand: kinematic (as Unity; default) or weld (the soft weld)",
+    )
 
 
 def solver_overrides(args: argparse.Namespace) -> dict[str, Any]:
@@ -96,7 +104,13 @@ def keypose_flags(far: float, near: float, arrive: float, imported: bool) -> str
     k = (far, near, arrive)
     if far == 0:
         return "--keypose off"
-    s = "" if k == KEYPOSE_DEFAULT else "--keypose only" if k == KEYPOSE_ONLY else "--keypose " + ",".join(repr(float(v)) for v in k)
+    s = (
+        ""
+        if k == KEYPOSE_DEFAULT
+        else "--keypose only"
+        if k == KEYPOSE_ONLY
+        else "--keypose " + ",".join(repr(float(v)) for v in k)
+    )
     return f"{s} --keypose-imported".strip() if imported else s
 
 
@@ -105,6 +119,8 @@ def check_keypose(far: float, near: float, arrive: float) -> None:
     import math
 
     if not all(math.isfinite(v) and v >= 0 for v in (far, near, arrive)):
-        raise ValueError(f"keypose servo (far {far}, near {near}, arrive {arrive}): distances must be finite and >= 0 m")
+        raise ValueError(
+            f"keypose servo (far {far}, near {near}, arrive {arrive}): distances must be finite and >= 0 m"
+        )
     if far > 0 and not near < far:
         raise ValueError(f"keypose servo: near ({near} m) must be less than far ({far} m); far 0 turns it off")

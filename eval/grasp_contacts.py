@@ -33,8 +33,9 @@ def object_radius(scene: Scene) -> float:
     return float(max(np.linalg.norm(m.geom_pos[g] - ipos) + m.geom_rbound[g] for g in ids))
 
 
-def object_frame_contacts(scene: Scene, snap: dict[str, np.ndarray], margin: float = TOUCH_MARGIN
-                          ) -> tuple[np.ndarray, np.ndarray]:
+def object_frame_contacts(
+    scene: Scene, snap: dict[str, np.ndarray], margin: float = TOUCH_MARGIN
+) -> tuple[np.ndarray, np.ndarray]:
     """Hand-object contacts of a snapshot -> points relative to the centre of mass and inward unit
     normals, both in the object frame."""
     geom, dist = np.asarray(snap["geom"]).reshape(-1, 2), np.asarray(snap["dist"]).reshape(-1)
@@ -50,8 +51,13 @@ def object_frame_contacts(scene: Scene, snap: dict[str, np.ndarray], margin: flo
     return p, n @ rot
 
 
-def snap_closure(scene: Scene, snap: dict[str, np.ndarray] | None, mu: float = THESIS_MU, k: int = THESIS_EDGES,
-                 radius: float | None = None) -> tuple[Closure, int]:
+def snap_closure(
+    scene: Scene,
+    snap: dict[str, np.ndarray] | None,
+    mu: float = THESIS_MU,
+    k: int = THESIS_EDGES,
+    radius: float | None = None,
+) -> tuple[Closure, int]:
     if snap is None:
         return Closure(False, 0.0, 0.0, 0, 6, "no grasp"), 0
     p, n = object_frame_contacts(scene, snap)
@@ -59,9 +65,15 @@ def snap_closure(scene: Scene, snap: dict[str, np.ndarray] | None, mu: float = T
     return grasp_closure(p, n, np.zeros(3), mu, k, scale), len(p)
 
 
-def dataset_grasp_quality(path: str, mu: float = THESIS_MU, k: int = THESIS_EDGES, pin_until_grasp: bool = True,
-                          demos: list[int] | None = None, progress: bool = True, keep_contacts: bool = False
-                          ) -> dict[str, Any]:
+def dataset_grasp_quality(
+    path: str,
+    mu: float = THESIS_MU,
+    k: int = THESIS_EDGES,
+    pin_until_grasp: bool = True,
+    demos: list[int] | None = None,
+    progress: bool = True,
+    keep_contacts: bool = False,
+) -> dict[str, Any]:
     """Replay each demo in CPU MuJoCo up to its grasp and judge the contacts there: the rule's grasp
     if it fired by the recorded grasp row, else the contacts at the recorded grasp row itself."""
     from tqdm import tqdm
@@ -99,13 +111,34 @@ def dataset_grasp_quality(path: str, mu: float = THESIS_MU, k: int = THESIS_EDGE
         closures.append(cl)
         rows.append(dict(demo=ds.names()[i], source=source, contacts=m, **asdict(cl)))
     extra = dict(contacts=contacts) if keep_contacts else {}
-    return dict(dataset=str(path), task=scene.task.name, haptic=ds.manifest.haptic, mu=mu, edges=k,
-                torque_scale=1.0 / radius, **extra, pin_until_grasp=pin_until_grasp,
-                from_rule=sum(r["source"] == "rule" for r in rows), **summarize_closures(closures),
-                judge_seconds_per_10k=round(1e4 * judge_s / max(1, len(rows)), 2), per_demo=rows)
+    return dict(
+        dataset=str(path),
+        task=scene.task.name,
+        haptic=ds.manifest.haptic,
+        mu=mu,
+        edges=k,
+        torque_scale=1.0 / radius,
+        **extra,
+        pin_until_grasp=pin_until_grasp,
+        from_rule=sum(r["source"] == "rule" for r in rows),
+        **summarize_closures(closures),
+        judge_seconds_per_10k=round(1e4 * judge_s / max(1, len(rows)), 2),
+        per_demo=rows,
+    )
 
 
 def batch_snaps(snap: Any, k: int) -> list[dict[str, np.ndarray] | None]:
     """A batched ContactSnap (host arrays, leading env axis) -> one dict per env (None: never grasped)."""
-    return [dict(pos=snap.pos[i], normal=snap.normal[i], geom=snap.geom[i], dist=snap.dist[i], com=snap.com[i],
-                 rot=snap.rot[i]) if bool(snap.valid[i]) else None for i in range(k)]
+    return [
+        dict(
+            pos=snap.pos[i],
+            normal=snap.normal[i],
+            geom=snap.geom[i],
+            dist=snap.dist[i],
+            com=snap.com[i],
+            rot=snap.rot[i],
+        )
+        if bool(snap.valid[i])
+        else None
+        for i in range(k)
+    ]

@@ -44,8 +44,14 @@ def tangent_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t1, np.cross(n, t1)
 
 
-def primitive_wrenches(points: np.ndarray, normals: np.ndarray, com: np.ndarray, mu: float = THESIS_MU,
-                       k: int = THESIS_EDGES, torque_scale: float = 1.0) -> np.ndarray:
+def primitive_wrenches(
+    points: np.ndarray,
+    normals: np.ndarray,
+    com: np.ndarray,
+    mu: float = THESIS_MU,
+    k: int = THESIS_EDGES,
+    torque_scale: float = 1.0,
+) -> np.ndarray:
     """Contacts (m, 3) or planar (m, 2) with inward normals -> (m * k, 6) or (m * k, 3) wrenches.
     mu = 0 gives one edge per contact (the normal itself, frictionless)."""
     p, n = np.atleast_2d(np.asarray(points, float)), np.atleast_2d(np.asarray(normals, float))
@@ -119,13 +125,20 @@ def lp_closure(w: np.ndarray, tol: float = 1e-9) -> bool:
     b_eq = np.zeros(dim + 1)
     b_eq[dim] = 1.0
     a_ub = np.concatenate([-np.eye(m), np.ones((m, 1))], 1)  # t - l_i <= 0
-    res = linprog(c, A_ub=a_ub, b_ub=np.zeros(m), A_eq=a_eq, b_eq=b_eq,
-                  bounds=[(0, None)] * m + [(None, None)], method="highs")
+    res = linprog(
+        c, A_ub=a_ub, b_ub=np.zeros(m), A_eq=a_eq, b_eq=b_eq, bounds=[(0, None)] * m + [(None, None)], method="highs"
+    )
     return bool(res.status == 0 and -res.fun > tol)
 
 
-def grasp_closure(points: np.ndarray, normals: np.ndarray, com: np.ndarray, mu: float = THESIS_MU,
-                  k: int = THESIS_EDGES, torque_scale: float = 1.0) -> Closure:
+def grasp_closure(
+    points: np.ndarray,
+    normals: np.ndarray,
+    com: np.ndarray,
+    mu: float = THESIS_MU,
+    k: int = THESIS_EDGES,
+    torque_scale: float = 1.0,
+) -> Closure:
     if len(np.atleast_2d(points)) == 0 or np.size(points) == 0:
         return Closure(False, 0.0, 0.0, 0, 6, "no contacts")
     return hull_closure(primitive_wrenches(points, normals, com, mu, k, torque_scale))
@@ -201,7 +214,12 @@ def summarize_closures(results: list[Closure]) -> dict[str, Any]:
     k = sum(r.force_closure for r in results)
     lo, hi = wilson(k, n)
     eps = [r.epsilon for r in results]
-    return dict(n=n, force_closure=k, rate=round(k / max(1, n), 4), wilson95=[round(lo, 4), round(hi, 4)],
-                mean_epsilon=round(float(np.mean(eps)) if n else 0.0, 5),
-                mean_epsilon_closed=round(float(np.mean([r.epsilon for r in results if r.force_closure])) if k else 0.0, 5),
-                mean_volume=float(np.mean([r.volume for r in results])) if n else 0.0)
+    return dict(
+        n=n,
+        force_closure=k,
+        rate=round(k / max(1, n), 4),
+        wilson95=[round(lo, 4), round(hi, 4)],
+        mean_epsilon=round(float(np.mean(eps)) if n else 0.0, 5),
+        mean_epsilon_closed=round(float(np.mean([r.epsilon for r in results if r.force_closure])) if k else 0.0, 5),
+        mean_volume=float(np.mean([r.volume for r in results])) if n else 0.0,
+    )

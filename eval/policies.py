@@ -159,9 +159,23 @@ class ThesisLoop:
         f = jnp.float32
         no, one = jnp.asarray(False), jnp.asarray(IDENTITY_QUAT, f)
         far = jnp.full(3, 1e3, f)
-        return LoopCarry(win0.astype(f), no, jnp.asarray(True), jnp.zeros(N_CHANNELS, f), no, no, jnp.zeros(3, f), one,
-                         jnp.zeros(3, f), one, far, far, jnp.zeros((self.n_plan, N_POSE), f), jnp.zeros(self.n_plan, f),
-                         jnp.zeros(2, bool))
+        return LoopCarry(
+            win0.astype(f),
+            no,
+            jnp.asarray(True),
+            jnp.zeros(N_CHANNELS, f),
+            no,
+            no,
+            jnp.zeros(3, f),
+            one,
+            jnp.zeros(3, f),
+            one,
+            far,
+            far,
+            jnp.zeros((self.n_plan, N_POSE), f),
+            jnp.zeros(self.n_plan, f),
+            jnp.zeros(2, bool),
+        )
 
     @property
     def n_plan(self) -> int:
@@ -172,8 +186,9 @@ class ThesisLoop:
         """The measured iteration joins the window (in the manip frame once grasped; at the grasp the
         window is rebuilt by the phase start)."""
         conv = self.convention
-        it_r = iteration_from_poses(obs.channels, obs.hand_pos, obs.hand_quat, obs.obj_pos, obs.obj_quat, a.c_obj, conv,
-                                    jnp)
+        it_r = iteration_from_poses(
+            obs.channels, obs.hand_pos, obs.hand_quat, obs.obj_pos, obs.obj_quat, a.c_obj, conv, jnp
+        )
         m_pos, m_quat = (obs.obj_pos, obs.obj_quat) if self.manip_frame == "object" else (obs.hand_pos, obs.hand_quat)
         it_m = iteration_from_poses(obs.channels, m_pos, m_quat, a.target_pos, a.target_quat, a.c_tgt, conv, jnp)
         switch = obs.grasped & ~c.phase & ~c.fresh
@@ -183,10 +198,17 @@ class ThesisLoop:
         grip = jnp.where(switch, obs.channels, c.grip)
         rel_quat = quat_mul(quat_conj(obs.hand_quat, jnp), obs.obj_quat, jnp)
         rel_pos = quat_rotate(quat_conj(obs.hand_quat, jnp), obs.obj_pos - obs.hand_pos, jnp)
-        return c._replace(win=win.astype(c.win.dtype), phase=phase, fresh=jnp.asarray(False), grip=grip,
-                          rel_pos=jnp.where(switch, rel_pos, c.rel_pos), rel_quat=jnp.where(switch, rel_quat, c.rel_quat),
-                          # a new phase, a new frame: the reach net's plans do not carry over
-                          plan=jnp.where(switch, 0.0, c.plan), plan_weight=jnp.where(switch, 0.0, c.plan_weight))
+        return c._replace(
+            win=win.astype(c.win.dtype),
+            phase=phase,
+            fresh=jnp.asarray(False),
+            grip=grip,
+            rel_pos=jnp.where(switch, rel_pos, c.rel_pos),
+            rel_quat=jnp.where(switch, rel_quat, c.rel_quat),
+            # a new phase, a new frame: the reach net's plans do not carry over
+            plan=jnp.where(switch, 0.0, c.plan),
+            plan_weight=jnp.where(switch, 0.0, c.plan_weight),
+        )
 
     def predict_all(self, a: Any, c: LoopCarry) -> tuple[Any, Any, Any, Any]:
         """The current phase's net: the next iteration, the event logit, its chunk padded to (C, 7)
@@ -211,7 +233,7 @@ class ThesisLoop:
         if self.n_plan == 1 or not self.temporal_ensemble:
             return it, z, c
         pose, plan, weight = ensemble_plan(c.plan, c.plan_weight, chunk, valid.astype(chunk.dtype))
-        return jnp.concatenate([it[:POSE.start], pose]), z, c._replace(plan=plan, plan_weight=weight)
+        return jnp.concatenate([it[: POSE.start], pose]), z, c._replace(plan=plan, plan_weight=weight)
 
     def frame_pose(self, a: Any, c: LoopCarry, it: Any, obs: Observation) -> tuple[Any, Any]:
         """The world pose an iteration asks for: the hand's while reaching; after the grasp the manip
@@ -228,7 +250,9 @@ class ThesisLoop:
         """The wrist pose that puts the manip frame at (p, q)."""
         if self.manip_frame != "object":
             return p, q
-        q_h = quat_mul(q, quat_conj(c.rel_quat, jnp), jnp)  # the held object's pose asked for: the hand that puts it there
+        q_h = quat_mul(
+            q, quat_conj(c.rel_quat, jnp), jnp
+        )  # the held object's pose asked for: the hand that puts it there
         p_h = p - quat_rotate(q_h, c.rel_pos, jnp)
         return jnp.where(c.phase, p_h, p), jnp.where(c.phase, q_h, q)
 
@@ -300,7 +324,7 @@ class GroundedLoop(ThesisLoop):
         to_key = jnp.linalg.norm(frame_pos - kp)
         arrived = on & (self.keypose_arrive > 0) & (to_key < self.keypose_arrive)
         fire = (jax.nn.sigmoid(z) > self.threshold) & (~on | (to_key < self.keypose_far))
-        still = lambda now, last: jnp.sum((now - last) ** 2) < self.settle ** 2  # noqa: E731
+        still = lambda now, last: jnp.sum((now - last) ** 2) < self.settle**2  # noqa: E731
         latch = jnp.asarray([self.latch_close, self.latch_release])
         armed = c.armed | (latch & jnp.stack([~c.phase & fire, c.phase & fire]))
         decided = armed | jnp.stack([fire, fire]) | arrived
@@ -320,14 +344,29 @@ class GroundedLoop(ThesisLoop):
         hold_pos = jnp.where(newly, obs.hand_pos, c.hold_pos)
         hold_quat = jnp.where(newly, obs.hand_quat, c.hold_quat)
         hp, hq = jnp.where(held, hold_pos, hp), jnp.where(held, hold_quat, hq)
-        return Command(hp, hq, ch), c._replace(close=close, release=release, hold_pos=hold_pos, hold_quat=hold_quat,
-                                               last_hand=obs.hand_pos, last_obj=obs.obj_pos, armed=armed)
+        return Command(hp, hq, ch), c._replace(
+            close=close,
+            release=release,
+            hold_pos=hold_pos,
+            hold_quat=hold_quat,
+            last_hand=obs.hand_pos,
+            last_obj=obs.obj_pos,
+            armed=armed,
+        )
 
 
-def make_policy(name: str, reach_cfg: ModelConfig, manip_cfg: ModelConfig, convention: str,
-                phase_start: str, manip_frame: str = "hand", threshold: float = GroundedLoop.threshold,
-                temporal_ensemble: bool = False, latch: tuple[bool, bool] = (False, False),
-                keypose: tuple[float, float, float] | None = None) -> ThesisLoop:
+def make_policy(
+    name: str,
+    reach_cfg: ModelConfig,
+    manip_cfg: ModelConfig,
+    convention: str,
+    phase_start: str,
+    manip_frame: str = "hand",
+    threshold: float = GroundedLoop.threshold,
+    temporal_ensemble: bool = False,
+    latch: tuple[bool, bool] = (False, False),
+    keypose: tuple[float, float, float] | None = None,
+) -> ThesisLoop:
     """latch: (close, release) decisions kept once made (GroundedLoop.latch_close, latch_release).
     keypose: (far, near, arrive) of the grounded loop's keypose servo; None: its defaults."""
     if name == "thesis":
@@ -341,9 +380,20 @@ def make_policy(name: str, reach_cfg: ModelConfig, manip_cfg: ModelConfig, conve
             raise ValueError(f"event threshold {threshold}: must be a probability strictly between 0 and 1")
         far, near, arrive = KEYPOSE_DEFAULT if keypose is None else keypose
         check_keypose(far, near, arrive)
-        return GroundedLoop(reach_cfg, manip_cfg, convention, phase_start, manip_frame, temporal_ensemble,
-                            threshold=threshold, latch_close=bool(latch[0]), latch_release=bool(latch[1]),
-                            keypose_far=float(far), keypose_near=float(near), keypose_arrive=float(arrive))
+        return GroundedLoop(
+            reach_cfg,
+            manip_cfg,
+            convention,
+            phase_start,
+            manip_frame,
+            temporal_ensemble,
+            threshold=threshold,
+            latch_close=bool(latch[0]),
+            latch_release=bool(latch[1]),
+            keypose_far=float(far),
+            keypose_near=float(near),
+            keypose_arrive=float(arrive),
+        )
     raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(POLICIES)}")
 
 
@@ -352,5 +402,18 @@ def default_policy(manip_cfg: ModelConfig) -> str:
     return "grounded" if manip_cfg.event_head else "thesis"
 
 
-__all__ = ["POLICIES", "WINDOW", "GroundedLoop", "LoopCarry", "Observation", "PolicyFn", "ThesisLoop",
-           "default_policy", "ensemble_plan", "make_policy", "net_output", "net_outputs", "switch_window"]
+__all__ = [
+    "POLICIES",
+    "WINDOW",
+    "GroundedLoop",
+    "LoopCarry",
+    "Observation",
+    "PolicyFn",
+    "ThesisLoop",
+    "default_policy",
+    "ensemble_plan",
+    "make_policy",
+    "net_output",
+    "net_outputs",
+    "switch_window",
+]

@@ -48,29 +48,54 @@ class Policy:
     loop: PolicyFn  # the closed-loop policy function over these nets (eval.policies)
 
 
-def load_policy(workdir: str, data: str, loop: str | None = None, threshold: float = 0.5,
-                temporal_ensemble: bool = False, latch: tuple[bool, bool] = (False, False),
-                keypose: tuple[float, float, float] | None = None, keypose_imported: bool = False) -> Policy:
+def load_policy(
+    workdir: str,
+    data: str,
+    loop: str | None = None,
+    threshold: float = 0.5,
+    temporal_ensemble: bool = False,
+    latch: tuple[bool, bool] = (False, False),
+    keypose: tuple[float, float, float] | None = None,
+    keypose_imported: bool = False,
+) -> Policy:
     """loop: "grounded" or "thesis"; None takes the grounded loop where the manip net has a release
     head, else the thesis' loop. temporal_ensemble: chunked nets execute ACT's ensemble of their chunks."""
     reach, manip = load_trained(workdir, "reach"), load_trained(workdir, "manip")
     ds = Dataset(data)
     reach, manip = with_keyposes(workdir, ds, reach, manip)
     if not keypose_imported:  # another VE's grasp poses: no servo unless asked (train.data.Keypose.imported)
-        reach, manip = (replace(n, keypose=None) if n.keypose is not None and n.keypose.imported else n
-                        for n in (reach, manip))
+        reach, manip = (
+            replace(n, keypose=None) if n.keypose is not None and n.keypose.imported else n for n in (reach, manip)
+        )
     frames = ds.manifest.provenance.get("unity_frames") or {}
     thesis = reach.convention == "thesis"
     # the target's start pose (fixed in every demo), read from a held-out demo: a dataset cut down to
     # its test demos (what travels to a GPU machine) still serves
     d0 = ds.load(json.loads((Path(workdir) / "summary.json").read_text())["test_demos"][0])
-    fn = make_policy(loop or default_policy(manip.model_cfg), reach.model_cfg, manip.model_cfg, reach.convention,
-                     manip.phase_start, manip.manip_frame, threshold, temporal_ensemble, latch, keypose)
+    fn = make_policy(
+        loop or default_policy(manip.model_cfg),
+        reach.model_cfg,
+        manip.model_cfg,
+        reach.convention,
+        manip.phase_start,
+        manip.manip_frame,
+        threshold,
+        temporal_ensemble,
+        latch,
+        keypose,
+    )
     ident = np.asarray(IDENTITY_QUAT)
-    return Policy(reach, manip, reach.convention, manip.phase_start,
-                  np.asarray(frames.get("object", ident), float) if thesis else ident,
-                  np.asarray(frames.get("target", ident), float) if thesis else ident,
-                  d0.target_pos[0].copy(), d0.target_quat[0].copy(), fn)
+    return Policy(
+        reach,
+        manip,
+        reach.convention,
+        manip.phase_start,
+        np.asarray(frames.get("object", ident), float) if thesis else ident,
+        np.asarray(frames.get("target", ident), float) if thesis else ident,
+        d0.target_pos[0].copy(),
+        d0.target_quat[0].copy(),
+        fn,
+    )
 
 
 NO_KEYPOSE = np.concatenate([np.zeros(3), IDENTITY_QUAT]).astype(np.float32)
@@ -102,18 +127,29 @@ class PolicyArrays(NamedTuple):
 
 def policy_arrays(p: Policy) -> PolicyArrays:
     f = lambda x: np.asarray(x, np.float32)  # noqa: E731
-    return PolicyArrays(p.reach.params, p.manip.params, f(p.reach.scaler.lo), f(p.reach.scaler.span),
-                        f(p.manip.scaler.lo), f(p.manip.scaler.span), f(p.c_obj), f(p.c_tgt), f(p.target_pos),
-                        f(p.target_quat), f(_step(p.reach)), f(_step(p.manip)),
-                        f(p.reach.grip if p.reach.grip is not None else p.reach.scaler.hi[CHANNELS]),
-                        f(_key(p.reach)), f(_key(p.manip)),
-                        f([p.reach.keypose is not None, p.manip.keypose is not None]))
+    return PolicyArrays(
+        p.reach.params,
+        p.manip.params,
+        f(p.reach.scaler.lo),
+        f(p.reach.scaler.span),
+        f(p.manip.scaler.lo),
+        f(p.manip.scaler.span),
+        f(p.c_obj),
+        f(p.c_tgt),
+        f(p.target_pos),
+        f(p.target_quat),
+        f(_step(p.reach)),
+        f(_step(p.manip)),
+        f(p.reach.grip if p.reach.grip is not None else p.reach.scaler.hi[CHANNELS]),
+        f(_key(p.reach)),
+        f(_key(p.manip)),
+        f([p.reach.keypose is not None, p.manip.keypose is not None]),
+    )
 
 
 def _key(net: TrainedNet) -> np.ndarray:
     k = net.keypose
     return NO_KEYPOSE if k is None else np.concatenate([k.pos, k.quat])
-
 
 
 def with_keyposes(workdir: str, ds: Dataset, reach: TrainedNet, manip: TrainedNet) -> tuple[TrainedNet, TrainedNet]:
@@ -124,15 +160,21 @@ def with_keyposes(workdir: str, ds: Dataset, reach: TrainedNet, manip: TrainedNe
     trained_on = json.loads((Path(workdir) / "model_reach.json").read_text()).get("data_fingerprint")
     same_data = trained_on == fingerprint(ds.path)
     if same_data and ds.manifest.imported:
-        reach, manip = (replace(n, keypose=replace(n.keypose, imported=True)) if n.keypose is not None else n
-                        for n in (reach, manip))
+        reach, manip = (
+            replace(n, keypose=replace(n.keypose, imported=True)) if n.keypose is not None else n
+            for n in (reach, manip)
+        )
     if reach.keypose is not None and manip.keypose is not None:
         return reach, manip
     names = json.loads((Path(workdir) / "summary.json").read_text()).get("train_demos") or []
     if not names or not set(names) <= {e["name"] for e in ds.manifest.demos} or not same_data:
         return reach, manip  # not the dataset it was trained on (synthetic demo names repeat): no servo
     keys = keyposes(ds.path, names, manip.manip_frame)
-    return (replace(reach, keypose=reach.keypose or keys["reach"]), replace(manip, keypose=manip.keypose or keys["manip"]))
+    return (
+        replace(reach, keypose=reach.keypose or keys["reach"]),
+        replace(manip, keypose=manip.keypose or keys["manip"]),
+    )
+
 
 def _step(net: TrainedNet) -> np.ndarray:
     return np.ones(len(net.scaler.lo)) if net.step_scale is None else net.step_scale
@@ -141,8 +183,9 @@ def _step(net: TrainedNet) -> np.ndarray:
 def predict_next(net: TrainedNet, win: Any) -> Any:
     """One window (10, 20) -> the next iteration of a trained net, unscaled (teacher-forced checks)."""
     sc = net.scaler
-    return net_output(net.model_cfg, net.params, jnp.asarray(sc.lo), jnp.asarray(sc.span), jnp.asarray(_step(net)),
-                      win)[0]
+    return net_output(
+        net.model_cfg, net.params, jnp.asarray(sc.lo), jnp.asarray(sc.span), jnp.asarray(_step(net)), win
+    )[0]
 
 
 class ReproLog(NamedTuple):
@@ -154,7 +197,9 @@ class ReproLog(NamedTuple):
     qpos: Any  # the whole state per control step: a CPU MuJoCo replay renders it (eval render)
 
 
-def start_observation(hand_pos: Any, hand_quat: Any, obj_pos: Any, obj_quat: Any, win0: Any, xp: Any = jnp) -> Observation:
+def start_observation(
+    hand_pos: Any, hand_quat: Any, obj_pos: Any, obj_quat: Any, win0: Any, xp: Any = jnp
+) -> Observation:
     f = xp.asarray(False)
     return Observation(hand_pos, hand_quat, obj_pos, obj_quat, f, f, xp.zeros(5, bool), win0[-1, CHANNELS])
 
@@ -198,13 +243,18 @@ class BatchedReproduction:
             self.compile_s[key] = time.perf_counter() - t0
         return self._compiled[key](self.consts, *args)
 
-    def _reset(self, c: SimConsts, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win: Any) -> tuple[EnvState, Observation]:
+    def _reset(
+        self, c: SimConsts, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win: Any
+    ) -> tuple[EnvState, Observation]:
         env = self.sim.reset_env(c, obj_pos, obj_quat)
         hp, hq = hand_pose_from_iteration(win[-1], obj_pos, obj_quat, a.c_obj, self.policy.convention, jnp)
         d = env.data
         qpos = d.qpos.at[self.scene.hand_qpos].set(jnp.concatenate([hp, hq]))
-        d = d.replace(qpos=qpos, mocap_pos=d.mocap_pos.at[self.scene.mocap_id].set(hp),
-                      mocap_quat=d.mocap_quat.at[self.scene.mocap_id].set(hq))
+        d = d.replace(
+            qpos=qpos,
+            mocap_pos=d.mocap_pos.at[self.scene.mocap_id].set(hp),
+            mocap_quat=d.mocap_quat.at[self.scene.mocap_id].set(hq),
+        )
         return env._replace(data=d), start_observation(hp, hq, obj_pos, obj_quat, win)
 
     def _run(self, c: SimConsts, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win0: Any) -> tuple[EnvState, ReproLog]:
@@ -215,18 +265,30 @@ class BatchedReproduction:
             env, pc, obs, phase = carry
             cmd, pc = pol.act(a, pc, obs)
             env, log = self.sim.step_env(c, env, cmd)
-            obs = _f32(Observation(log.hand_pos, log.hand_quat, log.obj_pos, log.obj_quat, log.grasped, log.held,
-                                   log.touch, cmd.channels))
+            obs = _f32(
+                Observation(
+                    log.hand_pos,
+                    log.hand_quat,
+                    log.obj_pos,
+                    log.obj_quat,
+                    log.grasped,
+                    log.held,
+                    log.touch,
+                    cmd.channels,
+                )
+            )
             phase = phase | log.grasped
-            return (env, pc, obs, phase), ReproLog(log.grasped, log.released, phase, log.obj_pos, log.hand_pos,
-                                                   env.data.qpos)
+            return (env, pc, obs, phase), ReproLog(
+                log.grasped, log.released, phase, log.obj_pos, log.hand_pos, env.data.qpos
+            )
 
         carry0 = (env, pol.init(a, win0), _f32(obs), jnp.asarray(False))
         (env, _, _, _), logs = jax.lax.scan(step, carry0, None, length=self.horizon)
         return env, logs
 
-    def _run_and_judge(self, c: SimConsts, a: PolicyArrays, obj_pos: Any, obj_quat: Any,
-                       win0: Any) -> tuple[EnvState, ReproLog, Any]:
+    def _run_and_judge(
+        self, c: SimConsts, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win0: Any
+    ) -> tuple[EnvState, ReproLog, Any]:
         """The reproduction and the task predicate at its end, one program."""
         env, logs = self._run(c, a, obj_pos, obj_quat, win0)
         return env, logs, self.sim.goal_env(env)
@@ -237,8 +299,9 @@ def cpu_policy_step(policy: Policy) -> Any:
     return jax.jit(policy.loop.act)
 
 
-def cpu_start(sim: CpuSim, policy: Policy, arrays: PolicyArrays, obj_pos: np.ndarray, obj_quat: np.ndarray,
-              win0: np.ndarray) -> tuple[Observation, Any]:
+def cpu_start(
+    sim: CpuSim, policy: Policy, arrays: PolicyArrays, obj_pos: np.ndarray, obj_quat: np.ndarray, win0: np.ndarray
+) -> tuple[Observation, Any]:
     """A CPU MuJoCo env at its spawn with the hand where the start window's last row puts it, and the
     policy's first observation and carry."""
     s = sim.scene
@@ -252,15 +315,25 @@ def cpu_start(sim: CpuSim, policy: Policy, arrays: PolicyArrays, obj_pos: np.nda
     return obs, policy.loop.init(arrays, jnp.asarray(win0, jnp.float32))
 
 
-def cpu_step(sim: CpuSim, act: Any, arrays: PolicyArrays, carry: Any, obs: Observation) -> tuple[Any, Any, Any, Observation]:
+def cpu_step(
+    sim: CpuSim, act: Any, arrays: PolicyArrays, carry: Any, obs: Observation
+) -> tuple[Any, Any, Any, Observation]:
     """One control step of the policy in CPU MuJoCo: (command, step report, carry, next observation)."""
     cmd, carry = act(arrays, carry, obs)
     cmd = Command(*(np.asarray(x, np.float64) for x in cmd))
     rep = sim.control_step(cmd)
     hp, hq = sim.hand_pose()
     o_pos, o_quat = sim.object_pose()
-    obs = Observation(_np32(hp), _np32(hq), _np32(o_pos), _np32(o_quat), np.bool_(rep.grasped),
-                      np.bool_(sim.state.held), np.asarray(rep.touch, bool), _np32(cmd.channels))
+    obs = Observation(
+        _np32(hp),
+        _np32(hq),
+        _np32(o_pos),
+        _np32(o_quat),
+        np.bool_(rep.grasped),
+        np.bool_(sim.state.held),
+        np.asarray(rep.touch, bool),
+        _np32(cmd.channels),
+    )
     return cmd, rep, carry, obs
 
 
@@ -268,9 +341,17 @@ def _np32(x: Any) -> np.ndarray:
     return np.asarray(x, np.float32)
 
 
-def cpu_reproduction(sim: CpuSim, policy: Policy, obj_pos: np.ndarray, obj_quat: np.ndarray, win0: np.ndarray,
-                     horizon: int, act: Any, arrays: PolicyArrays | None = None,
-                     on_step: Callable[[Any, Any], None] | None = None) -> dict[str, Any]:
+def cpu_reproduction(
+    sim: CpuSim,
+    policy: Policy,
+    obj_pos: np.ndarray,
+    obj_quat: np.ndarray,
+    win0: np.ndarray,
+    horizon: int,
+    act: Any,
+    arrays: PolicyArrays | None = None,
+    on_step: Callable[[Any, Any], None] | None = None,
+) -> dict[str, Any]:
     """One reproduction in CPU MuJoCo with the same policy function (the reference evaluator, the CPU
     backend and DAgger's rollouts); act: `cpu_policy_step(policy)` (jitted once, reused);
     on_step(carry, report) after each control step (to log states or the policy's windows)."""
@@ -286,5 +367,10 @@ def cpu_reproduction(sim: CpuSim, policy: Policy, obj_pos: np.ndarray, obj_quat:
         if rep.numerical_failure:
             break
     g = sim.goal()
-    return dict(grasp_step=first_step(grasped), release_step=first_step(released), goal=g,
-                numerical=sim.numerical_failure, snap=sim.grasp_snap)
+    return dict(
+        grasp_step=first_step(grasped),
+        release_step=first_step(released),
+        goal=g,
+        numerical=sim.numerical_failure,
+        snap=sim.grasp_snap,
+    )

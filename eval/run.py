@@ -102,18 +102,28 @@ def eval_scene(task: str, hand: str, cfg: EvalConfig) -> Scene:
     (SceneConfig.wrist_max_angular_speed). The limits are controller settings: scenes that differ only
     in them share one MjModel (builder.CONTROLLER_FIELDS), not one compiled program (reproduction_for)."""
     if not (cfg.wrist_max_speed > 0 and cfg.wrist_max_turn_deg > 0):  # also catches NaN
-        raise ValueError(f"wrist limits must be > 0 (inf snaps): speed {cfg.wrist_max_speed} m/s, "
-                         f"turn {cfg.wrist_max_turn_deg} deg/s")
+        raise ValueError(
+            f"wrist limits must be > 0 (inf snaps): speed {cfg.wrist_max_speed} m/s, "
+            f"turn {cfg.wrist_max_turn_deg} deg/s"
+        )
     period = SceneConfig.control_period
     per = period / cfg.timestep if cfg.timestep > 0 else float("nan")
     if not (per >= 1 and abs(per - round(per)) < 1e-6):
         raise ValueError(f"timestep {cfg.timestep} s: must be > 0 and divide the control period ({period} s)")
     if cfg.solver_iterations < 1 or cfg.ls_iterations < 1:
         raise ValueError(f"solver iterations must be >= 1: {cfg.solver_iterations} (line search {cfg.ls_iterations})")
-    return make_scene(task, hand, SceneConfig(wrist_max_speed=float(cfg.wrist_max_speed),
-                                              wrist_max_angular_speed=float(np.radians(cfg.wrist_max_turn_deg)),
-                                              timestep=float(cfg.timestep), iterations=int(cfg.solver_iterations),
-                                              ls_iterations=int(cfg.ls_iterations), carry=cfg.carry))
+    return make_scene(
+        task,
+        hand,
+        SceneConfig(
+            wrist_max_speed=float(cfg.wrist_max_speed),
+            wrist_max_angular_speed=float(np.radians(cfg.wrist_max_turn_deg)),
+            timestep=float(cfg.timestep),
+            iterations=int(cfg.solver_iterations),
+            ls_iterations=int(cfg.ls_iterations),
+            carry=cfg.carry,
+        ),
+    )
 
 
 _REPROS: dict[tuple, BatchedReproduction] = {}
@@ -159,8 +169,9 @@ def env_mesh() -> jax.sharding.Mesh:
     """This process's devices, one env axis. Under jax.distributed each process runs its own slice of
     every chunk: a batch sharded across processes puts an all-reduce in every solver iteration of
     mjx.step's while loops (the batched loop condition), and over gloo those deadlocked."""
-    return jax.make_mesh((jax.local_device_count(),), ("env",), axis_types=(jax.sharding.AxisType.Auto,),
-                         devices=jax.local_devices())
+    return jax.make_mesh(
+        (jax.local_device_count(),), ("env",), axis_types=(jax.sharding.AxisType.Auto,), devices=jax.local_devices()
+    )
 
 
 def _global(x: np.ndarray, sharding: NamedSharding) -> jax.Array:
@@ -181,7 +192,7 @@ def _gather_processes(tree: Any) -> Any:
     out, at = [], 0
     for x in leaves:
         w = int(np.prod(x.shape[1:], dtype=np.int64))
-        out.append(flat[:, at:at + w].reshape((len(flat),) + x.shape[1:]).astype(x.dtype))
+        out.append(flat[:, at : at + w].reshape((len(flat),) + x.shape[1:]).astype(x.dtype))
         at += w
     return jax.tree.unflatten(treedef, out)
 
@@ -198,9 +209,17 @@ def process0_says(key: str, flag: bool) -> bool:
     return client.blocking_key_value_get(k, 3_600_000) == "1"
 
 
-def run_batches(repro: BatchedReproduction, arrays: PolicyArrays, pos: np.ndarray, quat: np.ndarray,
-                wins: np.ndarray, batch: int, keep_qpos: int = 0, progress: bool = True,
-                desc: str = "reproduce") -> dict[str, np.ndarray]:
+def run_batches(
+    repro: BatchedReproduction,
+    arrays: PolicyArrays,
+    pos: np.ndarray,
+    quat: np.ndarray,
+    wins: np.ndarray,
+    batch: int,
+    keep_qpos: int = 0,
+    progress: bool = True,
+    desc: str = "reproduce",
+) -> dict[str, np.ndarray]:
     """All N envs in chunks of `batch` (padded to the compiled size, sharded over the env axis of
     every device): per-env end results as host arrays, the first `keep_qpos` envs' state logs too."""
     from tqdm import tqdm
@@ -212,21 +231,42 @@ def run_batches(repro: BatchedReproduction, arrays: PolicyArrays, pos: np.ndarra
     batch = per * nproc
     arr = jax.tree.map(lambda x: _global(np.asarray(x), rep_sh), arrays)
     n = len(pos)
-    out: dict[str, list] = {k: [] for k in ("grasp_step", "release_step", "success", "position_error", "tilt_deg",
-                                            "touching_target", "fell_off", "numerical", "qpos", "snap")}
+    out: dict[str, list] = {
+        k: []
+        for k in (
+            "grasp_step",
+            "release_step",
+            "success",
+            "position_error",
+            "tilt_deg",
+            "touching_target",
+            "fell_off",
+            "numerical",
+            "qpos",
+            "snap",
+        )
+    }
     compiled_before = sum(repro.compile_s.values())
     t0 = time.perf_counter()
     bar = tqdm(total=n, desc=desc, unit="env", disable=not progress or pid != 0)
     for a in range(0, n, batch):
         idx = np.arange(a, min(n, a + batch))
-        mine = np.resize(idx, batch)[pid * per:(pid + 1) * per]  # every chunk has the compiled size
+        mine = np.resize(idx, batch)[pid * per : (pid + 1) * per]  # every chunk has the compiled size
         args = (arr, _global(pos[mine], env_sh), _global(quat[mine], env_sh), _global(wins[mine], env_sh))
         env, logs, goal = repro.execute(*args)
         k = len(idx)
         want = max(0, min(keep_qpos - a, k))
-        h = jax.tree.map(np.asarray, dict(grasped=logs.grasped, released=logs.released, goal=goal,
-                                          numerical=env.numerical_failure, snap=env.snap,
-                                          qpos=logs.qpos if want else None))
+        h = jax.tree.map(
+            np.asarray,
+            dict(
+                grasped=logs.grasped,
+                released=logs.released,
+                goal=goal,
+                numerical=env.numerical_failure,
+                snap=env.snap,
+                qpos=logs.qpos if want else None,
+            ),
+        )
         h = jax.tree.map(lambda x: x[:k], _gather_processes(h))
         out["grasp_step"].append(first_step(h["grasped"]))
         out["release_step"].append(first_step(h["released"]))
@@ -283,10 +323,20 @@ def prepare(workdir: str, data: str, cfg: EvalConfig, hand: str | None = None) -
     key = f"{cfg.starts}_demos"
     start_names = json.loads(summary_path.read_text()).get(key)
     if not start_names:
-        raise ValueError(f"{summary_path}: no {key} (a run trained before they were listed, or with none); "
-                         f"retrain it to start reproductions from them")
-    policy: Policy = load_policy(workdir, data, cfg.policy, cfg.event_threshold, cfg.temporal_ensemble,
-                                 (cfg.latch_close, cfg.latch_release), keypose_of(cfg), cfg.keypose_imported)
+        raise ValueError(
+            f"{summary_path}: no {key} (a run trained before they were listed, or with none); "
+            f"retrain it to start reproductions from them"
+        )
+    policy: Policy = load_policy(
+        workdir,
+        data,
+        cfg.policy,
+        cfg.event_threshold,
+        cfg.temporal_ensemble,
+        (cfg.latch_close, cfg.latch_release),
+        keypose_of(cfg),
+        cfg.keypose_imported,
+    )
     if cfg.horizon <= 0:
         cfg = replace(cfg, horizon=auto_horizon(data))
     ds = Dataset(data)
@@ -297,8 +347,17 @@ def prepare(workdir: str, data: str, cfg: EvalConfig, hand: str | None = None) -
     return Prepared(cfg, str(workdir), str(data), policy, ds, scene, wins[starts], used, starts, pos, quat)
 
 
-def evaluate(workdir: str, data: str, cfg: EvalConfig, out: str | None = None, progress: bool = True,
-             hand: str | None = None, cpu_reference: int = 0, render: int = 0, trajectories: int = 0) -> dict[str, Any]:
+def evaluate(
+    workdir: str,
+    data: str,
+    cfg: EvalConfig,
+    out: str | None = None,
+    progress: bool = True,
+    hand: str | None = None,
+    cpu_reference: int = 0,
+    render: int = 0,
+    trajectories: int = 0,
+) -> dict[str, Any]:
     """cpu_reference: also run the first k spawns in CPU MuJoCo (same policy code) and compare outcomes.
     render: MP4s of the first k envs (CPU MuJoCo replaying the MJX states) under `out`.
     trajectories: the first k envs' states per control step, with the recorded demo of the nearest
@@ -309,16 +368,41 @@ def evaluate(workdir: str, data: str, cfg: EvalConfig, out: str | None = None, p
     if resolve_backend(cfg.backend) == "cpu":
         from .cpu_backend import run_cpu
 
-        r = run_cpu(p.scene, p.policy, policy_arrays(p.policy), p.pos, p.quat, p.wins, p.cfg.horizon, keep, progress,
-                    desc=f"reproduce {p.scene.task.name} (CPU MuJoCo)")
+        r = run_cpu(
+            p.scene,
+            p.policy,
+            policy_arrays(p.policy),
+            p.pos,
+            p.quat,
+            p.wins,
+            p.cfg.horizon,
+            keep,
+            progress,
+            desc=f"reproduce {p.scene.task.name} (CPU MuJoCo)",
+        )
     else:
-        r = run_batches(p.repro, policy_arrays(p.policy), p.pos, p.quat, p.wins, cfg.batch, keep_qpos=keep,
-                        progress=progress, desc=f"reproduce {p.scene.task.name}")
+        r = run_batches(
+            p.repro,
+            policy_arrays(p.policy),
+            p.pos,
+            p.quat,
+            p.wins,
+            cfg.batch,
+            keep_qpos=keep,
+            progress=progress,
+            desc=f"reproduce {p.scene.task.name}",
+        )
     return finish(p, r, time.perf_counter() - t0, out, cpu_reference, render, trajectories)
 
 
-def evaluate_packed(workdir: str, data: str, cfgs: list[EvalConfig], outs: list[str | None], progress: bool = True,
-                    hand: str | None = None) -> list[dict[str, Any]]:
+def evaluate_packed(
+    workdir: str,
+    data: str,
+    cfgs: list[EvalConfig],
+    outs: list[str | None],
+    progress: bool = True,
+    hand: str | None = None,
+) -> list[dict[str, Any]]:
     """Several conditions of one trained run that differ only in their spawns (yaw range, seed) in one
     stream of chunks: a sweep with n below the batch fills each chunk instead of running a part-empty
     one per condition. Envs do not interact, so each condition gets the records it gets alone."""
@@ -328,14 +412,22 @@ def evaluate_packed(workdir: str, data: str, cfgs: list[EvalConfig], outs: list[
     if any(p.repro is not repro for p in ps) or len({c.batch for c in cfgs}) != 1:
         raise ValueError("evaluate_packed: the conditions must share one compiled program and batch")
     cat = lambda f: np.concatenate([getattr(p, f) for p in ps])  # noqa: E731
-    r = run_batches(repro, policy_arrays(ps[0].policy), cat("pos"), cat("quat"), cat("wins"), cfgs[0].batch,
-                    progress=progress, desc=f"reproduce {ps[0].scene.task.name} x{len(ps)}")
+    r = run_batches(
+        repro,
+        policy_arrays(ps[0].policy),
+        cat("pos"),
+        cat("quat"),
+        cat("wins"),
+        cfgs[0].batch,
+        progress=progress,
+        desc=f"reproduce {ps[0].scene.task.name} x{len(ps)}",
+    )
     total = sum(c.n for c in cfgs)
     res, at = [], 0
     for p, out in zip(ps, outs):
         n, share = p.cfg.n, p.cfg.n / total
-        part = {k: v[at:at + n] for k, v in r.items() if k not in ("snap", "compile_s", "run_s")}
-        part["snap"] = jax.tree.map(lambda x: x[at:at + n], r["snap"])  # noqa: B023
+        part = {k: v[at : at + n] for k, v in r.items() if k not in ("snap", "compile_s", "run_s")}
+        part["snap"] = jax.tree.map(lambda x: x[at : at + n], r["snap"])  # noqa: B023
         part["compile_s"] = r["compile_s"] if at == 0 else np.asarray(0.0)  # the program, compiled once
         part["run_s"] = r["run_s"] * share  # the chunks' time, shared by env count
         at += n
@@ -345,8 +437,15 @@ def evaluate_packed(workdir: str, data: str, cfgs: list[EvalConfig], outs: list[
     return res
 
 
-def finish(p: Prepared, r: dict[str, Any], elapsed: float, out: str | None, cpu_reference: int = 0, render: int = 0,
-           trajectories: int = 0) -> dict[str, Any]:
+def finish(
+    p: Prepared,
+    r: dict[str, Any],
+    elapsed: float,
+    out: str | None,
+    cpu_reference: int = 0,
+    render: int = 0,
+    trajectories: int = 0,
+) -> dict[str, Any]:
     """Per-env records and the summary of one condition's results (`elapsed`: seconds it took so far);
     written to `out`, the summary last."""
     t0 = time.perf_counter() - elapsed
@@ -360,31 +459,67 @@ def finish(p: Prepared, r: dict[str, Any], elapsed: float, out: str | None, cpu_
     records: list[dict[str, Any]] = []
     for i in range(cfg.n):
         gs, rs = int(r["grasp_step"][i]), int(r["release_step"][i])
-        records.append(dict(env=i, spawn_x=float(pos[i, 0]), spawn_y=float(pos[i, 1]),
-                            spawn_yaw_deg=float(np.degrees(2 * np.arctan2(quat[i, 3], quat[i, 0]))),
-                            start_demo=used[starts[i]], grasp_step=gs, release_step=rs,
-                            position_error=float(r["position_error"][i]), tilt_deg=float(r["tilt_deg"][i]),
-                            grasp_contacts=quality[i][1], force_closure=quality[i][0].force_closure,
-                            epsilon=quality[i][0].epsilon, hull_volume=quality[i][0].volume,
-                            outcome=classify_outcome(bool(r["success"][i]), gs >= 0, rs >= 0, bool(r["touching_target"][i]),
-                                            bool(r["fell_off"][i]), bool(r["numerical"][i]))))
+        records.append(
+            dict(
+                env=i,
+                spawn_x=float(pos[i, 0]),
+                spawn_y=float(pos[i, 1]),
+                spawn_yaw_deg=float(np.degrees(2 * np.arctan2(quat[i, 3], quat[i, 0]))),
+                start_demo=used[starts[i]],
+                grasp_step=gs,
+                release_step=rs,
+                position_error=float(r["position_error"][i]),
+                tilt_deg=float(r["tilt_deg"][i]),
+                grasp_contacts=quality[i][1],
+                force_closure=quality[i][0].force_closure,
+                epsilon=quality[i][0].epsilon,
+                hull_volume=quality[i][0].volume,
+                outcome=classify_outcome(
+                    bool(r["success"][i]),
+                    gs >= 0,
+                    rs >= 0,
+                    bool(r["touching_target"][i]),
+                    bool(r["fell_off"][i]),
+                    bool(r["numerical"][i]),
+                ),
+            )
+        )
     seconds = time.perf_counter() - t0
     res = summarize(records)
     grasped = [q for q, rec in zip(quality, records) if rec["grasp_step"] >= 0]
-    res["grasp_quality"] = dict(summarize_closures([q[0] for q in grasped]), mu=0.5, edges=4,
-                                torque_scale=round(1.0 / radius, 3), seconds=round(quality_s, 3))
-    res.update(task=scene.task.name, hand=scene.hand.name, workdir=p.workdir, data=p.data, config=asdict(cfg),
-               start_demos=len(used), phase_start=policy.phase_start, convention=policy.convention,
-               policy=policy.loop.name,
-               # whether each net (reach, manip) had a keypose to servo to: a run trained before keyposes were
-               # stored gets them from its training demos, where the dataset still holds them
-               keypose_used=[bool(policy.loop.name == "grounded" and cfg.keypose_far > 0 and n.keypose is not None)
-                             for n in (policy.reach, policy.manip)],
-               model=policy.reach.model_cfg.kind, devices=jax.device_count(),
-               backend=r.get("backend", jax.default_backend()),
-               processes=jax.process_count(), seconds=round(seconds, 2), compile_s=round(compile_s, 2),
-               run_s=round(run_s, 3), reproductions_per_s=round(len(records) / max(run_s, 1e-9), 2),
-               env_steps_per_s=round(len(records) * cfg.horizon * scene.control_period_steps / max(run_s, 1e-9), 1))
+    res["grasp_quality"] = dict(
+        summarize_closures([q[0] for q in grasped]),
+        mu=0.5,
+        edges=4,
+        torque_scale=round(1.0 / radius, 3),
+        seconds=round(quality_s, 3),
+    )
+    res.update(
+        task=scene.task.name,
+        hand=scene.hand.name,
+        workdir=p.workdir,
+        data=p.data,
+        config=asdict(cfg),
+        start_demos=len(used),
+        phase_start=policy.phase_start,
+        convention=policy.convention,
+        policy=policy.loop.name,
+        # whether each net (reach, manip) had a keypose to servo to: a run trained before keyposes were
+        # stored gets them from its training demos, where the dataset still holds them
+        keypose_used=[
+            bool(policy.loop.name == "grounded" and cfg.keypose_far > 0 and n.keypose is not None)
+            for n in (policy.reach, policy.manip)
+        ],
+        model=policy.reach.model_cfg.kind,
+        devices=jax.device_count(),
+        backend=r.get("backend", jax.default_backend()),
+        processes=jax.process_count(),
+        seconds=round(seconds, 2),
+        compile_s=round(compile_s, 2),
+        run_s=round(run_s, 3),
+        reproductions_per_s=round(len(records) / max(run_s, 1e-9), 2),
+        env_steps_per_s=round(len(records) * cfg.horizon * scene.control_period_steps / max(run_s, 1e-9), 1),
+    )
     if cpu_reference:
         res["cpu_reference"] = _cpu_reference(scene, policy, pos, quat, p.wins, records, cfg, cpu_reference)
     if out and jax.process_index() == 0:
@@ -415,9 +550,15 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
         c = per.setdefault(r["start_demo"], [0, 0])
         c[0] += r["outcome"] == "success"
         c[1] += 1
-    return dict(n=n, successes=n_ok, success_rate=round(n_ok / max(1, n), 4), wilson95=[round(lo, 4), round(hi, 4)],
-                outcomes=dict(Counter(r["outcome"] for r in records)), by_start=per,
-                starts_succeeding=sum(ok > 0 for ok, _ in per.values()))
+    return dict(
+        n=n,
+        successes=n_ok,
+        success_rate=round(n_ok / max(1, n), 4),
+        wilson95=[round(lo, 4), round(hi, 4)],
+        outcomes=dict(Counter(r["outcome"] for r in records)),
+        by_start=per,
+        starts_succeeding=sum(ok > 0 for ok, _ in per.values()),
+    )
 
 
 def write_records(records: list[dict[str, Any]], path: Path) -> None:
@@ -429,8 +570,9 @@ def write_records(records: list[dict[str, Any]], path: Path) -> None:
     tmp.replace(path)
 
 
-def save_trajectories(path: Path, scene: Scene, ds: Dataset, qpos: np.ndarray, pos: np.ndarray,
-                      records: list[dict[str, Any]]) -> None:
+def save_trajectories(
+    path: Path, scene: Scene, ds: Dataset, qpos: np.ndarray, pos: np.ndarray, records: list[dict[str, Any]]
+) -> None:
     demos = [ds.load(i) for i in range(len(ds))]
     starts = np.stack([d.object_pos[0] for d in demos])
     k = len(qpos)
@@ -442,10 +584,18 @@ def save_trajectories(path: Path, scene: Scene, ds: Dataset, qpos: np.ndarray, p
         n = len(demos[j])
         d_hand[i, :n], d_obj[i, :n] = demos[j].hand_pos, demos[j].object_pos
     tmp = path.with_name(".trajectories.tmp.npz")
-    np.savez_compressed(tmp, qpos=qpos, hand_qpos=int(scene.hand_qpos[0]), object_qpos=np.asarray(scene.object_qpos), spawn=pos[:k],
-                        outcome=np.array([r["outcome"] for r in records[:k]]),
-                        demo=np.array([ds.names()[j] for j in near]),
-                        demo_hand_pos=d_hand, demo_object_pos=d_obj, control_period=scene.config.control_period)
+    np.savez_compressed(
+        tmp,
+        qpos=qpos,
+        hand_qpos=int(scene.hand_qpos[0]),
+        object_qpos=np.asarray(scene.object_qpos),
+        spawn=pos[:k],
+        outcome=np.array([r["outcome"] for r in records[:k]]),
+        demo=np.array([ds.names()[j] for j in near]),
+        demo_hand_pos=d_hand,
+        demo_object_pos=d_obj,
+        control_period=scene.config.control_period,
+    )
     tmp.replace(path)
 
 
@@ -479,18 +629,36 @@ def _cpu_reference(scene, policy: Policy, pos, quat, wins, records, cfg: EvalCon
     t0 = time.perf_counter()
     cpu, steps = [], []
     for i in range(min(k, len(records))):
-        r = cpu_reproduction(sim, policy, pos[i].astype(float), quat[i].astype(float), wins[i], cfg.horizon, act, arrays)
+        r = cpu_reproduction(
+            sim, policy, pos[i].astype(float), quat[i].astype(float), wins[i], cfg.horizon, act, arrays
+        )
         g = r["goal"]
-        cpu.append(classify_outcome(bool(g.success), r["grasp_step"] >= 0, r["release_step"] >= 0, bool(g.touching_target),
-                           bool(g.fell_off), r["numerical"]))
+        cpu.append(
+            classify_outcome(
+                bool(g.success),
+                r["grasp_step"] >= 0,
+                r["release_step"] >= 0,
+                bool(g.touching_target),
+                bool(g.fell_off),
+                r["numerical"],
+            )
+        )
         steps.append(r["grasp_step"])
     n = len(cpu)
     agree = sum(c == rec["outcome"] for c, rec in zip(cpu, records))
-    grasp_agree = sum((a < 0) == (rec["grasp_step"] < 0) and abs(a - rec["grasp_step"]) <= 1
-                      for a, rec in zip(steps, records))
+    grasp_agree = sum(
+        (a < 0) == (rec["grasp_step"] < 0) and abs(a - rec["grasp_step"]) <= 1 for a, rec in zip(steps, records)
+    )
     ok = sum(c == "success" for c in cpu)
     lo, hi = wilson(ok, n)
-    return dict(n=n, outcomes=cpu, grasp_steps=steps, agreement=round(agree / max(1, n), 4),
-                grasp_step_agreement=round(grasp_agree / max(1, n), 4), success_rate=round(ok / max(1, n), 4),
-                wilson95=[round(lo, 4), round(hi, 4)], seconds=round(time.perf_counter() - t0, 2),
-                reproductions_per_s=round(n / max(time.perf_counter() - t0, 1e-9), 3))
+    return dict(
+        n=n,
+        outcomes=cpu,
+        grasp_steps=steps,
+        agreement=round(agree / max(1, n), 4),
+        grasp_step_agreement=round(grasp_agree / max(1, n), 4),
+        success_rate=round(ok / max(1, n), 4),
+        wilson95=[round(lo, 4), round(hi, 4)],
+        seconds=round(time.perf_counter() - t0, 2),
+        reproductions_per_s=round(n / max(time.perf_counter() - t0, 1e-9), 3),
+    )

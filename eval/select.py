@@ -53,13 +53,21 @@ def shared_split(workdirs: list[str], starts: str) -> dict[str, list[str]]:
         splits.append(dict(test=s["test_demos"], starts=s[f"{starts}_demos"]))
     for wd, sp in zip(workdirs[1:], splits[1:]):
         if sp != splits[0]:
-            raise ValueError(f"{wd}: its split differs from {workdirs[0]}'s; candidates must share one "
-                             f"(train them with the same split_seed) or one's test starts are another's training demos")
+            raise ValueError(
+                f"{wd}: its split differs from {workdirs[0]}'s; candidates must share one "
+                f"(train them with the same split_seed) or one's test starts are another's training demos"
+            )
     return splits[0]
 
 
-def select_by_rollout(workdirs: list[str], data: str, cfg: EvalConfig, out: str | None = None,
-                      progress: bool = True, servo: tuple[str, ...] = ("default",)) -> dict[str, Any]:
+def select_by_rollout(
+    workdirs: list[str],
+    data: str,
+    cfg: EvalConfig,
+    out: str | None = None,
+    progress: bool = True,
+    servo: tuple[str, ...] = ("default",),
+) -> dict[str, Any]:
     """Each candidate, under each `servo` setting, reproduced from `cfg.starts` ("valid" or "train";
     never "test", which reports the result); the ranking, best first, the chosen workdir and its servo
     setting (`chosen_flags`: the eval reproduce flags of its whole servo state). Written to
@@ -67,8 +75,10 @@ def select_by_rollout(workdirs: list[str], data: str, cfg: EvalConfig, out: str 
     if not workdirs:
         raise ValueError("select: no candidates")
     if cfg.starts not in SELECT_STARTS:
-        raise ValueError(f"select: starts must be one of {', '.join(SELECT_STARTS)} (the test starts report the "
-                         f"result and must stay unseen), got {cfg.starts!r}")
+        raise ValueError(
+            f"select: starts must be one of {', '.join(SELECT_STARTS)} (the test starts report the "
+            f"result and must stay unseen), got {cfg.starts!r}"
+        )
     if not servo:
         raise ValueError("select: no servo setting")
     cfgs: dict[str, EvalConfig] = {}
@@ -81,7 +91,9 @@ def select_by_rollout(workdirs: list[str], data: str, cfg: EvalConfig, out: str 
         else:
             same[sv] = twin
     if cfg.policy == "thesis" and any(c != cfg for c in cfgs.values()):
-        raise ValueError("select: --servo settings need the grounded loop; the thesis' loop (--policy thesis) has no servo")
+        raise ValueError(
+            "select: --servo settings need the grounded loop; the thesis' loop (--policy thesis) has no servo"
+        )
     split = shared_split(workdirs, cfg.starts)
     rows = []
     for wi, wd in enumerate(workdirs):
@@ -89,16 +101,37 @@ def select_by_rollout(workdirs: list[str], data: str, cfg: EvalConfig, out: str 
             name = f"candidate_{wi}" if len(cfgs) == 1 else f"candidate_{wi}_{sv.replace(':', '_')}"
             ev = evaluate(wd, data, c, out=None if out is None else str(Path(out) / name), progress=progress)
             err = float(np.mean([r["position_error"] for r in ev["records"]]))
-            rows.append(dict(workdir=str(wd), servo=sv, flags=servo_flags(c), folder=name, successes=ev["successes"],
-                             n=ev["n"], success_rate=ev["success_rate"], mean_position_error=round(err, 4),
-                             outcomes=ev["outcomes"], by_start=ev["by_start"], keypose_used=ev["keypose_used"],
-                             seconds=ev["seconds"]))
+            rows.append(
+                dict(
+                    workdir=str(wd),
+                    servo=sv,
+                    flags=servo_flags(c),
+                    folder=name,
+                    successes=ev["successes"],
+                    n=ev["n"],
+                    success_rate=ev["success_rate"],
+                    mean_position_error=round(err, 4),
+                    outcomes=ev["outcomes"],
+                    by_start=ev["by_start"],
+                    keypose_used=ev["keypose_used"],
+                    seconds=ev["seconds"],
+                )
+            )
     # successes first; among equals the smaller mean distance of the object from its goal at the end
     order = sorted(range(len(rows)), key=lambda i: (-rows[i]["successes"], rows[i]["mean_position_error"], i))
     best = rows[order[0]]
-    res = dict(chosen=best["workdir"], chosen_servo=best["servo"], chosen_flags=best["flags"],
-               ranking=[rows[i] for i in order], same_as=same, starts=cfg.starts,
-               start_demos=split["starts"], n=cfg.n, backend=ev["backend"], horizon=ev["config"]["horizon"])
+    res = dict(
+        chosen=best["workdir"],
+        chosen_servo=best["servo"],
+        chosen_flags=best["flags"],
+        ranking=[rows[i] for i in order],
+        same_as=same,
+        starts=cfg.starts,
+        start_demos=split["starts"],
+        n=cfg.n,
+        backend=ev["backend"],
+        horizon=ev["config"]["horizon"],
+    )
     if out:
         Path(out).mkdir(parents=True, exist_ok=True)
         (Path(out) / "selection.json").write_text(json.dumps(res, indent=1))
@@ -106,11 +139,15 @@ def select_by_rollout(workdirs: list[str], data: str, cfg: EvalConfig, out: str 
 
 
 def format_selection(s: dict[str, Any]) -> str:
-    lines = [f"rollout selection from {len(s['start_demos'])} {s['starts']} starts, {s['n']} reproductions a candidate"
-             f" ({s['backend']}):"]
+    lines = [
+        f"rollout selection from {len(s['start_demos'])} {s['starts']} starts, {s['n']} reproductions a candidate"
+        f" ({s['backend']}):"
+    ]
     for r in s["ranking"]:
         mark = "*" if r is s["ranking"][0] else " "
-        lines.append(f" {mark} {r['successes']}/{r['n']} success, mean final error {r['mean_position_error']} m,"
-                     f" {r['outcomes']}  {r['workdir']} (servo: {r.get('servo', 'default')})")
+        lines.append(
+            f" {mark} {r['successes']}/{r['n']} success, mean final error {r['mean_position_error']} m,"
+            f" {r['outcomes']}  {r['workdir']} (servo: {r.get('servo', 'default')})"
+        )
     lines.append(f"chosen: {s['chosen']} {s.get('chosen_flags', '')}".rstrip())
     return "\n".join(lines)

@@ -70,9 +70,17 @@ def conditions(runs: list[RunSpec], yaws: list[float], seeds: list[int]) -> list
     return [Condition(r, y, s) for r in runs for y in yaws for s in seeds]
 
 
-def run_sweep(conds: list[Condition], base: EvalConfig, out: str, progress: bool = True, hand: str | None = None,
-              render: int = 0,
-              cpu_reference: int = 0, trajectories: int = 0, finished_only: bool = False) -> dict[str, Any]:
+def run_sweep(
+    conds: list[Condition],
+    base: EvalConfig,
+    out: str,
+    progress: bool = True,
+    hand: str | None = None,
+    render: int = 0,
+    cpu_reference: int = 0,
+    trajectories: int = 0,
+    finished_only: bool = False,
+) -> dict[str, Any]:
     """finished_only: run nothing; report (and plot) the conditions already finished in `out`, and list
     the rest as missing (a sweep cut short, e.g. by a device time limit)."""
     root = Path(out)
@@ -103,11 +111,28 @@ def run_sweep(conds: list[Condition], base: EvalConfig, out: str, progress: bool
             print(f"[{done_n + 1}{f'-{done_n + len(g)}' if len(g) > 1 else ''}/{len(conds)}] {keys}", flush=True)
         if len(g) == 1:
             c = g[0]
-            ss = [evaluate(c.run.workdir, c.run.data, _config(base, c), out=str(root / c.key), progress=progress,
-                           hand=hand, render=render, cpu_reference=cpu_reference, trajectories=trajectories)]
+            ss = [
+                evaluate(
+                    c.run.workdir,
+                    c.run.data,
+                    _config(base, c),
+                    out=str(root / c.key),
+                    progress=progress,
+                    hand=hand,
+                    render=render,
+                    cpu_reference=cpu_reference,
+                    trajectories=trajectories,
+                )
+            ]
         else:
-            ss = evaluate_packed(g[0].run.workdir, g[0].run.data, [_config(base, c) for c in g],
-                                 [str(root / c.key) for c in g], progress=progress, hand=hand)
+            ss = evaluate_packed(
+                g[0].run.workdir,
+                g[0].run.data,
+                [_config(base, c) for c in g],
+                [str(root / c.key) for c in g],
+                progress=progress,
+                hand=hand,
+            )
         for c, s in zip(g, ss):
             s.pop("records")
             summaries[c.key] = (s, True)
@@ -116,14 +141,47 @@ def run_sweep(conds: list[Condition], base: EvalConfig, out: str, progress: bool
         if c.key not in summaries:
             continue
         s, ran = summaries[c.key]
-        rows.append(dict(key=c.key, label=c.run.label, workdir=c.run.workdir, data=c.run.data, yaw_deg=c.yaw_deg,
-                         seed=c.seed, ran_now=ran, **{k: s.get(k) for k in (
-                             "task", "convention", "phase_start", "model", "n", "successes", "success_rate", "wilson95",
-                             "outcomes", "seconds", "compile_s", "reproductions_per_s", "backend", "devices",
-                             "packed_with")},
-                         cpu_agreement=(s.get("cpu_reference") or {}).get("agreement")))
-    res = dict(out=str(root), config=asdict(base), conditions=len(rows), ran_now=sum(r["ran_now"] for r in rows),
-               seconds=round(time.perf_counter() - t0, 2), rows=rows, missing=missing)
+        rows.append(
+            dict(
+                key=c.key,
+                label=c.run.label,
+                workdir=c.run.workdir,
+                data=c.run.data,
+                yaw_deg=c.yaw_deg,
+                seed=c.seed,
+                ran_now=ran,
+                **{
+                    k: s.get(k)
+                    for k in (
+                        "task",
+                        "convention",
+                        "phase_start",
+                        "model",
+                        "n",
+                        "successes",
+                        "success_rate",
+                        "wilson95",
+                        "outcomes",
+                        "seconds",
+                        "compile_s",
+                        "reproductions_per_s",
+                        "backend",
+                        "devices",
+                        "packed_with",
+                    )
+                },
+                cpu_agreement=(s.get("cpu_reference") or {}).get("agreement"),
+            )
+        )
+    res = dict(
+        out=str(root),
+        config=asdict(base),
+        conditions=len(rows),
+        ran_now=sum(r["ran_now"] for r in rows),
+        seconds=round(time.perf_counter() - t0, 2),
+        rows=rows,
+        missing=missing,
+    )
     if jax.process_index() == 0 and rows:
         res["plot"] = str(plot_sweep(rows, root / "sweep.png"))
         tmp = root / ".sweep.json.tmp"
@@ -146,7 +204,7 @@ def pack(pending: list[Condition], base: EvalConfig) -> list[list[Condition]]:
     for c in pending:
         by_run.setdefault(c.run, []).append(c)
     for cs in by_run.values():
-        groups += [cs[i:i + per] for i in range(0, len(cs), per)]
+        groups += [cs[i : i + per] for i in range(0, len(cs), per)]
     return groups
 
 
@@ -157,10 +215,29 @@ def _finished(done: Path) -> bool:
 
 
 # what changes the results (not batch); a key an older summary lacks had its default then
-RESULT_KEYS = ("n", "horizon", "yaw_deg", "pos_range", "seed", "spawn", "wrist_max_speed", "wrist_max_turn_deg",
-               "timestep", "solver_iterations", "ls_iterations", "policy",
-               "event_threshold", "temporal_ensemble", "latch_close", "latch_release",
-               "keypose_far", "keypose_near", "keypose_arrive", "keypose_imported", "carry")
+RESULT_KEYS = (
+    "n",
+    "horizon",
+    "yaw_deg",
+    "pos_range",
+    "seed",
+    "spawn",
+    "wrist_max_speed",
+    "wrist_max_turn_deg",
+    "timestep",
+    "solver_iterations",
+    "ls_iterations",
+    "policy",
+    "event_threshold",
+    "temporal_ensemble",
+    "latch_close",
+    "latch_release",
+    "keypose_far",
+    "keypose_near",
+    "keypose_arrive",
+    "keypose_imported",
+    "carry",
+)
 # a key older summaries lack that then had another value than today's default: the servo came later, and
 # before the kinematic carry (2026-12-17) a held object rode on the soft weld
 LEGACY = {"keypose_far": 0.0, "carry": "weld"}
@@ -184,8 +261,10 @@ def _check_same(path: Path, s: dict[str, Any], cfg: EvalConfig, c: Condition, ha
                 d[k] = None
     if got != want or Path(s["workdir"]).resolve() != Path(c.run.workdir).resolve() or (hand and s["hand"] != hand):
         diff = {k: (got[k], want[k]) for k in RESULT_KEYS if got[k] != want[k]}
-        raise ValueError(f"{path}: finished with other settings than this sweep asks for ({diff or 'run or hand'});"
-                         " give another --out")
+        raise ValueError(
+            f"{path}: finished with other settings than this sweep asks for ({diff or 'run or hand'});"
+            " give another --out"
+        )
 
 
 def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
@@ -212,7 +291,10 @@ def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
         p = [100 * k / max(1, n) for k, n in pooled.values()]
         ci = [wilson(k, n) for k, n in pooled.values()]
         # clipped at 0: at 128/128 the float upper bound is 1 - 1e-16, a negative error bar matplotlib refuses
-        err = [[max(0.0, pi - 100 * lo) for pi, (lo, _) in zip(p, ci)], [max(0.0, 100 * hi - pi) for pi, (_, hi) in zip(p, ci)]]
+        err = [
+            [max(0.0, pi - 100 * lo) for pi, (lo, _) in zip(p, ci)],
+            [max(0.0, 100 * hi - pi) for pi, (_, hi) in zip(p, ci)],
+        ]
         if len(yaws) > 1:
             ax.errorbar(xs, p, yerr=err, marker="o", capsize=3, label=lab)
         else:
@@ -234,13 +316,17 @@ def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
 
 
 def format_sweep(s: dict[str, Any]) -> str:
-    lines = [f"sweep: {s['conditions']} conditions ({s['ran_now']} run now, the rest read back) in {s['seconds']} s;"
-             f" {s['out']}/sweep.json, plot {s.get('plot')}",
-             f"{'condition':44s}{'task':>14s}{'conv':>8s}{'n':>7s}{'success':>9s}{'95 % CI':>15s}  outcomes"]
+    lines = [
+        f"sweep: {s['conditions']} conditions ({s['ran_now']} run now, the rest read back) in {s['seconds']} s;"
+        f" {s['out']}/sweep.json, plot {s.get('plot')}",
+        f"{'condition':44s}{'task':>14s}{'conv':>8s}{'n':>7s}{'success':>9s}{'95 % CI':>15s}  outcomes",
+    ]
     for r in s["rows"]:
         lo, hi = r["wilson95"]
-        lines.append(f"{r['key'][:44]:44s}{r['task']:>14s}{r['convention']:>8s}{r['n']:>7d}{100 * r['success_rate']:>8.1f}%"
-                     f"{f'{100 * lo:.1f}-{100 * hi:.1f}':>15s}  {r['outcomes']}")
+        lines.append(
+            f"{r['key'][:44]:44s}{r['task']:>14s}{r['convention']:>8s}{r['n']:>7d}{100 * r['success_rate']:>8.1f}%"
+            f"{f'{100 * lo:.1f}-{100 * hi:.1f}':>15s}  {r['outcomes']}"
+        )
     if s.get("missing"):
         lines.append(f"not finished (not run: --finished-only): {', '.join(s['missing'])}")
     return "\n".join(lines)

@@ -20,18 +20,30 @@ def row_from(task: str, data: str, label: str, folder: str, device: str, command
     if not p.exists():
         raise FileNotFoundError(f"{p}: no evaluation summary (python -m eval reproduce --out {folder})")
     s = json.loads(p.read_text())
-    return dict(task=task, data=data, policy=f"{label} ({s.get('policy', 'thesis')} loop)", n=s["n"],
-                successes=s["successes"], success_rate=s["success_rate"], wilson95=s["wilson95"],
-                outcomes=s["outcomes"], horizon=s["config"]["horizon"], device=device, command=command,
-                source=str(folder))
+    return dict(
+        task=task,
+        data=data,
+        policy=f"{label} ({s.get('policy', 'thesis')} loop)",
+        n=s["n"],
+        successes=s["successes"],
+        success_rate=s["success_rate"],
+        wilson95=s["wilson95"],
+        outcomes=s["outcomes"],
+        horizon=s["config"]["horizon"],
+        device=device,
+        command=command,
+        source=str(folder),
+    )
 
 
 def format_table(rows: list[dict[str, Any]]) -> str:
     lines = [f"{'task':<13} {'data':<22} {'policy':<34} {'success':>16}  outcomes"]
     for r in rows:
         lo, hi = r["wilson95"]
-        lines.append(f"{r['task']:<13} {r['data']:<22} {r['policy']:<34} {r['successes']:>5}/{r['n']:<5}"
-                     f"{100 * r['success_rate']:5.1f} %  [{100 * lo:.1f}, {100 * hi:.1f}] {r['outcomes']}  ({r['device']})")
+        lines.append(
+            f"{r['task']:<13} {r['data']:<22} {r['policy']:<34} {r['successes']:>5}/{r['n']:<5}"
+            f"{100 * r['success_rate']:5.1f} %  [{100 * lo:.1f}, {100 * hi:.1f}] {r['outcomes']}  ({r['device']})"
+        )
     return "\n".join(lines)
 
 

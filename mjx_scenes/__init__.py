@@ -18,12 +18,29 @@ from . import quiet as _quiet
 _quiet.install()  # mujoco-mjx's "Failed to import warp" notice (Warp is an optional backend we do not use)
 
 _EXPORTS = {
-    "SceneConfig": "builder", "build_model": "builder", "build_spec": "builder", "to_xml": "builder",
-    "Command": "control", "CHANNEL_NAMES": "hands", "FINGERS": "hands", "HANDS": "hands", "N_CHANNELS": "hands",
-    "get_hand": "hands", "joint_targets": "hands", "GraspRules": "rules", "GraspState": "rules",
-    "update_grasp": "rules", "Scene": "scene", "make_scene": "scene", "sample_spawn": "spawn",
-    "sample_spawn_np": "spawn", "spawn_pose": "spawn", "check_goal": "success", "TASK_NAMES": "tasks",
-    "TASKS": "tasks", "get_task": "tasks",
+    "SceneConfig": "builder",
+    "build_model": "builder",
+    "build_spec": "builder",
+    "to_xml": "builder",
+    "Command": "control",
+    "CHANNEL_NAMES": "hands",
+    "FINGERS": "hands",
+    "HANDS": "hands",
+    "N_CHANNELS": "hands",
+    "get_hand": "hands",
+    "joint_targets": "hands",
+    "GraspRules": "rules",
+    "GraspState": "rules",
+    "update_grasp": "rules",
+    "Scene": "scene",
+    "make_scene": "scene",
+    "sample_spawn": "spawn",
+    "sample_spawn_np": "spawn",
+    "spawn_pose": "spawn",
+    "check_goal": "success",
+    "TASK_NAMES": "tasks",
+    "TASKS": "tasks",
+    "get_task": "tasks",
 }
 _EXPORTS["HAND_NAMES"] = "hands"
 

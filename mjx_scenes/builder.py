@@ -106,14 +106,31 @@ def part_volume(part: Part) -> float:
 def _prism_mesh(spec: mujoco.MjSpec, name: str, radius: float, half_height: float) -> None:
     ang = np.linspace(0.0, 2 * np.pi, PRISM_SIDES, endpoint=False)
     ring = np.stack([radius * np.cos(ang), radius * np.sin(ang)], axis=1)
-    verts = np.concatenate([np.c_[ring, np.full(PRISM_SIDES, -half_height)], np.c_[ring, np.full(PRISM_SIDES, half_height)]])
+    verts = np.concatenate(
+        [np.c_[ring, np.full(PRISM_SIDES, -half_height)], np.c_[ring, np.full(PRISM_SIDES, half_height)]]
+    )
     spec.add_mesh(name=name, uservert=verts.ravel().tolist())
 
 
-def _add_part(spec: mujoco.MjSpec, body: mujoco.MjsBody, prefix: str, part: Part, bits: tuple[int, int],
-              mass: float | None = None, friction: float = 1.0) -> None:
-    kw = dict(name=f"{prefix}_{part.name}", type=_geom_type(part.kind), pos=list(part.pos), quat=list(part.quat),
-              rgba=list(part.rgba), contype=bits[0], conaffinity=bits[1], friction=[friction, 0.005, 0.0001])
+def _add_part(
+    spec: mujoco.MjSpec,
+    body: mujoco.MjsBody,
+    prefix: str,
+    part: Part,
+    bits: tuple[int, int],
+    mass: float | None = None,
+    friction: float = 1.0,
+) -> None:
+    kw = dict(
+        name=f"{prefix}_{part.name}",
+        type=_geom_type(part.kind),
+        pos=list(part.pos),
+        quat=list(part.quat),
+        rgba=list(part.rgba),
+        contype=bits[0],
+        conaffinity=bits[1],
+        friction=[friction, 0.005, 0.0001],
+    )
     if part.kind == "prism":
         mesh = f"{prefix}_{part.name}_mesh"
         _prism_mesh(spec, mesh, part.size[0], part.size[1])
@@ -130,8 +147,16 @@ def _add_part(spec: mujoco.MjSpec, body: mujoco.MjsBody, prefix: str, part: Part
 
 
 def _capsule_x(body: mujoco.MjsBody, name: str, length: float, radius: float, rgba: list[float]) -> None:
-    body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0, length, 0, 0], size=[radius, 0, 0],
-                  rgba=rgba, contype=HAND_BITS[0], conaffinity=HAND_BITS[1], density=1000.0)
+    body.add_geom(
+        name=name,
+        type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+        fromto=[0, 0, 0, length, 0, 0],
+        size=[radius, 0, 0],
+        rgba=rgba,
+        contype=HAND_BITS[0],
+        conaffinity=HAND_BITS[1],
+        density=1000.0,
+    )
 
 
 def _tiny_inertial(body: mujoco.MjsBody) -> None:
@@ -148,11 +173,25 @@ def _add_hand(spec: mujoco.MjSpec, parent: mujoco.MjsBody, hand: HandSpec, cfg: 
     root = parent.add_body(name="hand", gravcomp=1.0)
     root.add_site(name="wrist", size=[0.006, 0, 0], rgba=[0.2, 0.2, 0.9, 0.6])
     root.add_site(name="palm", pos=list(hand.palm_pos), size=[0.006, 0, 0], rgba=[0.2, 0.9, 0.2, 0.6])
-    root.add_geom(name="hand_palm", type=mujoco.mjtGeom.mjGEOM_BOX, pos=list(hand.palm_pos),
-                  size=list(hand.palm_half), rgba=SKIN, contype=HAND_BITS[0], conaffinity=HAND_BITS[1],
-                  mass=hand.mass_palm)
-    root.add_geom(name="hand_wrist_vis", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.025, 0, 0], rgba=SKIN,
-                  contype=0, conaffinity=0, mass=0.05)
+    root.add_geom(
+        name="hand_palm",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        pos=list(hand.palm_pos),
+        size=list(hand.palm_half),
+        rgba=SKIN,
+        contype=HAND_BITS[0],
+        conaffinity=HAND_BITS[1],
+        mass=hand.mass_palm,
+    )
+    root.add_geom(
+        name="hand_wrist_vis",
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[0.025, 0, 0],
+        rgba=SKIN,
+        contype=0,
+        conaffinity=0,
+        mass=0.05,
+    )
     bodies: dict[str | None, mujoco.MjsBody] = {None: root}
     tips = {bone: (f, off) for f, bone, off in hand.tips}
     for bone in hand.bones:
@@ -168,8 +207,15 @@ def _add_hand(spec: mujoco.MjSpec, parent: mujoco.MjsBody, hand: HandSpec, cfg: 
                     n_joints = 0
             else:
                 lo, hi = sorted((seg.open_deg, seg.closed_deg))
-                body.add_joint(name=seg.name, type=mujoco.mjtJoint.mjJNT_HINGE, axis=list(seg.axis),
-                               range=np.deg2rad([lo, hi]).tolist(), armature=0.002, damping=0.01, limited=1)
+                body.add_joint(
+                    name=seg.name,
+                    type=mujoco.mjtJoint.mjJNT_HINGE,
+                    axis=list(seg.axis),
+                    range=np.deg2rad([lo, hi]).tolist(),
+                    armature=0.002,
+                    damping=0.01,
+                    limited=1,
+                )
                 n_joints += 1
         if bone.length > 0:
             _capsule_x(body, f"{bone.name}_geom", bone.length, hand.capsule_radius, SKIN)
@@ -178,10 +224,18 @@ def _add_hand(spec: mujoco.MjSpec, parent: mujoco.MjsBody, hand: HandSpec, cfg: 
         if bone.name in tips:
             f, off = tips[bone.name]
             fname = FINGERS[f]
-            body.add_geom(name=f"{fname}_tip", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=list(off),
-                          size=[hand.tip_radius, 0, 0], rgba=TIP_RGBA, contype=HAND_BITS[0],
-                          conaffinity=HAND_BITS[1], density=1000.0,
-                          margin=max(cfg.touch_distance, 0.0), gap=max(cfg.touch_distance, 0.0))
+            body.add_geom(
+                name=f"{fname}_tip",
+                type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                pos=list(off),
+                size=[hand.tip_radius, 0, 0],
+                rgba=TIP_RGBA,
+                contype=HAND_BITS[0],
+                conaffinity=HAND_BITS[1],
+                density=1000.0,
+                margin=max(cfg.touch_distance, 0.0),
+                gap=max(cfg.touch_distance, 0.0),
+            )
             body.add_site(name=f"{fname}_tip", pos=list(off), size=[0.003, 0, 0], rgba=[1, 0, 0, 0.5])
         bodies[bone.name] = body
     return root
@@ -216,8 +270,10 @@ def build_spec(task: TaskSpec | str, hand: HandSpec | str, cfg: SceneConfig = Sc
     spec.compiler.degree = False  # every angle in this package is in radians
     opt = spec.option
     opt.timestep = cfg.timestep
-    opt.integrator = {"implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
-                      "euler": mujoco.mjtIntegrator.mjINT_EULER}[cfg.integrator]
+    opt.integrator = {
+        "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+        "euler": mujoco.mjtIntegrator.mjINT_EULER,
+    }[cfg.integrator]
     opt.iterations, opt.ls_iterations = cfg.iterations, cfg.ls_iterations
     opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
     opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
@@ -226,12 +282,31 @@ def build_spec(task: TaskSpec | str, hand: HandSpec | str, cfg: SceneConfig = Sc
     spec.stat.extent = 0.8
 
     wb = spec.worldbody
-    wb.add_light(name="sun", pos=[0.0, -0.5, 2.5], dir=[0.0, 0.2, -1.0], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, diffuse=[0.7, 0.7, 0.7])
+    wb.add_light(
+        name="sun",
+        pos=[0.0, -0.5, 2.5],
+        dir=[0.0, 0.2, -1.0],
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+        diffuse=[0.7, 0.7, 0.7],
+    )
     wb.add_light(name="fill", pos=[0.5, -1.0, 1.6], dir=[-0.3, 0.6, -0.6], diffuse=[0.3, 0.3, 0.3])
-    wb.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.05], rgba=[0.45, 0.47, 0.5, 1],
-                contype=ENV_BITS[0], conaffinity=ENV_BITS[1])
-    wb.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, pos=list(TABLE_CENTER), size=list(TABLE_HALF),
-                rgba=[0.97, 0.97, 0.97, 1], contype=ENV_BITS[0], conaffinity=ENV_BITS[1])
+    wb.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[3, 3, 0.05],
+        rgba=[0.45, 0.47, 0.5, 1],
+        contype=ENV_BITS[0],
+        conaffinity=ENV_BITS[1],
+    )
+    wb.add_geom(
+        name="table",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        pos=list(TABLE_CENTER),
+        size=list(TABLE_HALF),
+        rgba=[0.97, 0.97, 0.97, 1],
+        contype=ENV_BITS[0],
+        conaffinity=ENV_BITS[1],
+    )
 
     tb = wb.add_body(name=task.target_name, pos=list(task.target_pos), quat=list(task.target_quat))
     for part in task.target_parts:
@@ -243,8 +318,9 @@ def build_spec(task: TaskSpec | str, hand: HandSpec | str, cfg: SceneConfig = Sc
     ob.add_freejoint(name="object_free")
     vol = np.array([part_volume(p) for p in task.object_parts])
     for part, v in zip(task.object_parts, vol):
-        _add_part(spec, ob, "object", part, OBJECT_BITS, mass=task.object_mass * v / vol.sum(),
-                  friction=task.object_friction)
+        _add_part(
+            spec, ob, "object", part, OBJECT_BITS, mass=task.object_mass * v / vol.sum(), friction=task.object_friction
+        )
     ob.add_site(name="object", size=[0.005, 0, 0], rgba=[1, 1, 0, 0.5])
 
     hand_pos = np.add(task.object_pos, task.hand_start_offset).tolist()
@@ -254,37 +330,67 @@ def build_spec(task: TaskSpec | str, hand: HandSpec | str, cfg: SceneConfig = Sc
         root = _add_hand(spec, wb, hand, cfg)
         root.pos, root.quat = hand_pos, list(HAND_REST_QUAT)
         root.add_freejoint(name="hand_free")
-        spec.add_equality(name="wrist_weld", type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
-                          name1="wrist_target", name2="hand", solref=list(cfg.wrist_weld_solref),
-                          data=[0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 1, 0])
+        spec.add_equality(
+            name="wrist_weld",
+            type=mujoco.mjtEq.mjEQ_WELD,
+            objtype=mujoco.mjtObj.mjOBJ_BODY,
+            name1="wrist_target",
+            name2="hand",
+            solref=list(cfg.wrist_weld_solref),
+            data=[0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 1, 0],
+        )
     else:
         base = wb.add_body(name="wrist_base", pos=[0, 0, 0])
         root = _add_hand(spec, base, hand, cfg)
-        for name, axis, kind in (("wrist_x", [1, 0, 0], "slide"), ("wrist_y", [0, 1, 0], "slide"),
-                                 ("wrist_z", [0, 0, 1], "slide"), ("wrist_yaw", [0, 0, 1], "hinge"),
-                                 ("wrist_pitch", [0, 1, 0], "hinge"), ("wrist_roll", [1, 0, 0], "hinge")):
+        for name, axis, kind in (
+            ("wrist_x", [1, 0, 0], "slide"),
+            ("wrist_y", [0, 1, 0], "slide"),
+            ("wrist_z", [0, 0, 1], "slide"),
+            ("wrist_yaw", [0, 0, 1], "hinge"),
+            ("wrist_pitch", [0, 1, 0], "hinge"),
+            ("wrist_roll", [1, 0, 0], "hinge"),
+        ):
             jt = mujoco.mjtJoint.mjJNT_SLIDE if kind == "slide" else mujoco.mjtJoint.mjJNT_HINGE
             root.add_joint(name=name, type=jt, axis=axis, armature=0.01, damping=0.0)
             a = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
             a.set_to_position(kp=cfg.wrist_kp_pos if kind == "slide" else cfg.wrist_kp_rot, dampratio=1.0)
     _add_finger_actuators(spec, hand)
-    spec.add_equality(name="grasp_weld", type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
-                      name1="hand", name2=task.object_name, active=False, solref=list(cfg.grasp_weld_solref),
-                      data=[0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 1, 0])
+    spec.add_equality(
+        name="grasp_weld",
+        type=mujoco.mjtEq.mjEQ_WELD,
+        objtype=mujoco.mjtObj.mjOBJ_BODY,
+        name1="hand",
+        name2=task.object_name,
+        active=False,
+        solref=list(cfg.grasp_weld_solref),
+        data=[0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 1, 0],
+    )
 
     # Cameras frame object, target and hand start: "overview" as the thesis camera (pitched
     # 24.3 deg down, §3.2), "side" from the front left.
     center = np.mean([task.object_pos, task.target_pos, hand_pos], axis=0)
     center[2] = task.object_pos[2]
     fwd = np.array([0.0, 0.911, -0.412])
-    wb.add_camera(name="overview", pos=(center - 1.0 * fwd).tolist(), quat=_look_quat(fwd, np.array([0.0, 0.0, 1.0])),
-                  fovy=45.0)
+    wb.add_camera(
+        name="overview", pos=(center - 1.0 * fwd).tolist(), quat=_look_quat(fwd, np.array([0.0, 0.0, 1.0])), fovy=45.0
+    )
     side = np.array([-0.8, 0.35, -0.45])
     side /= np.linalg.norm(side)
-    wb.add_camera(name="side", pos=(center + [0, 0, 0.05] - 0.85 * side).tolist(),
-                  quat=_look_quat(side, np.array([0.0, 0.0, 1.0])), fovy=50.0)
-    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
-                     rgb1=[0.75, 0.82, 0.9], rgb2=[0.25, 0.3, 0.38], width=256, height=256)
+    wb.add_camera(
+        name="side",
+        pos=(center + [0, 0, 0.05] - 0.85 * side).tolist(),
+        quat=_look_quat(side, np.array([0.0, 0.0, 1.0])),
+        fovy=50.0,
+    )
+    spec.add_texture(
+        name="sky",
+        type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+        rgb1=[0.75, 0.82, 0.9],
+        rgb2=[0.25, 0.3, 0.38],
+        width=256,
+        height=256,
+    )
     return spec
 
 
@@ -302,9 +408,12 @@ def home_state(model: mujoco.MjModel, task: TaskSpec, hand: HandSpec, cfg: Scene
             d.actuator(name).ctrl[:] = v
         d.joint("wrist_yaw").qpos[:] = np.pi / 2
         d.actuator("wrist_yaw").ctrl[:] = np.pi / 2
-    return dict(qpos=d.qpos.copy(), ctrl=d.ctrl.copy(), mpos=model.body_pos[model.body_mocapid >= 0].copy()
-                if cfg.wrist == "mocap" else np.zeros((0, 3)),
-                mquat=model.body_quat[model.body_mocapid >= 0].copy() if cfg.wrist == "mocap" else np.zeros((0, 4)))
+    return dict(
+        qpos=d.qpos.copy(),
+        ctrl=d.ctrl.copy(),
+        mpos=model.body_pos[model.body_mocapid >= 0].copy() if cfg.wrist == "mocap" else np.zeros((0, 3)),
+        mquat=model.body_quat[model.body_mocapid >= 0].copy() if cfg.wrist == "mocap" else np.zeros((0, 4)),
+    )
 
 
 def build_model(task: str, hand: str = "skeletal", cfg: SceneConfig = SceneConfig()) -> mujoco.MjModel:

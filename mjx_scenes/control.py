@@ -41,13 +41,15 @@ def wrist_joint_targets(command: Command, current_angles: Any, xp: Any = np) -> 
 
 def fingertip_touch(scene: Scene, contact_geom: Any, contact_dist: Any, xp: Any = np) -> Any:
     """(5,) bool: fingertips touching the object (the haptic output)."""
-    return pair_touch(contact_geom, contact_dist, scene.tip_geoms, scene.object_geom_mask,
-                      scene.config.touch_distance, xp)
+    return pair_touch(
+        contact_geom, contact_dist, scene.tip_geoms, scene.object_geom_mask, scene.config.touch_distance, xp
+    )
 
 
 def object_touches_target(scene: Scene, contact_geom: Any, contact_dist: Any, xp: Any = np) -> Any:
-    return mask_touch(contact_geom, contact_dist, scene.object_geom_mask, scene.target_geom_mask,
-                      scene.config.touch_distance, xp)
+    return mask_touch(
+        contact_geom, contact_dist, scene.object_geom_mask, scene.target_geom_mask, scene.config.touch_distance, xp
+    )
 
 
 def wrist_rate_limited(scene: Scene) -> bool:
@@ -57,8 +59,15 @@ def wrist_rate_limited(scene: Scene) -> bool:
     return scene.mocap_id >= 0 and not (np.isinf(c.wrist_max_speed) and np.isinf(c.wrist_max_angular_speed))
 
 
-def wrist_waypoint(start_pos: Any, start_quat: Any, command: Command, elapsed: Any, max_speed: float,
-                   max_angular_speed: float, xp: Any = np) -> Command:
+def wrist_waypoint(
+    start_pos: Any,
+    start_quat: Any,
+    command: Command,
+    elapsed: Any,
+    max_speed: float,
+    max_angular_speed: float,
+    xp: Any = np,
+) -> Command:
     """The wrist target `elapsed` seconds into a control period: from where the last period left the
     target, straight towards the command at no more than `max_speed` (m/s) and, along the short arc
     (slerp), `max_angular_speed` (rad/s); the command itself once it is reached.
@@ -75,7 +84,9 @@ def wrist_waypoint(start_pos: Any, start_quat: Any, command: Command, elapsed: A
     pos = xp.where(f_pos >= 1.0, command.wrist_pos, start_pos + xp.minimum(f_pos, 1.0) * delta)  # exact once reached
     angle = quat_angle(quat_mul(quat_conj(start_quat, xp), command.wrist_quat, xp), xp)
     f_rot = max_angular_speed * elapsed / xp.maximum(angle, 1e-9)
-    quat = xp.where(f_rot >= 1.0, command.wrist_quat, quat_slerp(start_quat, command.wrist_quat, xp.minimum(f_rot, 1.0), xp))
+    quat = xp.where(
+        f_rot >= 1.0, command.wrist_quat, quat_slerp(start_quat, command.wrist_quat, xp.minimum(f_rot, 1.0), xp)
+    )
     return command._replace(wrist_pos=pos, wrist_quat=quat)
 
 
@@ -84,9 +95,18 @@ def glove_targets(scene: Scene, command: Command, xp: Any = np) -> Any:
     return joint_targets(command.channels, scene.cmap, xp)
 
 
-def rules_step(scene: Scene, state: GraspState, command: Command, targets: Any, contact_geom: Any,
-               contact_dist: Any, hand_pose: tuple[Any, Any], obj_pose: tuple[Any, Any], joint_angles: Any,
-               xp: Any = np) -> tuple[GraspState, Any, RuleEvents]:
+def rules_step(
+    scene: Scene,
+    state: GraspState,
+    command: Command,
+    targets: Any,
+    contact_geom: Any,
+    contact_dist: Any,
+    hand_pose: tuple[Any, Any],
+    obj_pose: tuple[Any, Any],
+    joint_angles: Any,
+    xp: Any = np,
+) -> tuple[GraspState, Any, RuleEvents]:
     """Touch detection + the grasp rules; returns the new state and the finger joint targets.
 
     joint_angles: the finger joints' measured angles (qpos), frozen at the first touch.
@@ -95,5 +115,15 @@ def rules_step(scene: Scene, state: GraspState, command: Command, targets: Any, 
     if xp is np and not state.held and not touch.any():
         # Nothing can change (no touch, nothing held): the full rules give exactly this.
         return state, targets, RuleEvents(np.bool_(False), np.bool_(False), touch)
-    return update_grasp(state, touch, command.channels, targets, scene.cmap.joint_fingers,
-                        hand_pose, obj_pose, scene.rules, xp, joint_angles)
+    return update_grasp(
+        state,
+        touch,
+        command.channels,
+        targets,
+        scene.cmap.joint_fingers,
+        hand_pose,
+        obj_pose,
+        scene.rules,
+        xp,
+        joint_angles,
+    )

@@ -78,8 +78,14 @@ class CpuSim:
         CPU twin of MJX's ContactSnap (grasp-quality measures read either)."""
         d, b = self.data, self.scene.object_body
         c, n = d.contact, d.ncon
-        return dict(pos=np.array(c.pos[:n]), normal=np.array(c.frame[:n, :3]), geom=np.array(c.geom[:n]),
-                    dist=np.array(c.dist[:n]), com=d.xipos[b].copy(), rot=d.ximat[b].reshape(3, 3).copy())
+        return dict(
+            pos=np.array(c.pos[:n]),
+            normal=np.array(c.frame[:n, :3]),
+            geom=np.array(c.geom[:n]),
+            dist=np.array(c.dist[:n]),
+            com=d.xipos[b].copy(),
+            rot=d.ximat[b].reshape(3, 3).copy(),
+        )
 
     def hand_pose(self) -> tuple[np.ndarray, np.ndarray]:
         b = self.scene.hand_body
@@ -94,9 +100,9 @@ class CpuSim:
         s, m, d = self.scene, self.model, self.data
         targets = glove_targets(s, command, np) if targets is None else targets
         geom, dist = self.contacts()
-        self.state, finger_targets, events = rules_step(s, self.state, command, targets, geom, dist,
-                                                        self.hand_pose(), self.object_pose(),
-                                                        d.qpos[s.finger_qpos], np)
+        self.state, finger_targets, events = rules_step(
+            s, self.state, command, targets, geom, dist, self.hand_pose(), self.object_pose(), d.qpos[s.finger_qpos], np
+        )
         if events.grasped and self.grasp_snap is None:
             self.grasp_snap = self.contact_snapshot()
         d.ctrl[s.finger_actuators] = finger_targets
@@ -134,8 +140,12 @@ class CpuSim:
             if self.numerical_failure:
                 break
             if limited:  # once the waypoint is the command it stays so (elapsed only grows): no need to ask again
-                cmd = wrist_waypoint(*start, command, (k + 1) * dt, cfg.wrist_max_speed, cfg.wrist_max_angular_speed, np)
-                if np.array_equal(cmd.wrist_pos, command.wrist_pos) and np.array_equal(cmd.wrist_quat, command.wrist_quat):
+                cmd = wrist_waypoint(
+                    *start, command, (k + 1) * dt, cfg.wrist_max_speed, cfg.wrist_max_angular_speed, np
+                )
+                if np.array_equal(cmd.wrist_pos, command.wrist_pos) and np.array_equal(
+                    cmd.wrist_quat, command.wrist_quat
+                ):
                     limited = False
             ev = self.substep(cmd, targets)
             grasped |= bool(ev.grasped)
@@ -149,5 +159,6 @@ class CpuSim:
         pos, quat = self.object_pose()
         v = d.qvel[s.object_qvel]
         geom, dist = self.contacts()
-        return check_goal(s.task, pos, quat, v[:3], v[3:], bool(self.state.held),
-                          bool(object_touches_target(s, geom, dist, np)), np)
+        return check_goal(
+            s.task, pos, quat, v[:3], v[3:], bool(self.state.held), bool(object_touches_target(s, geom, dist, np)), np
+        )

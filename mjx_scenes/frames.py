@@ -97,6 +97,7 @@ def quat_mean(qs: np.ndarray) -> np.ndarray:
 
 # --- Unity (thesis) <-> MuJoCo -------------------------------------------------
 
+
 def unity_pos_to_mujoco(p: Any, xp: Any = np) -> Any:
     """Unity (x right, y up, z forward) -> MuJoCo (X right, Y forward, Z up): swap y and z."""
     return xp.stack([p[..., 0], p[..., 2], p[..., 1]], axis=-1)

@@ -27,7 +27,10 @@ def choose_gl_backend() -> str:
     for backend in BACKENDS:
         env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
         try:
-            ok = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, timeout=120).returncode == 0
+            ok = (
+                subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, timeout=120).returncode
+                == 0
+            )
         except subprocess.TimeoutExpired:
             ok = False
         if ok:

@@ -31,8 +31,18 @@ FINGERS: tuple[str, ...] = ("thumb", "index", "middle", "ring", "little")
 # environment itself reads them (the channel -> joint maps below, the rules' sensor sums, the
 # command's channel vector); record/iteration.py builds the 20-value iteration layout on N_CHANNELS.
 CHANNEL_NAMES: tuple[str, ...] = (
-    "thumb_ph2", "thumb_ph1", "index_ph2", "index_ph1", "middle_ph2", "middle_ph1",
-    "ring_ph2", "ring_ph1", "little_ph2", "little_ph1", "palm_arch", "thumb_abduction",
+    "thumb_ph2",
+    "thumb_ph1",
+    "index_ph2",
+    "index_ph1",
+    "middle_ph2",
+    "middle_ph1",
+    "ring_ph2",
+    "ring_ph1",
+    "little_ph2",
+    "little_ph1",
+    "palm_arch",
+    "thumb_abduction",
     "finger_abduction_mean",
 )
 N_CHANNELS = len(CHANNEL_NAMES)
@@ -99,9 +109,7 @@ class HandSpec:
     @property
     def joint_fingers(self) -> np.ndarray:
         """Finger index (0..4) of each joint, in `joints` order."""
-        return np.array(
-            [b.finger for b in self.bones for s in b.segments if isinstance(s, JointMap)], dtype=np.int32
-        )
+        return np.array([b.finger for b in self.bones for s in b.segments if isinstance(s, JointMap)], dtype=np.int32)
 
     @property
     def finger_present(self) -> np.ndarray:
@@ -168,6 +176,7 @@ def joint_targets(channels: Any, cmap: ChannelMap, xp: Any = np, clamp: bool = T
 
 # --- helpers to write the tables in the thesis' own (Unity) terms ---------------
 
+
 def _unity_euler(prefix: str, x: Any = 0.0, y: Any = 0.0, z: Any = 0.0) -> tuple[Segment, ...]:
     """Unity local Euler(x, y, z) (z applied first, then x, then y) as MuJoCo segments.
 
@@ -223,7 +232,9 @@ def _skeletal() -> HandSpec:
         bones.append(Bone(f"{name}_1", None, _u(base), segs, l1, f))
         bones.append(Bone(f"{name}_2", f"{name}_1", (l1, 0.0, 0.0), _unity_euler(f"{name}_2", z=pip), l2, f))
         tip_mj = _u(tip)
-        bones.append(Bone(f"{name}_3", f"{name}_2", (l2, 0.0, 0.0), _unity_euler(f"{name}_3", z=dip), 0.6 * tip_mj[0], f))
+        bones.append(
+            Bone(f"{name}_3", f"{name}_2", (l2, 0.0, 0.0), _unity_euler(f"{name}_3", z=dip), 0.6 * tip_mj[0], f)
+        )
         tips.append((f, f"{name}_3", tip_mj))
     return HandSpec(
         name="skeletal",
@@ -242,27 +253,42 @@ def _hinge(name: str, axis: tuple[float, float, float], ch: Any, open_deg: float
 
 
 def _robot_finger(
-    name: str, f: int, base: tuple[float, float, float], lengths: tuple[float, ...],
-    first: tuple[Segment, ...], rest: tuple[tuple[Any, float, float], ...], pre: tuple[Segment, ...] = (),
+    name: str,
+    f: int,
+    base: tuple[float, float, float],
+    lengths: tuple[float, ...],
+    first: tuple[Segment, ...],
+    rest: tuple[tuple[Any, float, float], ...],
+    pre: tuple[Segment, ...] = (),
 ) -> list[Bone]:
     bones = [Bone(f"{name}_1", None, base, pre + first, lengths[0], f)]
     for k, (ch, lo, hi) in enumerate(rest, start=2):
         bones.append(
-            Bone(f"{name}_{k}", f"{name}_{k - 1}", (lengths[k - 2], 0.0, 0.0),
-                 (_hinge(f"{name}_{k}_flex", _Y, ch, lo, hi),), lengths[k - 1], f)
+            Bone(
+                f"{name}_{k}",
+                f"{name}_{k - 1}",
+                (lengths[k - 2], 0.0, 0.0),
+                (_hinge(f"{name}_{k}_flex", _Y, ch, lo, hi),),
+                lengths[k - 1],
+                f,
+            )
         )
     return bones
 
 
 def _thumb_pre(yaw_deg: float, roll_deg: float) -> tuple[Segment, ...]:
-    q = quat_mul(axis_angle_quat(np.array(_Z), np.deg2rad(yaw_deg)), axis_angle_quat(np.array(_X), np.deg2rad(roll_deg)))
+    q = quat_mul(
+        axis_angle_quat(np.array(_Z), np.deg2rad(yaw_deg)), axis_angle_quat(np.array(_X), np.deg2rad(roll_deg))
+    )
     return (FixedRot(tuple(float(v) for v in q)),)
 
 
 def on_wrist(hand: HandSpec, offset: tuple[float, float, float]) -> HandSpec:
     """The hand moved rigidly by `offset` (m) in the wrist's frame: the palm and every finger base."""
     o = np.asarray(offset, dtype=float)
-    bones = tuple(replace(b, pos=tuple(float(v) for v in np.add(b.pos, o))) if b.parent is None else b for b in hand.bones)
+    bones = tuple(
+        replace(b, pos=tuple(float(v) for v in np.add(b.pos, o))) if b.parent is None else b for b in hand.bones
+    )
     return replace(hand, bones=bones, palm_pos=tuple(float(v) for v in np.add(hand.palm_pos, o)))
 
 
@@ -274,17 +300,32 @@ ICUB_WRIST_OFFSET = (0.051, -0.071, 0.001)
 
 def _icub() -> HandSpec:
     # iCub link lengths (§2.7): proximal, distal; a middle phalanx of 0.6 x distal is added.
-    links = {"index": (0.0148, 0.0259), "middle": (0.0150, 0.0285), "ring": (0.0148, 0.0259), "little": (0.0149, 0.0218)}
-    bases = {"index": (0.062, 0.018, -0.008), "middle": (0.064, 0.006, -0.008),
-             "ring": (0.062, -0.006, -0.008), "little": (0.058, -0.018, -0.008)}
+    links = {
+        "index": (0.0148, 0.0259),
+        "middle": (0.0150, 0.0285),
+        "ring": (0.0148, 0.0259),
+        "little": (0.0149, 0.0218),
+    }
+    bases = {
+        "index": (0.062, 0.018, -0.008),
+        "middle": (0.064, 0.006, -0.008),
+        "ring": (0.062, -0.006, -0.008),
+        "little": (0.058, -0.018, -0.008),
+    }
     bones: list[Bone] = []
     tips = []
     # Thumb: 4 segments; thumb 0 opposes (col 11), 1 abducts (col 10), 2 and 3 flex (cols 1, 0).
     # §2.7's angles are in iCub's own (unpublished) bone frames: ranges are kept, signs
     # follow our frames so that closing opposes the thumb to the fingers.
     thumb = [
-        Bone("thumb_1", None, (0.025, 0.022, -0.012),
-             _thumb_pre(50.0, 0.0) + (_hinge("thumb_1_rot", _X, 11, 0.0, -60.0),), 0.0217, 0),
+        Bone(
+            "thumb_1",
+            None,
+            (0.025, 0.022, -0.012),
+            _thumb_pre(50.0, 0.0) + (_hinge("thumb_1_rot", _X, 11, 0.0, -60.0),),
+            0.0217,
+            0,
+        ),
         Bone("thumb_2", "thumb_1", (0.0217, 0.0, 0.0), (_hinge("thumb_2_abd", _Z, 10, 0.0, -50.0),), 0.018, 0),
         Bone("thumb_3", "thumb_2", (0.018, 0.0, 0.0), (_hinge("thumb_3_flex", _Y, 1, 0.0, 90.0),), 0.016, 0),
         Bone("thumb_4", "thumb_3", (0.016, 0.0, 0.0), (_hinge("thumb_4_flex", _Y, 0, 0.0, 90.0),), 0.012, 0),
@@ -303,11 +344,20 @@ def _icub() -> HandSpec:
         lengths = (l1, l2, 0.6 * l2)
         bones += _robot_finger(name, f, bases[name], lengths, first, ((ph2, 0.0, 90.0), (ph2, 0.0, 90.0)))
         tips.append((f, f"{name}_3", (0.6 * l2 + 0.004, 0.0, -0.003)))
-    return on_wrist(HandSpec(
-        name="icub", bones=tuple(bones), tips=tuple(tips),
-        palm_pos=(0.035, 0.0, -0.006), palm_half=(0.03, 0.026, 0.008),
-        capsule_radius=0.007, tip_radius=0.007, finger_kp=0.6, mass_palm=0.3,
-    ), ICUB_WRIST_OFFSET)
+    return on_wrist(
+        HandSpec(
+            name="icub",
+            bones=tuple(bones),
+            tips=tuple(tips),
+            palm_pos=(0.035, 0.0, -0.006),
+            palm_half=(0.03, 0.026, 0.008),
+            capsule_radius=0.007,
+            tip_radius=0.007,
+            finger_kp=0.6,
+            mass_palm=0.3,
+        ),
+        ICUB_WRIST_OFFSET,
+    )
 
 
 # Vizzy's three motor values (§2.7) from the glove's channels, and the recorded columns holding each.
@@ -326,25 +376,45 @@ def _vizzy() -> HandSpec:
     # the mean of T, I and M on the thesis' Vizzy files (replays: 96 of 99 never grasped).
     T, I, M = VIZZY_COLUMNS
     bones: list[Bone] = [
-        Bone("thumb_1", None, (0.045, 0.028, -0.02),
-             _thumb_pre(35.0, 0.0) + (_hinge("thumb_1_rot", _X, T, 0.0, -60.0),), 0.045, 0),
+        Bone(
+            "thumb_1",
+            None,
+            (0.045, 0.028, -0.02),
+            _thumb_pre(35.0, 0.0) + (_hinge("thumb_1_rot", _X, T, 0.0, -60.0),),
+            0.045,
+            0,
+        ),
         Bone("thumb_2", "thumb_1", (0.045, 0.0, 0.0), (_hinge("thumb_2_flex", _Y, T, 0.0, 60.0),), 0.035, 0),
         Bone("thumb_3", "thumb_2", (0.035, 0.0, 0.0), (_hinge("thumb_3_flex", _Y, T, 0.0, 60.0),), 0.022, 0),
     ]
     tips = [(0, "thumb_3", (0.03, 0.0, -0.005))]
-    bases = {"index": ((0.115, 0.022, -0.012), I), "middle": ((0.118, 0.0, -0.012), M), "ring": ((0.112, -0.022, -0.012), M)}
+    bases = {
+        "index": ((0.115, 0.022, -0.012), I),
+        "middle": ((0.118, 0.0, -0.012), M),
+        "ring": ((0.112, -0.022, -0.012), M),
+    }
     for f, name in enumerate(("index", "middle", "ring"), start=1):
         base, ch = bases[name]
         lengths = (0.045, 0.032, 0.022)
         first = (_hinge(f"{name}_1_flex", _Y, ch, 0.0, 80.0),)
         bones += _robot_finger(name, f, base, lengths, first, ((ch, 0.0, 90.0), (ch, 0.0, 60.0)))
         tips.append((f, f"{name}_3", (0.03, 0.0, -0.005)))
-    return on_wrist(HandSpec(
-        name="vizzy", bones=tuple(bones), tips=tuple(tips),
-        palm_pos=(0.065, 0.0, -0.012), palm_half=(0.05, 0.035, 0.008),
-        capsule_radius=0.009, tip_radius=0.009, finger_kp=1.5, mass_palm=0.5,
-        composites=VIZZY_COMPOSITES, composite_columns=VIZZY_COLUMNS,
-    ), VIZZY_WRIST_OFFSET)
+    return on_wrist(
+        HandSpec(
+            name="vizzy",
+            bones=tuple(bones),
+            tips=tuple(tips),
+            palm_pos=(0.065, 0.0, -0.012),
+            palm_half=(0.05, 0.035, 0.008),
+            capsule_radius=0.009,
+            tip_radius=0.009,
+            finger_kp=1.5,
+            mass_palm=0.5,
+            composites=VIZZY_COMPOSITES,
+            composite_columns=VIZZY_COLUMNS,
+        ),
+        VIZZY_WRIST_OFFSET,
+    )
 
 
 HANDS: dict[str, HandSpec] = {"skeletal": _skeletal(), "icub": _icub(), "vizzy": _vizzy()}
@@ -360,6 +430,18 @@ def get_hand(name: str) -> HandSpec:
 
 
 __all__ = [
-    "FINGERS", "N_CHANNELS", "CHANNEL_NAMES", "JointMap", "FixedRot", "Bone", "HandSpec", "ChannelMap",
-    "channel_map", "joint_targets", "recorded_channels", "HANDS", "HAND_NAMES", "get_hand",
+    "FINGERS",
+    "N_CHANNELS",
+    "CHANNEL_NAMES",
+    "JointMap",
+    "FixedRot",
+    "Bone",
+    "HandSpec",
+    "ChannelMap",
+    "channel_map",
+    "joint_targets",
+    "recorded_channels",
+    "HANDS",
+    "HAND_NAMES",
+    "get_hand",
 ]

@@ -69,8 +69,9 @@ def contact_slots(scene: Scene) -> int:
 
 def _snap_of(d: Any, object_body: int, valid: Any) -> ContactSnap:
     c = _contact(d)
-    return ContactSnap(c.pos, c.frame[:, 0], c.geom, c.dist, d.xipos[object_body], d.ximat[object_body].reshape(3, 3),
-                       valid)
+    return ContactSnap(
+        c.pos, c.frame[:, 0], c.geom, c.dist, d.xipos[object_body], d.ximat[object_body].reshape(3, 3), valid
+    )
 
 
 class StepLog(NamedTuple):
@@ -138,25 +139,33 @@ class MjxSim:
         s = self.scene
         qpos = c.home.qpos.at[s.object_qpos[:3]].set(obj_pos).at[s.object_qpos[3:]].set(obj_quat)
         d = c.home.replace(qpos=qpos)
-        return EnvState(d, initial_grasp_state(len(s.finger_actuators), jnp), jnp.asarray(False),
-                        _snap_of(d, s.object_body, jnp.asarray(False)))
+        return EnvState(
+            d,
+            initial_grasp_state(len(s.finger_actuators), jnp),
+            jnp.asarray(False),
+            _snap_of(d, s.object_body, jnp.asarray(False)),
+        )
 
     def _substep(self, c: SimConsts, env: EnvState, command: Command, targets: Any) -> tuple[EnvState, Any]:
         s, d = self.scene, env.data
         geom, dist = _contacts(d)
         hand_pose = (d.xpos[s.hand_body], d.xquat[s.hand_body])
         obj_pose = (d.qpos[s.object_qpos[:3]], d.qpos[s.object_qpos[3:]])
-        grasp, finger_targets, events = rules_step(s, env.grasp, command, targets, geom, dist, hand_pose,
-                                                   obj_pose, d.qpos[s.finger_qpos], jnp)
+        grasp, finger_targets, events = rules_step(
+            s, env.grasp, command, targets, geom, dist, hand_pose, obj_pose, d.qpos[s.finger_qpos], jnp
+        )
         ctrl = d.ctrl.at[s.finger_actuators].set(finger_targets)
         if s.mocap_id >= 0:
-            d = d.replace(mocap_pos=d.mocap_pos.at[s.mocap_id].set(command.wrist_pos),
-                          mocap_quat=d.mocap_quat.at[s.mocap_id].set(command.wrist_quat))
+            d = d.replace(
+                mocap_pos=d.mocap_pos.at[s.mocap_id].set(command.wrist_pos),
+                mocap_quat=d.mocap_quat.at[s.mocap_id].set(command.wrist_quat),
+            )
         else:
             ctrl = ctrl.at[s.wrist_actuators].set(wrist_joint_targets(command, d.qpos[s.wrist_qpos[3:]], jnp))
         first = events.grasped & ~env.snap.valid
-        snap = jax.tree.map(lambda new, old: jnp.where(first, new, old), _snap_of(d, s.object_body, jnp.asarray(True)),
-                            env.snap)
+        snap = jax.tree.map(
+            lambda new, old: jnp.where(first, new, old), _snap_of(d, s.object_body, jnp.asarray(True)), env.snap
+        )
         weld_on = grasp.held & (s.config.carry != "kinematic")
         d = d.replace(ctrl=ctrl, eq_active=d.eq_active.at[s.grasp_weld].set(weld_on))
         m = c.model.replace(eq_data=c.model.eq_data.at[s.grasp_weld, 3:10].set(grasp.weld_relpose))
@@ -167,7 +176,8 @@ class MjxSim:
             q = carried_pose(d_next.xpos[s.hand_body], d_next.xquat[s.hand_body], grasp.weld_relpose, jnp)
             d_next = d_next.replace(
                 qpos=jnp.where(grasp.held, d_next.qpos.at[s.object_qpos].set(q.astype(d_next.qpos.dtype)), d_next.qpos),
-                qvel=jnp.where(grasp.held, d_next.qvel.at[s.object_qvel].set(0.0), d_next.qvel))
+                qvel=jnp.where(grasp.held, d_next.qvel.at[s.object_qvel].set(0.0), d_next.qvel),
+            )
         return EnvState(d_next, grasp, env.numerical_failure, snap), events
 
     def step_env(self, c: SimConsts, env: EnvState, command: Command) -> tuple[EnvState, StepLog]:
@@ -180,13 +190,17 @@ class MjxSim:
 
         def body(carry, k):
             env, grasped, released = carry
-            cmd = wrist_waypoint(*start, command, (k + 1) * dt, cfg.wrist_max_speed, cfg.wrist_max_angular_speed,
-                                 jnp) if limited else command
+            cmd = (
+                wrist_waypoint(*start, command, (k + 1) * dt, cfg.wrist_max_speed, cfg.wrist_max_angular_speed, jnp)
+                if limited
+                else command
+            )
             env, ev = self._substep(c, env, cmd, targets)
             return (env, grasped | ev.grasped, released | ev.released), ev.touch
 
-        (out, grasped, released), touch = jax.lax.scan(body, (env, jnp.asarray(False), jnp.asarray(False)),
-                                                       jnp.arange(n))
+        (out, grasped, released), touch = jax.lax.scan(
+            body, (env, jnp.asarray(False), jnp.asarray(False)), jnp.arange(n)
+        )
         # A non-finite env is failed from here on and keeps its state (physics and rules) from the
         # start of this control step; envs are independent under vmap, so it poisons no other. Checked
         # once per control step, not per substep (measured on CPU, B = 32: 0.32 vs 0.35 reproductions/s, no gain).
@@ -195,8 +209,16 @@ class MjxSim:
         env = jax.tree.map(lambda new, old: jnp.where(failed, old, new), out, env)._replace(numerical_failure=failed)
         grasped, released = grasped & ~failed, released & ~failed
         s, d = self.scene, env.data
-        log = StepLog(grasped, released, touch[-1], env.grasp.held, d.qpos[s.object_qpos[:3]],
-                      d.qpos[s.object_qpos[3:]], d.xpos[s.hand_body], d.xquat[s.hand_body])
+        log = StepLog(
+            grasped,
+            released,
+            touch[-1],
+            env.grasp.held,
+            d.qpos[s.object_qpos[:3]],
+            d.qpos[s.object_qpos[3:]],
+            d.xpos[s.hand_body],
+            d.xquat[s.hand_body],
+        )
         return env, log
 
     def rollout_env(self, c: SimConsts, env: EnvState, commands: Command) -> tuple[EnvState, StepLog]:
@@ -208,11 +230,20 @@ class MjxSim:
         s, d = self.scene, env.data
         geom, dist = _contacts(d)
         v = d.qvel[s.object_qvel]
-        return check_goal(s.task, d.qpos[s.object_qpos[:3]], d.qpos[s.object_qpos[3:]], v[:3], v[3:],
-                          env.grasp.held, object_touches_target(s, geom, dist, jnp), jnp)
+        return check_goal(
+            s.task,
+            d.qpos[s.object_qpos[:3]],
+            d.qpos[s.object_qpos[3:]],
+            v[:3],
+            v[3:],
+            env.grasp.held,
+            object_touches_target(s, geom, dist, jnp),
+            jnp,
+        )
 
 
 def stack_commands(commands: list[Command]) -> Command:
     """A list of T per-step Commands -> one Command of (T, ...) arrays."""
-    return Command(*(np.stack([np.asarray(getattr(c, f), dtype=np.float32) for c in commands])
-                     for f in Command._fields))
+    return Command(
+        *(np.stack([np.asarray(getattr(c, f), dtype=np.float32) for c in commands]) for f in Command._fields)
+    )

@@ -30,7 +30,9 @@ class Mp4Writer:
     """Frames of `data` from `camera`, appended one per call, into an MP4 (imageio's bundled ffmpeg).
     Written to a temporary name and renamed on close, so an interrupted render leaves no half file."""
 
-    def __init__(self, model, data, path: str | Path, fps: int, camera: str = "side", size: tuple[int, int] = (640, 480)):
+    def __init__(
+        self, model, data, path: str | Path, fps: int, camera: str = "side", size: tuple[int, int] = (640, 480)
+    ):
         import imageio.v2 as imageio
         import mujoco
 

@@ -128,8 +128,9 @@ def weld_relpose(hand_pos: Any, hand_quat: Any, obj_pos: Any, obj_quat: Any, xp:
 def carried_pose(hand_pos: Any, hand_quat: Any, relpose: Any, xp: Any = np) -> Any:
     """The held object's pose (7,: pos, quat) for a hand pose: `weld_relpose`'s inverse. A kinematic carry
     (builder.SceneConfig.carry) puts the object there every substep, as Unity's parented object was."""
-    return xp.concatenate([hand_pos + quat_rotate(hand_quat, relpose[..., :3], xp),
-                           quat_mul(hand_quat, relpose[..., 3:], xp)], axis=-1)
+    return xp.concatenate(
+        [hand_pos + quat_rotate(hand_quat, relpose[..., :3], xp), quat_mul(hand_quat, relpose[..., 3:], xp)], axis=-1
+    )
 
 
 def update_grasp(
@@ -163,8 +164,9 @@ def update_grasp(
     release_now = held1 & ~grasp_now & (s_now < grip_ref - rules.release_drop)
     held2 = held1 & ~release_now
     frozen2 = frozen1 & held2
-    relpose = xp.where(grasp_now, weld_relpose(hand_pose[0], hand_pose[1], obj_pose[0], obj_pose[1], xp),
-                       state.weld_relpose)
+    relpose = xp.where(
+        grasp_now, weld_relpose(hand_pose[0], hand_pose[1], obj_pose[0], obj_pose[1], xp), state.weld_relpose
+    )
     new_state = GraspState(held2, released | release_now, frozen2, grip_ref, frozen_targets, relpose)
     finger_targets = xp.where(frozen2[jf], frozen_targets, targets)
     return new_state, finger_targets, RuleEvents(grasp_now, release_now, touch)

@@ -58,8 +58,9 @@ def _id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
 
 
 @functools.lru_cache(maxsize=64)
-def make_scene(task: str, hand: str = "skeletal", config: SceneConfig = SceneConfig(),
-               rules: GraspRules = GraspRules()) -> Scene:
+def make_scene(
+    task: str, hand: str = "skeletal", config: SceneConfig = SceneConfig(), rules: GraspRules = GraspRules()
+) -> Scene:
     """Build (once per arguments) the scene and its index arrays. Unknown names raise ValueError."""
     t, h = get_task(task), get_hand(hand)
     m = build_model(task, hand, config)
@@ -85,11 +86,26 @@ def make_scene(task: str, hand: str = "skeletal", config: SceneConfig = SceneCon
         hv = np.arange(m.jnt_dofadr[hj], m.jnt_dofadr[hj] + 6)
     qadr, vadr = m.jnt_qposadr[jnt], m.jnt_dofadr[jnt]
     return Scene(
-        task=t, hand=h, config=config, rules=rules, model=m, cmap=channel_map(h),
-        object_body=ob, object_qpos=np.arange(qadr, qadr + 7), object_qvel=np.arange(vadr, vadr + 6),
-        hand_body=_id(m, mujoco.mjtObj.mjOBJ_BODY, "hand"), hand_qpos=hq, hand_qvel=hv, tip_geoms=tips,
-        object_geom_mask=obj_mask, target_geom_mask=tgt_mask, finger_actuators=fa, finger_qpos=fq,
-        wrist_actuators=wa, wrist_qpos=wq, mocap_id=mocap,
+        task=t,
+        hand=h,
+        config=config,
+        rules=rules,
+        model=m,
+        cmap=channel_map(h),
+        object_body=ob,
+        object_qpos=np.arange(qadr, qadr + 7),
+        object_qvel=np.arange(vadr, vadr + 6),
+        hand_body=_id(m, mujoco.mjtObj.mjOBJ_BODY, "hand"),
+        hand_qpos=hq,
+        hand_qvel=hv,
+        tip_geoms=tips,
+        object_geom_mask=obj_mask,
+        target_geom_mask=tgt_mask,
+        finger_actuators=fa,
+        finger_qpos=fq,
+        wrist_actuators=wa,
+        wrist_qpos=wq,
+        mocap_id=mocap,
         grasp_weld=_id(m, mujoco.mjtObj.mjOBJ_EQUALITY, "grasp_weld"),
         home_key=_id(m, mujoco.mjtObj.mjOBJ_KEY, "home"),
     )

@@ -15,8 +15,9 @@ from .frames import quat_mul, yaw_quat
 from .tasks import TaskSpec
 
 
-def spawn_pose(task: TaskSpec, u: Any, yaw_range_deg: float | None = None, pos_range: float | None = None,
-               xp: Any = np) -> tuple[Any, Any]:
+def spawn_pose(
+    task: TaskSpec, u: Any, yaw_range_deg: float | None = None, pos_range: float | None = None, xp: Any = np
+) -> tuple[Any, Any]:
     """Object (pos, quat) for uniform samples u (..., 3) in [-1, 1]: x, y, yaw."""
     r = task.spawn_xy_range if pos_range is None else pos_range
     yaw_range = task.spawn_yaw_deg if yaw_range_deg is None else yaw_range_deg
@@ -27,8 +28,9 @@ def spawn_pose(task: TaskSpec, u: Any, yaw_range_deg: float | None = None, pos_r
     return base + offset, q
 
 
-def sample_spawn(key: Any, task: TaskSpec, n: int, yaw_range_deg: float | None = None,
-                 pos_range: float | None = None) -> tuple[Any, Any]:
+def sample_spawn(
+    key: Any, task: TaskSpec, n: int, yaw_range_deg: float | None = None, pos_range: float | None = None
+) -> tuple[Any, Any]:
     """n spawns from a jax PRNG key (reproducible from the seed)."""
     import jax
     import jax.numpy as jnp
@@ -37,8 +39,9 @@ def sample_spawn(key: Any, task: TaskSpec, n: int, yaw_range_deg: float | None =
     return spawn_pose(task, u, yaw_range_deg, pos_range, xp=jnp)
 
 
-def sample_spawn_np(rng: np.random.Generator, task: TaskSpec, n: int, yaw_range_deg: float | None = None,
-                    pos_range: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+def sample_spawn_np(
+    rng: np.random.Generator, task: TaskSpec, n: int, yaw_range_deg: float | None = None, pos_range: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """n spawns from a numpy Generator."""
     return spawn_pose(task, rng.uniform(-1.0, 1.0, size=(n, 3)), yaw_range_deg, pos_range, xp=np)
 

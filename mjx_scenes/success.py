@@ -67,8 +67,10 @@ def check_goal(
     if g.axis_either_way:
         cos = xp.abs(cos)
     if g.face_axes:  # the face normal nearest vertical, either way
-        ups = [quat_rotate(obj_quat, xp.broadcast_to(xp.asarray(a), obj_quat.shape[:-1] + (3,)), xp)[..., 2]
-               for a in g.face_axes]
+        ups = [
+            quat_rotate(obj_quat, xp.broadcast_to(xp.asarray(a), obj_quat.shape[:-1] + (3,)), xp)[..., 2]
+            for a in g.face_axes
+        ]
         cos = xp.max(xp.abs(xp.stack(ups, axis=-1)), axis=-1)
     tilt = xp.degrees(xp.arccos(xp.clip(cos, -1.0, 1.0)))
     orientation_ok = (tilt >= g.min_tilt_deg) & (tilt <= g.max_tilt_deg)
@@ -79,12 +81,21 @@ def check_goal(
     contact_ok = xp.asarray(touching_target) | (not g.need_target_contact)
     fell = fell_off_table(center, xp)
     success = in_position & orientation_ok & at_rest & released & contact_ok & ~fell
-    return GoalCheck(success, in_position, orientation_ok, at_rest, released, xp.asarray(touching_target), fell,
-                     xp.linalg.norm(err, axis=-1), tilt, err)
+    return GoalCheck(
+        success,
+        in_position,
+        orientation_ok,
+        at_rest,
+        released,
+        xp.asarray(touching_target),
+        fell,
+        xp.linalg.norm(err, axis=-1),
+        tilt,
+        err,
+    )
 
 
-def classify_outcome(success: bool, grasped: bool, released: bool, touching: bool, fell: bool,
-                     numerical: bool) -> str:
+def classify_outcome(success: bool, grasped: bool, released: bool, touching: bool, fell: bool, numerical: bool) -> str:
     """One outcome per episode, the same words for replays, reproductions and reports."""
     if numerical:
         return "numerical"

@@ -128,9 +128,15 @@ class Fit:
 
     def parts(self, parts: tuple[Part, ...]) -> tuple[Part, ...]:
         qz = axis_angle_quat(np.array([0.0, 0.0, 1.0]), np.deg2rad(self.yaw_deg))
-        return tuple(replace(p, size=tuple(float(v) * self.scale for v in p.size), pos=self.point(p.pos),
-                             quat=tuple(float(v) for v in quat_mul(qz, np.asarray(p.quat)).round(7)))
-                     for p in parts)
+        return tuple(
+            replace(
+                p,
+                size=tuple(float(v) * self.scale for v in p.size),
+                pos=self.point(p.pos),
+                quat=tuple(float(v) for v in quat_mul(qz, np.asarray(p.quat)).round(7)),
+            )
+            for p in parts
+        )
 
 
 def lowest_z(parts: tuple[Part, ...]) -> float:
@@ -151,8 +157,9 @@ def lowest_z(parts: tuple[Part, ...]) -> float:
     return float(out)
 
 
-def apply_fit(spec: TaskSpec, fit: Fit, target_xy_shift: tuple[float, float], rest_height: float,
-              turn_target: bool = False) -> TaskSpec:
+def apply_fit(
+    spec: TaskSpec, fit: Fit, target_xy_shift: tuple[float, float], rest_height: float, turn_target: bool = False
+) -> TaskSpec:
     """The task with its object's parts fitted, resting on the table, its goal judged at the moved body
     centre, its scripted grasp moved with the parts and its target shifted to where the demonstrators
     released (Unity target frame = world axes). rest_height: the unfitted centre's height above the
@@ -163,15 +170,23 @@ def apply_fit(spec: TaskSpec, fit: Fit, target_xy_shift: tuple[float, float], re
     obj = (spec.object_pos[0], spec.object_pos[1], TABLE_TOP_Z - lowest_z(parts))
     g = spec.goal
     turn = np.asarray(_q((0.0, 0.0, 1.0), fit.yaw_deg))
-    goal = replace(g, center=fit.point((0.0, 0.0, 0.0)),
-                   pos=(g.pos[0], g.pos[1], g.pos[2] + (fit.scale - 1.0) * rest_height),
-                   face_axes=tuple(tuple(float(v) for v in quat_rotate(turn, np.asarray(a))) for a in g.face_axes))
-    grasp = replace(spec.grasp, point=fit.point(spec.grasp.point), width=spec.grasp.width * fit.scale,
-                    margin=spec.grasp.margin * fit.scale)
+    goal = replace(
+        g,
+        center=fit.point((0.0, 0.0, 0.0)),
+        pos=(g.pos[0], g.pos[1], g.pos[2] + (fit.scale - 1.0) * rest_height),
+        face_axes=tuple(tuple(float(v) for v in quat_rotate(turn, np.asarray(a))) for a in g.face_axes),
+    )
+    grasp = replace(
+        spec.grasp,
+        point=fit.point(spec.grasp.point),
+        width=spec.grasp.width * fit.scale,
+        margin=spec.grasp.margin * fit.scale,
+    )
     tgt = (spec.target_pos[0] + target_xy_shift[0], spec.target_pos[1] + target_xy_shift[1], spec.target_pos[2])
     tq = _q((0.0, 0.0, 1.0), fit.yaw_deg) if turn_target else spec.target_quat
-    return replace(spec, object_parts=parts, object_pos=obj, goal=goal, grasp=grasp, target_pos=tgt,
-                   target_quat=tq, fit=fit)
+    return replace(
+        spec, object_parts=parts, object_pos=obj, goal=goal, grasp=grasp, target_pos=tgt, target_quat=tq, fit=fit
+    )
 
 
 def _q(axis: tuple[float, float, float], deg: float) -> tuple[float, float, float, float]:
@@ -192,8 +207,9 @@ PINCH = (700.0, 700.0, 800.0, 800.0, 800.0, 800.0, 300.0, 300.0, 200.0, 200.0, 9
 
 PALM_DOWN = HAND_REST_QUAT  # fingers +y, thumb -x, palm -z (the rig's rest pose)
 # Palm down, turned 90 deg about z (fingers -x): the pinch then closes across a handle lying along x.
-PALM_DOWN_TURNED = tuple(float(v) for v in quat_mul(axis_angle_quat(np.array([0.0, 0.0, 1.0]), np.pi / 2),
-                                                    np.asarray(HAND_REST_QUAT)))
+PALM_DOWN_TURNED = tuple(
+    float(v) for v in quat_mul(axis_angle_quat(np.array([0.0, 0.0, 1.0]), np.pi / 2), np.asarray(HAND_REST_QUAT))
+)
 
 
 def _station(x: float, y: float, z_above_table: float) -> tuple[float, float, float]:
@@ -206,21 +222,29 @@ def _hammer() -> TaskSpec:
     tgt = (obj[0] - 0.09, obj[1] + 0.33, TABLE_TOP_Z)
     board_z = 0.16
     spec = TaskSpec(
-        name="hammer_shelf", object_name="hammer", target_name="shelf",
+        name="hammer_shelf",
+        object_name="hammer",
+        target_name="shelf",
         object_parts=(
             Part("handle", "capsule", (0.012, 0.11), (-0.02, 0.0, 0.0), rgba=WOOD),
             Part("head", "box", (0.016, 0.05, 0.015), (0.10, 0.0, 0.0), rgba=STEEL),
         ),
-        object_mass=0.45, object_pos=obj, object_quat=IDENTITY_QUAT,
+        object_mass=0.45,
+        object_pos=obj,
+        object_quat=IDENTITY_QUAT,
         target_parts=(
             Part("board", "box", (0.20, 0.09, 0.01), (0.0, 0.0, board_z), rgba=WHITE),
             Part("left", "box", (0.01, 0.09, board_z / 2), (-0.21, 0.0, board_z / 2), rgba=WHITE),
             Part("right", "box", (0.01, 0.09, board_z / 2), (0.21, 0.0, board_z / 2), rgba=WHITE),
         ),
-        target_pos=tgt, target_quat=IDENTITY_QUAT,
-        goal=Goal(pos=(0.0, 0.0, board_z + 0.01 + 0.015), pos_tol=(0.17, 0.08, 0.02), max_tilt_deg=30.0,
-                  axis_either_way=True),
-        grasp=ScriptedGrasp(point=(-0.03, 0.0, 0.005), width=0.024, wrist_quat=PALM_DOWN_TURNED, close=PINCH, margin=0.015),
+        target_pos=tgt,
+        target_quat=IDENTITY_QUAT,
+        goal=Goal(
+            pos=(0.0, 0.0, board_z + 0.01 + 0.015), pos_tol=(0.17, 0.08, 0.02), max_tilt_deg=30.0, axis_either_way=True
+        ),
+        grasp=ScriptedGrasp(
+            point=(-0.03, 0.0, 0.005), width=0.024, wrist_quat=PALM_DOWN_TURNED, close=PINCH, margin=0.015
+        ),
         hand_start_offset=(0.096, -0.163, 0.160),
         notes="hammer lying flat, handle along x; shelf ~0.33 m behind (§1.7 hammerShelf)",
     )
@@ -234,7 +258,9 @@ def _bottle() -> TaskSpec:
     obj = _station(0.0, -0.08, 0.11)
     tgt = (obj[0] + 0.005, obj[1] + 0.30, TABLE_TOP_Z)
     spec = TaskSpec(
-        name="bottle_base", object_name="bottle", target_name="base",
+        name="bottle_base",
+        object_name="bottle",
+        target_name="base",
         object_parts=(
             # An upright capsule on a square foot: MJX collides capsules analytically with the tips,
             # phalanges, table and targets (its convex-mesh prisms tipped the tall bottle over in
@@ -249,12 +275,16 @@ def _bottle() -> TaskSpec:
             Part("foot", "box", (0.03, 0.03, 0.012), (0.0, 0.0, -0.098), rgba=BLUE),
             Part("foot45", "box", (0.03, 0.03, 0.012), (0.0, 0.0, -0.098), _q((0.0, 0.0, 1.0), 45.0), rgba=BLUE),
         ),
-        object_mass=0.3, object_pos=obj, object_quat=IDENTITY_QUAT,
+        object_mass=0.3,
+        object_pos=obj,
+        object_quat=IDENTITY_QUAT,
         target_parts=(Part("plate", "box", (0.06, 0.06, 0.005), (0.0, 0.0, 0.005), rgba=WHITE),),
-        target_pos=tgt, target_quat=IDENTITY_QUAT,
+        target_pos=tgt,
+        target_quat=IDENTITY_QUAT,
         goal=Goal(pos=(0.0, 0.0, 0.01 + 0.11), pos_tol=(0.05, 0.05, 0.015), max_tilt_deg=15.0),
-        grasp=ScriptedGrasp(point=(0.0, 0.0, 0.0), width=0.066, wrist_quat=PALM_DOWN, close=PINCH,
-                            approach_height=0.12),
+        grasp=ScriptedGrasp(
+            point=(0.0, 0.0, 0.0), width=0.066, wrist_quat=PALM_DOWN, close=PINCH, approach_height=0.12
+        ),
         hand_start_offset=(0.121, -0.178, 0.044),
         notes="bottle 0.158 m tall (fitted: its pivot near the top); thin square base 0.30 m behind",
     )
@@ -274,10 +304,16 @@ def _can() -> TaskSpec:
     wall_h, t = 0.10, 0.006
     inner = (0.13, 0.09)
     spec = TaskSpec(
-        name="can_box", object_name="can", target_name="box",
-        object_parts=(Part("body", "capsule", (0.033, 0.027), (0.0, 0.0, 0.0), _UP, rgba=RED),  # as the bottle
-                      Part("foot", "box", (0.022, 0.022, 0.012), (0.0, 0.0, -0.048), rgba=RED)),
-        object_mass=0.3, object_pos=obj, object_quat=IDENTITY_QUAT,
+        name="can_box",
+        object_name="can",
+        target_name="box",
+        object_parts=(
+            Part("body", "capsule", (0.033, 0.027), (0.0, 0.0, 0.0), _UP, rgba=RED),  # as the bottle
+            Part("foot", "box", (0.022, 0.022, 0.012), (0.0, 0.0, -0.048), rgba=RED),
+        ),
+        object_mass=0.3,
+        object_pos=obj,
+        object_quat=IDENTITY_QUAT,
         target_parts=(
             Part("floor", "box", (inner[0] + t, inner[1] + t, t / 2), (0.0, 0.0, t / 2), rgba=WOOD),
             Part("front", "box", (inner[0] + t, t / 2, wall_h / 2), (0.0, -inner[1] - t / 2, wall_h / 2), rgba=WOOD),
@@ -285,11 +321,21 @@ def _can() -> TaskSpec:
             Part("left", "box", (t / 2, inner[1], wall_h / 2), (-inner[0] - t / 2, 0.0, wall_h / 2), rgba=WOOD),
             Part("right", "box", (t / 2, inner[1], wall_h / 2), (inner[0] + t / 2, 0.0, wall_h / 2), rgba=WOOD),
         ),
-        target_pos=tgt, target_quat=IDENTITY_QUAT,
-        goal=Goal(pos=(0.0, 0.0, t + 0.033), pos_tol=(inner[0] - 0.03, inner[1] - 0.02, 0.02),
-                  min_tilt_deg=60.0, max_tilt_deg=120.0),
-        grasp=ScriptedGrasp(point=(0.0, 0.0, 0.03), width=0.066, wrist_quat=PALM_DOWN, close=PINCH,
-                            place_rotation=_q((0.0, 1.0, 0.0), -90.0)),
+        target_pos=tgt,
+        target_quat=IDENTITY_QUAT,
+        goal=Goal(
+            pos=(0.0, 0.0, t + 0.033),
+            pos_tol=(inner[0] - 0.03, inner[1] - 0.02, 0.02),
+            min_tilt_deg=60.0,
+            max_tilt_deg=120.0,
+        ),
+        grasp=ScriptedGrasp(
+            point=(0.0, 0.0, 0.03),
+            width=0.066,
+            wrist_quat=PALM_DOWN,
+            close=PINCH,
+            place_rotation=_q((0.0, 1.0, 0.0), -90.0),
+        ),
         hand_start_offset=(0.102, -0.209, 0.088),
         notes="can 0.12 m tall must end on its side inside an open box",
     )
@@ -303,14 +349,19 @@ def _knife() -> TaskSpec:
     obj = _station(0.0, -0.08, 0.01)
     tgt = (obj[0] - 0.001, obj[1] + 0.28, TABLE_TOP_Z)
     spec = TaskSpec(
-        name="knife_base", object_name="knife", target_name="base",
+        name="knife_base",
+        object_name="knife",
+        target_name="base",
         object_parts=(
             Part("handle", "box", (0.05, 0.013, 0.01), (-0.06, 0.0, 0.0), rgba=(0.15, 0.15, 0.15, 1.0)),
             Part("blade", "box", (0.08, 0.016, 0.002), (0.07, 0.0, -0.008), rgba=STEEL),
         ),
-        object_mass=0.1, object_pos=obj, object_quat=IDENTITY_QUAT,
+        object_mass=0.1,
+        object_pos=obj,
+        object_quat=IDENTITY_QUAT,
         target_parts=(Part("plate", "box", (0.15, 0.07, 0.005), (0.0, 0.0, 0.005), rgba=WHITE),),
-        target_pos=tgt, target_quat=IDENTITY_QUAT,
+        target_pos=tgt,
+        target_quat=IDENTITY_QUAT,
         goal=Goal(pos=(0.0, 0.0, 0.01 + 0.01), pos_tol=(0.12, 0.06, 0.015), max_tilt_deg=25.0, axis_either_way=True),
         grasp=ScriptedGrasp(point=(-0.06, 0.0, 0.005), width=0.026, wrist_quat=PALM_DOWN, close=PINCH),
         hand_start_offset=(0.108, -0.203, 0.147),
@@ -324,15 +375,20 @@ def _mug() -> TaskSpec:
     obj = _station(0.0, 0.15, 0.05)
     tgt = (obj[0] + 0.015, obj[1] - 0.267, TABLE_TOP_Z)
     spec = TaskSpec(
-        name="mug_base", object_name="mug", target_name="base",
+        name="mug_base",
+        object_name="mug",
+        target_name="base",
         object_parts=(
             Part("body", "prism", (0.04, 0.05), rgba=GREEN),
             Part("foot", "box", (0.027, 0.027, 0.004), (0.0, 0.0, -0.046), rgba=GREEN),
             Part("handle", "capsule", (0.008, 0.025), (0.052, 0.0, 0.0), _q((0.0, 1.0, 0.0), 90.0), rgba=GREEN),
         ),
-        object_mass=0.25, object_pos=obj, object_quat=IDENTITY_QUAT,
+        object_mass=0.25,
+        object_pos=obj,
+        object_quat=IDENTITY_QUAT,
         target_parts=(Part("plate", "box", (0.065, 0.065, 0.005), (0.0, 0.0, 0.005), rgba=WHITE),),
-        target_pos=tgt, target_quat=IDENTITY_QUAT,
+        target_pos=tgt,
+        target_quat=IDENTITY_QUAT,
         goal=Goal(pos=(0.0, 0.0, 0.01 + 0.05), pos_tol=(0.05, 0.05, 0.015), max_tilt_deg=15.0),
         grasp=ScriptedGrasp(point=(0.0, 0.0, 0.03), width=0.08, wrist_quat=PALM_DOWN, close=PINCH),
         hand_start_offset=(0.033, -0.447, 0.100),
@@ -355,9 +411,13 @@ def _cube(clearance: float = CUBE_SLOT_CLEARANCE) -> TaskSpec:
     hole, wall, floor_t, h = 0.02 * CUBE_FIT.scale + clearance, 0.04, 0.01, 0.05
     outer = hole + wall
     spec = TaskSpec(
-        name="cube_slot", object_name="cube", target_name="slot",
+        name="cube_slot",
+        object_name="cube",
+        target_name="slot",
         object_parts=(Part("body", "box", (0.02, 0.02, 0.02), rgba=RED),),
-        object_mass=0.05, object_pos=obj, object_quat=IDENTITY_QUAT,
+        object_mass=0.05,
+        object_pos=obj,
+        object_quat=IDENTITY_QUAT,
         target_parts=(
             Part("floor", "box", (outer, outer, floor_t / 2), (0.0, 0.0, floor_t / 2), rgba=WOOD),
             Part("front", "box", (outer, wall / 2, h / 2), (0.0, -hole - wall / 2, h / 2), rgba=WOOD),
@@ -365,9 +425,14 @@ def _cube(clearance: float = CUBE_SLOT_CLEARANCE) -> TaskSpec:
             Part("left", "box", (wall / 2, hole, h / 2), (-hole - wall / 2, 0.0, h / 2), rgba=WOOD),
             Part("right", "box", (wall / 2, hole, h / 2), (hole + wall / 2, 0.0, h / 2), rgba=WOOD),
         ),
-        target_pos=tgt, target_quat=IDENTITY_QUAT,
-        goal=Goal(pos=(0.0, 0.0, floor_t + 0.02), pos_tol=(0.008, 0.008, 0.01), max_tilt_deg=20.0,
-                  face_axes=((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))),
+        target_pos=tgt,
+        target_quat=IDENTITY_QUAT,
+        goal=Goal(
+            pos=(0.0, 0.0, floor_t + 0.02),
+            pos_tol=(0.008, 0.008, 0.01),
+            max_tilt_deg=20.0,
+            face_axes=((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
+        ),
         grasp=ScriptedGrasp(point=(0.0, 0.0, 0.0), width=0.04, wrist_quat=PALM_DOWN, close=PINCH, margin=0.02),
         hand_start_offset=(-0.029, -0.211, 0.129),
         notes="4 cm cube into a blind square hole (52 mm) of a block 0.32 m behind",

@@ -1,16 +1,16 @@
 """`python -m record ...`: recording-side commands.
 
-  demo           the main job: every scene, scripted grasp-and-lift, pictures
-  import-thesis  a folder of the thesis' reachN/manipN files -> our dataset format
-  info           per-demo lengths and flags of a dataset (alias: list)
-  check          read every demo file of a dataset, list the missing or damaged ones (exit 1 if any)
-  export         a dataset -> the thesis text format, robomimic HDF5 or LeRobot v3
-  replay         drive our VE open loop through a dataset's demos (CPU MuJoCo)
-  fit-report     where fingertips touched at the grasp and where objects were released (fitting evidence)
-  fit-geometry   search the shift/yaw/scale of a task's object that best explains a dataset's grasps
-  fit-hand       fit the hand's offset on the wrist to a dataset's grasps, with k-fold held-out validation
-  synth          the scripted virtual demonstrator through the glove emulator + recorder
-  session        record with a glove: a person (/dev/ttyUSB0) or headless (emulate:SCRIPT, direct:SCRIPT)
+demo           the main job: every scene, scripted grasp-and-lift, pictures
+import-thesis  a folder of the thesis' reachN/manipN files -> our dataset format
+info           per-demo lengths and flags of a dataset (alias: list)
+check          read every demo file of a dataset, list the missing or damaged ones (exit 1 if any)
+export         a dataset -> the thesis text format, robomimic HDF5 or LeRobot v3
+replay         drive our VE open loop through a dataset's demos (CPU MuJoCo)
+fit-report     where fingertips touched at the grasp and where objects were released (fitting evidence)
+fit-geometry   search the shift/yaw/scale of a task's object that best explains a dataset's grasps
+fit-hand       fit the hand's offset on the wrist to a dataset's grasps, with k-fold held-out validation
+synth          the scripted virtual demonstrator through the glove emulator + recorder
+session        record with a glove: a person (/dev/ttyUSB0) or headless (emulate:SCRIPT, direct:SCRIPT)
 """
 
 from __future__ import annotations
@@ -31,8 +31,9 @@ def main(argv: list[str] | None = None) -> int:
     from mjx_scenes.hands import HAND_NAMES
     from mjx_scenes.tasks import TASK_NAMES
 
-    parser = argparse.ArgumentParser(prog="python -m record", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m record", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="build all scenes, scripted grasp-and-lift of every task, pictures")
     demo.add_argument("--tasks", default="all", help="comma-separated task names or 'all'")
@@ -44,10 +45,18 @@ def main(argv: list[str] | None = None) -> int:
     imp = sub.add_parser("import-thesis", help="import a folder of thesis recordings")
     imp.add_argument("folder", help="a folder of reachN.txt / manipN.txt pairs")
     imp.add_argument("--task", required=True, choices=TASK_NAMES, help="the task the demos perform")
-    imp.add_argument("--hand", default="skeletal", choices=HAND_NAMES,
-                     help="the hand model they were recorded with (default skeletal, the human hand)")
-    imp.add_argument("--haptic", choices=("on", "off"), default=None,
-                     help="whether the glove's vibration feedback was on (recorded in the manifest; default unknown)")
+    imp.add_argument(
+        "--hand",
+        default="skeletal",
+        choices=HAND_NAMES,
+        help="the hand model they were recorded with (default skeletal, the human hand)",
+    )
+    imp.add_argument(
+        "--haptic",
+        choices=("on", "off"),
+        default=None,
+        help="whether the glove's vibration feedback was on (recorded in the manifest; default unknown)",
+    )
     imp.add_argument("-o", "--out", required=True, help="the dataset folder to write")
     imp.add_argument("--resume", action="store_true", help="add to an existing dataset, skipping demos it has")
     imp.add_argument("--json", action="store_true")
@@ -64,8 +73,11 @@ def main(argv: list[str] | None = None) -> int:
     exp.add_argument("dataset")
     exp.add_argument("--format", choices=("thesis", "hdf5", "lerobot"), default="thesis")
     exp.add_argument("--seed", type=int, default=0, help="train/valid split seed (hdf5, lerobot)")
-    exp.add_argument("--raw-actions", action="store_true",
-                     help="hdf5: keep actions in raw units, not normalised to [-1, 1] (robomimic's tools refuse them)")
+    exp.add_argument(
+        "--raw-actions",
+        action="store_true",
+        help="hdf5: keep actions in raw units, not normalised to [-1, 1] (robomimic's tools refuse them)",
+    )
     exp.add_argument("-o", "--out", required=True)
     exp.add_argument("--json", action="store_true")
     rep = sub.add_parser("replay", help="open-loop replay of demos in CPU MuJoCo through the grasp rules")
@@ -73,15 +85,26 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("--demo", type=nonnegative_int, action="append", help="demo index (repeatable); default all")
     rep.add_argument("--video", default=None, help="render the replayed demos into this MP4 file")
     rep.add_argument("--viewer", action="store_true", help="watch the replay in mujoco's viewer, in real time")
-    rep.add_argument("--pin-until-grasp", action="store_true",
-                     help="the object cannot be pushed before the grasp (isolates our hand model's differences)")
-    rep.add_argument("--carry", choices=CARRY_MODES, default=SceneConfig.carry,
-                     help="how a held object follows the hand: kinematic (as Unity: rides on the hand, released "
-                          "at rest; default) or weld (the soft weld constraint)")
-    rep.add_argument("--reference", choices=("spawn", "object"), default="spawn",
-                     help="what the reach rows are relative to: spawn (the object's spawn pose, the rows as "
-                          "imported; default) or object (where the object is now, as the thesis' own replay "
-                          "read them, so a hand that nudges it follows it)")
+    rep.add_argument(
+        "--pin-until-grasp",
+        action="store_true",
+        help="the object cannot be pushed before the grasp (isolates our hand model's differences)",
+    )
+    rep.add_argument(
+        "--carry",
+        choices=CARRY_MODES,
+        default=SceneConfig.carry,
+        help="how a held object follows the hand: kinematic (as Unity: rides on the hand, released "
+        "at rest; default) or weld (the soft weld constraint)",
+    )
+    rep.add_argument(
+        "--reference",
+        choices=("spawn", "object"),
+        default="spawn",
+        help="what the reach rows are relative to: spawn (the object's spawn pose, the rows as "
+        "imported; default) or object (where the object is now, as the thesis' own replay "
+        "read them, so a hand that nudges it follows it)",
+    )
     rep.add_argument("--json", action="store_true")
     fit = sub.add_parser("fit-report", help="grasp and release statistics of a dataset, for fitting the VE")
     fit.add_argument("dataset")
@@ -90,14 +113,19 @@ def main(argv: list[str] | None = None) -> int:
     fg.add_argument("dataset")
     fg.add_argument("--no-search", action="store_true", help="only score the task table's current geometry")
     fg.add_argument("--json", action="store_true")
-    fh = sub.add_parser("fit-hand", help="fit where the hand model's fingers sit on the wrist to a dataset's grasps "
-                        "(one rigid offset, kinematic grasp agreement), with k-fold held-out validation")
+    fh = sub.add_parser(
+        "fit-hand",
+        help="fit where the hand model's fingers sit on the wrist to a dataset's grasps "
+        "(one rigid offset, kinematic grasp agreement), with k-fold held-out validation",
+    )
     fh.add_argument("dataset")
     fh.add_argument("--folds", type=positive_int, default=5, help="folds of the held-out validation (default 5)")
     fh.add_argument("--seed", type=int, default=0, help="the folds' shuffle")
     fh.add_argument("--hand", default=None, choices=HAND_NAMES, help="the hand model to fit (default: the dataset's)")
     fh.add_argument("--json", action="store_true")
-    fa = sub.add_parser("fit-all", help="re-run the fit evidence on the six shared thesis sets (import, report, geometry)")
+    fa = sub.add_parser(
+        "fit-all", help="re-run the fit evidence on the six shared thesis sets (import, report, geometry)"
+    )
     fa.add_argument("folder", nargs="?", default="../shared/thesis-demos")
     fa.add_argument("-o", "--out", default="outputs/fit")
     fa.add_argument("--search", action="store_true", help="re-search shift/yaw/scale (minutes per task)")
@@ -108,8 +136,12 @@ def main(argv: list[str] | None = None) -> int:
     syn.add_argument("--haptic", choices=("on", "off"), default="on")
     syn.add_argument("--seed", type=int, default=0)
     syn.add_argument("--hand", default="skeletal", choices=HAND_NAMES)
-    syn.add_argument("--link", default="emulate", choices=("emulate", "direct"),
-                     help="emulate (serial pty, default) or direct (no serial link)")
+    syn.add_argument(
+        "--link",
+        default="emulate",
+        choices=("emulate", "direct"),
+        help="emulate (serial pty, default) or direct (no serial link)",
+    )
     syn.add_argument("--workers", type=positive_int, default=1, help="processes (each with its own emulator)")
     syn.add_argument("--save-scripts", default=None, help="folder for each demo's glove script (.npz)")
     syn.add_argument("-o", "--out", required=True)
@@ -174,8 +206,14 @@ def main(argv: list[str] | None = None) -> int:
     return 2
 
 
-THESIS_SETS = {"hammer_shelf": "hammerShelf", "bottle_base": "bottlePlace", "can_box": "canDrop",
-               "knife_base": "knifePlace", "mug_base": "mugPlace", "cube_slot": "cubeFit"}
+THESIS_SETS = {
+    "hammer_shelf": "hammerShelf",
+    "bottle_base": "bottlePlace",
+    "can_box": "canDrop",
+    "knife_base": "knifePlace",
+    "mug_base": "mugPlace",
+    "cube_slot": "cubeFit",
+}
 
 
 def _fit_all(args: argparse.Namespace) -> int:
@@ -207,20 +245,40 @@ def _record(args: argparse.Namespace) -> int:
 
     if args.command == "synth":
         try:
-            s = run_synth(args.task, args.n, args.out, haptic=args.haptic == "on", seed=args.seed, hand=args.hand,
-                          link=args.link, workers=args.workers, scripts_dir=args.save_scripts, progress=not args.json)
+            s = run_synth(
+                args.task,
+                args.n,
+                args.out,
+                haptic=args.haptic == "on",
+                seed=args.seed,
+                hand=args.hand,
+                link=args.link,
+                workers=args.workers,
+                scripts_dir=args.save_scripts,
+                progress=not args.json,
+            )
         finally:
             close_cached_links()
     else:
         from .calibration import THESIS_CALIBRATION, Calibration
 
         cal = Calibration.load(args.calibration) if args.calibration else THESIS_CALIBRATION
-        s = run_session(args.task, args.glove, args.out, haptic=not args.no_haptics, hand=args.hand,
-                        demos=args.demos, calibration=cal, viewer=args.viewer)
+        s = run_session(
+            args.task,
+            args.glove,
+            args.out,
+            haptic=not args.no_haptics,
+            hand=args.hand,
+            demos=args.demos,
+            calibration=cal,
+            viewer=args.viewer,
+        )
     d = asdict(s) | {"success_rate": round(s.success_rate, 4)}
-    text = (f"{args.command} {s.task} ({s.hand}, haptics {'on' if s.haptic else 'off'}): {s.demos_written} demos"
-            f" written to {s.out} in {s.seconds} s; success {100 * s.success_rate:.1f} %, grasped {s.grasped};"
-            f" ended by {s.ended_by}; {s.stopped_because}" + (f"; glove {s.glove}" if s.glove else ""))
+    text = (
+        f"{args.command} {s.task} ({s.hand}, haptics {'on' if s.haptic else 'off'}): {s.demos_written} demos"
+        f" written to {s.out} in {s.seconds} s; success {100 * s.success_rate:.1f} %, grasped {s.grasped};"
+        f" ended by {s.ended_by}; {s.stopped_because}" + (f"; glove {s.glove}" if s.glove else "")
+    )
     _print(d, args.json, text)
     return 0 if s.stopped_because in ("done",) else 3
 
@@ -241,8 +299,9 @@ def _demo(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         parser.error(str(e))
     if backend == "none" and not args.no_render:
         print("no offscreen GL backend works here (tried egl, osmesa): pictures skipped", file=sys.stderr)
-    summary = run_demo(DemoConfig(tasks=tasks, hands=hands, out_dir=args.out, render=backend != "none",
-                                  gl_backend=backend))
+    summary = run_demo(
+        DemoConfig(tasks=tasks, hands=hands, out_dir=args.out, render=backend != "none", gl_backend=backend)
+    )
     _print(summary, args.json, format_summary(summary))
     return 0
 
@@ -253,30 +312,40 @@ def _import(args: argparse.Namespace) -> int:
     from .import_thesis import import_thesis
 
     haptic = None if args.haptic is None else args.haptic == "on"
-    r = import_thesis(args.folder, args.out, args.task, args.hand, haptic, resume=args.resume,
-                      progress=not args.json)
+    r = import_thesis(args.folder, args.out, args.task, args.hand, haptic, resume=args.resume, progress=not args.json)
     for f in r.empty_manip:
         warn(f"{f}: empty manip file: its demo is imported as never grasped")
     for d in r.duplicates:
         a, b = d["demos"]
-        warn(f"{d['files'][1]} is byte-identical to {d['files'][0]}"
-             + (" (and so are their manip files)" if len(d["files"]) > 2 else "")
-             + f": demo {b} is a copy of demo {a} (both imported; demo {b} is marked duplicate_of)")
-    lines = [f"imported {r.imported} of {r.pairs_found} demos from {r.folder} into {r.out} in {r.seconds} s"
-             + (f" ({r.already_present} already present)" if r.already_present else ""),
-             f"never grasped: {len(r.never_grasped)} {r.never_grasped[:10]}",
-             f"skipped: {len(r.skipped)}"]
+        warn(
+            f"{d['files'][1]} is byte-identical to {d['files'][0]}"
+            + (" (and so are their manip files)" if len(d["files"]) > 2 else "")
+            + f": demo {b} is a copy of demo {a} (both imported; demo {b} is marked duplicate_of)"
+        )
+    lines = [
+        f"imported {r.imported} of {r.pairs_found} demos from {r.folder} into {r.out} in {r.seconds} s"
+        + (f" ({r.already_present} already present)" if r.already_present else ""),
+        f"never grasped: {len(r.never_grasped)} {r.never_grasped[:10]}",
+        f"skipped: {len(r.skipped)}",
+    ]
     lines += [f"  {s['file']}:{s['line']}: {s['problem']}" for s in r.skipped]
-    lines.append(f"empty manip files: {len(r.empty_manip)}; byte-identical duplicates: {len(r.duplicates)}"
-                 + "".join(f" {d['demos']}" for d in r.duplicates))
+    lines.append(
+        f"empty manip files: {len(r.empty_manip)}; byte-identical duplicates: {len(r.duplicates)}"
+        + "".join(f" {d['demos']}" for d in r.duplicates)
+    )
     lines.append(f"notes: {r.notes or 'none'}")
     lines += [f"  {n}" for n in r.note_examples]
-    lines.append(f"unity frames (object, target): {r.unity_frames['object']}, {r.unity_frames['target']};"
-                 f" Unity target origin at {r.anchor}")
+    lines.append(
+        f"unity frames (object, target): {r.unity_frames['object']}, {r.unity_frames['target']};"
+        f" Unity target origin at {r.anchor}"
+    )
     _print(asdict(r), args.json, "\n".join(lines))
     if r.imported == 0 and r.already_present == 0:
-        why = (f"none of its {r.pairs_found} demos could be imported ({len(r.skipped)} skipped, see the report)"
-               if r.pairs_found else "holds no reachN.txt / manipN.txt files")
+        why = (
+            f"none of its {r.pairs_found} demos could be imported ({len(r.skipped)} skipped, see the report)"
+            if r.pairs_found
+            else "holds no reachN.txt / manipN.txt files"
+        )
         print(f"error: {r.folder}: {why}; nothing was written to {r.out}", file=sys.stderr)
         return 1
     return 0
@@ -305,22 +374,40 @@ def _replay(args: argparse.Namespace) -> int:
             return 1
     from .replay import replay_dataset
 
-    s = replay_dataset(args.dataset, args.demo, progress=not args.json, video=args.video, viewer=args.viewer,
-                       pin_until_grasp=args.pin_until_grasp, carry=args.carry,
-                       reference=args.reference)
-    lines = [f"{s['dataset']} ({s['task']}, {s['hand']}): {s['demos']} demos replayed in {s['seconds']} s"
-             f"{' (object pinned until the grasp)' if s['pin_until_grasp'] else ''}, {s['carry']} carry, reach rows on the {s['reference']},"
-             f" {s['excluded_never_grasped_in_thesis']} never grasped in the thesis (excluded)",
-             f"grasp within ±2 rows of the recorded grasp: {100 * s['grasp_agreement']:.1f} %;"
-             f" grasped at all {100 * s['grasped']:.1f} %; released {100 * s['released']:.1f} %;"
-             f" task success {100 * s['success']:.1f} %",
-             f"outcomes: {s['outcomes']}",
-             *([f"released at (object minus goal, target frame, m) median {s['release']['offset_p50']},"
+    s = replay_dataset(
+        args.dataset,
+        args.demo,
+        progress=not args.json,
+        video=args.video,
+        viewer=args.viewer,
+        pin_until_grasp=args.pin_until_grasp,
+        carry=args.carry,
+        reference=args.reference,
+    )
+    lines = [
+        f"{s['dataset']} ({s['task']}, {s['hand']}): {s['demos']} demos replayed in {s['seconds']} s"
+        f"{' (object pinned until the grasp)' if s['pin_until_grasp'] else ''}, {s['carry']} carry, reach rows on the {s['reference']},"
+        f" {s['excluded_never_grasped_in_thesis']} never grasped in the thesis (excluded)",
+        f"grasp within ±2 rows of the recorded grasp: {100 * s['grasp_agreement']:.1f} %;"
+        f" grasped at all {100 * s['grasped']:.1f} %; released {100 * s['released']:.1f} %;"
+        f" task success {100 * s['success']:.1f} %",
+        f"outcomes: {s['outcomes']}",
+        *(
+            [
+                f"released at (object minus goal, target frame, m) median {s['release']['offset_p50']},"
                 f" p10 {s['release']['offset_p10']}, p90 {s['release']['offset_p90']}; tilt median"
-                f" {s['release']['tilt_deg_p50']} deg"] if s["release"] else []),
-             f"{'demo':12s}{'rows':>6s}{'rec grasp':>11s}{'grasp':>7s}{'release':>9s}  outcome"]
-    lines += [f"{r['demo']:12s}{r['rows']:>6d}{r['recorded_grasp_row']:>11d}{r['grasp_row']:>7d}{r['release_row']:>9d}"
-              f"  {r['outcome']}" for r in s["per_demo"]]
+                f" {s['release']['tilt_deg_p50']} deg"
+            ]
+            if s["release"]
+            else []
+        ),
+        f"{'demo':12s}{'rows':>6s}{'rec grasp':>11s}{'grasp':>7s}{'release':>9s}  outcome",
+    ]
+    lines += [
+        f"{r['demo']:12s}{r['rows']:>6d}{r['recorded_grasp_row']:>11d}{r['grasp_row']:>7d}{r['release_row']:>9d}"
+        f"  {r['outcome']}"
+        for r in s["per_demo"]
+    ]
     _print(s, args.json, "\n".join(lines))
     return 0
 
@@ -332,13 +419,25 @@ def _info(args: argparse.Namespace) -> int:
     m = ds.manifest
     demos = m.demos
     lengths = [d["length"] for d in demos]
-    summary = dict(dataset=str(ds.path), task=m.task, hand=m.hand, haptic=m.haptic, schema_version=m.schema_version,
-                   sample_period=m.sample_period, frame=m.frame, demos=len(demos),
-                   never_grasped=[d["name"] for d in demos if d["never_grasped"]],
-                   rows_total=int(sum(lengths)), orphan_files=ds.orphans(), per_demo=demos)
-    lines = [f"{ds.path}: {m.task} / {m.hand} / haptic {m.haptic}; {len(demos)} demos, {sum(lengths)} rows,"
-             f" schema {m.schema_version}, {m.sample_period} s per row",
-             f"{'demo':12s}{'rows':>6s}{'grasp row':>11s}  notes"]
+    summary = dict(
+        dataset=str(ds.path),
+        task=m.task,
+        hand=m.hand,
+        haptic=m.haptic,
+        schema_version=m.schema_version,
+        sample_period=m.sample_period,
+        frame=m.frame,
+        demos=len(demos),
+        never_grasped=[d["name"] for d in demos if d["never_grasped"]],
+        rows_total=int(sum(lengths)),
+        orphan_files=ds.orphans(),
+        per_demo=demos,
+    )
+    lines = [
+        f"{ds.path}: {m.task} / {m.hand} / haptic {m.haptic}; {len(demos)} demos, {sum(lengths)} rows,"
+        f" schema {m.schema_version}, {m.sample_period} s per row",
+        f"{'demo':12s}{'rows':>6s}{'grasp row':>11s}  notes",
+    ]
     lines += [f"{d['name']:12s}{d['length']:>6d}{d['grasp_row']:>11d}  {','.join(d['notes']) or '-'}" for d in demos]
     if summary["orphan_files"]:
         lines.append(f"orphan demo files (interrupted writes, not in the manifest): {summary['orphan_files']}")

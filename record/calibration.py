@@ -74,8 +74,9 @@ class Calibration:
     @staticmethod
     def from_json(d: dict, where: str = "calibration") -> Calibration:
         try:
-            return Calibration(tuple(float(v) for v in d["offset"]), tuple(float(v) for v in d["max"]),
-                               str(d.get("source", where)))
+            return Calibration(
+                tuple(float(v) for v in d["offset"]), tuple(float(v) for v in d["max"]), str(d.get("source", where))
+            )
         except (KeyError, TypeError, ValueError) as e:
             raise CalibrationError(f"{where}: not a calibration ({e})") from None
 
@@ -97,8 +98,9 @@ class Calibration:
 THESIS_CALIBRATION = Calibration(tuple(float(v) for v in THESIS_OFFSET), tuple(float(v) for v in THESIS_MAX))
 
 
-def calibrate(open_samples: np.ndarray, fist_samples: np.ndarray, base: Calibration = THESIS_CALIBRATION,
-              min_span: float = 20.0) -> Calibration:
+def calibrate(
+    open_samples: np.ndarray, fist_samples: np.ndarray, base: Calibration = THESIS_CALIBRATION, min_span: float = 20.0
+) -> Calibration:
     """The open-hand / fist procedure: offset = median raw with the hand open, max = median with a fist,
     for the flex, palm-arch and abduction sensors the channels use; other sensors keep `base`.
 

@@ -25,8 +25,12 @@ from mjx_scenes import quiet
 quiet.install()  # before anything imports mujoco.mjx (mjx_scenes' own import does the same)
 
 # The project's data errors (module, class): each message already names the file and the problem.
-_DATA_ERRORS = (("record.dataset", "DatasetError"), ("record.thesis_format", "ThesisFormatError"),
-                ("record.calibration", "CalibrationError"), ("record.glove", "GloveLost"))
+_DATA_ERRORS = (
+    ("record.dataset", "DatasetError"),
+    ("record.thesis_format", "ThesisFormatError"),
+    ("record.calibration", "CalibrationError"),
+    ("record.glove", "GloveLost"),
+)
 
 
 class UserError(Exception):

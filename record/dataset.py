@@ -35,10 +35,16 @@ PHASE_REACH, PHASE_MANIP = 0, 1
 TOUCH_UNKNOWN = -1
 
 FIELDS: dict[str, tuple[tuple[int, ...], str]] = {
-    "hand_pos": ((3,), "float64"), "hand_quat": ((4,), "float64"),
-    "object_pos": ((3,), "float64"), "object_quat": ((4,), "float64"),
-    "target_pos": ((3,), "float64"), "target_quat": ((4,), "float64"),
-    "channels": ((N_CHANNELS,), "float64"), "phase": ((), "uint8"), "touch": ((5,), "int8"), "flag": ((), "uint8"),
+    "hand_pos": ((3,), "float64"),
+    "hand_quat": ((4,), "float64"),
+    "object_pos": ((3,), "float64"),
+    "object_quat": ((4,), "float64"),
+    "target_pos": ((3,), "float64"),
+    "target_quat": ((4,), "float64"),
+    "channels": ((N_CHANNELS,), "float64"),
+    "phase": ((), "uint8"),
+    "touch": ((5,), "int8"),
+    "flag": ((), "uint8"),
 }
 
 
@@ -65,7 +71,9 @@ class Demo:
         for name, (shape, dtype) in FIELDS.items():
             a = np.asarray(getattr(self, name), dtype=dtype)
             if a.ndim != 1 + len(shape) or a.shape[1:] != shape:
-                raise DatasetError(f"demo field {name!r} has shape {a.shape}, expected (n, {', '.join(map(str, shape))})")
+                raise DatasetError(
+                    f"demo field {name!r} has shape {a.shape}, expected (n, {', '.join(map(str, shape))})"
+                )
             if n is None:
                 n = len(a)
             elif len(a) != n:
@@ -136,9 +144,17 @@ class Dataset:
             raise DatasetError(f"{mf}: {e}") from None
 
     @classmethod
-    def create(cls, path: str | Path, task: str, hand: str, haptic: bool | None, source: dict[str, Any],
-               calibration: dict[str, Any] | None = None, sample_period: float = 0.2,
-               exist_ok: bool = False) -> Dataset:
+    def create(
+        cls,
+        path: str | Path,
+        task: str,
+        hand: str,
+        haptic: bool | None,
+        source: dict[str, Any],
+        calibration: dict[str, Any] | None = None,
+        sample_period: float = 0.2,
+        exist_ok: bool = False,
+    ) -> Dataset:
         """A new empty dataset; an existing one is refused unless exist_ok (then it is opened as is)."""
         from mjx_scenes.hands import get_hand
         from mjx_scenes.tasks import get_task
@@ -150,10 +166,15 @@ class Dataset:
             return cls(path)
         get_task(task), get_hand(hand)
         (path / "demos").mkdir(parents=True, exist_ok=True)
-        m = Manifest(task=task, hand=hand, haptic=haptic, source=source, calibration=calibration or {},
-                     sample_period=sample_period,
-                     provenance=dict(created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                                     writer="glovegrasp record"))
+        m = Manifest(
+            task=task,
+            hand=hand,
+            haptic=haptic,
+            source=source,
+            calibration=calibration or {},
+            sample_period=sample_period,
+            provenance=dict(created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), writer="glovegrasp record"),
+        )
         ds = cls.__new__(cls)
         ds.path, ds.manifest = path, m
         ds._write_manifest()
@@ -177,9 +198,16 @@ class Dataset:
         np.savez(buf, **demo.arrays(), info=np.asarray(json.dumps(demo.info)))
         rel = f"demos/{name}.npz"
         _atomic_write_bytes(self.path / rel, buf.getvalue())
-        self.manifest.demos.append(dict(name=name, file=rel, length=len(demo), grasp_row=demo.grasp_row,
-                                        never_grasped=demo.grasp_row < 0,
-                                        notes=list(demo.info.get("notes", []))))
+        self.manifest.demos.append(
+            dict(
+                name=name,
+                file=rel,
+                length=len(demo),
+                grasp_row=demo.grasp_row,
+                never_grasped=demo.grasp_row < 0,
+                notes=list(demo.info.get("notes", [])),
+            )
+        )
         self._write_manifest()
         return name
 
@@ -195,8 +223,9 @@ class Dataset:
         except FileNotFoundError:
             raise DatasetError(f"{f}: cannot read demo, the file is missing (the manifest lists it)") from None
         except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as e:
-            raise DatasetError(f"{f}: cannot read demo, the file is damaged ({type(e).__name__}: {e})"
-                               + self._check_hint()) from None
+            raise DatasetError(
+                f"{f}: cannot read demo, the file is damaged ({type(e).__name__}: {e})" + self._check_hint()
+            ) from None
         try:
             return Demo(**arrays, info=info)
         except DatasetError as e:
@@ -214,12 +243,23 @@ class Dataset:
             try:
                 d = self.load(i)
             except DatasetError as e:
-                bad.append(dict(demo=entry["name"], file=f,
-                                problem=str(e).removeprefix(f"{f}: ").removesuffix(self._check_hint())))
+                bad.append(
+                    dict(
+                        demo=entry["name"],
+                        file=f,
+                        problem=str(e).removeprefix(f"{f}: ").removesuffix(self._check_hint()),
+                    )
+                )
                 continue
             if len(d) != entry["length"] or d.grasp_row != entry["grasp_row"]:
-                bad.append(dict(demo=entry["name"], file=f, problem=f"{len(d)} rows, grasp row {d.grasp_row}; the"
-                                f" manifest says {entry['length']} rows, grasp row {entry['grasp_row']}"))
+                bad.append(
+                    dict(
+                        demo=entry["name"],
+                        file=f,
+                        problem=f"{len(d)} rows, grasp row {d.grasp_row}; the"
+                        f" manifest says {entry['length']} rows, grasp row {entry['grasp_row']}",
+                    )
+                )
         return bad
 
     def _entry(self, name: str) -> dict[str, Any]:

@@ -35,8 +35,16 @@ class DemoConfig:
 def _scene_info(task: str, hand: str) -> dict[str, Any]:
     s = make_scene(task, hand)
     m = s.model
-    return dict(task=task, hand=hand, nbody=m.nbody, ngeom=m.ngeom, nq=m.nq, nu=m.nu,
-                finger_joints=len(s.finger_actuators), fingers=int(s.hand.finger_present.sum()))
+    return dict(
+        task=task,
+        hand=hand,
+        nbody=m.nbody,
+        ngeom=m.ngeom,
+        nq=m.nq,
+        nu=m.nu,
+        finger_joints=len(s.finger_actuators),
+        fingers=int(s.hand.finger_present.sum()),
+    )
 
 
 def run_demo(cfg: DemoConfig) -> dict[str, Any]:
@@ -66,16 +74,24 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
         res = run_plan(sim, plan, cfg.script, picture_at_top_of_lift if take_picture else None)
         results.append(asdict(res))
     by_hand = {
-        h: dict(grasped=sum(r["grasped"] for r in results if r["hand"] == h),
-                lifted=sum(r["lifted"] for r in results if r["hand"] == h),
-                placed=sum(r["success"] for r in results if r["hand"] == h),
-                tasks=sum(1 for r in results if r["hand"] == h))
+        h: dict(
+            grasped=sum(r["grasped"] for r in results if r["hand"] == h),
+            lifted=sum(r["lifted"] for r in results if r["hand"] == h),
+            placed=sum(r["success"] for r in results if r["hand"] == h),
+            tasks=sum(1 for r in results if r["hand"] == h),
+        )
         for h in cfg.hands
     }
     summary = dict(
-        job="scripted grasp-and-lift (CPU MuJoCo, nominal spawn)", scenes_built=len(scenes), scenes=scenes,
-        results=results, by_hand=by_hand, gl_backend=cfg.gl_backend, pictures=pictures,
-        seconds=round(time.perf_counter() - t0, 2), out_dir=str(out),
+        job="scripted grasp-and-lift (CPU MuJoCo, nominal spawn)",
+        scenes_built=len(scenes),
+        scenes=scenes,
+        results=results,
+        by_hand=by_hand,
+        gl_backend=cfg.gl_backend,
+        pictures=pictures,
+        seconds=round(time.perf_counter() - t0, 2),
+        out_dir=str(out),
     )
     tmp = out / "summary.json.tmp"
     tmp.write_text(json.dumps(summary, indent=2, default=_json_default))
@@ -90,13 +106,19 @@ def _json_default(o: Any) -> Any:
 
 
 def format_summary(summary: dict[str, Any]) -> str:
-    lines = [f"{summary['job']}: {summary['scenes_built']} scenes built in {summary['seconds']} s",
-             f"{'task':14s}{'hand':10s}{'grasped':>9s}{'fingers':>24s}{'lifted':>8s}{'placed':>8s}{'err m':>8s}"]
+    lines = [
+        f"{summary['job']}: {summary['scenes_built']} scenes built in {summary['seconds']} s",
+        f"{'task':14s}{'hand':10s}{'grasped':>9s}{'fingers':>24s}{'lifted':>8s}{'placed':>8s}{'err m':>8s}",
+    ]
     for r in summary["results"]:
-        lines.append(f"{r['task']:14s}{r['hand']:10s}{('yes@' + str(r['grasp_step'])) if r['grasped'] else 'no':>9s}"
-                     f"{','.join(r['fingers_at_grasp']) or '-':>24s}{'yes' if r['lifted'] else 'no':>8s}"
-                     f"{'yes' if r['success'] else 'no':>8s}{r['position_error']:8.3f}")
+        lines.append(
+            f"{r['task']:14s}{r['hand']:10s}{('yes@' + str(r['grasp_step'])) if r['grasped'] else 'no':>9s}"
+            f"{','.join(r['fingers_at_grasp']) or '-':>24s}{'yes' if r['lifted'] else 'no':>8s}"
+            f"{'yes' if r['success'] else 'no':>8s}{r['position_error']:8.3f}"
+        )
     for h, c in summary["by_hand"].items():
         lines.append(f"{h}: lifted {c['lifted']}/{c['tasks']}, placed {c['placed']}/{c['tasks']}")
-    lines.append(f"pictures: {len(summary['pictures'])} PNG in {summary['out_dir']} (GL backend: {summary['gl_backend']})")
+    lines.append(
+        f"pictures: {len(summary['pictures'])} PNG in {summary['out_dir']} (GL backend: {summary['gl_backend']})"
+    )
     return "\n".join(lines)

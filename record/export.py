@@ -50,12 +50,18 @@ def _split(n: int, seed: int, valid_fraction: float) -> np.ndarray:
 def _obs(demo: Demo, frames: dict[str, Any]) -> dict[str, np.ndarray]:
     """Per-row observations, each (T, D) as robomimic's low-dim keys are (phase too: (T, 1))."""
     it = iteration(demo, "thesis", {k: np.asarray(v) for k, v in frames.items()})
-    return dict(channels=demo.channels.astype(np.float32), delta_p=it[:, DELTA_P].astype(np.float32),
-                rel_quat=it[:, QUAT].astype(np.float32), iteration=it.astype(np.float32),
-                iteration_object_frame=iteration(demo, "object").astype(np.float32),
-                hand_pos=demo.hand_pos.astype(np.float32), hand_quat=demo.hand_quat.astype(np.float32),
-                object_pos=demo.object_pos.astype(np.float32), object_quat=demo.object_quat.astype(np.float32),
-                phase=demo.phase.astype(np.int64)[:, None])
+    return dict(
+        channels=demo.channels.astype(np.float32),
+        delta_p=it[:, DELTA_P].astype(np.float32),
+        rel_quat=it[:, QUAT].astype(np.float32),
+        iteration=it.astype(np.float32),
+        iteration_object_frame=iteration(demo, "object").astype(np.float32),
+        hand_pos=demo.hand_pos.astype(np.float32),
+        hand_quat=demo.hand_quat.astype(np.float32),
+        object_pos=demo.object_pos.astype(np.float32),
+        object_quat=demo.object_quat.astype(np.float32),
+        phase=demo.phase.astype(np.int64)[:, None],
+    )
 
 
 def _next(it: np.ndarray) -> np.ndarray:
@@ -79,8 +85,9 @@ def action_scaler(actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _write_action_stats(f: Any, raw: np.ndarray, offset: np.ndarray, scale: np.ndarray, normalized: bool) -> None:
     """Top-level `action_stats` group (robomimic reads only data/ and mask/): raw statistics and the scaler."""
     g = f.create_group("action_stats")
-    for k, v in dict(min=raw.min(0), max=raw.max(0), mean=raw.mean(0), std=raw.std(0), offset=offset,
-                     scale=scale).items():
+    for k, v in dict(
+        min=raw.min(0), max=raw.max(0), mean=raw.mean(0), std=raw.std(0), offset=offset, scale=scale
+    ).items():
         g.create_dataset(k, data=np.asarray(v, dtype=np.float64))
     g.attrs["normalized"] = normalized
     g.attrs["formula"] = "raw = actions * scale + offset" if normalized else "actions are raw"
@@ -91,9 +98,20 @@ def _env_args(ds: Dataset) -> str:
     import json
 
     m = ds.manifest
-    return json.dumps(dict(env_name=m.task, type=ROBOMIMIC_GYM_TYPE,
-                           env_kwargs=dict(task=m.task, hand=m.hand, haptic=m.haptic, sample_period=m.sample_period,
-                                           frame=m.frame, simulator="mujoco_glovegrasp")))
+    return json.dumps(
+        dict(
+            env_name=m.task,
+            type=ROBOMIMIC_GYM_TYPE,
+            env_kwargs=dict(
+                task=m.task,
+                hand=m.hand,
+                haptic=m.haptic,
+                sample_period=m.sample_period,
+                frame=m.frame,
+                simulator="mujoco_glovegrasp",
+            ),
+        )
+    )
 
 
 def _write_demo(g: Any, obs: dict[str, np.ndarray], actions: np.ndarray) -> None:
@@ -109,8 +127,9 @@ def _write_demo(g: Any, obs: dict[str, np.ndarray], actions: np.ndarray) -> None
     g.attrs["num_samples"] = len(actions)
 
 
-def export_hdf5(dataset: str | Path, out: str | Path, seed: int = 0, valid_fraction: float = 0.1,
-                normalize_actions: bool = True) -> dict[str, Any]:
+def export_hdf5(
+    dataset: str | Path, out: str | Path, seed: int = 0, valid_fraction: float = 0.1, normalize_actions: bool = True
+) -> dict[str, Any]:
     """robomimic layout: data/demo_N/{obs/<key>, next_obs/<key>, actions, rewards, dones}, mask/{train, valid},
     env meta in data.attrs["env_args"] (type = EnvType.GYM_TYPE), action_stats/{min, max, mean, std, offset, scale}.
 
@@ -148,8 +167,14 @@ def export_hdf5(dataset: str | Path, out: str | Path, seed: int = 0, valid_fract
         mask.create_dataset("train", data=np.array([n for n, v in zip(names, valid) if not v], dtype="S"))
         mask.create_dataset("valid", data=np.array([n for n, v in zip(names, valid) if v], dtype="S"))
     tmp.replace(out)
-    return dict(dataset=str(dataset), out=str(out), format="hdf5", demos=len(names), samples=total,
-                normalized_actions=normalize_actions)
+    return dict(
+        dataset=str(dataset),
+        out=str(out),
+        format="hdf5",
+        demos=len(names),
+        samples=total,
+        normalized_actions=normalize_actions,
+    )
 
 
 # LeRobot v3.0 as lerobot 0.7.1's own writer lays it out (LeRobotDatasetMetadata.save_episode, write_tasks,
@@ -161,8 +186,13 @@ LEROBOT_STATE_NAMES = [f"channel_{k}" for k in range(N_CHANNELS)] + ["dp_x", "dp
 def feature_stats(values: np.ndarray) -> dict[str, list]:
     """min, max, mean, std, count and q01..q99 of one feature over its rows (quantile normalisers read q01/q99)."""
     v = np.asarray(values, dtype=np.float64).reshape(len(values), -1)
-    stats = dict(min=v.min(0).tolist(), max=v.max(0).tolist(), mean=v.mean(0).tolist(), std=v.std(0).tolist(),
-                 count=[int(len(v))])
+    stats = dict(
+        min=v.min(0).tolist(),
+        max=v.max(0).tolist(),
+        mean=v.mean(0).tolist(),
+        std=v.std(0).tolist(),
+        count=[int(len(v))],
+    )
     for q in LEROBOT_QUANTILES:
         stats[f"q{int(round(q * 100)):02d}"] = np.quantile(v, q, axis=0).tolist()
     return stats
@@ -173,13 +203,15 @@ def _lerobot_frames(ds: Dataset, order: list[int], fps: int) -> dict[str, np.nda
     frames = ds.manifest.provenance.get("unity_frames", {})
     its = [_obs(ds.load(i), frames)["iteration"] for i in order]
     n = [len(it) for it in its]
-    return {"observation.state": np.concatenate(its).astype(np.float32),
-            "action": np.concatenate([_next(it) for it in its]).astype(np.float32),
-            "timestamp": np.concatenate([np.arange(k, dtype=np.float32) / fps for k in n]),
-            "frame_index": np.concatenate([np.arange(k) for k in n]).astype(np.int64),
-            "episode_index": np.repeat(np.arange(len(n)), n).astype(np.int64),
-            "index": np.arange(sum(n), dtype=np.int64),
-            "task_index": np.zeros(sum(n), dtype=np.int64)}
+    return {
+        "observation.state": np.concatenate(its).astype(np.float32),
+        "action": np.concatenate([_next(it) for it in its]).astype(np.float32),
+        "timestamp": np.concatenate([np.arange(k, dtype=np.float32) / fps for k in n]),
+        "frame_index": np.concatenate([np.arange(k) for k in n]).astype(np.int64),
+        "episode_index": np.repeat(np.arange(len(n)), n).astype(np.int64),
+        "index": np.arange(sum(n), dtype=np.int64),
+        "task_index": np.zeros(sum(n), dtype=np.int64),
+    }
 
 
 def _lerobot_episodes(cols: dict[str, np.ndarray], task_text: str) -> list[dict[str, Any]]:
@@ -188,8 +220,14 @@ def _lerobot_episodes(cols: dict[str, np.ndarray], task_text: str) -> list[dict[
     ends = np.flatnonzero(np.diff(np.append(cols["episode_index"], -1))) + 1
     rows, start = [], 0
     for e, end in enumerate(ends):
-        row = dict(episode_index=e, tasks=[task_text], length=int(end - start), **{"data/chunk_index": 0,
-                   "data/file_index": 0}, dataset_from_index=int(start), dataset_to_index=int(end))
+        row = dict(
+            episode_index=e,
+            tasks=[task_text],
+            length=int(end - start),
+            **{"data/chunk_index": 0, "data/file_index": 0},
+            dataset_from_index=int(start),
+            dataset_to_index=int(end),
+        )
         for k, v in cols.items():
             row.update({f"stats/{k}/{s}": x for s, x in feature_stats(v[start:end]).items()})
         rows.append({**row, "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0})
@@ -204,13 +242,21 @@ def _tasks_table(tasks: list[str]) -> Any:
 
     import pyarrow as pa
 
-    meta = dict(index_columns=["task"], column_indexes=[dict(name=None, field_name=None, pandas_type="unicode",
-                                                             numpy_type="object", metadata=dict(encoding="UTF-8"))],
-                columns=[dict(name="task_index", field_name="task_index", pandas_type="int64", numpy_type="int64",
-                              metadata=None),
-                         dict(name="task", field_name="task", pandas_type="unicode", numpy_type="object",
-                              metadata=None)],
-                attributes={}, creator=dict(library="pyarrow", version=pa.__version__), pandas_version="2.2.3")
+    meta = dict(
+        index_columns=["task"],
+        column_indexes=[
+            dict(
+                name=None, field_name=None, pandas_type="unicode", numpy_type="object", metadata=dict(encoding="UTF-8")
+            )
+        ],
+        columns=[
+            dict(name="task_index", field_name="task_index", pandas_type="int64", numpy_type="int64", metadata=None),
+            dict(name="task", field_name="task", pandas_type="unicode", numpy_type="object", metadata=None),
+        ],
+        attributes={},
+        creator=dict(library="pyarrow", version=pa.__version__),
+        pandas_version="2.2.3",
+    )
     table = pa.table({"task_index": pa.array(range(len(tasks)), pa.int64()), "task": pa.array(tasks, pa.string())})
     return table.replace_schema_metadata({b"pandas": json.dumps(meta).encode()})
 
@@ -218,24 +264,40 @@ def _tasks_table(tasks: list[str]) -> Any:
 def _lerobot_info(ds: Dataset, cols: dict[str, np.ndarray], fps: int, n_train: int) -> dict[str, Any]:
     """meta/info.json with only DatasetInfo's fields; the held-out demos are the `test` split at the end."""
     vec = dict(dtype="float32", shape=[N_FEATURES], names=LEROBOT_STATE_NAMES)
-    scalar = {k: dict(dtype=str(cols[k].dtype), shape=[1], names=None)
-              for k in ("timestamp", "frame_index", "episode_index", "index", "task_index")}
+    scalar = {
+        k: dict(dtype=str(cols[k].dtype), shape=[1], names=None)
+        for k in ("timestamp", "frame_index", "episode_index", "index", "task_index")
+    }
     splits = dict(train=f"0:{n_train}")
     if n_train < len(ds):
         splits["test"] = f"{n_train}:{len(ds)}"
-    return dict(codebase_version="v3.0", fps=fps, features={"observation.state": vec, "action": vec, **scalar},
-                total_episodes=len(ds), total_frames=len(cols["index"]), total_tasks=1, chunks_size=1000,
-                data_files_size_in_mb=100, video_files_size_in_mb=200,
-                data_path="data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet", video_path=None,
-                robot_type=f"glovegrasp_{ds.manifest.hand}_hand", splits=splits)
+    return dict(
+        codebase_version="v3.0",
+        fps=fps,
+        features={"observation.state": vec, "action": vec, **scalar},
+        total_episodes=len(ds),
+        total_frames=len(cols["index"]),
+        total_tasks=1,
+        chunks_size=1000,
+        data_files_size_in_mb=100,
+        video_files_size_in_mb=200,
+        data_path="data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+        video_path=None,
+        robot_type=f"glovegrasp_{ds.manifest.hand}_hand",
+        splits=splits,
+    )
 
 
 def _frames_table(cols: dict[str, np.ndarray]) -> Any:
     """The data parquet: vectors as fixed-size lists (the HF `List(length=20)` feature)."""
     import pyarrow as pa
 
-    return pa.table({k: pa.FixedSizeListArray.from_arrays(pa.array(v.ravel()), v.shape[1]) if v.ndim == 2
-                     else pa.array(v) for k, v in cols.items()})
+    return pa.table(
+        {
+            k: pa.FixedSizeListArray.from_arrays(pa.array(v.ravel()), v.shape[1]) if v.ndim == 2 else pa.array(v)
+            for k, v in cols.items()
+        }
+    )
 
 
 def export_lerobot(dataset: str | Path, out: str | Path, seed: int = 0, valid_fraction: float = 0.1) -> dict[str, Any]:
@@ -260,14 +322,23 @@ def export_lerobot(dataset: str | Path, out: str | Path, seed: int = 0, valid_fr
     (out / "data" / "chunk-000").mkdir(parents=True, exist_ok=True)
     (out / "meta" / "episodes" / "chunk-000").mkdir(parents=True, exist_ok=True)
     pq.write_table(_frames_table(cols), out / "data" / "chunk-000" / "file-000.parquet")
-    pq.write_table(pa.Table.from_pylist(_lerobot_episodes(cols, task_text)),
-                   out / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
+    pq.write_table(
+        pa.Table.from_pylist(_lerobot_episodes(cols, task_text)),
+        out / "meta" / "episodes" / "chunk-000" / "file-000.parquet",
+    )
     pq.write_table(_tasks_table([task_text]), out / "meta" / "tasks.parquet")
     info = _lerobot_info(ds, cols, fps, int((~valid).sum()))
     (out / "meta" / "info.json").write_text(json.dumps(info, indent=2))
     (out / "meta" / "stats.json").write_text(json.dumps({k: feature_stats(v) for k, v in cols.items()}))
     source = [ds.manifest.demos[i]["name"] for i in order]
-    (out / "meta" / "glovegrasp.json").write_text(json.dumps(dict(dataset=str(dataset), seed=seed,
-                                                                  splits=info["splits"], source_demos=source)))
-    return dict(dataset=str(dataset), out=str(out), format="lerobot", demos=len(ds), frames=len(cols["index"]),
-                splits=info["splits"])
+    (out / "meta" / "glovegrasp.json").write_text(
+        json.dumps(dict(dataset=str(dataset), seed=seed, splits=info["splits"], source_demos=source))
+    )
+    return dict(
+        dataset=str(dataset),
+        out=str(out),
+        format="lerobot",
+        demos=len(ds),
+        frames=len(cols["index"]),
+        splits=info["splits"],
+    )

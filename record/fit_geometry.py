@@ -72,8 +72,9 @@ def part_distance(points: np.ndarray, part: Part) -> np.ndarray:
     raise ValueError(f"unknown part kind {part.kind!r}")
 
 
-def first_grasp_rows(points: np.ndarray, seg: np.ndarray, parts: tuple[Part, ...], tip_radius: float,
-                     margin: float = 0.0) -> np.ndarray:
+def first_grasp_rows(
+    points: np.ndarray, seg: np.ndarray, parts: tuple[Part, ...], tip_radius: float, margin: float = 0.0
+) -> np.ndarray:
     """The grasp rule on kinematic tips: per demo, the first row where the thumb and another tip touch
     the parts (-1: never). points: every demo's rows stacked (rows, 5, 3), object frame; seg: the demos'
     row offsets (n + 1)."""
@@ -106,6 +107,7 @@ def agreement(tracks: TipTracks, parts: tuple[Part, ...]) -> float:
 
 def fit_object(tracks: TipTracks, parts: tuple[Part, ...]) -> dict[str, Any]:
     """Grid search (coarse, then fine around the best) of shift, yaw and scale; ties keep the smaller change."""
+
     def search(shifts_xyz, yaws, scales):
         best = (-1.0, None)
         for (dx, dy, dz), yaw, sc in itertools.product(shifts_xyz, yaws, scales):
@@ -123,8 +125,14 @@ def fit_object(tracks: TipTracks, parts: tuple[Part, ...]) -> dict[str, Any]:
     finer = [tuple(np.array(shift) + np.array(f)) for f in itertools.product(FINE / 2.5, FINE / 2.5, FINE / 2.5)]
     a2, (_, shift, yaw, sc2) = search(finer, (yaw,), (sc2,))
     fitted = Fit(tuple(shift), yaw, float(sc2)).parts(parts)
-    return dict(agreement_before=round(a0, 4), agreement_after=round(a2, 4), shift=[round(float(v), 4) for v in shift],
-                yaw_deg=yaw, scale=round(float(sc2), 4), parts=fitted)
+    return dict(
+        agreement_before=round(a0, 4),
+        agreement_after=round(a2, 4),
+        shift=[round(float(v), 4) for v in shift],
+        yaw_deg=yaw,
+        scale=round(float(sc2), 4),
+        parts=fitted,
+    )
 
 
 def fit_geometry(path: str, search: bool = True) -> dict[str, Any]:
@@ -139,20 +147,34 @@ def fit_geometry(path: str, search: bool = True) -> dict[str, Any]:
         obj = fit_object(tracks, scene.task.object_parts)
     else:
         a = round(agreement(tracks, scene.task.object_parts), 4)
-        obj = dict(agreement_before=a, agreement_after=a, shift=[0.0, 0.0, 0.0], yaw_deg=0.0, scale=1.0,
-                   parts=scene.task.object_parts)
+        obj = dict(
+            agreement_before=a,
+            agreement_after=a,
+            shift=[0.0, 0.0, 0.0],
+            yaw_deg=0.0,
+            scale=1.0,
+            parts=scene.task.object_parts,
+        )
     rep = fit_report(path)
     rel = rep["object_at_release_target_frame"]
     target_shift = None
     if rel is not None:
         goal = np.asarray(rep["our_goal_in_unity_target_frame"])
         target_shift = [round(float(v), 4) for v in (np.asarray(rel["median"][:2]) - goal[:2])]
-    return dict(dataset=str(path), task=ds.manifest.task, demos=len(tracks.tips),
-                **{k: v for k, v in obj.items() if k != "parts"}, parts=[p.__dict__ for p in obj["parts"]],
-                lowest_point_object_frame=round(lowest_z(obj["parts"]), 4), target_xy_shift=target_shift)
+    return dict(
+        dataset=str(path),
+        task=ds.manifest.task,
+        demos=len(tracks.tips),
+        **{k: v for k, v in obj.items() if k != "parts"},
+        parts=[p.__dict__ for p in obj["parts"]],
+        lowest_point_object_frame=round(lowest_z(obj["parts"]), 4),
+        target_xy_shift=target_shift,
+    )
 
 
 def format_fit_geometry(r: dict[str, Any]) -> str:
-    return (f"{r['task']}: {r['demos']} grasped demos; kinematic grasp agreement (±{AGREEMENT_ROWS} rows) "
-            f"{r['agreement_before']:.0%} -> {r['agreement_after']:.0%} with shift {r['shift']} m, yaw {r['yaw_deg']}°, "
-            f"scale {r['scale']}; lowest point {r['lowest_point_object_frame']} m; target xy shift {r['target_xy_shift']}")
+    return (
+        f"{r['task']}: {r['demos']} grasped demos; kinematic grasp agreement (±{AGREEMENT_ROWS} rows) "
+        f"{r['agreement_before']:.0%} -> {r['agreement_after']:.0%} with shift {r['shift']} m, yaw {r['yaw_deg']}°, "
+        f"scale {r['scale']}; lowest point {r['lowest_point_object_frame']} m; target xy shift {r['target_xy_shift']}"
+    )

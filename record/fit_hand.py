@@ -50,8 +50,15 @@ class WristTracks:
     def subset(self, idx: np.ndarray) -> WristTracks:
         rows = np.concatenate([np.arange(self.seg[i], self.seg[i + 1]) for i in idx])
         seg = np.r_[0, np.cumsum(np.diff(self.seg)[idx])]
-        return WristTracks(self.tips[rows], self.wrist_pos[rows], self.wrist_quat[rows], seg, self.grasp_rows[idx],
-                           [self.names[i] for i in idx], self.tip_radius)
+        return WristTracks(
+            self.tips[rows],
+            self.wrist_pos[rows],
+            self.wrist_quat[rows],
+            seg,
+            self.grasp_rows[idx],
+            [self.names[i] for i in idx],
+            self.tip_radius,
+        )
 
 
 def wrist_tracks(path: str, hand: str | None = None) -> WristTracks:
@@ -64,17 +71,24 @@ def wrist_tracks(path: str, hand: str | None = None) -> WristTracks:
         if g < 0:
             continue
         world = tips_world(scene, demo, range(g + 1))
-        tips.append(in_frame(world, demo.hand_pos[:g + 1, None], demo.hand_quat[:g + 1, None]))
+        tips.append(in_frame(world, demo.hand_pos[: g + 1, None], demo.hand_quat[: g + 1, None]))
         oi = quat_conj(demo.object_quat[0])
-        wp.append(quat_rotate(oi, demo.hand_pos[:g + 1] - demo.object_pos[0]))
-        wq.append(quat_mul(np.broadcast_to(oi, (g + 1, 4)), demo.hand_quat[:g + 1]))
+        wp.append(quat_rotate(oi, demo.hand_pos[: g + 1] - demo.object_pos[0]))
+        wq.append(quat_mul(np.broadcast_to(oi, (g + 1, 4)), demo.hand_quat[: g + 1]))
         rows.append(g)
         names.append(name)
     if not names:
         raise DatasetError(f"{path}: no grasped demo to fit the hand to")
     seg = np.r_[0, np.cumsum([len(t) for t in tips])]
-    return WristTracks(np.concatenate(tips), np.concatenate(wp), np.concatenate(wq), seg, np.array(rows, dtype=int),
-                       names, scene.hand.tip_radius)
+    return WristTracks(
+        np.concatenate(tips),
+        np.concatenate(wp),
+        np.concatenate(wq),
+        seg,
+        np.array(rows, dtype=int),
+        names,
+        scene.hand.tip_radius,
+    )
 
 
 def predicted_rows(tr: WristTracks, parts: tuple[Part, ...], offset: np.ndarray) -> np.ndarray:
@@ -92,6 +106,7 @@ def agreement(tr: WristTracks, parts: tuple[Part, ...], offset: np.ndarray) -> f
 def fit_offset(tr: WristTracks, parts: tuple[Part, ...]) -> tuple[np.ndarray, float]:
     """Coarse-to-fine grid over the offset; among equal agreements the smaller offset (the model as
     designed unless the data say otherwise)."""
+
     def search(cands):
         best = (-1.0, np.inf, np.zeros(3))
         for c in cands:
@@ -123,26 +138,43 @@ def fit_hand(path: str, folds: int = 5, seed: int = 0, hand: str | None = None) 
         train = np.setdiff1d(np.arange(n), test)
         off, a_train = fit_offset(tr.subset(train), parts)
         held = tr.subset(test)
-        per_fold.append(dict(fold=k, demos=len(test), offset=[round(float(v), 4) for v in off],
-                             train_agreement=round(a_train, 4),
-                             held_out_before=round(agreement(held, parts, np.zeros(3)), 4),
-                             held_out_after=round(agreement(held, parts, off), 4)))
+        per_fold.append(
+            dict(
+                fold=k,
+                demos=len(test),
+                offset=[round(float(v), 4) for v in off],
+                train_agreement=round(a_train, 4),
+                held_out_before=round(agreement(held, parts, np.zeros(3)), 4),
+                held_out_after=round(agreement(held, parts, off), 4),
+            )
+        )
     off, a_all = fit_offset(tr, parts)
     offs = np.array([f["offset"] for f in per_fold])
-    return dict(dataset=str(path), task=ds.manifest.task, hand=scene.hand.name, grasped_demos=n, folds=folds, seed=seed,
-                held_out_agreement_before=round(float(np.mean([f["held_out_before"] for f in per_fold])), 4),
-                held_out_agreement_after=round(float(np.mean([f["held_out_after"] for f in per_fold])), 4),
-                offset_spread_across_folds=[round(float(v), 4) for v in offs.std(0)],
-                per_fold=per_fold, offset=[round(float(v), 4) for v in off],
-                agreement_before=round(agreement(tr, parts, np.zeros(3)), 4), agreement_after=round(a_all, 4),
-                agreement_rows=AGREEMENT_ROWS)
+    return dict(
+        dataset=str(path),
+        task=ds.manifest.task,
+        hand=scene.hand.name,
+        grasped_demos=n,
+        folds=folds,
+        seed=seed,
+        held_out_agreement_before=round(float(np.mean([f["held_out_before"] for f in per_fold])), 4),
+        held_out_agreement_after=round(float(np.mean([f["held_out_after"] for f in per_fold])), 4),
+        offset_spread_across_folds=[round(float(v), 4) for v in offs.std(0)],
+        per_fold=per_fold,
+        offset=[round(float(v), 4) for v in off],
+        agreement_before=round(agreement(tr, parts, np.zeros(3)), 4),
+        agreement_after=round(a_all, 4),
+        agreement_rows=AGREEMENT_ROWS,
+    )
 
 
 def format_fit_hand(r: dict[str, Any]) -> str:
-    return "\n".join([
-        f"{r['dataset']} ({r['task']}, {r['hand']} hand): {r['grasped_demos']} grasped demos",
-        f"  held-out kinematic grasp agreement (±{r['agreement_rows']} rows, {r['folds']}-fold): "
-        f"{r['held_out_agreement_before']:.0%} as designed -> {r['held_out_agreement_after']:.0%} with each fold's fit",
-        f"  wrist-frame offset on all demos: {r['offset']} m (spread across folds {r['offset_spread_across_folds']}); "
-        f"agreement {r['agreement_before']:.0%} -> {r['agreement_after']:.0%}",
-    ])
+    return "\n".join(
+        [
+            f"{r['dataset']} ({r['task']}, {r['hand']} hand): {r['grasped_demos']} grasped demos",
+            f"  held-out kinematic grasp agreement (±{r['agreement_rows']} rows, {r['folds']}-fold): "
+            f"{r['held_out_agreement_before']:.0%} as designed -> {r['held_out_agreement_after']:.0%} with each fold's fit",
+            f"  wrist-frame offset on all demos: {r['offset']} m (spread across folds {r['offset_spread_across_folds']}); "
+            f"agreement {r['agreement_before']:.0%} -> {r['agreement_after']:.0%}",
+        ]
+    )

@@ -28,8 +28,11 @@ RELEASE_FINGERS = np.array([True, True, True, False, False])
 
 
 def _stats(a: np.ndarray) -> dict[str, list[float]]:
-    return dict(median=np.median(a, 0).round(4).tolist(), p10=np.percentile(a, 10, 0).round(4).tolist(),
-                p90=np.percentile(a, 90, 0).round(4).tolist())
+    return dict(
+        median=np.median(a, 0).round(4).tolist(),
+        p10=np.percentile(a, 10, 0).round(4).tolist(),
+        p90=np.percentile(a, 90, 0).round(4).tolist(),
+    )
 
 
 def fit_report(path: str) -> dict[str, Any]:
@@ -47,7 +50,7 @@ def fit_report(path: str) -> dict[str, Any]:
             if f in at_grasp:
                 at_grasp[f].append(local[k])
         s0 = sum_sensors(demo.channels[g + 1], RELEASE_FINGERS)
-        drop = np.flatnonzero(sum_sensors(demo.channels[g + 1:], RELEASE_FINGERS) < s0 - 1000.0)
+        drop = np.flatnonzero(sum_sensors(demo.channels[g + 1 :], RELEASE_FINGERS) < s0 - 1000.0)
         if len(drop):
             r = g + 1 + int(drop[0])
             release_rows.append(r - g)
@@ -56,24 +59,32 @@ def fit_report(path: str) -> dict[str, Any]:
     task = scene.task
     our_goal_rel = (np.asarray(task.target_pos) + np.asarray(task.goal.pos) - ds.load(0).target_pos[0]).round(4)
     return dict(
-        dataset=str(path), task=ds.manifest.task, demos=len(ds), never_grasped=never,
+        dataset=str(path),
+        task=ds.manifest.task,
+        demos=len(ds),
+        never_grasped=never,
         unity_frames=ds.manifest.provenance.get("unity_frames"),
         unity_target_origin_world=ds.manifest.provenance.get("unity_target_origin_world"),
         tips_at_grasp_object_frame={f: _stats(np.array(v)) for f, v in at_grasp.items() if v},
-        released=len(release_rel), release_rows_after_grasp=_stats(np.array(release_rows)) if release_rows else None,
+        released=len(release_rel),
+        release_rows_after_grasp=_stats(np.array(release_rows)) if release_rows else None,
         object_at_release_target_frame=_stats(np.array(release_rel)) if release_rel else None,
         our_goal_in_unity_target_frame=our_goal_rel.tolist(),
     )
 
 
 def format_fit_report(r: dict[str, Any]) -> str:
-    lines = [f"{r['dataset']} ({r['task']}): {r['demos']} demos, {r['never_grasped']} never grasped",
-             f"Unity frames {r['unity_frames']}; Unity target origin in our world {r['unity_target_origin_world']}",
-             "fingertips at the recorded grasp, object frame (m): median [p10 .. p90]"]
+    lines = [
+        f"{r['dataset']} ({r['task']}): {r['demos']} demos, {r['never_grasped']} never grasped",
+        f"Unity frames {r['unity_frames']}; Unity target origin in our world {r['unity_target_origin_world']}",
+        "fingertips at the recorded grasp, object frame (m): median [p10 .. p90]",
+    ]
     for f, s in r["tips_at_grasp_object_frame"].items():
         lines.append(f"  {f:7s} {s['median']}  [{s['p10']} .. {s['p90']}]")
     if r["object_at_release_target_frame"]:
         s = r["object_at_release_target_frame"]
-        lines.append(f"object when the hand opened ({r['released']} demos), Unity target frame: median {s['median']}"
-                     f" [{s['p10']} .. {s['p90']}]; our goal there: {r['our_goal_in_unity_target_frame']}")
+        lines.append(
+            f"object when the hand opened ({r['released']} demos), Unity target frame: median {s['median']}"
+            f" [{s['p10']} .. {s['p90']}]; our goal there: {r['our_goal_in_unity_target_frame']}"
+        )
     return "\n".join(lines)

@@ -39,8 +39,15 @@ class GloveStats:
 
 
 class Glove:
-    def __init__(self, port: str, baudrate: int = gp.BAUDRATE, silence_s: float = 2.0, reconnects: int = 3,
-                 keep: int = 4096, open_wait_s: float = 0.0):
+    def __init__(
+        self,
+        port: str,
+        baudrate: int = gp.BAUDRATE,
+        silence_s: float = 2.0,
+        reconnects: int = 3,
+        keep: int = 4096,
+        open_wait_s: float = 0.0,
+    ):
         self.port_name, self.baudrate = port, baudrate
         self.silence_s, self.max_reconnects, self.open_wait_s = silence_s, reconnects, open_wait_s
         self.stats = GloveStats()
@@ -61,8 +68,14 @@ class Glove:
         """Open the port and ask for the stream. Only the first open waits for the glove to boot (the
         thesis waits 4 s): a reconnect must not leave the recorder on a stale frame for that long, so a
         glove still booting after one gets the start command again (`_run`) until packets flow."""
-        self._ser = serial.serial_for_url(self.port_name, baudrate=self.baudrate, bytesize=serial.EIGHTBITS,
-                                          parity=serial.PARITY_NONE, stopbits=serial.STOPBITS_ONE, timeout=0.01)
+        self._ser = serial.serial_for_url(
+            self.port_name,
+            baudrate=self.baudrate,
+            bytesize=serial.EIGHTBITS,
+            parity=serial.PARITY_NONE,
+            stopbits=serial.STOPBITS_ONE,
+            timeout=0.01,
+        )
         if boot_wait and self.open_wait_s:
             time.sleep(self.open_wait_s)
         self._send_start()
@@ -172,8 +185,10 @@ class Glove:
                         if p.timestamp_ms >= t_ms:
                             return p
                 if self.stats.lost:
-                    raise GloveLost(f"glove on {self.port_name}: no packets for {self.silence_s} s and "
-                                    f"{self.max_reconnects} reconnects failed")
+                    raise GloveLost(
+                        f"glove on {self.port_name}: no packets for {self.silence_s} s and "
+                        f"{self.max_reconnects} reconnects failed"
+                    )
                 left = deadline - time.monotonic()
                 if left <= 0:
                     raise GloveLost(f"glove on {self.port_name}: no sample for t={t_ms} ms within {timeout} s")

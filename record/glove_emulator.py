@@ -74,8 +74,10 @@ class GloveEmulator:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._framer = PacketFramer(stream=False)
-        self._threads = [threading.Thread(target=self._read_loop, daemon=True, name="glove-emu-rx"),
-                         threading.Thread(target=self._write_loop, daemon=True, name="glove-emu-tx")]
+        self._threads = [
+            threading.Thread(target=self._read_loop, daemon=True, name="glove-emu-rx"),
+            threading.Thread(target=self._write_loop, daemon=True, name="glove-emu-tx"),
+        ]
 
     # ---- control -------------------------------------------------------------------------
     def start(self) -> GloveEmulator:
@@ -139,8 +141,11 @@ class GloveEmulator:
             frame = self._next_frame()
             if frame is None:
                 continue
-            pkt = encode_packet(SensorPacket(MODE_QUAT_FINGERS, self.glove_id, frame.t_ms, frame.sensors, 3900,
-                                             frame.wrist_quat, frame.hand_quat))
+            pkt = encode_packet(
+                SensorPacket(
+                    MODE_QUAT_FINGERS, self.glove_id, frame.t_ms, frame.sensors, 3900, frame.wrist_quat, frame.hand_quat
+                )
+            )
             for f in [f for f in self.faults if f.due(self.packets_sent, frame.t_ms)]:
                 self.faults.remove(f)
                 pkt = self._inject(f, pkt)

@@ -152,7 +152,7 @@ class PacketFramer:
             if len(buf) < total:
                 break
             chk, term = buf[2 + length - 1], buf[total - 1]
-            if chk != checksum(bytes(buf[:2 + length - 1])):
+            if chk != checksum(bytes(buf[: 2 + length - 1])):
                 self.stats.bad_checksum += 1
                 del buf[:1]
                 continue
@@ -160,7 +160,7 @@ class PacketFramer:
                 self.stats.bad_terminator += 1
                 del buf[:1]
                 continue
-            out.append((cmd, bytes(buf[3:2 + length - 1])))
+            out.append((cmd, bytes(buf[3 : 2 + length - 1])))
             del buf[:total]
             self.stats.packets += 1
         return out

@@ -150,8 +150,9 @@ def frame_samples(raws: list[_Raw]) -> FrameSamples:
     return FrameSamples(np.reshape(first, (-1, 4)), np.reshape(q_rel, (-1, 4)), np.reshape(off, (-1, 3)))
 
 
-def infer_frames(samples: FrameSamples, task_name: str, hand_start: tuple[float, ...] = HAND_REST_QUAT
-                 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+def infer_frames(
+    samples: FrameSamples, task_name: str, hand_start: tuple[float, ...] = HAND_REST_QUAT
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Unity model frames (object, target) and the world position of Unity's target origin.
 
     `hand_start`: the average world orientation of the hand at each demo's first row; the rig's
@@ -160,14 +161,18 @@ def infer_frames(samples: FrameSamples, task_name: str, hand_start: tuple[float,
     """
     task = get_task(task_name)
     if len(samples.first) == 0:
-        return ({"object": np.array(IDENTITY_QUAT), "target": np.array(IDENTITY_QUAT)},
-                np.asarray(task.target_pos, dtype=float))
+        return (
+            {"object": np.array(IDENTITY_QUAT), "target": np.array(IDENTITY_QUAT)},
+            np.asarray(task.target_pos, dtype=float),
+        )
     start = np.broadcast_to(np.asarray(hand_start, dtype=float), samples.first.shape)
     q_o = quat_mul(quat_conj(start), samples.first)  # the hand at its usual start orientation
     q_t = quat_mean(quat_mul(q_o, quat_conj(samples.q_rel)))
     c_tgt = quat_mul(quat_conj(np.asarray(task.target_quat, dtype=float)), q_t)
-    q_o_given_t = quat_mul(np.broadcast_to(quat_conj(np.asarray(task.object_quat, dtype=float)), samples.q_rel.shape),
-                           quat_mul(np.broadcast_to(q_t, samples.q_rel.shape), samples.q_rel))
+    q_o_given_t = quat_mul(
+        np.broadcast_to(quat_conj(np.asarray(task.object_quat, dtype=float)), samples.q_rel.shape),
+        quat_mul(np.broadcast_to(q_t, samples.q_rel.shape), samples.q_rel),
+    )
     c_obj = quat_mean(q_o_given_t)
     anchor = np.asarray(task.object_pos, dtype=float) + np.median(samples.t_minus_o, axis=0)
     return {"object": c_obj, "target": c_tgt}, anchor
@@ -205,9 +210,11 @@ def estimate_hand_start(samples: FrameSamples, task_name: str) -> tuple[tuple[fl
     res = minimize(cost, np.zeros(3), method="Nelder-Mead", options=dict(xatol=1e-4, fatol=1e-4, maxiter=400))
     q = start(res.x)
     f, _ = infer_frames(samples, task_name, tuple(q))
-    return tuple(float(v) for v in q), dict(turn_deg=round(float(np.degrees(np.linalg.norm(res.x))), 2),
-                                            object_tilt_deg=round(_axis_aligned_tilt_deg(f["object"]), 2),
-                                            target_tilt_deg=round(_axis_aligned_tilt_deg(f["target"]), 2))
+    return tuple(float(v) for v in q), dict(
+        turn_deg=round(float(np.degrees(np.linalg.norm(res.x))), 2),
+        object_tilt_deg=round(_axis_aligned_tilt_deg(f["object"]), 2),
+        target_tilt_deg=round(_axis_aligned_tilt_deg(f["target"]), 2),
+    )
 
 
 def build_demo(raw: _Raw, task_name: str, frames: dict[str, np.ndarray], anchor: np.ndarray) -> Demo:
@@ -251,16 +258,26 @@ def build_demo(raw: _Raw, task_name: str, frames: dict[str, np.ndarray], anchor:
     rows = np.concatenate([reach, manip])
     n = len(rows)
     return Demo(
-        hand_pos=np.concatenate([hand_pos_r, hand_pos_m]), hand_quat=np.concatenate([hand_quat_r, hand_quat_m]),
-        object_pos=obj_pos, object_quat=obj_quat,
-        target_pos=np.tile(anchor, (n, 1)), target_quat=np.tile(np.asarray(task.target_quat, dtype=float), (n, 1)),
-        channels=rows[:, CHANNELS], phase=np.r_[np.full(n_r, PHASE_REACH), np.full(n_m, PHASE_MANIP)],
-        touch=np.full((n, 5), TOUCH_UNKNOWN), flag=rows[:, FLAG],
-        info=dict(source_number=raw.number, reach_file=Path(raw.reach.path).name,
-                  manip_file=Path(raw.manip.path).name if raw.manip else None,
-                  spawn_pos=p_obj.tolist(), spawn_quat=q_obj.tolist(), notes=sorted(set(notes)),
-                  spawn_z_reconstructed_minus_rest=round(dz, 5),
-                  object_pose_while_held="carried with the hand (not recorded by the thesis)"),
+        hand_pos=np.concatenate([hand_pos_r, hand_pos_m]),
+        hand_quat=np.concatenate([hand_quat_r, hand_quat_m]),
+        object_pos=obj_pos,
+        object_quat=obj_quat,
+        target_pos=np.tile(anchor, (n, 1)),
+        target_quat=np.tile(np.asarray(task.target_quat, dtype=float), (n, 1)),
+        channels=rows[:, CHANNELS],
+        phase=np.r_[np.full(n_r, PHASE_REACH), np.full(n_m, PHASE_MANIP)],
+        touch=np.full((n, 5), TOUCH_UNKNOWN),
+        flag=rows[:, FLAG],
+        info=dict(
+            source_number=raw.number,
+            reach_file=Path(raw.reach.path).name,
+            manip_file=Path(raw.manip.path).name if raw.manip else None,
+            spawn_pos=p_obj.tolist(),
+            spawn_quat=q_obj.tolist(),
+            notes=sorted(set(notes)),
+            spawn_z_reconstructed_minus_rest=round(dz, 5),
+            object_pose_while_held="carried with the hand (not recorded by the thesis)",
+        ),
     )
 
 
@@ -286,8 +303,15 @@ def find_duplicates(pairs: list[tuple[int, Path | None, Path | None]]) -> list[d
     return out
 
 
-def import_thesis(folder: str | Path, out: str | Path, task: str, hand: str = "skeletal",
-                  haptic: bool | None = None, resume: bool = False, progress: bool = True) -> ImportReport:
+def import_thesis(
+    folder: str | Path,
+    out: str | Path,
+    task: str,
+    hand: str = "skeletal",
+    haptic: bool | None = None,
+    resume: bool = False,
+    progress: bool = True,
+) -> ImportReport:
     """Import every demo of `folder` into the dataset `out`; returns the report (never raises per demo)."""
     from tqdm import tqdm
 
@@ -296,8 +320,9 @@ def import_thesis(folder: str | Path, out: str | Path, task: str, hand: str = "s
     if not folder.is_dir():
         raise DatasetError(f"{folder}: not a folder")
     pairs, _ = find_pairs(folder)
-    report = ImportReport(folder=str(folder), out=str(out), task=get_task(task).name, hand=hand, haptic=haptic,
-                          pairs_found=len(pairs))
+    report = ImportReport(
+        folder=str(folder), out=str(out), task=get_task(task).name, hand=hand, haptic=haptic, pairs_found=len(pairs)
+    )
     existing = (out / "manifest.json").exists()
     if existing and not resume:
         raise DatasetError(f"{out}: a dataset already exists here (refusing to overwrite it)")
@@ -330,8 +355,11 @@ def import_thesis(folder: str | Path, out: str | Path, task: str, hand: str = "s
     samples = frame_samples(raws)
     hand_start, fit = estimate_hand_start(samples, task) if len(samples.first) else (HAND_REST_QUAT, {})
     frames, anchor = infer_frames(samples, task, hand_start)
-    source = dict(folder=str(folder.resolve()), format="thesis text (reachN.txt / manipN.txt)",
-                  origin="github.com/alexamor/Thesis GloveVRDemo/Assets/Recordings (as given)")
+    source = dict(
+        folder=str(folder.resolve()),
+        format="thesis text (reachN.txt / manipN.txt)",
+        origin="github.com/alexamor/Thesis GloveVRDemo/Assets/Recordings (as given)",
+    )
     ds = Dataset(out) if existing else None
     done = {d["name"] for d in ds.manifest.demos} if ds else set()
     duplicate_of = {b: a for dup in report.duplicates for a, b in [dup["demos"]]}
@@ -343,19 +371,25 @@ def import_thesis(folder: str | Path, out: str | Path, task: str, hand: str = "s
         try:
             demo = build_demo(raw, task, frames, anchor)
         except (ThesisFormatError, DatasetError) as e:
-            report.skipped.append(dict(demo=raw.number, file=raw.reach.path, line=getattr(e, "line", 0),
-                                       problem=str(e)))
+            report.skipped.append(
+                dict(demo=raw.number, file=raw.reach.path, line=getattr(e, "line", 0), problem=str(e))
+            )
             continue
         if raw.number in duplicate_of:
             demo.info["duplicate_of"] = f"demo_{duplicate_of[raw.number]:05d}"
             demo.info["notes"] = sorted(set(demo.info["notes"]) | {"byte_identical_duplicate"})
         if report.imported == 0:  # the dataset is made (or its provenance updated) with its first new demo:
             # an import that writes nothing leaves nothing behind, and an existing dataset untouched
-            ds = ds or Dataset.create(out, task=task, hand=hand, haptic=haptic, source=source,
-                                      calibration=THESIS_CALIBRATION.to_json())
-            ds.manifest.provenance.update(hand_start=list(hand_start), hand_start_fit=fit,
-                                          unity_frames={k: v.tolist() for k, v in frames.items()},
-                                          unity_target_origin_world=anchor.tolist(), importer="record import-thesis")
+            ds = ds or Dataset.create(
+                out, task=task, hand=hand, haptic=haptic, source=source, calibration=THESIS_CALIBRATION.to_json()
+            )
+            ds.manifest.provenance.update(
+                hand_start=list(hand_start),
+                hand_start_fit=fit,
+                unity_frames={k: v.tolist() for k, v in frames.items()},
+                unity_target_origin_world=anchor.tolist(),
+                importer="record import-thesis",
+            )
             ds._write_manifest()
         ds.add(demo, name)
         report.imported += 1

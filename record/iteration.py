@@ -50,8 +50,9 @@ def reference_pose(demo: Demo) -> tuple[np.ndarray, np.ndarray]:
     return pos, quat
 
 
-def iteration(demo: Demo, convention: str = "thesis", unity_frames: dict[str, Any] | None = None,
-              manip_frame: str = "hand") -> np.ndarray:
+def iteration(
+    demo: Demo, convention: str = "thesis", unity_frames: dict[str, Any] | None = None, manip_frame: str = "hand"
+) -> np.ndarray:
     """(n, 20) iterations of `demo` in our frame (MuJoCo axes, w-first quaternion).
 
     manip_frame: whose pose the manipulation rows give against the target: the hand's (the
@@ -72,8 +73,9 @@ def iteration(demo: Demo, convention: str = "thesis", unity_frames: dict[str, An
     return iteration_from_poses(demo.channels, pos, quat, p_ref, q_ref, c, convention)
 
 
-def iteration_from_poses(channels: Any, hand_pos: Any, hand_quat: Any, ref_pos: Any, ref_quat: Any, c_ref: Any,
-                         convention: str, xp: Any = np) -> Any:
+def iteration_from_poses(
+    channels: Any, hand_pos: Any, hand_quat: Any, ref_pos: Any, ref_quat: Any, c_ref: Any, convention: str, xp: Any = np
+) -> Any:
     """The iteration of one hand pose against one reference (any leading axes; numpy or jax).
 
     c_ref: the reference's Unity model frame (identity for the object convention or synthetic data).
@@ -87,8 +89,9 @@ def iteration_from_poses(channels: Any, hand_pos: Any, hand_quat: Any, ref_pos: 
     return xp.concatenate([channels, dp, q], axis=-1)
 
 
-def hand_pose_from_iteration(it: Any, ref_pos: Any, ref_quat: Any, c_ref: Any, convention: str,
-                             xp: Any = np) -> tuple[Any, Any]:
+def hand_pose_from_iteration(
+    it: Any, ref_pos: Any, ref_quat: Any, c_ref: Any, convention: str, xp: Any = np
+) -> tuple[Any, Any]:
     """Inverse of `iteration_from_poses` on the pose part: the world wrist pose an iteration asks for
     (the thesis' replay: q_hand = q_rec ⊗ q_ref⁻¹, p_hand = p_ref - Δp). The quaternion is normalised."""
     dp, q = it[..., DELTA_P], it[..., QUAT]

@@ -127,23 +127,46 @@ class RecorderConfig:
 
 
 class Recorder:
-    def __init__(self, scene: Scene, glove: GloveInput, calibration: Calibration = THESIS_CALIBRATION,
-                 config: RecorderConfig = RecorderConfig()):
+    def __init__(
+        self,
+        scene: Scene,
+        glove: GloveInput,
+        calibration: Calibration = THESIS_CALIBRATION,
+        config: RecorderConfig = RecorderConfig(),
+    ):
         self.scene, self.glove, self.calibration, self.config = scene, glove, calibration, config
         self.sim = CpuSim(scene)
         self.period = scene.config.control_period
 
-    def record(self, spawn_pos: np.ndarray, spawn_quat: np.ndarray,
-               keys_for: Callable[[int, CpuSim], Keys], before_step: Callable[[int, CpuSim], None] | None = None,
-               after_step: Callable[[int, CpuSim], None] | None = None) -> DemoOutcome:
+    def record(
+        self,
+        spawn_pos: np.ndarray,
+        spawn_quat: np.ndarray,
+        keys_for: Callable[[int, CpuSim], Keys],
+        before_step: Callable[[int, CpuSim], None] | None = None,
+        after_step: Callable[[int, CpuSim], None] | None = None,
+    ) -> DemoOutcome:
         """One demonstration from this spawn. keys_for(k, sim) gives the keyboard for step k;
         before_step lets a scripted demonstrator push its glove frame for step k first."""
         sim, task = self.sim, self.scene.task
         sim.reset(spawn_pos, spawn_quat)
         self.glove.begin_demo()
         wrist_pos = np.add(task.object_pos, task.hand_start_offset)  # the rig does not move with the spawn (§1.6)
-        rows: dict[str, list] = {k: [] for k in ("hand_pos", "hand_quat", "object_pos", "object_quat", "target_pos",
-                                                "target_quat", "channels", "phase", "touch", "flag")}
+        rows: dict[str, list] = {
+            k: []
+            for k in (
+                "hand_pos",
+                "hand_quat",
+                "object_pos",
+                "object_quat",
+                "target_pos",
+                "target_quat",
+                "channels",
+                "phase",
+                "touch",
+                "flag",
+            )
+        }
         grasp_row = release_row = -1
         levels = np.zeros(5)
         changes, ended_by, after_success = 0, "timeout", -1
@@ -171,10 +194,18 @@ class Recorder:
                 grasp_row = k + 1  # this row is the flagged last reach row; manip starts next
             if rep.released and release_row < 0:
                 release_row = k
-            for name, v in (("hand_pos", hp), ("hand_quat", hq), ("object_pos", op), ("object_quat", oq),
-                            ("target_pos", task.target_pos), ("target_quat", task.target_quat),
-                            ("channels", channels), ("phase", phase), ("touch", rep.touch.astype(np.int8)),
-                            ("flag", 1 if rep.grasped else 0)):
+            for name, v in (
+                ("hand_pos", hp),
+                ("hand_quat", hq),
+                ("object_pos", op),
+                ("object_quat", oq),
+                ("target_pos", task.target_pos),
+                ("target_quat", task.target_quat),
+                ("channels", channels),
+                ("phase", phase),
+                ("touch", rep.touch.astype(np.int8)),
+                ("flag", 1 if rep.grasped else 0),
+            ):
                 rows[name].append(np.asarray(v))
             if after_step is not None:
                 after_step(k, sim)
@@ -195,10 +226,16 @@ class Recorder:
                 break
         self.glove.vibrate(np.zeros(5))
         rows["flag"][-1] = np.asarray(1)  # the quit row
-        demo = Demo(**{k: np.stack(v) for k, v in rows.items()},
-                    info=dict(spawn_pos=np.asarray(spawn_pos).tolist(), spawn_quat=np.asarray(spawn_quat).tolist(),
-                              ended_by=ended_by, release_row=release_row,
-                              fingers_frozen=[f for f, t in zip(FINGERS, sim.state.frozen) if t]))
+        demo = Demo(
+            **{k: np.stack(v) for k, v in rows.items()},
+            info=dict(
+                spawn_pos=np.asarray(spawn_pos).tolist(),
+                spawn_quat=np.asarray(spawn_quat).tolist(),
+                ended_by=ended_by,
+                release_row=release_row,
+                fingers_frozen=[f for f, t in zip(FINGERS, sim.state.frozen) if t],
+            ),
+        )
         return DemoOutcome(demo, grasp_row, release_row, ended_by == "success", ended_by, changes)
 
 

@@ -87,8 +87,9 @@ def reach_command(demo: Demo, r: int, obj_pos: np.ndarray, obj_quat: np.ndarray)
     return Command(demo.hand_pos[r] + (obj_pos - p0), quat, demo.channels[r])
 
 
-def replay_demo(sim: CpuSim, demo: Demo, name: str = "", video: Mp4Writer | _Viewer | None = None,
-                reference: str = "spawn") -> ReplayResult:
+def replay_demo(
+    sim: CpuSim, demo: Demo, name: str = "", video: Mp4Writer | _Viewer | None = None, reference: str = "spawn"
+) -> ReplayResult:
     """reference: what the reach rows are relative to. "spawn": the object's spawn pose (the rows as
     imported, world poses); "object": the object's current pose, as the thesis' own replay read them,
     so a hand that nudges the object follows it (frozen at our grasp; manip rows stay on the target)."""
@@ -128,23 +129,44 @@ def replay_demo(sim: CpuSim, demo: Demo, name: str = "", video: Mp4Writer | _Vie
     # The recorded grasp row is the flagged last reach row (the grasp fired while the hand moved
     # there); -1 when the thesis never grasped.
     rec = demo.grasp_row - 1 if demo.grasp_row > 0 else -1
-    outcome = classify_outcome(bool(goal.success), grasp_row >= 0, release_row >= 0, bool(goal.touching_target),
-                               bool(goal.fell_off), sim.numerical_failure)
+    outcome = classify_outcome(
+        bool(goal.success),
+        grasp_row >= 0,
+        release_row >= 0,
+        bool(goal.touching_target),
+        bool(goal.fell_off),
+        sim.numerical_failure,
+    )
     no_grasp = outcome == "success" and grasp_row < 0
     outcome = "success_without_grasp" if no_grasp else outcome
     return ReplayResult(
-        demo=name, rows=len(demo), recorded_grasp_row=rec, grasp_row=grasp_row, release_row=release_row,
+        demo=name,
+        rows=len(demo),
+        recorded_grasp_row=rec,
+        grasp_row=grasp_row,
+        release_row=release_row,
         grasp_agrees=rec >= 0 and grasp_row >= 0 and abs(grasp_row - rec) <= GRASP_AGREEMENT_ROWS,
-        released=release_row >= 0, success=outcome == "success", success_without_grasp=no_grasp, outcome=outcome,
-        position_error=float(goal.position_error), fingers_at_grasp=fingers,
+        released=release_row >= 0,
+        success=outcome == "success",
+        success_without_grasp=no_grasp,
+        outcome=outcome,
+        position_error=float(goal.position_error),
+        fingers_at_grasp=fingers,
         release_offset=None if at_release is None else [round(float(v), 4) for v in at_release.offset],
         release_tilt_deg=None if at_release is None else round(float(at_release.tilt_deg), 1),
     )
 
 
-def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = True,
-                   video: str | None = None, viewer: bool = False, pin_until_grasp: bool = False,
-                   carry: str = SceneConfig.carry, reference: str = "spawn") -> dict[str, Any]:
+def replay_dataset(
+    path: str,
+    demos: list[int] | None = None,
+    progress: bool = True,
+    video: str | None = None,
+    viewer: bool = False,
+    pin_until_grasp: bool = False,
+    carry: str = SceneConfig.carry,
+    reference: str = "spawn",
+) -> dict[str, Any]:
     """Replay demos (all by default) and summarise as the issue's replay table row.
 
     video: an MP4 path; the replayed demos are rendered into it one after another (CPU MuJoCo).
@@ -159,8 +181,9 @@ def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = T
     bad = [i for i in idx if not 0 <= i < len(ds)]
     if bad:
         raise DatasetError(f"{ds.path}: no demo {bad[0]}; it holds {len(ds)} demos (indices 0..{len(ds) - 1})")
-    scene = make_scene(ds.manifest.task, ds.manifest.hand,
-                       SceneConfig(control_period=ds.manifest.sample_period, carry=carry))
+    scene = make_scene(
+        ds.manifest.task, ds.manifest.hand, SceneConfig(control_period=ds.manifest.sample_period, carry=carry)
+    )
     sim = CpuSim(scene, pin_until_grasp=pin_until_grasp)
     results = []
     vid = _video(sim, video) if video else (_Viewer(sim) if viewer else None)
@@ -175,21 +198,35 @@ def replay_dataset(path: str, demos: list[int] | None = None, progress: bool = T
     n = max(1, len(counted))
     offsets = np.array([r.release_offset for r in counted if r.release_offset is not None]).reshape(-1, 3)
     tilts = [r.release_tilt_deg for r in counted if r.release_tilt_deg is not None]
-    spread = None if not len(offsets) else dict(
-        n=len(offsets), **{f"offset_p{q}": np.percentile(offsets, q, axis=0).round(4).tolist() for q in (10, 50, 90)},
-        tilt_deg_p50=round(float(np.median(tilts)), 1))
+    spread = (
+        None
+        if not len(offsets)
+        else dict(
+            n=len(offsets),
+            **{f"offset_p{q}": np.percentile(offsets, q, axis=0).round(4).tolist() for q in (10, 50, 90)},
+            tilt_deg_p50=round(float(np.median(tilts)), 1),
+        )
+    )
     outcomes: dict[str, int] = {}
     for r in counted:
         outcomes[r.outcome] = outcomes.get(r.outcome, 0) + 1
     return dict(
-        dataset=str(path), task=ds.manifest.task, hand=ds.manifest.hand, demos=len(results),
-        pin_until_grasp=pin_until_grasp, carry=carry, reference=reference,
+        dataset=str(path),
+        task=ds.manifest.task,
+        hand=ds.manifest.hand,
+        demos=len(results),
+        pin_until_grasp=pin_until_grasp,
+        carry=carry,
+        reference=reference,
         excluded_never_grasped_in_thesis=len(results) - len(counted),
         grasp_agreement=round(sum(r.grasp_agrees for r in counted) / n, 4),
         grasped=round(sum(r.grasp_row >= 0 for r in counted) / n, 4),
         released=round(sum(r.released for r in counted) / n, 4),
         success=round(sum(r.success for r in counted) / n, 4),
         success_without_grasp=round(sum(r.success_without_grasp for r in counted) / n, 4),
-        outcomes=outcomes, release=spread, seconds=round(time.perf_counter() - t0, 2), video=video,
+        outcomes=outcomes,
+        release=spread,
+        seconds=round(time.perf_counter() - t0, 2),
+        video=video,
         per_demo=[asdict(r) for r in results],
     )

@@ -74,16 +74,19 @@ def _segment(a: Command, b: Command, cfg: ScriptConfig, period: float, min_steps
     out = []
     for k in range(1, n + 1):
         s = k / n
-        out.append(Command(
-            (1 - s) * np.asarray(a.wrist_pos) + s * np.asarray(b.wrist_pos),
-            quat_normalize((1 - s) * np.asarray(a.wrist_quat) + s * qb),
-            (1 - s) * np.asarray(a.channels) + s * np.asarray(b.channels),
-        ))
+        out.append(
+            Command(
+                (1 - s) * np.asarray(a.wrist_pos) + s * np.asarray(b.wrist_pos),
+                quat_normalize((1 - s) * np.asarray(a.wrist_quat) + s * qb),
+                (1 - s) * np.asarray(a.channels) + s * np.asarray(b.channels),
+            )
+        )
     return out
 
 
-def plan_grasp_and_place(scene: Scene, obj_pos: np.ndarray, obj_quat: np.ndarray,
-                         cfg: ScriptConfig = ScriptConfig()) -> Plan:
+def plan_grasp_and_place(
+    scene: Scene, obj_pos: np.ndarray, obj_quat: np.ndarray, cfg: ScriptConfig = ScriptConfig()
+) -> Plan:
     """The open-loop command sequence for one spawn."""
     task, g = scene.task, scene.task.grasp
     q_yaw = quat_mul(np.asarray(obj_quat), quat_conj(np.asarray(task.object_quat)))
@@ -146,8 +149,9 @@ class ScriptResult:
     steps: int
 
 
-def run_plan(sim: CpuSim, plan: Plan, cfg: ScriptConfig = ScriptConfig(),
-             on_step: Callable[[int, str], None] | None = None) -> ScriptResult:
+def run_plan(
+    sim: CpuSim, plan: Plan, cfg: ScriptConfig = ScriptConfig(), on_step: Callable[[int, str], None] | None = None
+) -> ScriptResult:
     """Execute a plan in CPU MuJoCo and summarise what the rules and the goal said.
 
     on_step(k, phase) is called after each control step (e.g. to take a picture).
@@ -171,9 +175,18 @@ def run_plan(sim: CpuSim, plan: Plan, cfg: ScriptConfig = ScriptConfig(),
     goal = sim.goal()
     grasp_step, release_step = first_step(grasped), first_step(released)
     return ScriptResult(
-        task=sim.scene.task.name, hand=sim.scene.hand.name, grasped=grasp_step >= 0, grasp_step=grasp_step,
-        lifted=lifted, released=release_step >= 0, release_step=release_step,
-        success=bool(goal.success) and cfg.place, fell_off=bool(goal.fell_off),
-        position_error=float(goal.position_error), tilt_deg=float(goal.tilt_deg), fingers_at_grasp=fingers,
-        numerical_failure=sim.numerical_failure, steps=len(plan.commands),
+        task=sim.scene.task.name,
+        hand=sim.scene.hand.name,
+        grasped=grasp_step >= 0,
+        grasp_step=grasp_step,
+        lifted=lifted,
+        released=release_step >= 0,
+        release_step=release_step,
+        success=bool(goal.success) and cfg.place,
+        fell_off=bool(goal.fell_off),
+        position_error=float(goal.position_error),
+        tilt_deg=float(goal.tilt_deg),
+        fingers_at_grasp=fingers,
+        numerical_failure=sim.numerical_failure,
+        steps=len(plan.commands),
     )

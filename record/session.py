@@ -70,7 +70,9 @@ class GloveScript:
 
 
 def _packet(frame: GloveFrame) -> gp.SensorPacket:
-    return gp.SensorPacket(gp.MODE_QUAT_FINGERS, 0x0035, frame.t_ms, frame.sensors, 3900, frame.wrist_quat, frame.hand_quat)
+    return gp.SensorPacket(
+        gp.MODE_QUAT_FINGERS, 0x0035, frame.t_ms, frame.sensors, 3900, frame.wrist_quat, frame.hand_quat
+    )
 
 
 @dataclass
@@ -125,8 +127,9 @@ class _Link:
 
     def push(self, frame: GloveFrame) -> None:
         if self.emulator is not None:
-            self.emulator.push(GloveFrame(frame.t_ms + self.input.epoch_ms, frame.sensors, frame.wrist_quat,
-                                          frame.hand_quat))
+            self.emulator.push(
+                GloveFrame(frame.t_ms + self.input.epoch_ms, frame.sensors, frame.wrist_quat, frame.hand_quat)
+            )
         else:
             self._pending = frame
 
@@ -148,8 +151,14 @@ class _Link:
             self.emulator.close()
 
 
-def synth_demo(recorder: Recorder, link: _Link, spawn_pos: np.ndarray, spawn_quat: np.ndarray, cfg: SynthConfig,
-               rng: np.random.Generator) -> tuple[Any, GloveScript]:
+def synth_demo(
+    recorder: Recorder,
+    link: _Link,
+    spawn_pos: np.ndarray,
+    spawn_quat: np.ndarray,
+    cfg: SynthConfig,
+    rng: np.random.Generator,
+) -> tuple[Any, GloveScript]:
     """One synthetic demo through the link; returns the recorder's outcome and the glove script it produced."""
     agent = Demonstrator(recorder.scene, spawn_pos, spawn_quat, cfg, rng, recorder.calibration)
     frames: list[GloveFrame] = []
@@ -162,9 +171,15 @@ def synth_demo(recorder: Recorder, link: _Link, spawn_pos: np.ndarray, spawn_qua
         link.push(frame)
 
     out = recorder.record(spawn_pos, spawn_quat, keys_for=lambda k, sim: keys[k], before_step=before)
-    script = GloveScript(np.array([f.t_ms for f in frames]), np.stack([f.sensors for f in frames]),
-                         np.stack([f.wrist_quat for f in frames]), np.stack([k.held for k in keys]),
-                         np.array([k.end_demo for k in keys]), np.asarray(spawn_pos), np.asarray(spawn_quat))
+    script = GloveScript(
+        np.array([f.t_ms for f in frames]),
+        np.stack([f.sensors for f in frames]),
+        np.stack([f.wrist_quat for f in frames]),
+        np.stack([k.held for k in keys]),
+        np.array([k.end_demo for k in keys]),
+        np.asarray(spawn_pos),
+        np.asarray(spawn_quat),
+    )
     return out, script
 
 
@@ -186,8 +201,9 @@ def _demo_info(out: Any, haptic: bool) -> Demo:
     return d
 
 
-def _worker(task: str, hand: str, cfg: SynthConfig, seed: int, indices: list[int], link_spec: str,
-            scripts_dir: str | None) -> list[tuple[int, Demo, str]]:
+def _worker(
+    task: str, hand: str, cfg: SynthConfig, seed: int, indices: list[int], link_spec: str, scripts_dir: str | None
+) -> list[tuple[int, Demo, str]]:
     """A process' share of the demos: the same per-demo path as the serial run, its own link."""
     cache: dict[str, Any] = {}
     try:
@@ -197,16 +213,31 @@ def _worker(task: str, hand: str, cfg: SynthConfig, seed: int, indices: list[int
             cache["link"].close()
 
 
-def run_synth(task: str, n: int, out: str, haptic: bool = True, seed: int = 0, hand: str = "skeletal",
-              link: str = "emulate", workers: int = 1, scripts_dir: str | None = None,
-              progress: bool = True) -> SessionSummary:
+def run_synth(
+    task: str,
+    n: int,
+    out: str,
+    haptic: bool = True,
+    seed: int = 0,
+    hand: str = "skeletal",
+    link: str = "emulate",
+    workers: int = 1,
+    scripts_dir: str | None = None,
+    progress: bool = True,
+) -> SessionSummary:
     """`record synth`: n synthetic demos, written in order as they finish (parallel across processes)."""
     from tqdm import tqdm
 
     t0 = time.perf_counter()
     cfg = SynthConfig(haptic=haptic)
-    ds = Dataset.create(out, task, hand, haptic, source=dict(kind="synthetic", link=link, seed=seed, config=asdict(cfg)),
-                        calibration=THESIS_CALIBRATION.to_json())
+    ds = Dataset.create(
+        out,
+        task,
+        hand,
+        haptic,
+        source=dict(kind="synthetic", link=link, seed=seed, config=asdict(cfg)),
+        calibration=THESIS_CALIBRATION.to_json(),
+    )
     if scripts_dir:
         Path(scripts_dir).mkdir(parents=True, exist_ok=True)
     summary = SessionSummary(task, hand, haptic, str(out))
@@ -233,8 +264,10 @@ def run_synth(task: str, n: int, out: str, haptic: bool = True, seed: int = 0, h
             flush()
     else:
         with ProcessPoolExecutor(workers) as ex:
-            futs = [ex.submit(_worker, task, hand, cfg, seed, list(range(a, min(n, a + 8))), link, scripts_dir)
-                    for a in range(0, n, 8)]
+            futs = [
+                ex.submit(_worker, task, hand, cfg, seed, list(range(a, min(n, a + 8))), link, scripts_dir)
+                for a in range(0, n, 8)
+            ]
             for f in futs:
                 for i, demo, ended in f.result():
                     done[i] = (demo, ended)
@@ -247,8 +280,16 @@ def run_synth(task: str, n: int, out: str, haptic: bool = True, seed: int = 0, h
 _cache: dict[str, Any] = {}
 
 
-def _serial_one(task: str, hand: str, cfg: SynthConfig, seed: int, i: int, link_spec: str, scripts_dir: str | None,
-                cache: dict[str, Any]) -> list[tuple[int, Demo, str]]:
+def _serial_one(
+    task: str,
+    hand: str,
+    cfg: SynthConfig,
+    seed: int,
+    i: int,
+    link_spec: str,
+    scripts_dir: str | None,
+    cache: dict[str, Any],
+) -> list[tuple[int, Demo, str]]:
     """One demo in this process, keeping the scene, the link and the recorder between demos."""
     key = f"{task}/{hand}/{link_spec}/{cfg.haptic}"
     if cache.get("key") != key:
@@ -256,8 +297,12 @@ def _serial_one(task: str, hand: str, cfg: SynthConfig, seed: int, i: int, link_
             cache["link"].close()
         scene = make_scene(task, hand)
         link = _Link(link_spec)
-        cache.update(key=key, scene=scene, link=link,
-                     rec=Recorder(scene, link.input, THESIS_CALIBRATION, RecorderConfig(haptics=cfg.haptic)))
+        cache.update(
+            key=key,
+            scene=scene,
+            link=link,
+            rec=Recorder(scene, link.input, THESIS_CALIBRATION, RecorderConfig(haptics=cfg.haptic)),
+        )
     if cache.get("spawn_key") != (key, seed) or len(cache["spawns"][0]) <= i:
         cache["spawns"] = demo_spawns(cache["scene"], max(i + 1, 256), seed)
         cache["spawn_key"] = (key, seed)
@@ -275,17 +320,32 @@ def close_cached_links() -> None:
         _cache.clear()
 
 
-def run_session(task: str, glove: str, out: str, haptic: bool = True, hand: str = "skeletal",
-                demos: int = 1, calibration: Calibration = THESIS_CALIBRATION, viewer: bool = False,
-                emulator_faults: tuple = ()) -> SessionSummary:
+def run_session(
+    task: str,
+    glove: str,
+    out: str,
+    haptic: bool = True,
+    hand: str = "skeletal",
+    demos: int = 1,
+    calibration: Calibration = THESIS_CALIBRATION,
+    viewer: bool = False,
+    emulator_faults: tuple = (),
+) -> SessionSummary:
     """`record session`: demos from a glove (a person, or `emulate:SCRIPT` / `direct:SCRIPT` headless)."""
     t0 = time.perf_counter()
     scene = make_scene(task, hand)
     summary = SessionSummary(task, hand, haptic, str(out))
     link = _Link(glove, emulator_faults=emulator_faults)  # a glove that cannot be opened (GloveLost) or a
     try:  # bad script (DatasetError) ends the session before any dataset is created
-        ds = Dataset.create(out, task, hand, haptic, source=dict(kind="session", glove=glove),
-                            calibration=calibration.to_json(), exist_ok=True)
+        ds = Dataset.create(
+            out,
+            task,
+            hand,
+            haptic,
+            source=dict(kind="session", glove=glove),
+            calibration=calibration.to_json(),
+            exist_ok=True,
+        )
         rec = Recorder(scene, link.input, calibration, RecorderConfig(haptics=haptic))
         for _ in range(demos):
             if link.script is not None:

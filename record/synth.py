@@ -70,8 +70,15 @@ def min_jerk(s: float) -> float:
 class Demonstrator:
     """One demo's decisions; `frame(k, sim, felt)` and `keys(k, sim)` are called by the recorder's hooks."""
 
-    def __init__(self, scene: Scene, spawn_pos: np.ndarray, spawn_quat: np.ndarray, cfg: SynthConfig,
-                 rng: np.random.Generator, calibration: Calibration = THESIS_CALIBRATION):
+    def __init__(
+        self,
+        scene: Scene,
+        spawn_pos: np.ndarray,
+        spawn_quat: np.ndarray,
+        cfg: SynthConfig,
+        rng: np.random.Generator,
+        calibration: Calibration = THESIS_CALIBRATION,
+    ):
         self.scene, self.cfg, self.rng, self.cal = scene, cfg, rng, calibration
         self.period = scene.config.control_period
         task = scene.task
@@ -253,4 +260,3 @@ class Demonstrator:
 def demo_spawns(scene: Scene, n: int, seed: int, yaw_deg: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """n spawns from the task's distribution, reproducible from the seed."""
     return sample_spawn_np(np.random.default_rng(seed), scene.task, n, yaw_range_deg=yaw_deg)
-

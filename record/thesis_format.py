@@ -102,13 +102,23 @@ def read_thesis_file(path: str | Path, expect_leading_zero: bool = False) -> The
             notes.append(FormatNote(str(path), int(starts[-1]), "missing_final_flag", "last row has flag != 1"))
         bad = np.flatnonzero(flags[:-1] != 0.0)
         for k in bad:
-            notes.append(FormatNote(str(path), int(starts[k]), "flag_inside_file", f"flag {flags[k]} before the last row"))
+            notes.append(
+                FormatNote(str(path), int(starts[k]), "flag_inside_file", f"flag {flags[k]} before the last row")
+            )
         far = np.abs(arr[:, CHANNELS] - 500.0) > FAR_OUTSIDE + 500.0
         for k in np.flatnonzero(far.any(axis=1)):
-            notes.append(FormatNote(str(path), int(starts[k]), "channel_far_outside",
-                                    f"channel value {arr[k, CHANNELS][far[k]].tolist()} far outside 0..1000 (kept)"))
+            notes.append(
+                FormatNote(
+                    str(path),
+                    int(starts[k]),
+                    "channel_far_outside",
+                    f"channel value {arr[k, CHANNELS][far[k]].tolist()} far outside 0..1000 (kept)",
+                )
+            )
         if expect_leading_zero and np.any(arr[0] != 0.0):
-            notes.append(FormatNote(str(path), int(starts[0]), "no_leading_zero_row", "reach file without its zero row"))
+            notes.append(
+                FormatNote(str(path), int(starts[0]), "no_leading_zero_row", "reach file without its zero row")
+            )
     return out
 
 
@@ -121,8 +131,11 @@ def format_value(v: float) -> str:
     f = np.float32(v)
     if float(f).is_integer() and abs(f) < 1e15:
         return str(int(f))
-    return np.format_float_positional(f, unique=True, trim="-") if 1e-4 <= abs(f) < 1e15 else \
-        np.format_float_scientific(f, unique=True, trim="-").replace("e", "E")
+    return (
+        np.format_float_positional(f, unique=True, trim="-")
+        if 1e-4 <= abs(f) < 1e15
+        else np.format_float_scientific(f, unique=True, trim="-").replace("e", "E")
+    )
 
 
 def write_thesis_file(path: str | Path, rows: np.ndarray) -> None:

@@ -16,8 +16,14 @@ from mjx_scenes.scene import Scene
 from .recorder import DemoOutcome, Keys, Recorder
 
 # GLFW key codes (what mujoco.viewer's key_callback receives).
-KEY_AXES = {ord("A"): (0, -1.0), ord("D"): (0, 1.0), ord("W"): (1, 1.0), ord("S"): (1, -1.0),
-            ord("Q"): (2, 1.0), ord("E"): (2, -1.0)}
+KEY_AXES = {
+    ord("A"): (0, -1.0),
+    ord("D"): (0, 1.0),
+    ord("W"): (1, 1.0),
+    ord("S"): (1, -1.0),
+    ord("Q"): (2, 1.0),
+    ord("E"): (2, -1.0),
+}
 KEY_ENTER = 257
 
 

@@ -19,7 +19,6 @@ import pytest  # noqa: E402
 jax.config.update("jax_compilation_cache_dir", str(Path(__file__).resolve().parents[1] / ".jax_cache"))
 
 
-
 @functools.lru_cache(maxsize=None)
 def _mjx_sim(task: str, hand: str = "skeletal"):
     from mjx_scenes.mjx_sim import MjxSim
@@ -66,11 +65,16 @@ def trained_cube(tmp_path_factory):
 SLOW_FIXTURES = ("trained_cube", "mjx_sim", "tiny_run")
 GROUPED_FIXTURES = ("trained_cube", "tiny_run", "imported", "synth_cube", "nohap")
 SLOW_TESTS = {  # module: tests that train or compile without those fixtures
-    "test_main_job.py": ("test_demo_grasps_lifts_and_places_every_task_and_pictures_each_scene",
-                         "test_pipeline_runs_scenes_record_train_eval_end_to_end",
-                         "test_pipeline_with_candidates_picks_one_by_rollouts_from_training_starts"),
-    "test_train.py": ("test_resume_after_kill_9_equals_an_uninterrupted_run", "test_sweep_does_not_redo_a_finished_condition",
-                      "test_an_ensemble_trains_saves_and_reloads"),
+    "test_main_job.py": (
+        "test_demo_grasps_lifts_and_places_every_task_and_pictures_each_scene",
+        "test_pipeline_runs_scenes_record_train_eval_end_to_end",
+        "test_pipeline_with_candidates_picks_one_by_rollouts_from_training_starts",
+    ),
+    "test_train.py": (
+        "test_resume_after_kill_9_equals_an_uninterrupted_run",
+        "test_sweep_does_not_redo_a_finished_condition",
+        "test_an_ensemble_trains_saves_and_reloads",
+    ),
     "test_cli_errors.py": ("test_a_damaged_checkpoint_falls_back_to_the_intact_step",),
 }
 
@@ -82,7 +86,9 @@ GROUPED_TESTS = {  # (module, test): group; tests that share a compiled program 
 
 
 def pytest_collection_modifyitems(config, items):
-    named = [(m, n) for m, names in SLOW_TESTS.items() for n in names] + [(m, n.split("[")[0]) for m, n in GROUPED_TESTS]
+    named = [(m, n) for m, names in SLOW_TESTS.items() for n in names] + [
+        (m, n.split("[")[0]) for m, n in GROUPED_TESTS
+    ]
     for mod in {item.module for item in items}:
         gone = [n for m, n in named if m == mod.__name__.rsplit(".", 1)[-1] + ".py" and not hasattr(mod, n)]
         if gone:
@@ -96,4 +102,3 @@ def pytest_collection_modifyitems(config, items):
                 item.add_marker(pytest.mark.xdist_group(f))
         if (item.path.name, item.name) in GROUPED_TESTS:
             item.add_marker(pytest.mark.xdist_group(GROUPED_TESTS[item.path.name, item.name]))
-

@@ -72,8 +72,9 @@ def test_chunk_labels_are_the_poses_of_the_later_rows(seqs):
 
 def _data(seqs, chunk):
     tr, va, te = split(len(seqs), 2, 2, 0)
-    return phase_data(seqs, dict(train=tr, valid=va, test=te), "manip", "shifted", event_head=True, residual=True,
-                      chunk=chunk)
+    return phase_data(
+        seqs, dict(train=tr, valid=va, test=te), "manip", "shifted", event_head=True, residual=True, chunk=chunk
+    )
 
 
 def test_residual_chunk_units_round_trip_and_follow_the_noisy_last_row(seqs):
@@ -84,15 +85,19 @@ def test_residual_chunk_units_round_trip_and_follow_the_noisy_last_row(seqs):
     assert y.shape[1] == N_FEATURES + 1 + 3 * 7 and set(np.unique(y[:, N_FEATURES])) <= {0.0, 1.0}
     raw = labelled_windows([seqs[i] for i in split(len(seqs), 2, 2, 0)[0]], "manip", chunk=4)[1]
     later = (raw[:, N_FEATURES:].reshape(-1, 3, 7) - pd.scaler.lo[POSE]) / pd.scaler.span[POSE]
-    np.testing.assert_allclose(chunk_to_absolute(y[:, N_FEATURES + 1:].reshape(-1, 3, 7), x, pd.step_scale), later,
-                               atol=1e-4)
+    np.testing.assert_allclose(
+        chunk_to_absolute(y[:, N_FEATURES + 1 :].reshape(-1, 3, 7), x, pd.step_scale), later, atol=1e-4
+    )
     shift = np.random.default_rng(0).normal(0, 0.02, (len(x), N_FEATURES)).astype(np.float32)
     moved = x.copy()
     moved[:, -1] += shift
     relabelled = y.copy()
-    relabelled[:, :N_FEATURES] = np.where(RESIDUAL,
-                                          (pd.scaler.scale(raw[:, :N_FEATURES]) - moved[:, -1]) / pd.step_scale, y[:, :N_FEATURES])
-    relabelled[:, N_FEATURES + 1:] = ((later - moved[:, -1, None, POSE]) / chunk_divisor(4, pd.step_scale)).reshape(len(x), -1)
+    relabelled[:, :N_FEATURES] = np.where(
+        RESIDUAL, (pd.scaler.scale(raw[:, :N_FEATURES]) - moved[:, -1]) / pd.step_scale, y[:, :N_FEATURES]
+    )
+    relabelled[:, N_FEATURES + 1 :] = ((later - moved[:, -1, None, POSE]) / chunk_divisor(4, pd.step_scale)).reshape(
+        len(x), -1
+    )
     np.testing.assert_allclose(y + label_shift_of_last_row(shift, pd.step_scale, 4, True), relabelled, atol=1e-4)
 
 
@@ -134,11 +139,14 @@ def test_a_chunked_net_learns_its_labels_and_gives_the_loop_its_chunk(chunked):
     assert chunk.shape == (5, 7) and np.allclose(chunk[0], it[POSE]) and np.isfinite(float(z))
     # a window labelled one step only (eval.dagger's): NaN chunk labels count for nothing
     y = jnp.asarray(pd.y["train"][:8])
-    one_step = y.at[:, N_FEATURES + 1:].set(jnp.nan)
+    one_step = y.at[:, N_FEATURES + 1 :].set(jnp.nan)
     raw = build(cfg).apply(params, jnp.asarray(pd.x["train"][:8]))
     unchunked = ModelConfig(hidden=16, event_head=True, residual=True)
-    np.testing.assert_allclose(per_example_loss(cfg, raw, one_step), per_example_loss(unchunked, raw[:, :N_FEATURES + 1],
-                                                                                      y[:, :N_FEATURES + 1]), rtol=1e-6)
+    np.testing.assert_allclose(
+        per_example_loss(cfg, raw, one_step),
+        per_example_loss(unchunked, raw[:, : N_FEATURES + 1], y[:, : N_FEATURES + 1]),
+        rtol=1e-6,
+    )
     assert np.all(np.asarray(per_example_loss(cfg, raw, y)) > np.asarray(per_example_loss(cfg, raw, one_step)))
 
 
@@ -162,8 +170,9 @@ def test_the_loop_executes_the_newest_prediction_unless_asked_to_ensemble(chunke
         want = (chunk[1] + chunk[0]) / 2 if ensemble else chunk[0]
         np.testing.assert_allclose(it2[POSE][:3], want[:3], atol=1e-5)
         assert np.allclose(c.plan_weight, [2, 2, 2, 2, 1] if ensemble else 0)
-    grasp = Observation(jnp.zeros(3), q, jnp.zeros(3), q, jnp.asarray(True), jnp.asarray(True), jnp.zeros(5, bool),
-                        jnp.full(13, 500.0))
+    grasp = Observation(
+        jnp.zeros(3), q, jnp.zeros(3), q, jnp.asarray(True), jnp.asarray(True), jnp.zeros(5, bool), jnp.full(13, 500.0)
+    )
     switched = loop.observe(arrays, c._replace(fresh=jnp.asarray(False)), grasp)
     assert bool(switched.phase) and np.allclose(switched.plan_weight, 0) and np.allclose(switched.plan, 0)
 
@@ -193,8 +202,14 @@ def test_a_steady_motion_gives_every_row_of_the_chunk_the_one_step_label():
     rows[:, QUAT.start] = 1.0
     rows[:, CHANNELS] = np.linspace(0, 500, n)[:, None]
     seqs = [DemoSeq(f"d{i}", rows + i * 1e-3, 20) for i in range(3)]
-    pd = phase_data(seqs, dict(train=np.array([0]), valid=np.array([1]), test=np.array([2])), "manip", "shifted",
-                    residual=True, chunk=4)
+    pd = phase_data(
+        seqs,
+        dict(train=np.array([0]), valid=np.array([1]), test=np.array([2])),
+        "manip",
+        "shifted",
+        residual=True,
+        chunk=4,
+    )
     y = pd.y["train"]  # the 19 windows of one demo's 20 manip rows
     later = y[:, N_FEATURES:].reshape(len(y), 3, 7)
     steady = slice(0, len(y) - 3)  # where the chunk's rows are all inside the phase (it then repeats its last row)
@@ -220,5 +235,5 @@ def test_dagger_windows_join_a_chunked_run_with_their_chunk_unlabelled(cube, seq
     assert mcfg.chunk == 4
     ys = pd.y["train"]
     assert ys.shape[1] == N_FEATURES + 1 + 3 * 7 and pd.y["valid"].shape[1] == ys.shape[1]
-    assert np.isnan(ys[-3:, N_FEATURES + 1:]).all() and not np.isnan(ys[:-3]).any()
-    assert np.isfinite(ys[-3:, :N_FEATURES + 1]).all()
+    assert np.isnan(ys[-3:, N_FEATURES + 1 :]).all() and not np.isnan(ys[:-3]).any()
+    assert np.isfinite(ys[-3:, : N_FEATURES + 1]).all()

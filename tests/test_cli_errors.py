@@ -26,8 +26,9 @@ NOHAP_DUPLICATES = [[48, 53], [58, 60], [122, 125], [168, 170]]
 def run(*args: str, ok: tuple[int, ...] | None = None, timeout: float = 120, **kw) -> subprocess.CompletedProcess:
     """`python -m <args>`; never a traceback, never mujoco-mjx's Warp notice."""
     env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(REPO / ".jax_cache"))
-    proc = subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, timeout=timeout, cwd=REPO,
-                          env=env, **kw)
+    proc = subprocess.run(
+        [sys.executable, "-m", *args], capture_output=True, text=True, timeout=timeout, cwd=REPO, env=env, **kw
+    )
     assert "Traceback" not in proc.stderr, proc.stderr
     assert "Failed to import" not in proc.stdout + proc.stderr, proc.stdout + proc.stderr
     if ok is not None:
@@ -39,8 +40,19 @@ def run(*args: str, ok: tuple[int, ...] | None = None, timeout: float = 120, **k
 def nohap(tmp_path_factory):
     """The real cubeNoHap set imported once through the CLI: (dataset folder, the import's run)."""
     out = tmp_path_factory.mktemp("cli") / "nohap"
-    proc = run("record", "import-thesis", str(thesis_demos() / "cubeNoHap"), "--task", "cube_slot", "--haptic", "off",
-               "-o", str(out), "--json", ok=(0,))
+    proc = run(
+        "record",
+        "import-thesis",
+        str(thesis_demos() / "cubeNoHap"),
+        "--task",
+        "cube_slot",
+        "--haptic",
+        "off",
+        "-o",
+        str(out),
+        "--json",
+        ok=(0,),
+    )
     return out, proc
 
 
@@ -73,8 +85,9 @@ def test_import_warns_of_an_empty_manip_file(tmp_path):
         shutil.copy(src / f"reach{n}.txt", folder)
     shutil.copy(src / "manip1.txt", folder)
     (folder / "manip2.txt").write_text("")
-    proc = run("record", "import-thesis", str(folder), "--task", "cube_slot", "-o", str(tmp_path / "out"), "--json",
-               ok=(0,))
+    proc = run(
+        "record", "import-thesis", str(folder), "--task", "cube_slot", "-o", str(tmp_path / "out"), "--json", ok=(0,)
+    )
     assert f"warning: {folder / 'manip2.txt'}: empty manip file" in proc.stderr
     s = json.loads(proc.stdout)
     assert s["empty_manip"] == [str(folder / "manip2.txt")] and s["never_grasped"] == ["demo_00002"]
@@ -114,12 +127,15 @@ def test_import_help_describes_task_hand_and_haptic():
 # --- usage: exit 2 ---------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("cmd", [
-    ["record", "synth", "--task", "nope", "-n", "2", "-o", "X"],
-    ["record", "session", "--task", "nope", "--glove", "direct:x.npz", "-o", "X"],
-    ["record", "import-thesis", "F", "--task", "nope", "-o", "X"],
-    ["eval", "pipeline", "--task", "nope"],
-])
+@pytest.mark.parametrize(
+    "cmd",
+    [
+        ["record", "synth", "--task", "nope", "-n", "2", "-o", "X"],
+        ["record", "session", "--task", "nope", "--glove", "direct:x.npz", "-o", "X"],
+        ["record", "import-thesis", "F", "--task", "nope", "-o", "X"],
+        ["eval", "pipeline", "--task", "nope"],
+    ],
+)
 def test_an_unknown_task_is_a_usage_error(cmd, tmp_path):
     proc = run(*[str(tmp_path / a) if a in ("X", "F") else a for a in cmd], ok=(2,))
     assert "argument --task: invalid choice: 'nope'" in proc.stderr and "cube_slot" in proc.stderr
@@ -131,10 +147,15 @@ def test_an_unknown_sweep_preset_is_a_usage_error(tmp_path):
     assert "argument --configs: unknown preset 'nope'" in proc.stderr and "mlp1" in proc.stderr
 
 
-@pytest.mark.parametrize("flag,value,problem", [
-    ("--n", "0", "must be at least 1, got 0"), ("--batch", "-4", "must be at least 1, got -4"),
-    ("--horizon", "-1", "must be 0 or more, got -1"), ("--n", "x", "'x' is not an integer"),
-])
+@pytest.mark.parametrize(
+    "flag,value,problem",
+    [
+        ("--n", "0", "must be at least 1, got 0"),
+        ("--batch", "-4", "must be at least 1, got -4"),
+        ("--horizon", "-1", "must be 0 or more, got -1"),
+        ("--n", "x", "'x' is not an integer"),
+    ],
+)
 def test_eval_counts_are_checked(flag, value, problem):
     proc = run("eval", "reproduce", "--workdir", "W", flag, value, ok=(2,))
     assert f"argument {flag}: {problem}" in proc.stderr
@@ -159,7 +180,9 @@ def test_horizon_0_still_means_auto_and_mjx_is_quiet(tmp_path):
 
 def test_eval_select_names_a_missing_candidate_and_refuses_the_test_starts(tmp_path):
     proc = run("eval", "select", "--workdir", str(tmp_path / "nowhere"), ok=(1,))
-    assert str(tmp_path / "nowhere" / "summary.json") in proc.stderr and "not a finished training workdir" in proc.stderr
+    assert (
+        str(tmp_path / "nowhere" / "summary.json") in proc.stderr and "not a finished training workdir" in proc.stderr
+    )
     proc = run("eval", "select", "--workdir", str(tmp_path), "--starts", "test", ok=(2,))
     assert "invalid choice: 'test'" in proc.stderr
 
@@ -170,8 +193,13 @@ def test_replay_of_a_demo_past_the_end(nohap):
 
 
 def test_info_into_a_closed_pipe_ends_quietly(nohap):
-    proc = subprocess.Popen([sys.executable, "-m", "record", "info", str(nohap[0])], cwd=REPO,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "record", "info", str(nohap[0])],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     proc.stdout.close()  # as `| head` does once it has read enough
     err = proc.stderr.read()
     assert proc.wait(timeout=60) == 141
@@ -180,8 +208,9 @@ def test_info_into_a_closed_pipe_ends_quietly(nohap):
 
 def test_a_glove_that_cannot_be_opened(tmp_path):
     out = tmp_path / "session"
-    proc = run("record", "session", "--task", "cube_slot", "--glove", str(tmp_path / "ttyUSB9"), "-o", str(out),
-               ok=(1,))
+    proc = run(
+        "record", "session", "--task", "cube_slot", "--glove", str(tmp_path / "ttyUSB9"), "-o", str(out), ok=(1,)
+    )
     assert proc.stderr.startswith(f"error: glove on {tmp_path / 'ttyUSB9'}: cannot open")
     assert not out.exists()  # no empty dataset left behind
 
@@ -189,36 +218,75 @@ def test_a_glove_that_cannot_be_opened(tmp_path):
 def test_a_bad_calibration_file(tmp_path):
     cal = tmp_path / "cal.json"
     cal.write_text('{"offset": [1, 2]}')
-    proc = run("record", "session", "--task", "cube_slot", "--glove", "direct:x.npz", "--calibration", str(cal),
-               "-o", str(tmp_path / "s"), ok=(1,))
+    proc = run(
+        "record",
+        "session",
+        "--task",
+        "cube_slot",
+        "--glove",
+        "direct:x.npz",
+        "--calibration",
+        str(cal),
+        "-o",
+        str(tmp_path / "s"),
+        ok=(1,),
+    )
     assert proc.stderr.startswith(f"error: {cal}: ")
-    proc = run("record", "session", "--task", "cube_slot", "--glove", "direct:x.npz", "--calibration",
-               str(tmp_path / "none.json"), "-o", str(tmp_path / "s"), ok=(1,))
+    proc = run(
+        "record",
+        "session",
+        "--task",
+        "cube_slot",
+        "--glove",
+        "direct:x.npz",
+        "--calibration",
+        str(tmp_path / "none.json"),
+        "-o",
+        str(tmp_path / "s"),
+        ok=(1,),
+    )
     assert proc.stderr.strip() == f"error: {tmp_path / 'none.json'}: No such file or directory"
 
 
-@pytest.mark.parametrize("setting, message", [
-    ("model.chunk=0", "error: model chunk 0: must be >= 1"),
-    ("chunk_nets=mainp", "error: chunk_nets 'mainp': unknown net(s) ['mainp']"),
-])
+@pytest.mark.parametrize(
+    "setting, message",
+    [
+        ("model.chunk=0", "error: model chunk 0: must be >= 1"),
+        ("chunk_nets=mainp", "error: chunk_nets 'mainp': unknown net(s) ['mainp']"),
+    ],
+)
 def test_a_bad_model_setting_fails_before_anything_is_written(nohap, tmp_path, setting, message):
-    proc = run("train", "--data", str(nohap[0]), "--config", "small", "--set", setting, "--workdir",
-               str(tmp_path / "run"), ok=(1,))
+    proc = run(
+        "train",
+        "--data",
+        str(nohap[0]),
+        "--config",
+        "small",
+        "--set",
+        setting,
+        "--workdir",
+        str(tmp_path / "run"),
+        ok=(1,),
+    )
     assert proc.stderr.startswith(message) and not (tmp_path / "run").exists()
 
 
 def test_train_names_a_missing_dataset_and_makes_no_workdir(tmp_path):
-    proc = run("train", "--data", str(tmp_path / "nodata"), "--config", "small", "--workdir", str(tmp_path / "run"),
-               ok=(1,))
+    proc = run(
+        "train", "--data", str(tmp_path / "nodata"), "--config", "small", "--workdir", str(tmp_path / "run"), ok=(1,)
+    )
     assert proc.stderr.startswith(f"error: {tmp_path / 'nodata' / 'manifest.json'}: no manifest")
     assert not (tmp_path / "run").exists()
 
 
 @pytest.mark.parametrize("cmd", [("train",), ("train", "sweep")])
-@pytest.mark.parametrize("setting, problem", [
-    ("model.hidden=abc", "--set 'model.hidden=abc': hidden: 'abc' is not a valid int"),
-    ("optim.nope=1", "--set 'optim.nope=1': unknown config key 'nope'"),
-])
+@pytest.mark.parametrize(
+    "setting, problem",
+    [
+        ("model.hidden=abc", "--set 'model.hidden=abc': hidden: 'abc' is not a valid int"),
+        ("optim.nope=1", "--set 'optim.nope=1': unknown config key 'nope'"),
+    ],
+)
 def test_a_bad_set_value_is_a_usage_error_naming_the_key(tmp_path, cmd, setting, problem):
     proc = run(*cmd, "--data", str(tmp_path / "nodata"), "--workdir", str(tmp_path / "run"), "--set", setting, ok=(2,))
     assert problem in proc.stderr and not (tmp_path / "run").exists()
@@ -241,8 +309,24 @@ def test_a_truncated_demo_is_named_by_train_and_by_check(nohap, tmp_path):
 
 def test_a_damaged_checkpoint_falls_back_to_the_intact_step(nohap, tmp_path):
     wd = tmp_path / "run"
-    train = ["train", "--data", str(nohap[0]), "--config", "mlp1", "--workdir", str(wd), "--set", "phase_split=false",
-             "--set", "model.hidden=8", "--set", "model.layers=1", "--set", "optim.max_epochs=2", "--json"]
+    train = [
+        "train",
+        "--data",
+        str(nohap[0]),
+        "--config",
+        "mlp1",
+        "--workdir",
+        str(wd),
+        "--set",
+        "phase_split=false",
+        "--set",
+        "model.hidden=8",
+        "--set",
+        "model.layers=1",
+        "--set",
+        "optim.max_epochs=2",
+        "--json",
+    ]
     first = json.loads(run(*train, ok=(0,), timeout=300).stdout)
     step = wd / "checkpoints" / "all" / "last" / "2"
     for f in step.rglob("*"):
@@ -268,13 +352,17 @@ def test_grasp_quality_reads_the_thesis_qhull_files(tmp_path):
     rng = np.random.default_rng(0)
     for i in (1, 2, 10):
         normals = [50 * v / np.linalg.norm(v) for v in rng.normal(size=(4, 3))]
-        write_qhull_input(str(folder / f"fc{i}.txt"), thesis_qhull_points(normals, list(0.03 * rng.normal(size=(4, 3)))))
+        write_qhull_input(
+            str(folder / f"fc{i}.txt"), thesis_qhull_points(normals, list(0.03 * rng.normal(size=(4, 3))))
+        )
     (folder / "fc3.txt").write_text("6\n11\n0 0 0 0 0 0\n")
     proc = run("eval", "grasp-quality", "--thesis-qhull", str(folder), "--json", ok=(0,))
     (r,) = json.loads(proc.stdout)["thesis_qhull"]
     assert r["files"] == 4 and r["n"] == 3 and [f["file"] for f in r["per_file"]] == ["fc1.txt", "fc2.txt", "fc10.txt"]
     assert all(f["points"] == 21 and f["fingers"] == 4 for f in r["per_file"])
-    assert r["skipped"] == [dict(file=str(folder / "fc3.txt"), problem="the count line says 11 points, the file holds 1")]
+    assert r["skipped"] == [
+        dict(file=str(folder / "fc3.txt"), problem="the count line says 11 points, the file holds 1")
+    ]
     text = run("eval", "grasp-quality", "--thesis-qhull", str(folder), ok=(0,)).stdout
     assert "forceClosure" in text and "skipped" in text
     proc = run("eval", "grasp-quality", "--thesis-qhull", str(tmp_path / "none"), ok=(1,))

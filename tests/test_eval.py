@@ -40,8 +40,9 @@ def test_wilson_interval_known_values():
 
 
 def test_batched_reproductions_write_records_and_agree_with_cpu_mujoco(trained, tmp_path):
-    s = evaluate(str(trained / "run"), str(trained / "cube"), CFG, out=str(tmp_path / "res"), progress=False,
-                 cpu_reference=3)
+    s = evaluate(
+        str(trained / "run"), str(trained / "cube"), CFG, out=str(tmp_path / "res"), progress=False, cpu_reference=3
+    )
     assert s["n"] == 3 and sum(s["outcomes"].values()) == 3
     assert s["wilson95"][0] <= s["success_rate"] <= s["wilson95"][1]
     table = pq.read_table(tmp_path / "res" / "records.parquet").to_pylist()
@@ -50,7 +51,6 @@ def test_batched_reproductions_write_records_and_agree_with_cpu_mujoco(trained, 
     # the same spawns, policy and seeds in CPU MuJoCo: outcomes agree env by env (float32 vs float64
     # physics may split one borderline env of three)
     assert s["cpu_reference"]["n"] == 3 and s["cpu_reference"]["agreement"] >= 2 / 3, s["cpu_reference"]
-
 
 
 def test_the_cpu_backend_writes_the_same_records_as_mjx(trained, tmp_path):
@@ -75,8 +75,17 @@ def test_the_cpu_backend_writes_the_same_records_as_mjx(trained, tmp_path):
 def test_the_summary_counts_success_per_start_demo():
     from eval.run import summarize
 
-    recs = [dict(start_demo=d, outcome=o) for d, o in
-            [("a", "success"), ("b", "misplaced"), ("a", "success"), ("b", "misplaced"), ("c", "success"), ("c", "dropped")]]
+    recs = [
+        dict(start_demo=d, outcome=o)
+        for d, o in [
+            ("a", "success"),
+            ("b", "misplaced"),
+            ("a", "success"),
+            ("b", "misplaced"),
+            ("c", "success"),
+            ("c", "dropped"),
+        ]
+    ]
     s = summarize(recs)
     assert (s["n"], s["successes"], s["outcomes"]) == (6, 3, {"success": 3, "misplaced": 2, "dropped": 1})
     assert s["by_start"] == {"a": [2, 2], "b": [0, 2], "c": [1, 2]} and s["starts_succeeding"] == 2
@@ -143,8 +152,9 @@ def test_wrist_limits_reach_the_scene_and_get_their_own_program(trained):
 
     limited = eval_scene("cube_slot", "skeletal", CFG)
     assert limited.config.wrist_max_speed == 1.0 and limited.config.wrist_max_angular_speed == pytest.approx(2 * np.pi)
-    snapped = eval_scene("cube_slot", "skeletal", replace(CFG, wrist_max_speed=float("inf"),
-                                                          wrist_max_turn_deg=float("inf")))
+    snapped = eval_scene(
+        "cube_slot", "skeletal", replace(CFG, wrist_max_speed=float("inf"), wrist_max_turn_deg=float("inf"))
+    )
     assert np.isinf(snapped.config.wrist_max_speed)
     assert snapped.model is limited.model  # controller settings: the MjModel is not rebuilt
     policy = load_policy(str(trained / "run"), str(trained / "cube"))
@@ -170,8 +180,11 @@ def test_solver_settings_reach_the_scene_are_checked_and_guard_a_resumed_sweep(t
         with pytest.raises(ValueError, match="timestep|iterations"):
             eval_scene("cube_slot", "skeletal", replace(CFG, **bad))
     c = Condition(RunSpec("cube", str(tmp_path), "data"), 0.0, 0)
-    old = dict(workdir=str(tmp_path), hand="skeletal", config=dict(n=3, horizon=20, yaw_deg=0.0, pos_range=None,
-                                                                    seed=0, spawn="uniform"))
+    old = dict(
+        workdir=str(tmp_path),
+        hand="skeletal",
+        config=dict(n=3, horizon=20, yaw_deg=0.0, pos_range=None, seed=0, spawn="uniform"),
+    )
     # it ran before the keypose servo, which was then off: as `--keypose off` asks
     from eval.__main__ import _eval_flags, eval_config
 
@@ -179,8 +192,9 @@ def test_solver_settings_reach_the_scene_are_checked_and_guard_a_resumed_sweep(t
     _eval_flags(ap)
     off = eval_config(ap.parse_args(["--keypose", "off"]))
     # and before the kinematic carry, on the soft weld
-    before_servo = replace(CFG, **{k: getattr(off, k) for k in ("keypose_far", "keypose_near", "keypose_arrive")},
-                           carry="weld")
+    before_servo = replace(
+        CFG, **{k: getattr(off, k) for k in ("keypose_far", "keypose_near", "keypose_arrive")}, carry="weld"
+    )
     _check_same(tmp_path / "summary.json", old, before_servo, c, None)  # its defaults are this config's
     with pytest.raises(ValueError, match="keypose_far"):
         _check_same(tmp_path / "summary.json", old, replace(CFG, carry="weld"), c, None)
@@ -204,8 +218,7 @@ def test_a_non_finite_env_is_isolated_and_flagged(trained):
     p = prepare(str(trained / "run"), str(trained / "cube"), CFG)
     pos = p.pos.copy()
     pos[1, 0] = np.nan  # a planted bad env
-    r = run_batches(p.repro, policy_arrays(p.policy), pos, p.quat, p.wins, CFG.batch, keep_qpos=CFG.n,
-                    progress=False)
+    r = run_batches(p.repro, policy_arrays(p.policy), pos, p.quat, p.wins, CFG.batch, keep_qpos=CFG.n, progress=False)
     assert r["numerical"].tolist() == [False, True, False]
     assert np.all(np.isfinite(r["qpos"][[0, 2]]))
 
@@ -217,15 +230,36 @@ def test_outcome_sensitivity_is_exact_at_zero_shift_and_moves_every_spawn(traine
 
     s = outcome_sensitivity(str(trained / "run"), str(trained / "cube"), CFG, [0.0, 0.05], progress=False)
     zero, far = s["rows"]
-    assert zero["agreement"] == 1.0 and zero["grasp_step_agreement"] == 1.0 and zero["outcomes"] == s["nominal"]["outcomes"]
+    assert (
+        zero["agreement"] == 1.0
+        and zero["grasp_step_agreement"] == 1.0
+        and zero["outcomes"] == s["nominal"]["outcomes"]
+    )
     assert sum(far["outcomes"].values()) == CFG.n and 0.0 <= far["agreement"] <= 1.0
     assert zero["moved_m"] == [0.0, 0.0] and far["moved_m"] == pytest.approx([0.05, 0.05], abs=1e-6)
     assert "same outcome" in format_sensitivity(s)
 
 
 def _sweep_cmd(run, out, yaws: str, n: int = CFG.n) -> list[str]:
-    return [sys.executable, "-m", "eval", "sweep", "--run", f"cube={run}", "--yaw", yaws, "--n", str(n),
-            "--batch", str(CFG.batch), "--horizon", str(CFG.horizon), "--out", str(out), "--json"]
+    return [
+        sys.executable,
+        "-m",
+        "eval",
+        "sweep",
+        "--run",
+        f"cube={run}",
+        "--yaw",
+        yaws,
+        "--n",
+        str(n),
+        "--batch",
+        str(CFG.batch),
+        "--horizon",
+        str(CFG.horizon),
+        "--out",
+        str(out),
+        "--json",
+    ]
 
 
 def _free_port() -> int:
@@ -239,12 +273,21 @@ def _free_port() -> int:
 def _two_processes(run, outs, yaws: str, logs) -> list[subprocess.Popen]:
     """The sweep over 2 jax.distributed processes on this host, each with its own folder (as hosts
     without a shared file system) and log file (a process blocked on a full pipe would stall the other)."""
-    env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(REPO / ".jax_cache"), PYTHONPATH=str(REPO))
+    env = dict(
+        os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(REPO / ".jax_cache"), PYTHONPATH=str(REPO)
+    )
     port = _free_port()
-    return [subprocess.Popen(_sweep_cmd(run, outs[i], yaws) + ["--coordinator", f"localhost:{port}", "--num-processes",
-                                                                "2", "--process-id", str(i)],
-                             env=env, stdout=logs[i].open("w"), stderr=subprocess.STDOUT, cwd=REPO)
-            for i in range(2)]
+    return [
+        subprocess.Popen(
+            _sweep_cmd(run, outs[i], yaws)
+            + ["--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", str(i)],
+            env=env,
+            stdout=logs[i].open("w"),
+            stderr=subprocess.STDOUT,
+            cwd=REPO,
+        )
+        for i in range(2)
+    ]
 
 
 def test_a_sweep_packs_conditions_into_one_chunk_and_gets_their_separate_results(trained, tmp_path):
@@ -258,13 +301,21 @@ def test_a_sweep_packs_conditions_into_one_chunk_and_gets_their_separate_results
     assert s["ran_now"] == 2 and [r["packed_with"] for r in s["rows"]] == [2, 2]
     keys = ("spawn_x", "spawn_y", "spawn_yaw_deg", "start_demo", "outcome", "grasp_step", "release_step")
     for c in conds:
-        alone = evaluate(str(trained / "run"), str(trained / "cube"), replace(CFG, yaw_deg=c.yaw_deg),
-                         progress=False)["records"]
+        alone = evaluate(str(trained / "run"), str(trained / "cube"), replace(CFG, yaw_deg=c.yaw_deg), progress=False)[
+            "records"
+        ]
         packed = pq.read_table(tmp_path / "sweep" / c.key / "records.parquet").to_pylist()
         assert [tuple(r[k] for k in keys) for r in packed] == [tuple(r[k] for k in keys) for r in alone], c.key
         assert np.allclose([r["position_error"] for r in packed], [r["position_error"] for r in alone], atol=1e-4)
-    assert len({r["spawn_yaw_deg"] for r in pq.read_table(tmp_path / "sweep" / conds[1].key / "records.parquet")
-                .to_pylist()}) == CFG.n  # yaw 10 spawns really are rotated, each its own way
+    assert (
+        len(
+            {
+                r["spawn_yaw_deg"]
+                for r in pq.read_table(tmp_path / "sweep" / conds[1].key / "records.parquet").to_pylist()
+            }
+        )
+        == CFG.n
+    )  # yaw 10 spawns really are rotated, each its own way
 
 
 def test_two_processes_share_one_sweep_and_resume_it_after_a_kill(trained, tmp_path):
@@ -301,21 +352,29 @@ def test_two_processes_share_one_sweep_and_resume_it_after_a_kill(trained, tmp_p
                 p.wait()
     text = [f.read_text() for f in logs]
     assert codes == [0, 0], text
-    s = json.JSONDecoder().raw_decode(text[0][text[0].index("{\n"):])[0]  # after gloo's connection logs
+    s = json.JSONDecoder().raw_decode(text[0][text[0].index("{\n") :])[0]  # after gloo's connection logs
     assert s["conditions"] == 4 and s["ran_now"] == 4 - len(done_before)
     assert {row["key"] for row in s["rows"] if not row["ran_now"]} == done_before
     assert first.stat().st_mtime_ns == stamp and (outs[0] / "sweep.png").stat().st_size > 0
     assert {(r["key"], r["devices"]) for r in s["rows"] if r["key"] != "cube__yaw0__seed0"} == {
-        (f"cube__yaw{y}__seed0", 2) for y in (10, 20, 30)}
+        (f"cube__yaw{y}__seed0", 2) for y in (10, 20, 30)
+    }
     assert '"conditions"' not in text[1] and not any(outs[1].rglob("*.parquet"))  # process 0 alone writes
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO))
-    report = subprocess.run(_sweep_cmd(run, outs[0], "0,10,20,30,45") + ["--finished-only"], env=env,
-                            capture_output=True, text=True, cwd=REPO, check=True)
+    report = subprocess.run(
+        _sweep_cmd(run, outs[0], "0,10,20,30,45") + ["--finished-only"],
+        env=env,
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        check=True,
+    )
     s = json.loads(report.stdout)  # a sweep cut short, reported as it stands: nothing run, the rest listed
     assert s["ran_now"] == 0 and len(s["rows"]) == 4 and s["missing"] == ["cube__yaw45__seed0"]
     assert not (outs[0] / "cube__yaw45__seed0").exists()
-    other = subprocess.run(_sweep_cmd(run, outs[0], "0", n=CFG.n + 1), env=env, capture_output=True, text=True,
-                           cwd=REPO)
+    other = subprocess.run(
+        _sweep_cmd(run, outs[0], "0", n=CFG.n + 1), env=env, capture_output=True, text=True, cwd=REPO
+    )
     assert other.returncode == 1 and "finished with other settings" in other.stderr  # never mixed into old results
     one = evaluate(str(run), str(trained / "cube"), replace(CFG, yaw_deg=10.0), progress=False)["records"]
     two = pq.read_table(outs[0] / "cube__yaw10__seed0" / "records.parquet").to_pylist()
@@ -331,8 +390,12 @@ def test_rollout_selection_ranks_candidates_from_the_validation_starts_only(trai
 
     data = str(trained / "cube")
     other = tmp_path / "seed1"
-    run_experiment(data, override(PRESETS["small"], ["model.hidden=16", "optim.max_epochs=1", "seed=1", "split_seed=0"]),
-                   str(other), progress=False)
+    run_experiment(
+        data,
+        override(PRESETS["small"], ["model.hidden=16", "optim.max_epochs=1", "seed=1", "split_seed=0"]),
+        str(other),
+        progress=False,
+    )
     a, b = (json.loads((Path(w) / "summary.json").read_text()) for w in (trained / "run", other))
     assert a["valid_demos"] == b["valid_demos"] and a["test_demos"] == b["test_demos"]
     assert not set(a["valid_demos"]) & set(a["test_demos"])
@@ -340,20 +403,29 @@ def test_rollout_selection_ranks_candidates_from_the_validation_starts_only(trai
     with pytest.raises(ValueError, match="test starts report the result"):
         select_by_rollout([str(trained / "run"), str(other)], data, replace(cfg, starts="test"), progress=False)
     s = select_by_rollout([str(trained / "run"), str(other)], data, cfg, out=str(tmp_path / "sel"), progress=False)
-    assert s["chosen"] == s["ranking"][0]["workdir"] and {r["workdir"] for r in s["ranking"]} == {str(trained / "run"), str(other)}
+    assert s["chosen"] == s["ranking"][0]["workdir"] and {r["workdir"] for r in s["ranking"]} == {
+        str(trained / "run"),
+        str(other),
+    }
     keys = [(-r["successes"], r["mean_position_error"]) for r in s["ranking"]]
     assert keys == sorted(keys)
     for i, wd in enumerate((trained / "run", other)):
         recs = pq.read_table(tmp_path / "sel" / f"candidate_{i}" / "records.parquet").to_pylist()
-        assert {r["start_demo"] for r in recs} <= set(a["valid_demos"]), "a candidate was judged on non-validation starts"
+        assert {r["start_demo"] for r in recs} <= set(a["valid_demos"]), (
+            "a candidate was judged on non-validation starts"
+        )
         row = next(r for r in s["ranking"] if r["workdir"] == str(wd))
         assert row["successes"] == sum(r["outcome"] == "success" for r in recs)
         assert row["mean_position_error"] == pytest.approx(np.mean([r["position_error"] for r in recs]), abs=1e-4)
     assert json.loads((tmp_path / "sel" / "selection.json").read_text())["chosen"] == s["chosen"]
 
     apart = tmp_path / "split1"
-    run_experiment(data, override(PRESETS["small"], ["model.hidden=8", "optim.max_epochs=1", "split_seed=1"]),
-                   str(apart), progress=False)
+    run_experiment(
+        data,
+        override(PRESETS["small"], ["model.hidden=8", "optim.max_epochs=1", "split_seed=1"]),
+        str(apart),
+        progress=False,
+    )
     with pytest.raises(ValueError, match="split differs"):
         select_by_rollout([str(trained / "run"), str(apart)], data, cfg, progress=False)
 
@@ -365,8 +437,14 @@ def test_rollout_selection_chooses_the_servo_setting_from_the_training_starts(tr
     from eval.select import select_by_rollout
 
     cfg = replace(CFG, backend="cpu", n=4, batch=4, starts="train")
-    s = select_by_rollout([str(trained / "run")], str(trained / "cube"), cfg, out=str(tmp_path / "sel"), progress=False,
-                          servo=("off", "imported"))
+    s = select_by_rollout(
+        [str(trained / "run")],
+        str(trained / "cube"),
+        cfg,
+        out=str(tmp_path / "sel"),
+        progress=False,
+        servo=("off", "imported"),
+    )
     rows = {r["servo"]: r for r in s["ranking"]}
     assert set(rows) == {"off", "imported"} and all(r["workdir"] == str(trained / "run") for r in rows.values())
     assert rows["off"]["keypose_used"] == [False, False] and rows["imported"]["keypose_used"] == [True, True]
@@ -378,12 +456,18 @@ def test_rollout_selection_chooses_the_servo_setting_from_the_training_starts(tr
         select_by_rollout([str(trained / "run")], str(trained / "cube"), cfg, progress=False, servo=("on",))
     assert s["chosen_flags"] == next(r["flags"] for r in s["ranking"] if r["servo"] == s["chosen_servo"])
     # a setting that gives a config already listed is judged once
-    twice = select_by_rollout([str(trained / "run")], str(trained / "cube"), replace(cfg, keypose_imported=True),
-                              progress=False, servo=("default", "imported"))
+    twice = select_by_rollout(
+        [str(trained / "run")],
+        str(trained / "cube"),
+        replace(cfg, keypose_imported=True),
+        progress=False,
+        servo=("default", "imported"),
+    )
     assert len(twice["ranking"]) == 1 and twice["same_as"] == {"imported": "default"}
     with pytest.raises(ValueError, match="grounded loop"):
-        select_by_rollout([str(trained / "run")], str(trained / "cube"), replace(cfg, policy="thesis"), progress=False,
-                          servo=("off",))
+        select_by_rollout(
+            [str(trained / "run")], str(trained / "cube"), replace(cfg, policy="thesis"), progress=False, servo=("off",)
+        )
     # every setting's reported flags, given to eval reproduce (alone, whatever select was given), configure
     # what the selection evaluated: from the defaults and from a changed servo (imported:FAR keeps its near)
     import argparse
@@ -416,8 +500,15 @@ def test_diagnose_traces_envs_beside_demos_and_curves_over_the_resolved_horizon(
     res = diagnose(str(trained / "run"), str(trained / "cube"), cfg, envs=1, out=str(tmp_path / "dg"), progress=False)
     assert res["horizon"] > 0
     env = res["envs"][0]
-    assert 0 < len(env["steps"]) <= res["horizon"] and env["outcome"] in ("success", "never_grasped", "never_released",
-                                                                           "dropped", "misplaced", "fell_off", "numerical")
+    assert 0 < len(env["steps"]) <= res["horizon"] and env["outcome"] in (
+        "success",
+        "never_grasped",
+        "never_released",
+        "dropped",
+        "misplaced",
+        "fell_off",
+        "numerical",
+    )
     assert env["nearest_demo"]["name"].startswith("demo_") and len(env["nearest_demo"]["distance"]) > 10
     for net in ("reach", "manip"):
         c = res["prediction"][net]
@@ -433,7 +524,10 @@ def test_the_sweep_plot_draws_conditions_that_all_succeed(tmp_path):
     from eval.sweep import plot_sweep
 
     for yaws in ([0.0], [0.0, 15.0]):
-        rows = [dict(label=lab, yaw_deg=y, successes=k, n=128) for lab, k in (("all", 128), ("none", 0), ("some", 83))
-                for y in yaws]
+        rows = [
+            dict(label=lab, yaw_deg=y, successes=k, n=128)
+            for lab, k in (("all", 128), ("none", 0), ("some", 83))
+            for y in yaws
+        ]
         path = plot_sweep(rows, tmp_path / f"sweep_{len(yaws)}.png")
         assert path.stat().st_size > 1000

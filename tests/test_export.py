@@ -61,9 +61,12 @@ def test_robomimic_hdf5_layout(small_dataset, tmp_path):
         valid = {x.decode() for x in f["mask/valid"][:]}
         assert len(valid) == 2 and not train & valid and train | valid == set(demos)
         frames = ds.manifest.provenance["unity_frames"]
-        np.testing.assert_allclose(f["data/demo_4/obs/iteration"][:],
-                                   iteration(ds.load(4), "thesis", {k: np.array(v) for k, v in frames.items()}),
-                                   rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(
+            f["data/demo_4/obs/iteration"][:],
+            iteration(ds.load(4), "thesis", {k: np.array(v) for k, v in frames.items()}),
+            rtol=1e-6,
+            atol=1e-6,
+        )
 
 
 def test_lerobot_v3_layout(small_dataset, tmp_path):
@@ -74,18 +77,19 @@ def test_lerobot_v3_layout(small_dataset, tmp_path):
     assert info["features"]["observation.state"]["shape"] == [20] and info["features"]["action"]["shape"] == [20]
     path = out / info["data_path"].format(chunk_index=0, file_index=0)
     t = pq.read_table(path)
-    assert {"observation.state", "action", "timestamp", "frame_index", "episode_index", "index",
-            "task_index"} <= set(t.column_names)
+    assert {"observation.state", "action", "timestamp", "frame_index", "episode_index", "index", "task_index"} <= set(
+        t.column_names
+    )
     assert t.num_rows == info["total_frames"] == s["frames"]
     eps = pq.read_table(out / "meta" / "episodes" / "chunk-000" / "file-000.parquet").to_pylist()
     assert [e["episode_index"] for e in eps] == list(range(20))
     state = np.array(t.column("observation.state").to_pylist(), dtype=np.float32)
     e = eps[7]
-    rows = state[e["dataset_from_index"]:e["dataset_to_index"]]
+    rows = state[e["dataset_from_index"] : e["dataset_to_index"]]
     assert len(rows) == e["length"]
-    assert (np.array(t.column("episode_index").to_pylist())[e["dataset_from_index"]:e["dataset_to_index"]] == 7).all()
+    assert (np.array(t.column("episode_index").to_pylist())[e["dataset_from_index"] : e["dataset_to_index"]] == 7).all()
     action = np.array(t.column("action").to_pylist(), dtype=np.float32)
-    np.testing.assert_array_equal(action[e["dataset_from_index"]:e["dataset_to_index"] - 1], rows[1:])
+    np.testing.assert_array_equal(action[e["dataset_from_index"] : e["dataset_to_index"] - 1], rows[1:])
     tasks = pq.read_table(out / "meta" / "tasks.parquet").to_pylist()
     assert tasks[0]["task_index"] == 0 and "mug_base" in tasks[0]["task"]
     stats = json.loads((out / "meta" / "stats.json").read_text())
@@ -102,9 +106,23 @@ def test_hdf5_raw_actions_option(small_dataset, tmp_path):
 
 
 # lerobot 0.7.1's DatasetInfo fields (anything else draws "Unknown fields in DatasetInfo")
-DATASET_INFO_FIELDS = {"codebase_version", "fps", "features", "total_episodes", "total_frames", "total_tasks",
-                       "chunks_size", "data_files_size_in_mb", "video_files_size_in_mb", "data_path", "video_path",
-                       "storage_format", "robot_type", "splits", "tools"}
+DATASET_INFO_FIELDS = {
+    "codebase_version",
+    "fps",
+    "features",
+    "total_episodes",
+    "total_frames",
+    "total_tasks",
+    "chunks_size",
+    "data_files_size_in_mb",
+    "video_files_size_in_mb",
+    "data_path",
+    "video_path",
+    "storage_format",
+    "robot_type",
+    "splits",
+    "tools",
+}
 STAT_NAMES = {"min", "max", "mean", "std", "count"} | {f"q{int(round(q * 100)):02d}" for q in LEROBOT_QUANTILES}
 
 
@@ -120,7 +138,8 @@ def test_lerobot_tasks_read_by_index(small_dataset, tmp_path):
     out = tmp_path / "lr"
     export_lerobot(small_dataset, out)
     assert tasks_as_lerobot_reads(out / "meta" / "tasks.parquet") == {
-        "mug_base: grasp the object and bring it to its target": 0}
+        "mug_base: grasp the object and bring it to its target": 0
+    }
 
 
 def test_lerobot_meta_as_its_writer(small_dataset, tmp_path):
@@ -130,8 +149,17 @@ def test_lerobot_meta_as_its_writer(small_dataset, tmp_path):
     assert set(info) <= DATASET_INFO_FIELDS
     assert info["splits"] == s["splits"] == {"train": "0:18", "test": "18:20"}
     eps = pq.read_table(out / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
-    needed = {"episode_index", "tasks", "length", "data/chunk_index", "data/file_index", "dataset_from_index",
-              "dataset_to_index", "meta/episodes/chunk_index", "meta/episodes/file_index"}
+    needed = {
+        "episode_index",
+        "tasks",
+        "length",
+        "data/chunk_index",
+        "data/file_index",
+        "dataset_from_index",
+        "dataset_to_index",
+        "meta/episodes/chunk_index",
+        "meta/episodes/file_index",
+    }
     needed |= {f"stats/{k}/{x}" for k in info["features"] for x in STAT_NAMES}  # what dataset_tools copies
     assert needed <= set(eps.column_names)
     stats = json.loads((out / "meta" / "stats.json").read_text())
@@ -141,7 +169,7 @@ def test_lerobot_meta_as_its_writer(small_dataset, tmp_path):
     q = np.array(stats["observation.state"]["q01"]), np.array(stats["observation.state"]["q99"])
     assert ((state >= q[0]) & (state <= q[1])).mean() > 0.95  # the q01..q99 band a QUANTILES normaliser uses
     e = eps.slice(5, 1).to_pylist()[0]
-    rows = state[e["dataset_from_index"]:e["dataset_to_index"]]
+    rows = state[e["dataset_from_index"] : e["dataset_to_index"]]
     np.testing.assert_allclose(e["stats/observation.state/q50"], feature_stats(rows)["q50"])
     np.testing.assert_allclose(e["stats/observation.state/mean"], rows.mean(0))
 

@@ -19,8 +19,9 @@ from record.glove_emulator import Fault, GloveEmulator, GloveFrame
 
 
 def _frame(k: int, value: float = 0.0) -> GloveFrame:
-    return GloveFrame(k * 200, THESIS_CALIBRATION.raw_for(np.full(13, value)),
-                      np.array([0.9238795, 0.0, 0.0, 0.3826834]))
+    return GloveFrame(
+        k * 200, THESIS_CALIBRATION.raw_for(np.full(13, value)), np.array([0.9238795, 0.0, 0.0, 0.3826834])
+    )
 
 
 def test_commands_match_the_thesis_bytes():
@@ -34,8 +35,9 @@ def test_commands_match_the_thesis_bytes():
 
 
 def test_stream_packet_round_trip_and_length():
-    p = gp.SensorPacket(1, 0x35, 123456, np.arange(23) * 10, 3900, np.array([1.0, 0, 0, 0]),
-                        np.array([0.5, 0.5, 0.5, 0.5]))
+    p = gp.SensorPacket(
+        1, 0x35, 123456, np.arange(23) * 10, 3900, np.array([1.0, 0, 0, 0]), np.array([0.5, 0.5, 0.5, 0.5])
+    )
     b = gp.encode_packet(p)
     assert len(b) == 92 and b[2] == 89  # §2.5: L = 89, a 92-byte frame
     (q,) = gp.PacketFramer().packets(b)
@@ -45,23 +47,38 @@ def test_stream_packet_round_trip_and_length():
 
 def test_framer_resynchronises_after_garbage_and_corruption():
     rng = np.random.default_rng(0)
-    good = [gp.encode_packet(gp.SensorPacket(1, 1, k, np.full(23, k), 1, np.array([1.0, 0, 0, 0]),
-                                             np.array([1.0, 0, 0, 0]))) for k in range(6)]
+    good = [
+        gp.encode_packet(
+            gp.SensorPacket(1, 1, k, np.full(23, k), 1, np.array([1.0, 0, 0, 0]), np.array([1.0, 0, 0, 0]))
+        )
+        for k in range(6)
+    ]
     bad = bytearray(good[2])
     bad[-2] ^= 0xFF
-    stream = (rng.integers(0, 256, 50, dtype=np.uint8).tobytes() + good[0] + good[1][:40] + good[1] + bytes(bad)
-              + b"$\x0a" + good[3] + good[4] + good[5])
+    stream = (
+        rng.integers(0, 256, 50, dtype=np.uint8).tobytes()
+        + good[0]
+        + good[1][:40]
+        + good[1]
+        + bytes(bad)
+        + b"$\x0a"
+        + good[3]
+        + good[4]
+        + good[5]
+    )
     f = gp.PacketFramer()
     got = []
     for i in range(0, len(stream), 7):  # arbitrary chunking, as a serial port delivers bytes
-        got += f.packets(stream[i:i + 7])
+        got += f.packets(stream[i : i + 7])
     stamps = [p.timestamp_ms for p in got]
     assert stamps[-4:] == [1, 3, 4, 5] and 0 in stamps  # every intact packet after the junk
     assert f.stats.bad_checksum >= 1 and f.stats.garbage_bytes > 0
 
 
 def test_calibration_formula_and_procedure(tmp_path):
-    raw = np.array(THESIS_CALIBRATION.offset) + 0.5 * (np.array(THESIS_CALIBRATION.max) - np.array(THESIS_CALIBRATION.offset))
+    raw = np.array(THESIS_CALIBRATION.offset) + 0.5 * (
+        np.array(THESIS_CALIBRATION.max) - np.array(THESIS_CALIBRATION.offset)
+    )
     ch = THESIS_CALIBRATION.channels(raw)
     assert ch.shape == (13,) and np.all(ch == 500)
     assert THESIS_CALIBRATION.channels(np.zeros(23))[0] == int(1000 * (0 - 260) / (760 - 260))  # unclamped, truncated
@@ -72,7 +89,7 @@ def test_calibration_formula_and_procedure(tmp_path):
     assert c.channels(np.full(23, 800.0))[0] == pytest.approx(1000, abs=10)
     c.save(tmp_path / "cal.json")
     assert Calibration.load(tmp_path / "cal.json") == c
-    (tmp_path / "bad.json").write_text("{\"offset\": [1, 2]}")
+    (tmp_path / "bad.json").write_text('{"offset": [1, 2]}')
     with pytest.raises(CalibrationError, match="bad.json"):
         Calibration.load(tmp_path / "bad.json")
 
@@ -131,8 +148,10 @@ def test_a_reconnect_does_not_wait_for_a_boot_again():
     """The boot wait (4 s for a real glove) is the first open's: after a hiccup in a running stream the
     recorder must get fresh frames at once, not a stale one for the boot wait (a viewer session on a busy
     machine recorded an old grip for seconds after one)."""
-    with GloveEmulator(rate_hz=100, faults=(Fault(5, "pause", 1.0),)) as emu, \
-            Glove(emu.port, silence_s=0.3, open_wait_s=3.0) as g:
+    with (
+        GloveEmulator(rate_hz=100, faults=(Fault(5, "pause", 1.0),)) as emu,
+        Glove(emu.port, silence_s=0.3, open_wait_s=3.0) as g,
+    ):
         emu.push(_frame(0))
         g.sample_at(0, timeout=2.0)
         deadline = time.monotonic() + 5.0
@@ -145,8 +164,10 @@ def test_a_reconnect_does_not_wait_for_a_boot_again():
 
 
 def test_disconnect_is_reported_as_lost():
-    with GloveEmulator(rate_hz=100, faults=(Fault(4, "disconnect"),)) as emu, \
-            Glove(emu.port, silence_s=0.5, reconnects=2) as g:
+    with (
+        GloveEmulator(rate_hz=100, faults=(Fault(4, "disconnect"),)) as emu,
+        Glove(emu.port, silence_s=0.5, reconnects=2) as g,
+    ):
         emu.push(_frame(0))
         g.sample_at(0, timeout=2.0)
         with pytest.raises(GloveLost, match=emu.port):

@@ -24,8 +24,17 @@ def _disc(angles_deg):
     return p, -p  # on the unit disc, normals inward
 
 
-@pytest.mark.parametrize("theta,mu,closed", [(150, 0.30, True), (150, 0.24, False), (120, 0.60, True),
-                                              (120, 0.55, False), (180, 0.05, True), (180, 0.0, False)])
+@pytest.mark.parametrize(
+    "theta,mu,closed",
+    [
+        (150, 0.30, True),
+        (150, 0.24, False),
+        (120, 0.60, True),
+        (120, 0.55, False),
+        (180, 0.05, True),
+        (180, 0.0, False),
+    ],
+)
 def test_two_frictional_contacts_close_only_above_the_analytic_bound(theta, mu, closed):
     # two contacts theta apart on a disc: closure iff the chord lies inside both cones,
     # i.e. mu > tan((180 - theta) / 2) (tan 15 deg = 0.268, tan 30 deg = 0.577)
@@ -113,8 +122,9 @@ def test_thesis_qhull_file_round_trip_and_its_published_flaws(tmp_path):
     row, edge = back[1, :3], back[2, :3]
     half_angle = np.degrees(np.arccos(row @ edge / np.linalg.norm(row) / np.linalg.norm(edge)))
     assert half_angle == pytest.approx(np.degrees(np.arctan(0.5 / 50)), abs=1e-3)  # 0.573 deg: mu ~ 0.01
-    cos_tf = np.abs(np.sum(back[1:, :3] * back[1:, 3:], 1)) / (np.linalg.norm(back[1:, :3], axis=1)
-                                                               * np.linalg.norm(back[1:, 3:], axis=1))
+    cos_tf = np.abs(np.sum(back[1:, :3] * back[1:, 3:], 1)) / (
+        np.linalg.norm(back[1:, :3], axis=1) * np.linalg.norm(back[1:, 3:], axis=1)
+    )
     assert np.allclose(cos_tf, 1.0)  # torque parallel to force in every row
     hull_closure(back)  # the thesis' criterion re-run as published: an answer, never an exception
     bad = tmp_path / "bad.txt"

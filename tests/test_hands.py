@@ -49,10 +49,19 @@ def test_skeletal_closed_hand_matches_thesis_endpoints():
 def test_each_channel_drives_its_own_joints():
     base = _angles_deg("skeletal", np.zeros(13))
     expected = {  # channel -> joints it moves (§2.6)
-        0: {"thumb_3_flex"}, 1: {"thumb_2_flex"}, 2: {"index_2_flex", "index_3_flex"}, 3: {"index_1_flex"},
-        4: {"middle_2_flex", "middle_3_flex"}, 5: {"middle_1_flex"}, 6: {"ring_2_flex", "ring_3_flex"},
-        7: {"ring_1_flex"}, 8: {"little_2_flex", "little_3_flex"}, 9: {"little_1_flex"}, 10: {"thumb_1_flex"},
-        11: {"thumb_1_abd", "thumb_1_rot"}, 12: {"index_1_abd", "ring_1_abd", "little_1_abd"},
+        0: {"thumb_3_flex"},
+        1: {"thumb_2_flex"},
+        2: {"index_2_flex", "index_3_flex"},
+        3: {"index_1_flex"},
+        4: {"middle_2_flex", "middle_3_flex"},
+        5: {"middle_1_flex"},
+        6: {"ring_2_flex", "ring_3_flex"},
+        7: {"ring_1_flex"},
+        8: {"little_2_flex", "little_3_flex"},
+        9: {"little_1_flex"},
+        10: {"thumb_1_flex"},
+        11: {"thumb_1_abd", "thumb_1_rot"},
+        12: {"index_1_abd", "ring_1_abd", "little_1_abd"},
     }
     for ch, joints in expected.items():
         v = np.zeros(13)
@@ -110,7 +119,9 @@ def test_vizzy_files_drive_the_index_from_column_1(tmp_path):
 
     from .paths import thesis_demos
 
-    rows = np.concatenate([read_thesis_file(p).rows for p in sorted((thesis_demos() / "Vizzy" / "hammer").glob("reach*.txt"))[:20]])
+    rows = np.concatenate(
+        [read_thesis_file(p).rows for p in sorted((thesis_demos() / "Vizzy" / "hammer").glob("reach*.txt"))[:20]]
+    )
     ch = rows[:, CHANNELS]
     assert np.mean(np.all(ch[:, 2:13] == ch[:, [2]], axis=1)) > 0.99  # M fills columns 2-12
     differ = np.abs(ch[:, 1] - ch[:, 2]) > 50
@@ -137,8 +148,13 @@ def test_skeletal_phalanx_lengths_follow_the_rig():
     m = build_model("cube_slot", "skeletal")
     d = mujoco.MjData(m)
     mujoco.mj_kinematics(m, d)
-    lengths = {"thumb": (0.0387, 0.04062), "index": (0.04288, 0.03394), "middle": (0.04641, 0.03649),
-               "ring": (0.04430, 0.03477), "little": (0.03571, 0.02985)}
+    lengths = {
+        "thumb": (0.0387, 0.04062),
+        "index": (0.04288, 0.03394),
+        "middle": (0.04641, 0.03649),
+        "ring": (0.04430, 0.03477),
+        "little": (0.03571, 0.02985),
+    }
     for f, (l1, l2) in lengths.items():
         p1, p2, p3 = (d.body(f"{f}_{k}").xpos for k in (1, 2, 3))
         assert np.linalg.norm(p2 - p1) == pytest.approx(l1, abs=1e-6)

@@ -23,8 +23,14 @@ from record.thesis_format import read_thesis_file
 
 from .paths import REPO, thesis_demos
 
-SETS = {"hammerShelf": "hammer_shelf", "bottlePlace": "bottle_base", "canDrop": "can_box",
-        "knifePlace": "knife_base", "mugPlace": "mug_base", "cubeFit": "cube_slot"}
+SETS = {
+    "hammerShelf": "hammer_shelf",
+    "bottlePlace": "bottle_base",
+    "canDrop": "can_box",
+    "knifePlace": "knife_base",
+    "mugPlace": "mug_base",
+    "cubeFit": "cube_slot",
+}
 
 
 @pytest.fixture(scope="module")
@@ -91,8 +97,10 @@ def test_hand_starts_near_the_rig_rest_orientation(imported):
     from mjx_scenes.frames import HAND_REST_QUAT
 
     ds = Dataset(root / "cube_slot")
-    ang = [np.degrees(quat_angle(quat_mul(quat_conj(np.array(HAND_REST_QUAT)), ds.load(i).hand_quat[0])))
-           for i in range(0, 200, 4)]
+    ang = [
+        np.degrees(quat_angle(quat_mul(quat_conj(np.array(HAND_REST_QUAT)), ds.load(i).hand_quat[0])))
+        for i in range(0, 200, 4)
+    ]
     assert np.median(ang) < 20.0
 
 
@@ -113,8 +121,13 @@ def test_object_frame_convention_is_yaw_invariant(imported):
 
 def test_info_command_prints_lengths_and_flags(imported):
     root, _ = imported
-    proc = subprocess.run([sys.executable, "-m", "record", "info", str(root / "cube_slot"), "--json"],
-                          capture_output=True, text=True, timeout=60, cwd=REPO)
+    proc = subprocess.run(
+        [sys.executable, "-m", "record", "info", str(root / "cube_slot"), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=REPO,
+    )
     assert proc.returncode == 0, proc.stderr
     s = json.loads(proc.stdout)
     assert s["demos"] == 200 and len(s["per_demo"]) == 200 and s["orphan_files"] == []
@@ -169,22 +182,58 @@ def test_malformed_cases_are_named_counted_and_never_lose_the_rest(tmp_path):
 
 def test_cli_import_reports_skips_as_json(tmp_path):
     folder = _malformed_folder(tmp_path)
-    proc = subprocess.run([sys.executable, "-m", "record", "import-thesis", str(folder), "--task", "cube_slot",
-                           "--haptic", "on", "-o", str(tmp_path / "cli"), "--json"],
-                          capture_output=True, text=True, timeout=120, cwd=REPO)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "record",
+            "import-thesis",
+            str(folder),
+            "--task",
+            "cube_slot",
+            "--haptic",
+            "on",
+            "-o",
+            str(tmp_path / "cli"),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=REPO,
+    )
     assert proc.returncode == 0, proc.stderr
     s = json.loads(proc.stdout)
     assert s["imported"] == 6 and len(s["skipped"]) == 2 and s["haptic"] is True
-    bad = subprocess.run([sys.executable, "-m", "record", "import-thesis", str(folder), "--task", "cup",
-                          "-o", str(tmp_path / "x")], capture_output=True, text=True, timeout=60, cwd=REPO)
+    bad = subprocess.run(
+        [sys.executable, "-m", "record", "import-thesis", str(folder), "--task", "cup", "-o", str(tmp_path / "x")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=REPO,
+    )
     assert bad.returncode == 2 and "invalid choice: 'cup'" in bad.stderr
 
 
 def test_kill_9_mid_import_leaves_only_whole_demos(tmp_path):
     out = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "record", "import-thesis", str(thesis_demos() / "hammerShelf"),
-                             "--task", "hammer_shelf", "-o", str(out), "--json"], cwd=REPO,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "record",
+            "import-thesis",
+            str(thesis_demos() / "hammerShelf"),
+            "--task",
+            "hammer_shelf",
+            "-o",
+            str(out),
+            "--json",
+        ],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.time() + 60
     while time.time() < deadline:  # wait until it is writing demos, then kill it hard
         if (out / "demos").exists() and len(list((out / "demos").glob("*.npz"))) >= 20:
@@ -205,10 +254,18 @@ def test_kill_9_mid_import_leaves_only_whole_demos(tmp_path):
 def test_dataset_rejects_bad_demos_and_files(tmp_path):
     ds = Dataset.create(tmp_path / "d", "cube_slot", "skeletal", None, source={})
     n = 3
-    ok = dict(hand_pos=np.zeros((n, 3)), hand_quat=np.tile([1.0, 0, 0, 0], (n, 1)), object_pos=np.zeros((n, 3)),
-              object_quat=np.tile([1.0, 0, 0, 0], (n, 1)), target_pos=np.zeros((n, 3)),
-              target_quat=np.tile([1.0, 0, 0, 0], (n, 1)), channels=np.zeros((n, 13)), phase=np.zeros(n),
-              touch=np.zeros((n, 5)), flag=np.zeros(n))
+    ok = dict(
+        hand_pos=np.zeros((n, 3)),
+        hand_quat=np.tile([1.0, 0, 0, 0], (n, 1)),
+        object_pos=np.zeros((n, 3)),
+        object_quat=np.tile([1.0, 0, 0, 0], (n, 1)),
+        target_pos=np.zeros((n, 3)),
+        target_quat=np.tile([1.0, 0, 0, 0], (n, 1)),
+        channels=np.zeros((n, 13)),
+        phase=np.zeros(n),
+        touch=np.zeros((n, 5)),
+        flag=np.zeros(n),
+    )
     with pytest.raises(DatasetError, match="'channels' has shape"):
         Demo(**{**ok, "channels": np.zeros((n, 12))})
     with pytest.raises(DatasetError, match="'phase' has 2 rows"):
@@ -243,9 +300,12 @@ def test_fit_report_locates_the_cube_between_thumb_and_index(imported):
 # issue note; `pin` = the object immovable until the grasp). A regression here means the VE, the
 # rules or the importer moved away from what made these human demonstrations work.
 SUCCEEDING = {
-    "hammer_shelf": (False, ["demo_00002", "demo_00003"]), "bottle_base": (False, ["demo_00004", "demo_00009"]),
-    "can_box": (False, ["demo_00007", "demo_00013"]), "knife_base": (False, ["demo_00002", "demo_00007"]),
-    "mug_base": (True, ["demo_00004", "demo_00006"]), "cube_slot": (False, ["demo_00014", "demo_00143"]),
+    "hammer_shelf": (False, ["demo_00002", "demo_00003"]),
+    "bottle_base": (False, ["demo_00004", "demo_00009"]),
+    "can_box": (False, ["demo_00007", "demo_00013"]),
+    "knife_base": (False, ["demo_00002", "demo_00007"]),
+    "mug_base": (True, ["demo_00004", "demo_00006"]),
+    "cube_slot": (False, ["demo_00014", "demo_00143"]),
 }
 
 
@@ -274,8 +334,15 @@ def test_replay_of_real_demos_reports_grasp_and_outcome(imported):
     rows = s["per_demo"]
     assert sum(r["grasp_row"] >= 0 for r in rows) >= 2  # the human's pinch grasps the cube in our VE too
     for r in rows:
-        assert r["outcome"] in ("success", "success_without_grasp", "never_grasped", "never_released", "dropped",
-                                "misplaced", "fell_off")
+        assert r["outcome"] in (
+            "success",
+            "success_without_grasp",
+            "never_grasped",
+            "never_released",
+            "dropped",
+            "misplaced",
+            "fell_off",
+        )
         assert r["recorded_grasp_row"] > 0 and (r["release_row"] < 0 or r["release_row"] > r["grasp_row"])
         # where the release let the object go (the targets' fitting evidence): set exactly when it was released
         assert (r["release_offset"] is None) == (r["release_row"] < 0) == (r["release_tilt_deg"] is None)
@@ -297,8 +364,9 @@ def test_replay_counts_a_placement_without_the_grasp_apart(imported):
 
     root, _ = imported
     names = Dataset(root / "knife_base").names()
-    s = replay_dataset(str(root / "knife_base"), demos=[names.index("demo_00033"), names.index("demo_00002")],
-                       progress=False)
+    s = replay_dataset(
+        str(root / "knife_base"), demos=[names.index("demo_00033"), names.index("demo_00002")], progress=False
+    )
     pushed, grasped = s["per_demo"]
     assert pushed["grasp_row"] < 0 and pushed["outcome"] == "success_without_grasp"
     assert not pushed["success"] and pushed["success_without_grasp"]
@@ -325,8 +393,10 @@ def test_reach_rows_read_against_the_object_now_keep_the_recorded_relation(impor
     assert np.allclose(moved.wrist_pos - p1, d.hand_pos[5] - p0, atol=1e-12)
     assert np.allclose(quat_mul(moved.wrist_quat, q1), quat_mul(d.hand_quat[5], q0), atol=1e-9)
     assert np.array_equal(moved.channels, d.channels[5])
-    spawn, obj = (replay_dataset(str(root / "cube_slot"), demos=[0, 10], progress=False, pin_until_grasp=True,
-                                 reference=ref) for ref in ("spawn", "object"))
+    spawn, obj = (
+        replay_dataset(str(root / "cube_slot"), demos=[0, 10], progress=False, pin_until_grasp=True, reference=ref)
+        for ref in ("spawn", "object")
+    )
     assert obj["reference"] == "object"
     for a, b in zip(spawn["per_demo"], obj["per_demo"]):
         assert (a["grasp_row"], a["outcome"]) == (b["grasp_row"], b["outcome"])

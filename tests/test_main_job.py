@@ -16,8 +16,12 @@ from mjx_scenes.tasks import TASK_NAMES
 @pytest.mark.timeout(600)
 def test_demo_grasps_lifts_and_places_every_task_and_pictures_each_scene(tmp_path, gl_backend):
     out = tmp_path / "demo"
-    proc = subprocess.run([sys.executable, "-m", "record", "demo", "--hands", "skeletal", "--out", str(out), "--json"],
-                          capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [sys.executable, "-m", "record", "demo", "--hands", "skeletal", "--out", str(out), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     summary = json.loads(proc.stdout)
     assert summary == json.loads((out / "summary.json").read_text())
@@ -37,8 +41,12 @@ def test_demo_grasps_lifts_and_places_every_task_and_pictures_each_scene(tmp_pat
 
 
 def test_demo_rejects_unknown_names(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "record", "demo", "--tasks", "hammer", "--no-render",
-                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "record", "demo", "--tasks", "hammer", "--no-render", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 2 and "unknown task 'hammer'" in proc.stderr
 
 
@@ -50,9 +58,27 @@ def test_pipeline_runs_scenes_record_train_eval_end_to_end(tmp_path):
     and places the cube in its slot (measured 8/8 with the keypose servo; the nets alone 7/16 of the
     main job's 16; the thesis' loop 0/16). This is CI's small closed loop that must succeed."""
     out = tmp_path / "pipe"
-    proc = subprocess.run([sys.executable, "-m", "eval", "pipeline", "--epochs", "40", "--reproductions", "8",
-                           "--backend", "cpu", "--no-pictures", "--out", str(out), "--json"],
-                          capture_output=True, text=True, timeout=900)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "eval",
+            "pipeline",
+            "--epochs",
+            "40",
+            "--reproductions",
+            "8",
+            "--backend",
+            "cpu",
+            "--no-pictures",
+            "--out",
+            str(out),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     s = json.loads(proc.stdout)
     st = s["stages"]
@@ -73,8 +99,21 @@ def test_pipeline_with_candidates_picks_one_by_rollouts_from_training_starts(tmp
     from eval.pipeline import PipelineConfig, run_pipeline
 
     out = tmp_path / "pipe"
-    s = run_pipeline(PipelineConfig(demos=6, epochs=2, hidden=8, reproductions=2, horizon=15, candidates=2,
-                                    select_reproductions=2, backend="cpu", pictures=False, out=str(out)), progress=False)
+    s = run_pipeline(
+        PipelineConfig(
+            demos=6,
+            epochs=2,
+            hidden=8,
+            reproductions=2,
+            horizon=15,
+            candidates=2,
+            select_reproductions=2,
+            backend="cpu",
+            pictures=False,
+            out=str(out),
+        ),
+        progress=False,
+    )
     sel = s["stages"]["select"]
     runs = {str(out / "run" / "seed_0"), str(out / "run" / "seed_1")}
     assert sel["starts"] == "train" and {r["workdir"] for r in sel["ranking"]} == runs and sel["chosen"] in runs

@@ -18,10 +18,13 @@ STUDIES = ["02_success_per_task", "03_demo_vs_reproduction", "04_rotation_tolera
 def test_study_notebook_runs_headless_and_draws_its_figure(name):
     path = REPO / "notebooks" / f"{name}.ipynb"
     raw = json.loads(path.read_text())
-    assert all(not c.get("outputs") and c.get("execution_count") is None for c in raw["cells"] if c["cell_type"] == "code")
+    assert all(
+        not c.get("outputs") and c.get("execution_count") is None for c in raw["cells"] if c["cell_type"] == "code"
+    )
     nb = nbformat.read(path, as_version=4)
-    NotebookClient(nb, timeout=300, kernel_name="python3",
-                   resources={"metadata": {"path": str(REPO / "notebooks")}}).execute()
+    NotebookClient(
+        nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(REPO / "notebooks")}}
+    ).execute()
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
     assert not [o for o in outputs if o.output_type == "error"]
     assert any("image/png" in o.get("data", {}) for o in outputs), "no figure drawn"

@@ -56,8 +56,9 @@ def test_cpu_mjx_parity(task, mjx_sim):
         assert abs(mjx_grasp - cpu_grasp) <= 1, (b, mjx_grasp, cpu_grasp)
         assert abs(mjx_rel - cpu_rel) <= 1, (b, mjx_rel, cpu_rel)
         assert bool(goal.success[b]) == bool(g.success), (b, goal, g)
-        np.testing.assert_allclose(np.asarray(env.data.qpos[b, scene.object_qpos[:3]]), cpu.object_pose()[0],
-                                   atol=0.015)
+        np.testing.assert_allclose(
+            np.asarray(env.data.qpos[b, scene.object_qpos[:3]]), cpu.object_pose()[0], atol=0.015
+        )
         assert not bool(env.numerical_failure[b])
         n_success += bool(g.success)
     assert n_success >= 1

@@ -39,7 +39,6 @@ from train.data import (
 from train.experiment import PRESETS, load_trained, override
 
 
-
 @pytest.fixture(scope="module")
 def trained(trained_cube):
     return trained_cube
@@ -69,7 +68,9 @@ def test_a_lead_label_is_the_pose_rows_ahead_and_the_loop_moves_a_share_of_the_w
     last = np.r_[np.zeros(13), 0.1, 0.2, 0.3, 1.0, 0.0, 0.0, 0.0]
     far = last + np.r_[np.full(13, 7.0), 5 * np.array([0.01, -0.02, 0.0]), np.zeros(4)]
     nxt = next_from_lead(far, last, 5)
-    assert np.allclose(nxt[DELTA_P], last[DELTA_P] + [0.01, -0.02, 0.0]) and np.array_equal(nxt[CHANNELS], far[CHANNELS])
+    assert np.allclose(nxt[DELTA_P], last[DELTA_P] + [0.01, -0.02, 0.0]) and np.array_equal(
+        nxt[CHANNELS], far[CHANNELS]
+    )
     assert np.array_equal(next_from_lead(far, last, 1), far)
     with pytest.raises(ValueError, match="lead"):
         labelled_windows(seqs, "reach", lead=0)
@@ -144,22 +145,35 @@ def test_a_new_policy_family_plugs_into_both_evaluators(trained):
     hand = np.asarray(logs.hand_pos)
     np.testing.assert_allclose(hand[:, -1], hand[:, 0], atol=2e-3)  # the hand held still
     cpu_policy = type(policy)(**{**policy.__dict__, "loop": HoldStill()})
-    r = cpu_reproduction(CpuSim(scene), cpu_policy, pos[0].astype(float), quat[0].astype(float), wins[0], cfg.horizon,
-                         jax.jit(HoldStill().act))
+    r = cpu_reproduction(
+        CpuSim(scene),
+        cpu_policy,
+        pos[0].astype(float),
+        quat[0].astype(float),
+        wins[0],
+        cfg.horizon,
+        jax.jit(HoldStill().act),
+    )
     assert r["grasp_step"] == -1 and not r["goal"].success
 
 
 def _carry(loop: ThesisLoop, arrays: Any, win: np.ndarray, phase: bool) -> LoopCarry:
     c = loop.init(arrays, jnp.asarray(win))
-    return c._replace(fresh=jnp.asarray(False), phase=jnp.asarray(phase), grip=jnp.full(13, 600.0),
-                      last_hand=jnp.zeros(3), last_obj=jnp.zeros(3))
+    return c._replace(
+        fresh=jnp.asarray(False),
+        phase=jnp.asarray(phase),
+        grip=jnp.full(13, 600.0),
+        last_hand=jnp.zeros(3),
+        last_obj=jnp.zeros(3),
+    )
 
 
 def _obs(channels: float) -> Observation:
     z = jnp.zeros(3, jnp.float32)
     q = jnp.asarray([1.0, 0, 0, 0], jnp.float32)
-    return Observation(z, q, z, q, jnp.asarray(False), jnp.asarray(True), jnp.zeros(5, bool),
-                       jnp.full(13, channels, jnp.float32))
+    return Observation(
+        z, q, z, q, jnp.asarray(False), jnp.asarray(True), jnp.zeros(5, bool), jnp.full(13, channels, jnp.float32)
+    )
 
 
 def _with_event_bias(arrays: Any, net: str, bias: float) -> Any:
@@ -204,8 +218,11 @@ def test_reaching_closes_on_the_reach_nets_decision(trained):
     obs = _obs(100.0)._replace(held=jnp.asarray(False))
     cmd, c = act(_with_event_bias(arrays, "reach", -50.0), _carry(loop, arrays, win, False), obs)
     np.testing.assert_allclose(np.asarray(cmd.channels), 100.0) and not bool(c.close)
-    cmd, c = act(_with_event_bias(arrays, "reach", 50.0), _carry(loop, arrays, win, False),
-                 obs._replace(touch=jnp.asarray([True, False, False, False, False])))
+    cmd, c = act(
+        _with_event_bias(arrays, "reach", 50.0),
+        _carry(loop, arrays, win, False),
+        obs._replace(touch=jnp.asarray([True, False, False, False, False])),
+    )
     ch, grip = np.asarray(cmd.channels), np.asarray(arrays.grip)
     assert bool(c.close)
     np.testing.assert_allclose(ch[[0, 1, 10]], 100.0)  # the thumb touches: it stops
@@ -282,16 +299,18 @@ def test_dagger_labels_a_demos_own_states_with_its_next_rows(trained):
 
     s = next(q for q in load_sequences(trained / "cube", manip_frame="object") if q.grasp_row > 0 and len(q.manip) > 8)
     rows = np.concatenate([manip_prefix(s, "shifted"), s.manip])
-    wins = [rows[i - WINDOW:i] for i in range(WINDOW, WINDOW + 5)]
+    wins = [rows[i - WINDOW : i] for i in range(WINDOW, WINDOW + 5)]
     x, y, lab = label_rollout(wins, s, ahead=12)
     assert np.allclose(y, s.manip[1:6]) and x.shape == (5, WINDOW, 20) and lab.shape == (5,)
     path = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0], [0.1, 0, 0]])
     assert nearest_ahead(path, np.array([2.2, 0, 0]), 0, 12) == 2
-    assert nearest_ahead(path, np.array([0.1, 0, 0]), 2, 12) == 4 and nearest_ahead(path, np.array([0.1, 0, 0]), 1, 1) == 1
+    assert (
+        nearest_ahead(path, np.array([0.1, 0, 0]), 2, 12) == 4 and nearest_ahead(path, np.array([0.1, 0, 0]), 1, 1) == 1
+    )
     flipped = wins[0].copy()
     flipped[-1, QUAT] *= -1
     _, yf, _ = label_rollout([flipped], s, ahead=12)
-    assert np.allclose(yf[0, QUAT], -s.manip[1, QUAT]) and np.allclose(yf[0, :QUAT.start], s.manip[1, :QUAT.start])
+    assert np.allclose(yf[0, QUAT], -s.manip[1, QUAT]) and np.allclose(yf[0, : QUAT.start], s.manip[1, : QUAT.start])
 
 
 def test_dagger_planner_labels_lead_over_the_release_pose_then_down_and_let_go_there(trained):
@@ -368,7 +387,9 @@ def test_the_keypose_servo_blends_the_wrist_to_the_demos_event_pose_and_arrival_
     assert 0.05 < np.linalg.norm(key["pos"]) < 0.3  # the wrist stands off the cube's centre
     assert json.loads((trained / "run" / "model_manip.json").read_text())["keypose"]["demos"] == key["demos"]
     # the thesis' Unity VE flagged these grasps: no servo unless asked for (--keypose-imported)
-    assert key["imported"] and np.asarray(policy_arrays(load_policy(str(trained / "run"), str(trained / "cube"))).key_on).tolist() == [0, 0]
+    assert key["imported"] and np.asarray(
+        policy_arrays(load_policy(str(trained / "run"), str(trained / "cube"))).key_on
+    ).tolist() == [0, 0]
     policy = load_policy(str(trained / "run"), str(trained / "cube"), keypose_imported=True)
     loop, arrays = policy.loop, policy_arrays(policy)
     far, near = loop.keypose_far, loop.keypose_near
@@ -406,8 +427,10 @@ def test_the_keypose_servo_blends_the_wrist_to_the_demos_event_pose_and_arrival_
         if e["name"] not in names or d.grasp_row < 0:
             continue
         g = d.grasp_row
-        at = obs._replace(obj_pos=jnp.asarray(quat_rotate(turn40, d.object_pos[g]), jnp.float32),
-                          obj_quat=jnp.asarray(quat_mul(turn40, d.object_quat[g]), jnp.float32))
+        at = obs._replace(
+            obj_pos=jnp.asarray(quat_rotate(turn40, d.object_pos[g]), jnp.float32),
+            obj_quat=jnp.asarray(quat_mul(turn40, d.object_quat[g]), jnp.float32),
+        )
         kp_world = np.asarray(keypose(arrays, carry, at)[0])
         miss.append(np.linalg.norm(kp_world - quat_rotate(turn40, d.hand_pos[g])))
     assert len(miss) == key["demos"]
@@ -433,7 +456,9 @@ def test_the_keypose_servo_blends_the_wrist_to_the_demos_event_pose_and_arrival_
     rk = np.asarray(arrays.manip_key)
     world = tp + quat_rotate(tq, rk[:3])
     assert loop.manip_frame == "object"  # the default design: the release keypose is the held cube's
-    held = _obs(600.0)._replace(obj_pos=jnp.asarray(world, jnp.float32), hand_pos=jnp.asarray(world + 0.05, jnp.float32))
+    held = _obs(600.0)._replace(
+        obj_pos=jnp.asarray(world, jnp.float32), hand_pos=jnp.asarray(world + 0.05, jnp.float32)
+    )
     cm = _carry(loop, arrays, win, True)._replace(last_hand=held.hand_pos, last_obj=held.obj_pos)
     assert bool(act(m_no, cm, held)[1].release)
     away = held._replace(obj_pos=held.obj_pos + 0.02)

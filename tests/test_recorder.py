@@ -24,8 +24,9 @@ REPO = Path(__file__).resolve().parents[1]
 def synth_cube(tmp_path_factory):
     """Two synthetic cube demos through the emulator, with their glove scripts saved."""
     root = tmp_path_factory.mktemp("synth")
-    s = run_synth("cube_slot", 2, str(root / "ds"), haptic=True, seed=3, scripts_dir=str(root / "scripts"),
-                  progress=False)
+    s = run_synth(
+        "cube_slot", 2, str(root / "ds"), haptic=True, seed=3, scripts_dir=str(root / "scripts"), progress=False
+    )
     close_cached_links()
     return root, s
 
@@ -65,8 +66,9 @@ def test_disconnect_mid_demo_keeps_finished_demos_and_drops_the_partial(synth_cu
     out = str(tmp_path / "ds")
     first = run_session("cube_slot", f"emulate:{script}", out)
     assert first.demos_written == 1 and first.stopped_because == "done"
-    s = run_session("cube_slot", f"emulate:{script}", out, demos=2,
-                    emulator_faults=(Fault(0, "disconnect", at_ms=3000),))
+    s = run_session(
+        "cube_slot", f"emulate:{script}", out, demos=2, emulator_faults=(Fault(0, "disconnect", at_ms=3000),)
+    )
     assert s.stopped_because.startswith("glove lost") and s.demos_written == 0
     ds = Dataset(out)
     assert len(ds) == 1 and not ds.orphans()
@@ -76,9 +78,17 @@ def test_disconnect_mid_demo_keeps_finished_demos_and_drops_the_partial(synth_cu
 def test_silence_and_garbage_mid_session_are_survived(synth_cube, tmp_path):
     root, _ = synth_cube
     script = root / "scripts" / "script_00001.npz"
-    s = run_session("cube_slot", f"emulate:{script}", str(tmp_path / "ds"),
-                    emulator_faults=(Fault(0, "garbage", 300, at_ms=1000), Fault(0, "bad_checksum", at_ms=1200),
-                                     Fault(0, "truncate", at_ms=1400), Fault(0, "pause", 3.0, at_ms=2000)))
+    s = run_session(
+        "cube_slot",
+        f"emulate:{script}",
+        str(tmp_path / "ds"),
+        emulator_faults=(
+            Fault(0, "garbage", 300, at_ms=1000),
+            Fault(0, "bad_checksum", at_ms=1200),
+            Fault(0, "truncate", at_ms=1400),
+            Fault(0, "pause", 3.0, at_ms=2000),
+        ),
+    )
     assert s.stopped_because == "done" and s.demos_written == 1
     assert s.glove["corrupt"] >= 1 and s.glove["garbage_bytes"] > 0 and s.glove["silences"] >= 1
     direct = run_session("cube_slot", f"direct:{script}", str(tmp_path / "di"))
@@ -89,8 +99,13 @@ def test_silence_and_garbage_mid_session_are_survived(synth_cube, tmp_path):
 def test_kill_9_of_the_recorder_leaves_only_whole_demos(tmp_path):
     out = tmp_path / "ds"
     env = dict(os.environ, JAX_PLATFORMS="cpu")
-    p = subprocess.Popen([sys.executable, "-m", "record", "synth", "--task", "cube_slot", "-n", "50", "-o", str(out),
-                          "--json"], cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "record", "synth", "--task", "cube_slot", "-n", "50", "-o", str(out), "--json"],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         deadline = time.monotonic() + 240
         while time.monotonic() < deadline:

@@ -41,8 +41,10 @@ def test_weights_thumb_five_others_one():
     assert touch_weight(touch(T, L)) == 6
 
 
-@pytest.mark.parametrize("fingers,grasps", [((T,), False), ((I, M, R, L), False), ((T, I), True), ((T, L), True),
-                                            ((), False), ((T, I, M, R, L), True)])
+@pytest.mark.parametrize(
+    "fingers,grasps",
+    [((T,), False), ((I, M, R, L), False), ((T, I), True), ((T, L), True), ((), False), ((T, I, M, R, L), True)],
+)
 def test_grasp_needs_thumb_and_one_more(fingers, grasps):
     s, _, ev = step(initial_grasp_state(7), touch(*fingers), np.full(13, 500.0))
     assert bool(ev.grasped) == grasps == bool(s.held)
@@ -112,8 +114,9 @@ def test_a_fresh_grasp_state_welds_at_the_identity_pose():
 def test_weld_relpose_is_the_object_in_the_hand_frame():
     hand = (np.array([0.1, 0.2, 0.9]), np.array([np.cos(0.4), 0.0, 0.0, np.sin(0.4)]))
     obj = (np.array([0.15, 0.3, 0.8]), np.array([np.cos(0.1), np.sin(0.1), 0.0, 0.0]))
-    s, _, ev = update_grasp(initial_grasp_state(7), touch(T, I), np.zeros(13), np.zeros(7), JOINT_FINGERS,
-                            hand, obj, GraspRules(), np)
+    s, _, ev = update_grasp(
+        initial_grasp_state(7), touch(T, I), np.zeros(13), np.zeros(7), JOINT_FINGERS, hand, obj, GraspRules(), np
+    )
     rel = np.asarray(s.weld_relpose)
     np.testing.assert_allclose(hand[0] + quat_rotate(hand[1], rel[:3]), obj[0], atol=1e-12)
     np.testing.assert_allclose(quat_mul(hand[1], rel[3:]), obj[1], atol=1e-12)
@@ -142,8 +145,9 @@ def test_jax_rules_equal_numpy_rules_on_a_random_sequence():
 def test_rules_vmap_over_a_batch():
     batch = jax.tree.map(lambda x: jnp.stack([x, x]), initial_grasp_state(7, jnp))
     t = jnp.asarray(np.stack([touch(T), touch(T, M)]))
-    s, _, ev = jax.vmap(lambda s, t: update_grasp(s, t, jnp.zeros(13), jnp.zeros(7), JOINT_FINGERS, POSE, POSE,
-                                                  GraspRules(), jnp))(batch, t)
+    s, _, ev = jax.vmap(
+        lambda s, t: update_grasp(s, t, jnp.zeros(13), jnp.zeros(7), JOINT_FINGERS, POSE, POSE, GraspRules(), jnp)
+    )(batch, t)
     assert np.asarray(ev.grasped).tolist() == [False, True]
 
 
@@ -167,8 +171,9 @@ def test_numpy_fast_path_matches_full_rules():
     targets = glove_targets(scene, cmd)
     empty = (np.zeros((0, 2), dtype=np.int32), np.zeros(0))
     fast = rules_step(scene, state, cmd, targets, *empty, POSE, POSE, np.zeros(nj), np)
-    full = update_grasp(state, np.zeros(5, bool), cmd.channels, targets, scene.cmap.joint_fingers, POSE, POSE,
-                        scene.rules, np)
+    full = update_grasp(
+        state, np.zeros(5, bool), cmd.channels, targets, scene.cmap.joint_fingers, POSE, POSE, scene.rules, np
+    )
     for a, b in zip(fast[0], full[0]):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     np.testing.assert_array_equal(fast[1], full[1])

@@ -16,8 +16,13 @@ from mjx_scenes.scene import make_scene
 from mjx_scenes.tasks import TASK_NAMES, get_task
 
 ALL = list(itertools.product(TASK_NAMES, HAND_NAMES))
-SUPPORTED = {mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_CAPSULE,
-             mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_MESH}
+SUPPORTED = {
+    mujoco.mjtGeom.mjGEOM_PLANE,
+    mujoco.mjtGeom.mjGEOM_BOX,
+    mujoco.mjtGeom.mjGEOM_CAPSULE,
+    mujoco.mjtGeom.mjGEOM_SPHERE,
+    mujoco.mjtGeom.mjGEOM_MESH,
+}
 
 
 def _collides(m, a, b):
@@ -35,8 +40,14 @@ def test_scene_builds_with_names_keyframe_and_filtered_collisions(task, hand):
         assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site) >= 0
     assert m.key("home") is not None and m.ncam == 2
     obj = s.object_geom_mask
-    hand_geoms = np.isin(m.geom_bodyid, [b for b in range(m.nbody) if b != 0 and not obj[m.geom_bodyid == b].any()
-                                         and b not in (m.geom_bodyid[s.target_geom_mask])]) & (m.geom_contype > 0)
+    hand_geoms = np.isin(
+        m.geom_bodyid,
+        [
+            b
+            for b in range(m.nbody)
+            if b != 0 and not obj[m.geom_bodyid == b].any() and b not in (m.geom_bodyid[s.target_geom_mask])
+        ],
+    ) & (m.geom_contype > 0)
     env = (m.geom_bodyid == 0) | s.target_geom_mask
     for a in range(m.ngeom):
         assert int(m.geom_type[a]) in {int(g) for g in SUPPORTED}

@@ -94,7 +94,7 @@ def test_the_manip_net_can_learn_the_release_as_the_loop_meets_it(cube):
     s = seqs[0]
     h = held_until_release(s, 4)
     assert len(h.rows) == s.release_row + 4 and np.array_equal(h.rows[: s.release_row], s.rows[: s.release_row])
-    assert (h.rows[s.release_row:] == s.rows[s.release_row - 1]).all()
+    assert (h.rows[s.release_row :] == s.rows[s.release_row - 1]).all()
     x, y, ev = labelled_windows([h], "manip", "shifted")
     assert ev[-4:].tolist() == [1.0] * 4 and ev[:-4].sum() == 0
     np.testing.assert_array_equal(y[-1, POSE], x[-1, -1, POSE])  # stay where it is let go
@@ -116,13 +116,13 @@ def test_far_negatives_teach_the_event_head_where_and_leave_the_pose_unlabelled(
     x, y, ev = labelled_windows(seqs, "reach", "shifted")
     xn, yn, evn = far_negatives(x, y, ev, 3, (0.015, 0.06), np.random.default_rng(0))
     k = int(ev.sum())
-    assert k > 0 and len(xn) == len(x) + 3 * k and evn[len(x):].sum() == 0 and np.isnan(yn[len(x):]).all()
+    assert k > 0 and len(xn) == len(x) + 3 * k and evn[len(x) :].sum() == 0 and np.isnan(yn[len(x) :]).all()
     src = np.repeat(np.flatnonzero(ev > 0.5), 3)
-    shift = xn[len(x):, :, DELTA_P] - x[src][:, :, DELTA_P]
+    shift = xn[len(x) :, :, DELTA_P] - x[src][:, :, DELTA_P]
     assert np.allclose(shift, shift[:, :1])  # the whole window moves together
     r = np.linalg.norm(shift[:, 0], axis=1)
     assert r.min() >= 0.015 - 1e-9 and r.max() <= 0.06 + 1e-9
-    np.testing.assert_array_equal(np.delete(xn[len(x):], DELTA_P, axis=2), np.delete(x[src], DELTA_P, axis=2))
+    np.testing.assert_array_equal(np.delete(xn[len(x) :], DELTA_P, axis=2), np.delete(x[src], DELTA_P, axis=2))
     cfg = ModelConfig(hidden=8, event_head=True)
     raw = jnp.asarray(np.random.default_rng(1).normal(size=(2, N_OUT_EVENT)), jnp.float32)
     lab = jnp.asarray([[np.nan] * 20 + [0.0], [0.5] * 20 + [1.0]], jnp.float32)
@@ -151,11 +151,18 @@ def test_the_windows_before_an_event_can_weigh_more_and_the_trainer_uses_the_wei
     n_events = sum(int(labelled_windows([seqs[i]], "manip")[2].max()) for i in tr)
     assert (pd.train_weight == 4.0).sum() == 4 * n_events and len(pd.train_weight) == len(pd.x["train"])
     assert phase_data(seqs, parts, "manip", "shifted", True, True).train_weight is None
-    t = Trainer("manip", ModelConfig(hidden=8, event_head=True, residual=True), OptimConfig(batch_size=1024), pd, 0,
-                tmp_path, progress=False)
+    t = Trainer(
+        "manip",
+        ModelConfig(hidden=8, event_head=True, residual=True),
+        OptimConfig(batch_size=1024),
+        pd,
+        0,
+        tmp_path,
+        progress=False,
+    )
     order = np.arange(len(pd.x["train"]))
     _, _, w = next(t._batches(pd.x["train"], pd.y["train"], order, pd.train_weight))
-    np.testing.assert_array_equal(np.asarray(w)[:len(order)], pd.train_weight[:1024])
+    np.testing.assert_array_equal(np.asarray(w)[: len(order)], pd.train_weight[:1024])
 
 
 def test_scaler_is_fitted_on_the_training_demos_only(cube):
@@ -185,7 +192,9 @@ def test_a_trainer_fine_tunes_from_given_parameters_or_refuses_ones_that_do_not_
     tuned = again.valid_loss(start)
     assert tuned == pytest.approx(first.valid_loss(params)) and tuned < first.valid_loss(fresh)
     with pytest.raises(ValueError, match="do not fit"):
-        Trainer("reach", ModelConfig(hidden=16), opt, pd, 0, tmp_path / "d", progress=False, init_params=params).init_state()
+        Trainer(
+            "reach", ModelConfig(hidden=16), opt, pd, 0, tmp_path / "d", progress=False, init_params=params
+        ).init_state()
 
 
 @pytest.mark.parametrize("kind", MODEL_KINDS)
@@ -229,8 +238,9 @@ def test_an_ensemble_is_its_members_mean_and_each_member_trains_as_if_alone():
 
 
 def test_an_ensemble_trains_saves_and_reloads(cube, tmp_path):
-    s = run_experiment(str(cube), override(PRESETS["small"], TINY + ["model.members=2"]), str(tmp_path / "wd"),
-                       progress=False)
+    s = run_experiment(
+        str(cube), override(PRESETS["small"], TINY + ["model.members=2"]), str(tmp_path / "wd"), progress=False
+    )
     assert all(np.isfinite(r["best_valid_loss"]) for r in s["nets"].values())
     t = load_trained(tmp_path / "wd", "manip")
     assert t.model_cfg.members == 2 and jax.tree.leaves(t.params)[0].shape[0] == 2
@@ -253,8 +263,12 @@ def test_an_unknown_phase_start_is_refused_by_the_trainer_and_the_loop(tmp_path)
     with pytest.raises(ValueError, match="unknown phase-start strategy"):
         switch_window(jnp.zeros((WINDOW, 20)), jnp.ones(20), "shift", jnp)
     with pytest.raises(ValueError, match="unknown phase-start strategy"):
-        run_experiment(str(tmp_path / "no_data"), replace(PRESETS["small"], phase_start="shift"), str(tmp_path / "wd"),
-                       progress=False)
+        run_experiment(
+            str(tmp_path / "no_data"),
+            replace(PRESETS["small"], phase_start="shift"),
+            str(tmp_path / "wd"),
+            progress=False,
+        )
     assert not (tmp_path / "wd").exists()  # refused before anything is written
 
 
@@ -289,16 +303,21 @@ def test_experiment_trains_both_nets_and_reloads_them(tiny_run):
 def test_resume_after_kill_9_equals_an_uninterrupted_run(cube, tmp_path):
     ref, cut = tmp_path / "ref", tmp_path / "cut"
     subprocess.run(_train_cmd(cube, ref, "--set", "optim.max_epochs=6"), env=_env(), check=True, capture_output=True)
-    p = subprocess.Popen(_train_cmd(cube, cut, "--set", "optim.max_epochs=6"), env=_env(),
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    p = subprocess.Popen(
+        _train_cmd(cube, cut, "--set", "optim.max_epochs=6"),
+        env=_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline, log = time.monotonic() + 300, cut / "metrics_reach.jsonl"
     while time.monotonic() < deadline and (not log.exists() or len(log.read_text().splitlines()) < 2):
         time.sleep(0.05)
     p.send_signal(signal.SIGKILL)
     p.wait()
     assert not (cut / "summary.json").exists()
-    subprocess.run(_train_cmd(cube, cut, "--set", "optim.max_epochs=6", "--resume"), env=_env(), check=True,
-                   capture_output=True)
+    subprocess.run(
+        _train_cmd(cube, cut, "--set", "optim.max_epochs=6", "--resume"), env=_env(), check=True, capture_output=True
+    )
     for net in ("reach", "manip"):
         a, b = load_trained(ref, net).params, load_trained(cut, net).params
         for u, v in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
@@ -310,8 +329,13 @@ def test_resume_after_kill_9_equals_an_uninterrupted_run(cube, tmp_path):
 
 def test_four_virtual_devices_give_the_single_device_loss_curve(cube, tiny_run, tmp_path):
     one, four = tiny_run[0], tmp_path / "four"
-    r = subprocess.run(_train_cmd(cube, four), env=_env(XLA_FLAGS="--xla_force_host_platform_device_count=4"),
-                       check=True, capture_output=True, text=True)
+    r = subprocess.run(
+        _train_cmd(cube, four),
+        env=_env(XLA_FLAGS="--xla_force_host_platform_device_count=4"),
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     assert json.loads(r.stdout)["devices"] == 4
     for net in ("reach", "manip"):
         a, b = _metrics(one, net), _metrics(four, net)
@@ -328,12 +352,19 @@ def _free_port() -> int:
 def test_two_processes_train_one_model_together(cube, tiny_run, tmp_path):
     one, two = tiny_run[0], tmp_path / "two"
     port = _free_port()
-    procs = [subprocess.Popen(_train_cmd(cube, two, "--coordinator", f"localhost:{port}", "--num-processes", "2",
-                                         "--process-id", str(i)), env=_env(), stdout=subprocess.PIPE,
-                              stderr=subprocess.DEVNULL, text=True) for i in range(2)]
+    procs = [
+        subprocess.Popen(
+            _train_cmd(cube, two, "--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", str(i)),
+            env=_env(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
+        for i in range(2)
+    ]
     outs = [p.communicate(timeout=600)[0] for p in procs]
     assert all(p.returncode == 0 for p in procs)
-    s = json.loads(outs[0][outs[0].index("{\n"):])  # gloo logs its connections on stdout first
+    s = json.loads(outs[0][outs[0].index("{\n") :])  # gloo logs its connections on stdout first
     assert s["processes"] == 2 and s["devices"] == 2
     for net in ("reach", "manip"):
         a, b = _metrics(one, net), _metrics(two, net)
@@ -341,8 +372,21 @@ def test_two_processes_train_one_model_together(cube, tiny_run, tmp_path):
 
 
 def test_sweep_does_not_redo_a_finished_condition(cube, tmp_path):
-    cmd = [sys.executable, "-m", "train", "sweep", "--data", str(cube), "--configs", "small,mlp1", "--seeds", "0",
-           "--workdir", str(tmp_path), "--json"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "train",
+        "sweep",
+        "--data",
+        str(cube),
+        "--configs",
+        "small,mlp1",
+        "--seeds",
+        "0",
+        "--workdir",
+        str(tmp_path),
+        "--json",
+    ]
     for s in TINY:
         cmd += ["--set", s]
     r1 = json.loads(subprocess.run(cmd, env=_env(), check=True, capture_output=True, text=True).stdout)

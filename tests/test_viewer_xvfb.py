@@ -37,7 +37,7 @@ def read_xwd(data: bytes) -> np.ndarray:
     bpp = bits_per_pixel // 8
     start = header_size + 12 * ncolors
     rows = np.frombuffer(data, np.uint8, height * bytes_per_line, start).reshape(height, bytes_per_line)
-    px = rows[:, :width * bpp].reshape(height, width, bpp).astype(np.uint32)
+    px = rows[:, : width * bpp].reshape(height, width, bpp).astype(np.uint32)
     order = range(bpp) if byte_order == 0 else range(bpp - 1, -1, -1)  # 0: least significant byte first
     value = sum(px[..., i] << (8 * k) for k, i in enumerate(order))
     out = []
@@ -52,12 +52,18 @@ def display(tmp_path_factory):
     """A fresh Xvfb server on a display number it picks itself (-displayfd: no clash with another)."""
     missing = [f"{tool} (apt package {pkg})" for tool, pkg in TOOLS.items() if shutil.which(tool) is None]
     if missing:
-        pytest.fail("the viewer test needs " + ", ".join(missing) + ": apt-get install -y xvfb x11-apps xdotool"
-                    " (.ci/run installs them)")
+        pytest.fail(
+            "the viewer test needs " + ", ".join(missing) + ": apt-get install -y xvfb x11-apps xdotool"
+            " (.ci/run installs them)"
+        )
     log = tmp_path_factory.mktemp("xvfb") / "xvfb.log"
     read, write = os.pipe()
-    proc = subprocess.Popen(["Xvfb", "-displayfd", str(write), "-screen", "0", "1280x720x24", "-nolisten", "tcp"],
-                            pass_fds=(write,), stdout=log.open("w"), stderr=subprocess.STDOUT)
+    proc = subprocess.Popen(
+        ["Xvfb", "-displayfd", str(write), "-screen", "0", "1280x720x24", "-nolisten", "tcp"],
+        pass_fds=(write,),
+        stdout=log.open("w"),
+        stderr=subprocess.STDOUT,
+    )
     os.close(write)
     try:
         with os.fdopen(read) as f:
@@ -79,7 +85,7 @@ def _window_picture(env: dict, wid: str) -> np.ndarray:
     geo = dict(line.split("=") for line in _x(env, "xdotool", "getwindowgeometry", "--shell", wid).split())
     shot = subprocess.run(["xwd", "-root", "-silent"], env=env, capture_output=True, timeout=30, check=True).stdout
     x, y, w, h = (int(geo[k]) for k in ("X", "Y", "WIDTH", "HEIGHT"))
-    return read_xwd(shot)[y:y + h, x:x + w]
+    return read_xwd(shot)[y : y + h, x : x + w]
 
 
 def _skin(img: np.ndarray) -> np.ndarray:
@@ -100,15 +106,38 @@ def test_viewer_session_on_a_real_display_records_glove_and_keys_and_draws_the_s
     out, log = tmp_path / "ds", tmp_path / "session.log"
     with GloveEmulator(rate_hz=100) as emu:
         emu.push(_frame(0, 100.0))  # an open hand, streamed until the next frame
-        proc = subprocess.Popen([sys.executable, "-m", "record", "session", "--task", "cube_slot", "--glove", emu.port,
-                                 "--viewer", "-o", str(out), "--json"], cwd=REPO, env=env,
-                                stdout=subprocess.PIPE, stderr=log.open("w"), text=True)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "record",
+                "session",
+                "--task",
+                "cube_slot",
+                "--glove",
+                emu.port,
+                "--viewer",
+                "-o",
+                str(out),
+                "--json",
+            ],
+            cwd=REPO,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=log.open("w"),
+            text=True,
+        )
         try:
             wid, deadline = "", time.monotonic() + 120
             while not wid and time.monotonic() < deadline:
                 assert proc.poll() is None, f"the session ended early: {log.read_text()[-3000:]}"
-                r = subprocess.run(["xdotool", "search", "--onlyvisible", "--name", "MuJoCo"], env=env,
-                                   capture_output=True, text=True, timeout=30)
+                r = subprocess.run(
+                    ["xdotool", "search", "--onlyvisible", "--name", "MuJoCo"],
+                    env=env,
+                    capture_output=True,
+                    text=True,
+                    timeout=30,
+                )
                 wid = r.stdout.split()[0] if r.stdout.split() else ""
                 time.sleep(0.2)
             assert wid, "no viewer window appeared on the display"

@@ -1,8 +1,8 @@
 """`python -m train ...`: train the two-phase nets (or a baseline) on a dataset; sweeps.
 
-  python -m train --data DIR --config thesis --workdir W [--set model.hidden=128 ...] [--resume]
-  python -m train sweep --data DIR [--data DIR2 ...] --configs thesis,mlp1 --seeds 0,1 --workdir ROOT
-  multi-host: add --coordinator HOST:PORT --num-processes N --process-id I to every process
+python -m train --data DIR --config thesis --workdir W [--set model.hidden=128 ...] [--resume]
+python -m train sweep --data DIR [--data DIR2 ...] --configs thesis,mlp1 --seeds 0,1 --workdir ROOT
+multi-host: add --coordinator HOST:PORT --num-processes N --process-id I to every process
 """
 
 from __future__ import annotations
@@ -25,17 +25,21 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def _format(s: dict) -> str:
-    lines = [f"{s['data']}: {s['demos']} demos (train {s['split']['train']}, valid {s['split']['valid']},"
-             f" test {s['split']['test']}); {s['devices']} {s['backend']} device(s), {s['processes']} process(es);"
-             f" {s['seconds']} s",
-             f"{'net':6s}{'epochs':>7s}{'best':>6s}{'stopped':>11s}{'train MSE':>11s}{'valid MSE':>11s}{'test MSE':>10s}"
-             f"{'steps/s':>9s}{'time s':>8s}{'ch rmse':>9s}{'pos mm':>8s}{'rot deg':>8s}"]
+    lines = [
+        f"{s['data']}: {s['demos']} demos (train {s['split']['train']}, valid {s['split']['valid']},"
+        f" test {s['split']['test']}); {s['devices']} {s['backend']} device(s), {s['processes']} process(es);"
+        f" {s['seconds']} s",
+        f"{'net':6s}{'epochs':>7s}{'best':>6s}{'stopped':>11s}{'train MSE':>11s}{'valid MSE':>11s}{'test MSE':>10s}"
+        f"{'steps/s':>9s}{'time s':>8s}{'ch rmse':>9s}{'pos mm':>8s}{'rot deg':>8s}",
+    ]
     for name, r in s["nets"].items():
         e = r["one_step_test"]
-        lines.append(f"{name:6s}{r['epochs']:>7d}{r['best_epoch']:>6d}{r['stopped']:>11s}{r['final_train_loss']:>11.2e}"
-                     f"{r['best_valid_loss']:>11.2e}{r['test_loss']:>10.2e}{r['steps_per_s']:>9.1f}{r['seconds']:>8.1f}"
-                     f"{e.get('channels_rmse', float('nan')):>9.1f}{e.get('position_rmse_mm', float('nan')):>8.1f}"
-                     f"{e.get('rotation_mean_deg', float('nan')):>8.2f}")
+        lines.append(
+            f"{name:6s}{r['epochs']:>7d}{r['best_epoch']:>6d}{r['stopped']:>11s}{r['final_train_loss']:>11.2e}"
+            f"{r['best_valid_loss']:>11.2e}{r['test_loss']:>10.2e}{r['steps_per_s']:>9.1f}{r['seconds']:>8.1f}"
+            f"{e.get('channels_rmse', float('nan')):>9.1f}{e.get('position_rmse_mm', float('nan')):>8.1f}"
+            f"{e.get('rotation_mean_deg', float('nan')):>8.2f}"
+        )
     return "\n".join(lines)
 
 
@@ -48,8 +52,13 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument("--data", action="append", required=True)
         p.add_argument("--configs", default="thesis", help=f"comma-separated presets: {', '.join(sorted(PRESETS))}")
         p.add_argument("--seeds", type=int_list, default=[0], help="comma-separated seeds")
-        p.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2",
-                       help="sweep a config key over values (repeatable: the product is run)")
+        p.add_argument(
+            "--grid",
+            action="append",
+            default=[],
+            metavar="KEY=V1,V2",
+            help="sweep a config key over values (repeatable: the product is run)",
+        )
         p.add_argument("--workdir", required=True)
         _common(p)
         args = p.parse_args(argv[1:])
@@ -89,12 +98,15 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(out, indent=1, default=str))
         else:
             for r in rows:
-                nets = ", ".join(f"{n}: valid {v['best_valid_loss']:.2e} test {v['test_loss']:.2e}" for n, v in r["nets"].items())
+                nets = ", ".join(
+                    f"{n}: valid {v['best_valid_loss']:.2e} test {v['test_loss']:.2e}" for n, v in r["nets"].items()
+                )
                 print(f"{Path(r['data']).name:16s} {r['config']:12s} seed {r['seed']}: {nets}")
         return 0
 
-    p = argparse.ArgumentParser(prog="python -m train", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--data", required=True, help="a dataset folder (record's format)")
     p.add_argument("--config", default="thesis", choices=sorted(PRESETS))
     p.add_argument("--workdir", required=True)

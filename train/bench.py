@@ -41,15 +41,25 @@ def bench_steps(data: str, cfg, steps: int, workdir: Path) -> list[dict]:
         jax.block_until_ready(loss)
         compile_s = time.perf_counter() - t0
         t0 = time.perf_counter()
-        for b in batches[1:steps + 1]:
+        for b in batches[1 : steps + 1]:
             state, loss = t._step(state, *b)
         jax.block_until_ready(loss)
         dt = time.perf_counter() - t0
         epoch_steps = int(np.ceil(len(x) / t.batch))
-        rows.append(dict(data=Path(data).name, net=net, windows_train=int(len(x)), batch=t.batch,
-                         hidden=cfg.model.hidden, kind=cfg.model.kind, compile_s=round(compile_s, 2),
-                         steps_per_s=round(steps / dt, 2), windows_per_s=round(steps * t.batch / dt, 1),
-                         epoch_s_est=round(epoch_steps * dt / steps, 3)))
+        rows.append(
+            dict(
+                data=Path(data).name,
+                net=net,
+                windows_train=int(len(x)),
+                batch=t.batch,
+                hidden=cfg.model.hidden,
+                kind=cfg.model.kind,
+                compile_s=round(compile_s, 2),
+                steps_per_s=round(steps / dt, 2),
+                windows_per_s=round(steps * t.batch / dt, 1),
+                epoch_s_est=round(epoch_steps * dt / steps, 3),
+            )
+        )
     return rows
 
 
@@ -68,31 +78,61 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     cfg = override(PRESETS[args.config], args.set)
     dev = jax.devices()[0]
-    res = dict(backend=jax.default_backend(), device=str(getattr(dev, "device_kind", dev.platform)),
-               devices=jax.device_count(), config=args.config, resolved=asdict(cfg), steps=[], plateau=[])
+    res = dict(
+        backend=jax.default_backend(),
+        device=str(getattr(dev, "device_kind", dev.platform)),
+        devices=jax.device_count(),
+        config=args.config,
+        resolved=asdict(cfg),
+        steps=[],
+        plateau=[],
+    )
     for data in args.data:
         wd = Path(args.workdir) / Path(data).name
         res["steps"] += bench_steps(data, cfg, args.steps, wd / "steps")
         if args.to_plateau:
             s = run_experiment(data, cfg, str(wd / "plateau"), progress=False)
-            res["plateau"].append(dict(data=Path(data).name, seconds=s["seconds"], nets={
-                n: dict(epochs=r["epochs"], best_epoch=r["best_epoch"], seconds=r["seconds"], stopped=r["stopped"],
-                        train_mse=r["final_train_loss"], valid_mse=r["best_valid_loss"], test_mse=r["test_loss"],
-                        one_step_test=r["one_step_test"]) for n, r in s["nets"].items()}))
+            res["plateau"].append(
+                dict(
+                    data=Path(data).name,
+                    seconds=s["seconds"],
+                    nets={
+                        n: dict(
+                            epochs=r["epochs"],
+                            best_epoch=r["best_epoch"],
+                            seconds=r["seconds"],
+                            stopped=r["stopped"],
+                            train_mse=r["final_train_loss"],
+                            valid_mse=r["best_valid_loss"],
+                            test_mse=r["test_loss"],
+                            one_step_test=r["one_step_test"],
+                        )
+                        for n, r in s["nets"].items()
+                    },
+                )
+            )
         if args.out:
             Path(args.out).parent.mkdir(parents=True, exist_ok=True)
             Path(args.out).write_text(json.dumps(res, indent=1))
     if args.json:
         print(json.dumps(res, indent=1))
     else:
-        print(f"{res['device']} ({res['backend']}, {res['devices']} device(s)); config {args.config}, hidden {cfg.model.hidden}")
-        print(f"{'data':14s}{'net':7s}{'windows':>9s}{'batch':>7s}{'compile s':>11s}{'steps/s':>9s}{'windows/s':>11s}{'epoch s':>9s}")
+        print(
+            f"{res['device']} ({res['backend']}, {res['devices']} device(s)); config {args.config}, hidden {cfg.model.hidden}"
+        )
+        print(
+            f"{'data':14s}{'net':7s}{'windows':>9s}{'batch':>7s}{'compile s':>11s}{'steps/s':>9s}{'windows/s':>11s}{'epoch s':>9s}"
+        )
         for r in res["steps"]:
-            print(f"{r['data']:14s}{r['net']:7s}{r['windows_train']:>9d}{r['batch']:>7d}{r['compile_s']:>11.2f}"
-                  f"{r['steps_per_s']:>9.2f}{r['windows_per_s']:>11.1f}{r['epoch_s_est']:>9.3f}")
+            print(
+                f"{r['data']:14s}{r['net']:7s}{r['windows_train']:>9d}{r['batch']:>7d}{r['compile_s']:>11.2f}"
+                f"{r['steps_per_s']:>9.2f}{r['windows_per_s']:>11.1f}{r['epoch_s_est']:>9.3f}"
+            )
         for r in res["plateau"]:
-            nets = "; ".join(f"{n}: {v['epochs']} epochs ({v['stopped']}) {v['seconds']} s, valid {v['valid_mse']:.2e}"
-                             for n, v in r["nets"].items())
+            nets = "; ".join(
+                f"{n}: {v['epochs']} epochs ({v['stopped']}) {v['seconds']} s, valid {v['valid_mse']:.2e}"
+                for n, v in r["nets"].items()
+            )
             print(f"{r['data']}: both nets {r['seconds']} s — {nets}")
     return 0
 

@@ -46,7 +46,7 @@ class DemoSeq:
 
     @property
     def manip(self) -> np.ndarray:
-        return self.rows[:0] if self.grasp_row < 0 else self.rows[self.grasp_row:]
+        return self.rows[:0] if self.grasp_row < 0 else self.rows[self.grasp_row :]
 
 
 @dataclass(frozen=True)
@@ -79,8 +79,7 @@ class Scaler:
         return Scaler(np.asarray(d["lo"], np.float32), np.asarray(d["hi"], np.float32))
 
 
-def release_row_of(channels: np.ndarray, touch: np.ndarray, grasp_row: int,
-                   rules: GraspRules = GraspRules()) -> int:
+def release_row_of(channels: np.ndarray, touch: np.ndarray, grasp_row: int, rules: GraspRules = GraspRules()) -> int:
     """The first row at which the thesis' release rule holds: the channel sum of the fingers that
     touched at the grasp (all five where the data have no touch flags, as the thesis files) more
     than `release_drop` below its value at the grasp row. -1 if never (or never grasped)."""
@@ -134,15 +133,25 @@ class Keypose:
     imported: bool = False
 
     def to_json(self) -> dict[str, Any]:
-        return dict(pos=self.pos.tolist(), quat=self.quat.tolist(), spread_mm=round(self.spread_mm, 2), demos=self.demos,
-                    imported=self.imported)
+        return dict(
+            pos=self.pos.tolist(),
+            quat=self.quat.tolist(),
+            spread_mm=round(self.spread_mm, 2),
+            demos=self.demos,
+            imported=self.imported,
+        )
 
     @staticmethod
     def from_json(d: dict[str, Any] | None) -> Keypose | None:
         if not d:
             return None
-        return Keypose(np.asarray(d["pos"], np.float32), np.asarray(d["quat"], np.float32), float(d["spread_mm"]),
-                       int(d["demos"]), bool(d.get("imported", False)))
+        return Keypose(
+            np.asarray(d["pos"], np.float32),
+            np.asarray(d["quat"], np.float32),
+            float(d["spread_mm"]),
+            int(d["demos"]),
+            bool(d.get("imported", False)),
+        )
 
 
 def keyposes(path: str | Path, names: list[str], manip_frame: str = "hand") -> dict[str, Keypose | None]:
@@ -158,7 +167,9 @@ def keyposes(path: str | Path, names: list[str], manip_frame: str = "hand") -> d
         if g < 0:
             continue
         qo = d.object_quat[g]
-        grasp.append((quat_rotate(quat_conj(qo), d.hand_pos[g] - d.object_pos[g]), quat_mul(quat_conj(qo), d.hand_quat[g])))
+        grasp.append(
+            (quat_rotate(quat_conj(qo), d.hand_pos[g] - d.object_pos[g]), quat_mul(quat_conj(qo), d.hand_quat[g]))
+        )
         r = release_row_of(d.channels, d.touch, g)
         r = r if r >= 0 else len(d) - 1
         p, q = (d.object_pos[r], d.object_quat[r]) if manip_frame == "object" else (d.hand_pos[r], d.hand_quat[r])
@@ -171,14 +182,20 @@ def keyposes(path: str | Path, names: list[str], manip_frame: str = "hand") -> d
         pos = np.stack([e[0] for e in ev])
         m = pos.mean(0)
         spread = 1000.0 * float(np.sqrt(np.mean(np.sum((pos - m) ** 2, axis=1))))
-        return Keypose(m.astype(np.float32), quat_mean(np.stack([e[1] for e in ev])).astype(np.float32), spread, len(ev),
-                       ds.manifest.imported)
+        return Keypose(
+            m.astype(np.float32),
+            quat_mean(np.stack([e[1] for e in ev])).astype(np.float32),
+            spread,
+            len(ev),
+            ds.manifest.imported,
+        )
 
     return dict(reach=mean(grasp), manip=mean(release))
 
 
-def load_sequences(path: str | Path, convention: str = "thesis", successful_only: bool = True,
-                   manip_frame: str = "hand") -> list[DemoSeq]:
+def load_sequences(
+    path: str | Path, convention: str = "thesis", successful_only: bool = True, manip_frame: str = "hand"
+) -> list[DemoSeq]:
     """Every demo as its 20-value iterations (synthetic demos marked failed are left out)."""
     ds = Dataset(path)
     frames = ds.manifest.provenance.get("unity_frames")
@@ -186,9 +203,15 @@ def load_sequences(path: str | Path, convention: str = "thesis", successful_only
     for entry, demo in zip(ds.manifest.demos, ds):
         if successful_only and demo.info.get("success") is False:
             continue
-        out.append(DemoSeq(entry["name"], iteration(demo, convention, frames, manip_frame).astype(np.float64), demo.grasp_row,
-                           release_row_of(demo.channels, demo.touch, demo.grasp_row),
-                           closing_row_of(demo.channels, demo.grasp_row)))
+        out.append(
+            DemoSeq(
+                entry["name"],
+                iteration(demo, convention, frames, manip_frame).astype(np.float64),
+                demo.grasp_row,
+                release_row_of(demo.channels, demo.touch, demo.grasp_row),
+                closing_row_of(demo.channels, demo.grasp_row),
+            )
+        )
     return out
 
 
@@ -203,7 +226,7 @@ def split(n: int, n_test: int, n_valid: int, seed: int) -> tuple[np.ndarray, np.
     if n_test + n_valid >= n:
         raise ValueError(f"{n} demos cannot hold {n_test} test and {n_valid} validation demos")
     perm = np.random.default_rng(seed).permutation(n)
-    return np.sort(perm[n_test + n_valid:]), np.sort(perm[n_test:n_test + n_valid]), np.sort(perm[:n_test])
+    return np.sort(perm[n_test + n_valid :]), np.sort(perm[n_test : n_test + n_valid]), np.sort(perm[:n_test])
 
 
 def check_phase_start(strategy: str) -> None:
@@ -228,7 +251,7 @@ def manip_prefix(seq: DemoSeq, strategy: str) -> np.ndarray:
     """The 9 rows placed before the first manip row (see the module docstring)."""
     reach, manip = seq.reach, seq.manip
     check_phase_start(strategy)
-    pre = reach[-(WINDOW - 1):]
+    pre = reach[-(WINDOW - 1) :]
     if len(pre) == 0:
         pre = manip[:1]
     if len(pre) < WINDOW - 1:  # a very short reach: pad with its first row
@@ -255,8 +278,9 @@ def windows(seqs: list[DemoSeq], phase: str, strategy: str = "shifted") -> tuple
     return x, y
 
 
-def labelled_windows(seqs: list[DemoSeq], phase: str, strategy: str = "shifted",
-                     lead: int = 1, chunk: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def labelled_windows(
+    seqs: list[DemoSeq], phase: str, strategy: str = "shifted", lead: int = 1, chunk: int = 1
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """`windows` and (N,) event labels: 1 where the next row is at or past the phase's event (the
     reach: the final closing; the manip: the release). lead: the pose of the label is that of the
     row `lead` rows ahead (the phase's last row where it ends sooner); the channels stay the next row's.
@@ -272,7 +296,7 @@ def labelled_windows(seqs: list[DemoSeq], phase: str, strategy: str = "shifted",
         if len(rows) <= first:
             continue
         idx = np.arange(first, len(rows))
-        xs.append(np.stack([rows[i - WINDOW:i] for i in idx]))
+        xs.append(np.stack([rows[i - WINDOW : i] for i in idx]))
         y = rows[idx].copy()
         y[:, POSE] = rows[np.minimum(idx + lead - 1, len(rows) - 1)][:, POSE]
         ahead = [rows[np.minimum(idx + k, len(rows) - 1)][:, POSE] for k in range(1, chunk)]
@@ -282,7 +306,11 @@ def labelled_windows(seqs: list[DemoSeq], phase: str, strategy: str = "shifted",
         event = s.release_row if phase == "manip" else s.closing_row if phase == "reach" else -1
         ls.append(((event >= 0) & (demo_row >= event)).astype(np.float32))
     if not xs:
-        return np.zeros((0, WINDOW, N_FEATURES)), np.zeros((0, N_FEATURES + N_POSE * (chunk - 1))), np.zeros(0, np.float32)
+        return (
+            np.zeros((0, WINDOW, N_FEATURES)),
+            np.zeros((0, N_FEATURES + N_POSE * (chunk - 1))),
+            np.zeros(0, np.float32),
+        )
     return np.concatenate(xs), np.concatenate(ys), np.concatenate(ls)
 
 
@@ -357,7 +385,7 @@ def next_from_lead(out: Any, last: Any, lead: int, xp: Any = np) -> Any:
         return out
     # q and -q are one rotation: blend from the last row's quaternion on the prediction's side
     flip = xp.where(xp.sum(out[..., QUAT] * last[..., QUAT], axis=-1, keepdims=True) < 0, -1.0, 1.0)
-    last = xp.concatenate([last[..., :QUAT.start], last[..., QUAT] * flip], axis=-1)
+    last = xp.concatenate([last[..., : QUAT.start], last[..., QUAT] * flip], axis=-1)
     pose = xp.asarray(np.arange(N_FEATURES) >= N_CHANNELS)
     return xp.where(pose, last + (out - last) / lead, out)
 
@@ -404,8 +432,9 @@ def held_until_release(seq: DemoSeq, hold: int) -> DemoSeq:
     return DemoSeq(seq.name, rows, seq.grasp_row, seq.release_row, seq.closing_row)
 
 
-def far_negatives(x: np.ndarray, y: np.ndarray, events: np.ndarray, copies: int, radius: tuple[float, float],
-                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def far_negatives(
+    x: np.ndarray, y: np.ndarray, events: np.ndarray, copies: int, radius: tuple[float, float], rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Unscaled windows `x` (N, 10, 20), labels `y` (N, C) and event labels (N,) with, for each
     window labelled 1, `copies` copies moved as a whole by a random offset of `radius` (min, max) m in
     position: the same motion elsewhere, labelled 0, with no pose or channel label (NaN, which the
@@ -428,11 +457,21 @@ def far_negatives(x: np.ndarray, y: np.ndarray, events: np.ndarray, copies: int,
     return np.concatenate([x, xn]), np.concatenate([y, yn]), np.concatenate([events, np.zeros(len(src), events.dtype)])
 
 
-def phase_data(seqs: list[DemoSeq], parts: dict[str, np.ndarray], phase: str, strategy: str,
-               event_head: bool = False, residual: bool = False, lead: int = 1, chunk: int = 1,
-               release_hold: int = 0, negatives: int = 0,
-               negative_radius: tuple[float, float] = (0.015, 0.06), seed: int = 0,
-               approach: tuple[int, float] = (0, 1.0)) -> PhaseData:
+def phase_data(
+    seqs: list[DemoSeq],
+    parts: dict[str, np.ndarray],
+    phase: str,
+    strategy: str,
+    event_head: bool = False,
+    residual: bool = False,
+    lead: int = 1,
+    chunk: int = 1,
+    release_hold: int = 0,
+    negatives: int = 0,
+    negative_radius: tuple[float, float] = (0.015, 0.06),
+    seed: int = 0,
+    approach: tuple[int, float] = (0, 1.0),
+) -> PhaseData:
     """event_head: y gains a 21st column, the event label (unscaled 0/1). residual: y's 20
     values are the step from the window's last row, in units of the training steps' spread.
     lead: the label's pose is `lead` rows ahead (train.models.ModelConfig.lead). chunk: the poses of
@@ -449,8 +488,9 @@ def phase_data(seqs: list[DemoSeq], parts: dict[str, np.ndarray], phase: str, st
     for name, idx in parts.items():
         xi, yi, events[name] = labelled_windows([seqs[i] for i in idx], phase, strategy, lead, chunk)
         if name == "train" and event_head and negatives > 0:
-            xi, yi, events[name] = far_negatives(xi, yi, events[name], negatives, negative_radius,
-                                                 np.random.default_rng([seed, PHASE_SEED[phase]]))
+            xi, yi, events[name] = far_negatives(
+                xi, yi, events[name], negatives, negative_radius, np.random.default_rng([seed, PHASE_SEED[phase]])
+            )
         x[name] = sc.scale(xi).astype(np.float32)
         y[name] = sc.scale(yi[:, :N_FEATURES]).astype(np.float32)
         ahead[name] = ((yi[:, N_FEATURES:].reshape(len(yi), chunk - 1, N_POSE) - lo) / span).astype(np.float32)

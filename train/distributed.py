@@ -35,6 +35,8 @@ def key_value_store():
 
     client = getattr(getattr(_distributed, "global_state", None), "client", None)
     if client is None:
-        raise RuntimeError("no jax.distributed coordinator client: call jax.distributed.initialize first "
-                           "(or this jax version keeps it elsewhere)")
+        raise RuntimeError(
+            "no jax.distributed coordinator client: call jax.distributed.initialize first "
+            "(or this jax version keeps it elsewhere)"
+        )
     return client

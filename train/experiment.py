@@ -75,8 +75,20 @@ class ExperimentConfig:
 def net_phase_data(cfg: ExperimentConfig, seqs: list[DemoSeq], parts: dict[str, np.ndarray], net: str) -> PhaseData:
     """One net's training windows as its config says (the trainer's and eval.dagger's one recipe)."""
     m = net_model(cfg, net)
-    return phase_data(seqs, parts, net, cfg.phase_start, m.event_head, m.residual, m.lead, m.chunk, cfg.release_hold,
-                      cfg.event_negatives, seed=cfg.seed, approach=(cfg.approach_rows, cfg.approach_weight))
+    return phase_data(
+        seqs,
+        parts,
+        net,
+        cfg.phase_start,
+        m.event_head,
+        m.residual,
+        m.lead,
+        m.chunk,
+        cfg.release_hold,
+        cfg.event_negatives,
+        seed=cfg.seed,
+        approach=(cfg.approach_rows, cfg.approach_weight),
+    )
 
 
 def grounded(cfg: ExperimentConfig) -> ExperimentConfig:
@@ -86,9 +98,12 @@ def grounded(cfg: ExperimentConfig) -> ExperimentConfig:
     main job's cube demos, 5 seeds x 64 held-out spawns, 132/320 against 73/320). Each was measured
     in closed loop (benchmarks/results/closed_loop/)."""
     return dataclasses.replace(
-        cfg, manip_frame="object", approach_weight=5.0,
+        cfg,
+        manip_frame="object",
+        approach_weight=5.0,
         model=dataclasses.replace(cfg.model, event_head=True, residual=True, inputs="pose"),
-        optim=dataclasses.replace(cfg.optim, input_offset_noise=0.02, input_noise=0.005))
+        optim=dataclasses.replace(cfg.optim, input_offset_noise=0.02, input_noise=0.005),
+    )
 
 
 _SMALL = ExperimentConfig(model=ModelConfig(hidden=64), optim=OptimConfig(batch_size=128, max_epochs=100, patience=20))
@@ -142,12 +157,13 @@ def load_config(workdir: str | Path) -> ExperimentConfig:
     take their defaults)."""
     d = json.loads((Path(workdir) / "config.json").read_text())
     top = {f.name for f in dataclasses.fields(ExperimentConfig)} - {"model", "optim"}
-    return ExperimentConfig(model=ModelConfig(**d["model"]), optim=OptimConfig(**d["optim"]),
-                            **{k: v for k, v in d.items() if k in top})
+    return ExperimentConfig(
+        model=ModelConfig(**d["model"]), optim=OptimConfig(**d["optim"]), **{k: v for k, v in d.items() if k in top}
+    )
 
 
 def net_overrides(text: str) -> dict[str, list[str]]:
-    """"manip:history=3,lead=2;reach:hidden=32" -> {"manip": ["history=3", "lead=2"], "reach": [...]}."""
+    """ "manip:history=3,lead=2;reach:hidden=32" -> {"manip": ["history=3", "lead=2"], "reach": [...]}."""
     out: dict[str, list[str]] = {}
     for part in filter(None, (p.strip() for p in text.split(";"))):
         net, sep, sets = part.partition(":")
@@ -167,9 +183,12 @@ def _nets_named(text: str, what: str) -> list[str]:
 def net_model(cfg: ExperimentConfig, net: str) -> ModelConfig:
     """The model of one net (the event head is that of a phase: none for a net over whole demos)."""
     m = override(cfg.model, net_overrides(cfg.net_overrides).get(net, []))
-    return dataclasses.replace(m, event_head=m.event_head and net in ("reach", "manip"),
-                               residual=m.residual and net in _nets_named(cfg.residual_nets, "residual_nets"),
-                               chunk=m.chunk if net in _nets_named(cfg.chunk_nets, "chunk_nets") else 1)
+    return dataclasses.replace(
+        m,
+        event_head=m.event_head and net in ("reach", "manip"),
+        residual=m.residual and net in _nets_named(cfg.residual_nets, "residual_nets"),
+        chunk=m.chunk if net in _nets_named(cfg.chunk_nets, "chunk_nets") else 1,
+    )
 
 
 def _split_sizes(cfg: ExperimentConfig, n: int) -> tuple[int, int]:
@@ -193,13 +212,16 @@ def one_step_errors(pred: np.ndarray, true: np.ndarray) -> dict[str, float]:
         return {}
     q_p = pred[:, QUAT] / np.maximum(np.linalg.norm(pred[:, QUAT], axis=1, keepdims=True), 1e-9)
     dot = np.clip(np.abs(np.sum(q_p * true[:, QUAT], axis=1)), 0.0, 1.0)
-    return dict(channels_rmse=round(float(np.sqrt(np.mean((pred[:, CHANNELS] - true[:, CHANNELS]) ** 2))), 3),
-                position_rmse_mm=round(float(1000 * np.sqrt(np.mean((pred[:, DELTA_P] - true[:, DELTA_P]) ** 2))), 3),
-                rotation_mean_deg=round(float(np.degrees(2 * np.arccos(dot)).mean()), 3))
+    return dict(
+        channels_rmse=round(float(np.sqrt(np.mean((pred[:, CHANNELS] - true[:, CHANNELS]) ** 2))), 3),
+        position_rmse_mm=round(float(1000 * np.sqrt(np.mean((pred[:, DELTA_P] - true[:, DELTA_P]) ** 2))), 3),
+        rotation_mean_deg=round(float(np.degrees(2 * np.arccos(dot)).mean()), 3),
+    )
 
 
-def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool = False,
-                   progress: bool = True) -> dict[str, Any]:
+def run_experiment(
+    data: str, cfg: ExperimentConfig, workdir: str, resume: bool = False, progress: bool = True
+) -> dict[str, Any]:
     check_phase_start(cfg.phase_start)
     nets = ("reach", "manip") if cfg.phase_split else ("all",)
     if cfg.model.chunk < 1:
@@ -223,35 +245,59 @@ def run_experiment(data: str, cfg: ExperimentConfig, workdir: str, resume: bool 
         cfg_path.write_text(json.dumps(resolved, indent=1))
     seqs, parts = split_sequences(data, cfg)
     tr, va, te = parts["train"], parts["valid"], parts["test"]
-    out: dict[str, Any] = dict(data=str(data), workdir=str(wd), devices=jax.device_count(), processes=jax.process_count(),
-                               backend=jax.default_backend(), demos=len(seqs), split=dict(train=len(tr), valid=len(va), test=len(te)),
-                               test_demos=[seqs[i].name for i in te], valid_demos=[seqs[i].name for i in va],
-                               train_demos=[seqs[i].name for i in tr],
-                               config=asdict(cfg), nets={})
+    out: dict[str, Any] = dict(
+        data=str(data),
+        workdir=str(wd),
+        devices=jax.device_count(),
+        processes=jax.process_count(),
+        backend=jax.default_backend(),
+        demos=len(seqs),
+        split=dict(train=len(tr), valid=len(va), test=len(te)),
+        test_demos=[seqs[i].name for i in te],
+        valid_demos=[seqs[i].name for i in va],
+        train_demos=[seqs[i].name for i in tr],
+        config=asdict(cfg),
+        nets={},
+    )
     keys = keyposes(data, [seqs[i].name for i in tr], cfg.manip_frame)  # the grounded loop's keypose servo
     for net in nets:
         mcfg = net_model(cfg, net)
         if cfg.event_negatives and (mcfg.gmm_modes or not mcfg.event_head):
-            raise ValueError(f"event_negatives {cfg.event_negatives}: for nets with an event head and no mixture "
-                             f"output (the {net} net has gmm_modes={mcfg.gmm_modes}, event_head={mcfg.event_head})")
+            raise ValueError(
+                f"event_negatives {cfg.event_negatives}: for nets with an event head and no mixture "
+                f"output (the {net} net has gmm_modes={mcfg.gmm_modes}, event_head={mcfg.event_head})"
+            )
         pdata = net_phase_data(cfg, seqs, parts, net)
         trainer = Trainer(net, mcfg, cfg.optim, pdata, cfg.seed, wd, progress)
         params, res = trainer.fit(resume=resume)
         pred_fn = jax.jit(trainer.predict_fn())
         xt = pdata.x["test"]
-        pred = np.concatenate([np.asarray(pred_fn(params, jnp.asarray(xt[i:i + 4096]))) for i in range(0, len(xt), 4096)]) \
-            if len(xt) else np.zeros((0, N_FEATURES))
+        pred = (
+            np.concatenate(
+                [np.asarray(pred_fn(params, jnp.asarray(xt[i : i + 4096]))) for i in range(0, len(xt), 4096)]
+            )
+            if len(xt)
+            else np.zeros((0, N_FEATURES))
+        )
         pred = to_absolute(pred, xt, pdata.step_scale)
         yt = to_absolute(pdata.y["test"][:, :N_FEATURES], xt, pdata.step_scale)
         errs = one_step_errors(pdata.scaler.unscale(pred), pdata.scaler.unscale(yt))
         if len(xt):
             errs["mse_scaled"] = float(np.mean((pred - yt) ** 2))
         test_loss = trainer.valid_loss(params, "test")
-        meta = dict(net=net, model=asdict(mcfg), scaler=pdata.scaler.to_json(), convention=cfg.convention,
-                    step_scale=None if pdata.step_scale is None else pdata.step_scale.tolist(),
-                    grip_channels=grip_channels([seqs[i] for i in tr]).tolist(),
-                    keypose=None if keys.get(net) is None else keys[net].to_json(),  # an unsplit net ("all") has none
-                    phase_start=cfg.phase_start, data_fingerprint=fp, window=WINDOW, manip_frame=cfg.manip_frame)
+        meta = dict(
+            net=net,
+            model=asdict(mcfg),
+            scaler=pdata.scaler.to_json(),
+            convention=cfg.convention,
+            step_scale=None if pdata.step_scale is None else pdata.step_scale.tolist(),
+            grip_channels=grip_channels([seqs[i] for i in tr]).tolist(),
+            keypose=None if keys.get(net) is None else keys[net].to_json(),  # an unsplit net ("all") has none
+            phase_start=cfg.phase_start,
+            data_fingerprint=fp,
+            window=WINDOW,
+            manip_frame=cfg.manip_frame,
+        )
         if jax.process_index() == 0:
             (wd / f"model_{net}.json").write_text(json.dumps(meta, indent=1))
         r = asdict(res)
@@ -296,7 +342,15 @@ def load_trained(workdir: str | Path, net: str) -> TrainedNet:
     params = mgr.restore(mgr.latest_step(), args=ocp.args.StandardRestore(abstract))
     step = meta.get("step_scale")
     grip = meta.get("grip_channels")
-    return TrainedNet(net, mcfg, params, Scaler.from_json(meta["scaler"]), meta["convention"], meta["phase_start"],
-                      None if step is None else np.asarray(step, np.float32),
-                      None if grip is None else np.asarray(grip, np.float32), meta.get("manip_frame", "hand"),
-                      Keypose.from_json(meta.get("keypose")))
+    return TrainedNet(
+        net,
+        mcfg,
+        params,
+        Scaler.from_json(meta["scaler"]),
+        meta["convention"],
+        meta["phase_start"],
+        None if step is None else np.asarray(step, np.float32),
+        None if grip is None else np.asarray(grip, np.float32),
+        meta.get("manip_frame", "hand"),
+        Keypose.from_json(meta.get("keypose")),
+    )

@@ -63,8 +63,17 @@ def device_mesh() -> Mesh:
 class Trainer:
     """Trains one net on one PhaseData; state is a plain pytree so orbax saves and restores it."""
 
-    def __init__(self, net: str, model_cfg: ModelConfig, opt: OptimConfig, data: PhaseData, seed: int,
-                 workdir: Path, progress: bool = True, init_params: Any = None):
+    def __init__(
+        self,
+        net: str,
+        model_cfg: ModelConfig,
+        opt: OptimConfig,
+        data: PhaseData,
+        seed: int,
+        workdir: Path,
+        progress: bool = True,
+        init_params: Any = None,
+    ):
         """init_params: start from these parameters (fine-tuning, eval.dagger) instead of the seed's
         initialisation; the seed still orders the minibatches."""
         self.net, self.model_cfg, self.opt, self.data, self.seed = net, model_cfg, opt, data, seed
@@ -80,16 +89,19 @@ class Trainer:
         self._eval = jax.jit(self._eval_step)
 
     # ---- pure steps ----------------------------------------------------------------------
-    def _train_step(self, state: dict, x: jnp.ndarray, y: jnp.ndarray, w: jnp.ndarray,
-                    key: jnp.ndarray) -> tuple[dict, jnp.ndarray]:
+    def _train_step(
+        self, state: dict, x: jnp.ndarray, y: jnp.ndarray, w: jnp.ndarray, key: jnp.ndarray
+    ) -> tuple[dict, jnp.ndarray]:
         if self.opt.input_offset_noise > 0 or self.opt.input_noise > 0:
             k1, k2 = jax.random.split(key)
-            noise = (self.opt.input_offset_noise * jax.random.normal(k1, (x.shape[0], 1, x.shape[2]), x.dtype)
-                     + self.opt.input_noise * jax.random.normal(k2, x.shape, x.dtype))
+            noise = self.opt.input_offset_noise * jax.random.normal(
+                k1, (x.shape[0], 1, x.shape[2]), x.dtype
+            ) + self.opt.input_noise * jax.random.normal(k2, x.shape, x.dtype)
             x = x + noise
             if self.data.step_scale is not None:  # a residual label is the step from the (now noisy) last row
-                y = y + label_shift_of_last_row(noise[:, -1], self.data.step_scale, self.model_cfg.chunk,
-                                                self.model_cfg.event_head, jnp)
+                y = y + label_shift_of_last_row(
+                    noise[:, -1], self.data.step_scale, self.model_cfg.chunk, self.model_cfg.event_head, jnp
+                )
 
         def loss(params):
             per = per_example_loss(self.model_cfg, self.model.apply(params, x), y)
@@ -108,7 +120,8 @@ class Trainer:
         params = self.model.init(key, jnp.zeros((1, WINDOW, N_FEATURES), jnp.float32))
         if self.init_params is not None:
             if jax.tree.structure(self.init_params) != jax.tree.structure(params) or any(
-                    a.shape != b.shape for a, b in zip(jax.tree.leaves(self.init_params), jax.tree.leaves(params))):
+                a.shape != b.shape for a, b in zip(jax.tree.leaves(self.init_params), jax.tree.leaves(params))
+            ):
                 raise ValueError(f"{self.net}: the parameters to fine-tune from do not fit this net's architecture")
             params = jax.tree.map(jnp.asarray, self.init_params)
         return jax.device_put(dict(params=params, opt_state=self.tx.init(params)), self.repl)
@@ -116,24 +129,26 @@ class Trainer:
     @staticmethod
     def init_meta() -> dict:
         """Host-side bookkeeping, saved with the checkpoint (plain numpy: the same on every process)."""
-        return dict(epoch=np.asarray(0), best_loss=np.asarray(np.inf), best_epoch=np.asarray(-1), bad_epochs=np.asarray(0))
+        return dict(
+            epoch=np.asarray(0), best_loss=np.asarray(np.inf), best_epoch=np.asarray(-1), bad_epochs=np.asarray(0)
+        )
 
     def _put(self, a: np.ndarray) -> jax.Array:
         """A global batch from this process' rows of it (multi-host: each process holds its slice)."""
         n_proc, pid = jax.process_count(), jax.process_index()
         local = a.shape[0] // n_proc
-        return jax.make_array_from_process_local_data(self.shard, a[pid * local:(pid + 1) * local], a.shape)
+        return jax.make_array_from_process_local_data(self.shard, a[pid * local : (pid + 1) * local], a.shape)
 
     def _batches(self, x: np.ndarray, y: np.ndarray, order: np.ndarray, weight: np.ndarray | None = None):
         """weight: (N,) per window (the training windows' PhaseData.train_weight), else all 1."""
         b = self.batch
         for i in range(0, len(order), b):
-            idx = order[i:i + b]
+            idx = order[i : i + b]
             w = np.ones(b, np.float32)
             if weight is not None:
-                w[:len(idx)] = weight[idx]
+                w[: len(idx)] = weight[idx]
             if len(idx) < b:  # the last, partial batch: padded, padding weighted 0
-                w[len(idx):] = 0.0
+                w[len(idx) :] = 0.0
                 idx = np.concatenate([idx, np.zeros(b - len(idx), dtype=idx.dtype)])
             yield self._put(x[idx]), self._put(y[idx]), self._put(w)
 
@@ -141,7 +156,9 @@ class Trainer:
         x, y = self.data.x[split], self.data.y[split]
         if len(x) == 0:
             return float("nan")
-        total = sum(float(_host(self._eval(params, bx, by, bw))) for bx, by, bw in self._batches(x, y, np.arange(len(x))))
+        total = sum(
+            float(_host(self._eval(params, bx, by, bw))) for bx, by, bw in self._batches(x, y, np.arange(len(x)))
+        )
         return total / len(x)
 
     # ---- run -----------------------------------------------------------------------------
@@ -154,8 +171,10 @@ class Trainer:
         ck = (self.workdir / "checkpoints" / self.net).resolve()  # orbax wants absolute paths
         opts = ocp.CheckpointManagerOptions(max_to_keep=1, create=True, enable_async_checkpointing=False)
         # `last` keeps two steps: a resume whose newest step is damaged falls back to the one before
-        last = ocp.CheckpointManager(ck / "last", options=ocp.CheckpointManagerOptions(
-            max_to_keep=2, create=True, enable_async_checkpointing=False))
+        last = ocp.CheckpointManager(
+            ck / "last",
+            options=ocp.CheckpointManagerOptions(max_to_keep=2, create=True, enable_async_checkpointing=False),
+        )
         best = ocp.CheckpointManager(ck / "best", options=opts)
         state, meta = self.init_state(), self.init_meta()
         metrics_path = self.workdir / f"metrics_{self.net}.jsonl"
@@ -172,8 +191,13 @@ class Trainer:
         tb = _tensorboard(self.workdir / "tensorboard" / self.net)
         t0, steps0 = time.perf_counter(), 0
         stopped = "max_epochs"
-        bar = tqdm(total=self.opt.max_epochs, initial=int(meta["epoch"]), desc=f"train {self.net}", unit="epoch",
-                   disable=not self.progress or jax.process_index() != 0)
+        bar = tqdm(
+            total=self.opt.max_epochs,
+            initial=int(meta["epoch"]),
+            desc=f"train {self.net}",
+            unit="epoch",
+            disable=not self.progress or jax.process_index() != 0,
+        )
         while int(meta["epoch"]) < self.opt.max_epochs:
             if int(meta["bad_epochs"]) >= self.opt.patience:
                 stopped = "plateau"
@@ -190,15 +214,24 @@ class Trainer:
             train_loss = float(np.mean([_host(v) for v in losses]))
             vl = self.valid_loss(state["params"])
             improved = vl < float(meta["best_loss"]) - self.opt.min_delta
-            meta = dict(epoch=np.asarray(epoch + 1), best_loss=np.asarray(vl if improved else float(meta["best_loss"])),
-                        best_epoch=np.asarray(epoch if improved else int(meta["best_epoch"])),
-                        bad_epochs=np.asarray(0 if improved else int(meta["bad_epochs"]) + 1))
+            meta = dict(
+                epoch=np.asarray(epoch + 1),
+                best_loss=np.asarray(vl if improved else float(meta["best_loss"])),
+                best_epoch=np.asarray(epoch if improved else int(meta["best_epoch"])),
+                bad_epochs=np.asarray(0 if improved else int(meta["bad_epochs"]) + 1),
+            )
             last.save(epoch + 1, args=ocp.args.StandardSave(dict(train=state, meta=meta)))
             if improved:
                 best.save(epoch + 1, args=ocp.args.StandardSave(state["params"]))
             last.wait_until_finished()
             best.wait_until_finished()
-            rec = dict(net=self.net, epoch=epoch, train_loss=train_loss, valid_loss=vl, seconds=round(time.perf_counter() - te, 4))
+            rec = dict(
+                net=self.net,
+                epoch=epoch,
+                train_loss=train_loss,
+                valid_loss=vl,
+                seconds=round(time.perf_counter() - te, 4),
+            )
             history.append(rec)
             if jax.process_index() == 0:
                 with open(metrics_path, "a") as f:
@@ -217,11 +250,23 @@ class Trainer:
         try:
             best_params = best.restore(best.latest_step(), args=ocp.args.StandardRestore(state["params"]))
         except Exception as e:  # orbax raises JSON, OSError, ValueError, ... on a damaged step
-            raise ValueError(f"{best.directory / str(best.latest_step())}: damaged checkpoint ({_problem(e)});"
-                             f" delete {ck} to train the {self.net!r} net from scratch") from None
-        res = NetResult(self.net, int(meta["epoch"]), int(meta["best_epoch"]), float(meta["best_loss"]),
-                        history[-1]["train_loss"] if history else float("nan"), stopped, round(seconds, 2), steps0,
-                        round(steps0 / max(seconds, 1e-9), 2), int(len(x)), history)
+            raise ValueError(
+                f"{best.directory / str(best.latest_step())}: damaged checkpoint ({_problem(e)});"
+                f" delete {ck} to train the {self.net!r} net from scratch"
+            ) from None
+        res = NetResult(
+            self.net,
+            int(meta["epoch"]),
+            int(meta["best_epoch"]),
+            float(meta["best_loss"]),
+            history[-1]["train_loss"] if history else float("nan"),
+            stopped,
+            round(seconds, 2),
+            steps0,
+            round(steps0 / max(seconds, 1e-9), 2),
+            int(len(x)),
+            history,
+        )
         return best_params, res
 
     def predict_fn(self):
@@ -259,11 +304,16 @@ def restore_last(last: ocp.CheckpointManager, target: dict) -> dict:
                         aside = aside.with_name(aside.name + "-again")
                     (root / str(bad)).rename(aside)
             last.reload()
-            print(f"warning: resuming from the intact step {step} ({path}); the damaged steps are kept"
-                  f" beside it ({root.parent}/last-*-damaged)", file=sys.stderr)
+            print(
+                f"warning: resuming from the intact step {step} ({path}); the damaged steps are kept"
+                f" beside it ({root.parent}/last-*-damaged)",
+                file=sys.stderr,
+            )
         return restored
-    raise ValueError(f"{last.directory}: no intact checkpoint to resume from ({'; '.join(damaged)});"
-                     f" delete {last.directory.parent} to train this net from scratch")
+    raise ValueError(
+        f"{last.directory}: no intact checkpoint to resume from ({'; '.join(damaged)});"
+        f" delete {last.directory.parent} to train this net from scratch"
+    )
 
 
 def _host(x: jax.Array) -> np.ndarray:
@@ -277,4 +327,3 @@ def _tensorboard(path: Path):
     from tensorboardX import SummaryWriter
 
     return SummaryWriter(str(path))
-

@@ -82,7 +82,7 @@ def visible(x: jnp.ndarray, inputs: str, history: int) -> jnp.ndarray:
         raise ValueError(f"model history {history}: must be 1..{x.shape[1]} rows")
     if history < x.shape[1]:
         n = x.shape[1] - history
-        old = jnp.broadcast_to(h[:, n:n + 1], (h.shape[0], n, h.shape[2]))
+        old = jnp.broadcast_to(h[:, n : n + 1], (h.shape[0], n, h.shape[2]))
         h = jnp.concatenate([old, h[:, -history:]], axis=1)
     return h
 
@@ -126,7 +126,7 @@ class MLPNet(nn.Module):
 
     @nn.compact
     def __call__(self, x: jnp.ndarray) -> jnp.ndarray:
-        h = visible(x, self.inputs, self.history)[:, -self.last:].reshape(x.shape[0], -1)
+        h = visible(x, self.inputs, self.history)[:, -self.last :].reshape(x.shape[0], -1)
         for i in range(self.layers):
             h = nn.relu(nn.Dense(self.hidden, name=f"dense{i}")(h))
         return nn.Dense(self.out, name="head")(h)
@@ -145,8 +145,17 @@ def build(cfg: ModelConfig) -> nn.Module:
     if cfg.kind in ("thesis_lstm", "bc_rnn"):
         cls, kw = LSTMNet, dict(hidden=cfg.hidden, layers=cfg.layers, out=out, inputs=cfg.inputs, history=cfg.history)
     elif cfg.kind in ("mlp1", "mlp5"):
-        cls, kw = MLPNet, dict(hidden=cfg.hidden, layers=cfg.layers, last=1 if cfg.kind == "mlp1" else 5, out=out,
-                               inputs=cfg.inputs, history=cfg.history)
+        cls, kw = (
+            MLPNet,
+            dict(
+                hidden=cfg.hidden,
+                layers=cfg.layers,
+                last=1 if cfg.kind == "mlp1" else 5,
+                out=out,
+                inputs=cfg.inputs,
+                history=cfg.history,
+            ),
+        )
     else:
         raise ValueError(f"unknown model kind {cfg.kind!r}; choose one of {', '.join(MODEL_KINDS)}")
     if cfg.members < 1:
@@ -154,37 +163,40 @@ def build(cfg: ModelConfig) -> nn.Module:
     if cfg.members == 1:
         return cls(**kw)
     # (B, members, out): each member its own parameters (leading axis), the same window in
-    return nn.vmap(cls, variable_axes={"params": 0}, split_rngs={"params": True}, in_axes=None, out_axes=1,
-                   axis_size=cfg.members)(**kw)
+    return nn.vmap(
+        cls, variable_axes={"params": 0}, split_rngs={"params": True}, in_axes=None, out_axes=1, axis_size=cfg.members
+    )(**kw)
 
 
 def _over_members(fn):
     """A function of one net's (B, out) output, applied to each member of an ensemble's (B, members,
     out) and averaged: the ensemble's prediction, event logit and loss (a sum of the members' own
     losses, so each member is trained as if alone)."""
+
     @functools.wraps(fn)
     def wrapped(cfg: ModelConfig, raw: jnp.ndarray, *args):
         if cfg.members == 1:
             return fn(cfg, raw, *args)
         return jnp.mean(jax.vmap(lambda r: fn(cfg, r, *args), in_axes=1)(raw), axis=0)
+
     return wrapped
 
 
 def gmm_parts(raw: jnp.ndarray, cfg: ModelConfig) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
     k = cfg.gmm_modes
     mu = raw[:, : k * N_FEATURES].reshape(-1, k, N_FEATURES)
-    std = jax.nn.softplus(raw[:, k * N_FEATURES: 2 * k * N_FEATURES].reshape(-1, k, N_FEATURES)) + cfg.min_std
-    logits = raw[:, 2 * k * N_FEATURES:]
+    std = jax.nn.softplus(raw[:, k * N_FEATURES : 2 * k * N_FEATURES].reshape(-1, k, N_FEATURES)) + cfg.min_std
+    logits = raw[:, 2 * k * N_FEATURES :]
     return mu, std, logits
 
 
 def _iteration_part(cfg: ModelConfig, raw: jnp.ndarray) -> jnp.ndarray:
-    return raw[:, :_n_iteration(cfg)]
+    return raw[:, : _n_iteration(cfg)]
 
 
 def _chunk_part(cfg: ModelConfig, raw: jnp.ndarray) -> jnp.ndarray:
     start = _n_iteration(cfg) + int(cfg.event_head)
-    return raw[:, start:start + N_POSE * (cfg.chunk - 1)].reshape(raw.shape[0], cfg.chunk - 1, N_POSE)
+    return raw[:, start : start + N_POSE * (cfg.chunk - 1)].reshape(raw.shape[0], cfg.chunk - 1, N_POSE)
 
 
 @_over_members
@@ -221,7 +233,7 @@ def per_example_loss(cfg: ModelConfig, raw: jnp.ndarray, y: jnp.ndarray) -> jnp.
         # NaN: a value without a label (train.data.far_negatives: only the event is labelled)
         known = ~jnp.isnan(target)
         err = jnp.where(known, it - jnp.where(known, target, 0.0), 0.0)
-        loss = jnp.sum(err ** 2, axis=-1) / jnp.maximum(jnp.sum(known, axis=-1), 1)
+        loss = jnp.sum(err**2, axis=-1) / jnp.maximum(jnp.sum(known, axis=-1), 1)
     else:
         mu, std, logits = gmm_parts(it, cfg)
         logp = -0.5 * (((target[:, None] - mu) / std) ** 2 + 2 * jnp.log(std) + jnp.log(2 * jnp.pi)).sum(-1)
@@ -231,8 +243,8 @@ def per_example_loss(cfg: ModelConfig, raw: jnp.ndarray, y: jnp.ndarray) -> jnp.
         bce = jnp.maximum(z, 0) - z * lab + jnp.log1p(jnp.exp(-jnp.abs(z)))
         loss = loss + cfg.event_weight * bce
     if cfg.chunk > 1:  # the chunk's later poses, each at one step's scale: as much weight as the next row
-        ahead = y[:, N_FEATURES + int(cfg.event_head):]
+        ahead = y[:, N_FEATURES + int(cfg.event_head) :]
         known = ~jnp.isnan(ahead)  # NaN: no chunk label (eval.dagger's windows label one step)
         err = jnp.where(known, _chunk_part(cfg, raw).reshape(ahead.shape) - jnp.where(known, ahead, 0.0), 0.0)
-        loss = loss + jnp.sum(err ** 2, axis=-1) / jnp.maximum(jnp.sum(known, axis=-1), 1)
+        loss = loss + jnp.sum(err**2, axis=-1) / jnp.maximum(jnp.sum(known, axis=-1), 1)
     return loss
