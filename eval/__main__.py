@@ -7,7 +7,7 @@ python -m eval reproduce --workdir RUN [--data DATA] [--n 64] [--batch 64] [--ho
                          [--wrist-max-speed 1] [--wrist-max-turn 360] [--out DIR] [--render 0]
                          [--cpu-reference 0] [--json]
     defaults shown (eval.run.EvalConfig's); --horizon 0: 1.2 x the dataset's longest demo;
-    --wrist-max-turn in deg/s (the scene's rad/s is converted in eval.run.eval_scene)
+    --wrist-max-turn in deg/s, as EvalConfig.wrist_max_turn_deg and SceneConfig.wrist_max_turn_deg
 
 python -m eval sweep --run [LABEL=]RUN[@DATA] [--run ...] [--yaw 0] [--seeds 0]
                      [--n 64] [--batch 64] --out DIR [--finished-only] [--json]

@@ -97,9 +97,8 @@ def auto_horizon(data: str) -> int:
 
 def eval_scene(task: str, hand: str, cfg: EvalConfig) -> Scene:
     """The scene reproductions run in: the recorder's, with the evaluator's wrist speed limits and
-    solver settings. The one place the turn limit changes unit: the evaluator's deg/s
-    (EvalConfig.wrist_max_turn_deg, --wrist-max-turn) -> the scene's rad/s
-    (SceneConfig.wrist_max_angular_speed). The limits are controller settings: scenes that differ only
+    solver settings (the turn limit in deg/s, as the scene's SceneConfig.wrist_max_turn_deg and the CLI's
+    --wrist-max-turn). The limits are controller settings: scenes that differ only
     in them share one MjModel (builder.CONTROLLER_FIELDS), not one compiled program (reproduction_for)."""
     if not (cfg.wrist_max_speed > 0 and cfg.wrist_max_turn_deg > 0):  # also catches NaN
         raise ValueError(
@@ -117,7 +116,7 @@ def eval_scene(task: str, hand: str, cfg: EvalConfig) -> Scene:
         hand,
         SceneConfig(
             wrist_max_speed=float(cfg.wrist_max_speed),
-            wrist_max_angular_speed=float(np.radians(cfg.wrist_max_turn_deg)),
+            wrist_max_turn_deg=float(cfg.wrist_max_turn_deg),
             timestep=float(cfg.timestep),
             iterations=int(cfg.solver_iterations),
             ls_iterations=int(cfg.ls_iterations),

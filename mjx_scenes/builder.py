@@ -30,7 +30,7 @@ WRIST_MODES = ("mocap", "joints")
 PRISM_SIDES = 20
 # Controller settings: control.py reads them every control step; the MjModel does not depend on them,
 # so `build_model` leaves them out of its cache key (a new wrist limit reuses the compiled model).
-CONTROLLER_FIELDS = ("wrist_max_speed", "wrist_max_angular_speed", "carry")
+CONTROLLER_FIELDS = ("wrist_max_speed", "wrist_max_turn_deg", "carry")
 CARRY_MODES = ("kinematic", "weld")
 
 
@@ -55,11 +55,11 @@ class SceneConfig:
     # moves from the last command towards the new one at no more than these speeds
     # (control.wrist_waypoint). inf (the default: the recorder, human-demo replays) snaps it there at
     # the period's start, as the thesis' replay set the hand's pose; the evaluator limits them
-    # (eval.run.EvalConfig), since a policy may command steps no human made. Units are SI here, as
-    # everywhere in mjx_scenes; the evaluator's turn limit is in deg/s (EvalConfig.wrist_max_turn_deg,
-    # --wrist-max-turn), converted once, in eval.run.eval_scene.
+    # (eval.run.EvalConfig), since a policy may command steps no human made. The turn limit has one
+    # name and unit end to end: wrist_max_turn_deg here, in EvalConfig and as --wrist-max-turn, deg/s
+    # (control.wrist_waypoint converts it to radians where it integrates).
     wrist_max_speed: float = float("inf")  # m/s
-    wrist_max_angular_speed: float = float("inf")  # rad/s
+    wrist_max_turn_deg: float = float("inf")  # deg/s
     grasp_weld_solref: tuple[float, float] = (0.01, 1.0)
     # How a held object follows the hand (CARRY_MODES). "kinematic": every substep it is put at the hand
     # pose times the grasp's relpose with zero velocity, so nothing pushes or tilts it while held and it

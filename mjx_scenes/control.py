@@ -7,6 +7,8 @@ world wrist pose and 13 glove channels. Everything here is a pure function of ar
 
 from __future__ import annotations
 
+import math
+
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -56,7 +58,7 @@ def wrist_rate_limited(scene: Scene) -> bool:
     """Whether control steps move the wrist target gradually (mocap mode with a finite speed limit);
     joints mode's wrist servos are compliant already, and infinite limits snap."""
     c = scene.config
-    return scene.mocap_id >= 0 and not (np.isinf(c.wrist_max_speed) and np.isinf(c.wrist_max_angular_speed))
+    return scene.mocap_id >= 0 and not (np.isinf(c.wrist_max_speed) and np.isinf(c.wrist_max_turn_deg))
 
 
 def wrist_waypoint(
@@ -65,12 +67,12 @@ def wrist_waypoint(
     command: Command,
     elapsed: Any,
     max_speed: float,
-    max_angular_speed: float,
+    max_turn_deg: float,
     xp: Any = np,
 ) -> Command:
     """The wrist target `elapsed` seconds into a control period: from where the last period left the
     target, straight towards the command at no more than `max_speed` (m/s) and, along the short arc
-    (slerp), `max_angular_speed` (rad/s); the command itself once it is reached.
+    (slerp), `max_turn_deg` (deg/s); the command itself once it is reached.
 
     The thesis set the hand's pose once per 0.2 s iteration (a teleport, harmless with kinematic
     fingers). Here the hand is a body with contacts: a stiff weld snapping to a new target moves it
@@ -83,7 +85,7 @@ def wrist_waypoint(
     f_pos = max_speed * elapsed / xp.maximum(dist, 1e-9)
     pos = xp.where(f_pos >= 1.0, command.wrist_pos, start_pos + xp.minimum(f_pos, 1.0) * delta)  # exact once reached
     angle = quat_angle(quat_mul(quat_conj(start_quat, xp), command.wrist_quat, xp), xp)
-    f_rot = max_angular_speed * elapsed / xp.maximum(angle, 1e-9)
+    f_rot = math.radians(max_turn_deg) * elapsed / xp.maximum(angle, 1e-9)
     quat = xp.where(
         f_rot >= 1.0, command.wrist_quat, quat_slerp(start_quat, command.wrist_quat, xp.minimum(f_rot, 1.0), xp)
     )

@@ -140,9 +140,7 @@ class CpuSim:
             if self.numerical_failure:
                 break
             if limited:  # once the waypoint is the command it stays so (elapsed only grows): no need to ask again
-                cmd = wrist_waypoint(
-                    *start, command, (k + 1) * dt, cfg.wrist_max_speed, cfg.wrist_max_angular_speed, np
-                )
+                cmd = wrist_waypoint(*start, command, (k + 1) * dt, cfg.wrist_max_speed, cfg.wrist_max_turn_deg, np)
                 if np.array_equal(cmd.wrist_pos, command.wrist_pos) and np.array_equal(
                     cmd.wrist_quat, command.wrist_quat
                 ):

@@ -191,7 +191,7 @@ class MjxSim:
         def body(carry, k):
             env, grasped, released = carry
             cmd = (
-                wrist_waypoint(*start, command, (k + 1) * dt, cfg.wrist_max_speed, cfg.wrist_max_angular_speed, jnp)
+                wrist_waypoint(*start, command, (k + 1) * dt, cfg.wrist_max_speed, cfg.wrist_max_turn_deg, jnp)
                 if limited
                 else command
             )

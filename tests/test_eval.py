@@ -151,7 +151,7 @@ def test_wrist_limits_reach_the_scene_and_get_their_own_program(trained):
     from eval.run import eval_scene, reproduction_for
 
     limited = eval_scene("cube_slot", "skeletal", CFG)
-    assert limited.config.wrist_max_speed == 1.0 and limited.config.wrist_max_angular_speed == pytest.approx(2 * np.pi)
+    assert limited.config.wrist_max_speed == 1.0 and limited.config.wrist_max_turn_deg == 360.0
     snapped = eval_scene(
         "cube_slot", "skeletal", replace(CFG, wrist_max_speed=float("inf"), wrist_max_turn_deg=float("inf"))
     )

@@ -90,7 +90,7 @@ def test_a_new_wrist_limit_reuses_the_compiled_model():
     its own compiled MJX program, eval.run.reproduction_for) but the very same MjModel; a model
     setting (the timestep) builds a new one."""
     base = make_scene("cube_slot", "skeletal")
-    limited = make_scene("cube_slot", "skeletal", SceneConfig(wrist_max_speed=0.5, wrist_max_angular_speed=1.0))
+    limited = make_scene("cube_slot", "skeletal", SceneConfig(wrist_max_speed=0.5, wrist_max_turn_deg=57.0))
     assert limited.model is base.model
     assert limited is not base and limited.config != base.config
     assert wrist_rate_limited(limited) and not wrist_rate_limited(base)
@@ -169,10 +169,10 @@ def test_wrist_waypoint_follows_the_command_at_bounded_speed_on_the_short_arc():
 
     p0, q0 = np.zeros(3), yaw_quat(0.0)
     cmd = Command(np.array([0.16, 0.0, -0.12]), -yaw_quat(np.deg2rad(90.0)), np.zeros(13))  # 0.2 m; -q: same turn
-    mid = wrist_waypoint(p0, q0, cmd, 0.1, 1.0, np.pi / 4)
+    mid = wrist_waypoint(p0, q0, cmd, 0.1, 1.0, 45.0)  # deg/s
     np.testing.assert_allclose(mid.wrist_pos, [0.08, 0.0, -0.06])  # 0.1 m after 0.1 s at 1 m/s
     np.testing.assert_allclose(mid.wrist_quat, yaw_quat(np.deg2rad(4.5)), atol=1e-12)  # 45 deg/s x 0.1 s
-    end = wrist_waypoint(p0, q0, cmd, 0.3, 1.0, 2 * np.pi)  # 0.3 m and 108 deg: both reached
+    end = wrist_waypoint(p0, q0, cmd, 0.3, 1.0, 360.0)  # 0.3 m and 108 deg: both reached
     np.testing.assert_array_equal(end.wrist_pos, cmd.wrist_pos)  # reached, and held there
     np.testing.assert_array_equal(end.wrist_quat, cmd.wrist_quat)  # the command itself, once reached
     snap = wrist_waypoint(p0, q0, cmd, 0.005, float("inf"), float("inf"))
