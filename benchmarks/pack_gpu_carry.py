@@ -2,8 +2,11 @@
 (`run/<name>/<variant>/`, `data/<name>/` holding the manifest and the test demos only), for a GPU call
 that only evaluates: the nets are trained here and the call carries ~1 MB a run.
 
-    python benchmarks/pack_gpu_carry.py --run hammer_shelf=RUN@DATA [--run NAME=RUN@DATA ...]
+    python benchmarks/pack_gpu_carry.py --run hammer_shelf=RUN@DATA [--run NAME[/VARIANT]=RUN@DATA ...]
         [--variant small200] [--out .gpu_carry/cl.tar]
+
+Each run must have been trained on DATA (its config.json's data fingerprint), and every held-out demo it
+names must be in DATA: both are checked here, not found out on the GPU.
 """
 
 from __future__ import annotations
@@ -19,31 +22,50 @@ from pathlib import Path
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--run", action="append", required=True, metavar="NAME=RUN@DATA")
+    p.add_argument("--run", action="append", required=True, metavar="NAME[/VARIANT]=RUN@DATA")
     p.add_argument("--variant", default="small200", help="the run's folder name under run/<name>/")
     p.add_argument("--out", default=".gpu_carry/cl.tar")
     args = p.parse_args()
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from train.data import fingerprint
+
+    names = [s.partition("=")[0].split("/")[0] for s in args.run]
+    if len(set(names)) != len(names):
+        p.error(f"--run: a NAME twice in {names}")
     with tempfile.TemporaryDirectory() as tmp:
         w = Path(tmp)
         for spec in args.run:
-            name, sep, rest = spec.partition("=")
+            key, sep, rest = spec.partition("=")
             run, at, data = rest.partition("@")
+            name, _, variant = key.partition("/")
             if not (sep and at and name):
-                p.error(f"--run {spec!r}: expected NAME=RUN@DATA")
+                p.error(f"--run {spec!r}: expected NAME[/VARIANT]=RUN@DATA")
             run, data = Path(run), Path(data)
-            summary = run / "summary.json"
-            if not summary.exists() or not (data / "manifest.json").exists():
-                print(f"error: {summary if not summary.exists() else data / 'manifest.json'}: missing", file=sys.stderr)
+            summary, manifest = run / "summary.json", data / "manifest.json"
+            for f in (summary, run / "config.json", manifest):
+                if not f.exists():
+                    print(f"error: {f}: missing", file=sys.stderr)
+                    return 1
+            trained_on = json.loads((run / "config.json").read_text()).get("data_fingerprint")
+            if trained_on != fingerprint(data):
+                print(f"error: {run}: trained on other data than {data} (fingerprint {trained_on})", file=sys.stderr)
                 return 1
-            dst = w / "run" / name / args.variant
-            shutil.copytree(run, dst, ignore=shutil.ignore_patterns("tensorboard", "last"))  # best checkpoints only
-            test = set(json.loads(summary.read_text())["test_demos"])
-            demos = w / "data" / name / "demos"
-            demos.mkdir(parents=True)
-            shutil.copy(data / "manifest.json", demos.parent / "manifest.json")  # same fingerprint as trained on
-            for d in sorted((data / "demos").glob("*.npz")):
-                if d.stem in test:
-                    shutil.copy(d, demos / d.name)
+            files = {e["name"]: e["file"] for e in json.loads(manifest.read_text())["demos"]}
+            test = json.loads(summary.read_text())["test_demos"]
+            lost = [t for t in test if t not in files or not (data / files[t]).exists()]
+            if lost:
+                print(f"error: {data}: held-out demos of {run} missing: {lost[:3]}", file=sys.stderr)
+                return 1
+            dst = w / "run" / name / (variant or args.variant)
+            for sub in ("checkpoints",):  # the best checkpoints, the model and summary files; no TensorBoard
+                shutil.copytree(run / sub, dst / sub, ignore=shutil.ignore_patterns("last"))
+            for f in run.glob("*.json*"):
+                shutil.copy(f, dst / f.name)
+            (w / "data" / name).mkdir(parents=True, exist_ok=True)
+            shutil.copy(manifest, w / "data" / name / "manifest.json")  # the fingerprint the run was trained on
+            for t in test:
+                (w / "data" / name / files[t]).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy(data / files[t], w / "data" / name / files[t])
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
         with tarfile.open(out, "w") as tf:

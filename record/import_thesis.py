@@ -56,6 +56,7 @@ from .iteration import CHANNELS, DELTA_P
 from .iteration import QUAT as QUAT_XYZW  # the same columns; a thesis file holds Unity's x, y, z, w there
 from .thesis_format import (
     FLAG,
+    N_VALUES,
     ThesisFile,
     ThesisFormatError,
     read_thesis_file,
@@ -224,7 +225,7 @@ def build_demo(raw: _Raw, task_name: str, frames: dict[str, np.ndarray], anchor:
     notes = [n.kind for n in raw.reach.notes] + ([n.kind for n in raw.manip.notes] if raw.manip else [])
     if len(reach) == 0:
         raise ThesisFormatError(raw.reach.path, 1, "reach file holds no iteration after its zero row")
-    manip = raw.manip.rows if raw.manip is not None else np.zeros((0, 21))
+    manip = raw.manip.rows if raw.manip is not None else np.zeros((0, N_VALUES))
     q_tgt = quat_mul(np.asarray(task.target_quat, dtype=float), frames["target"])  # Unity target in our axes
     tr = _transition(raw)
     dz = 0.0

@@ -80,9 +80,11 @@ REFERENCES = ("spawn", "object")
 def reach_command(demo: Demo, r: int, obj_pos: np.ndarray, obj_quat: np.ndarray) -> Command:
     """Row r of a reach phase re-read relative to the object where it is now, as the thesis' autopilot
     replay did (thesis-system.md §2.1.6: p_hand = p_ref - Δp, q_hand = q_rec ⊗ q_ref⁻¹, the reference
-    the object's current pose before the grasp). The demo stores the rows resolved against the spawn
-    pose; in our frame that re-reading is pos + (p_now - p_spawn), quat ⊗ q_spawn ⊗ q_now⁻¹."""
-    p0, q0 = np.asarray(demo.info["spawn_pos"], dtype=float), np.asarray(demo.info["spawn_quat"], dtype=float)
+    the object's current pose before the grasp). The demo stores the rows resolved against the object's
+    pose as recorded at that row (the spawn pose for imported demos, which do not record it); in our frame
+    the re-reading is pos + (p_now - p_rec), quat ⊗ q_rec ⊗ q_now⁻¹. Unlike the thesis' replay there is no
+    height floor for the hand (§2.1.6's clamp): the table's contacts stop it."""
+    p0, q0 = np.asarray(demo.object_pos[r], dtype=float), np.asarray(demo.object_quat[r], dtype=float)
     quat = quat_normalize(quat_mul(quat_mul(demo.hand_quat[r], q0), quat_conj(obj_quat)))
     return Command(demo.hand_pos[r] + (obj_pos - p0), quat, demo.channels[r])
 
@@ -107,6 +109,7 @@ def replay_demo(
         if reference == "object" and demo.phase[r] == PHASE_REACH:
             cmd = reach_command(demo, r, *(sim.object_pose() if ref is None else ref))
         rep = sim.control_step(cmd)
+        last = cmd
         if rep.grasped and reference == "object":
             ref = sim.object_pose()
         if rep.grasped:  # fires once (no re-grasp)
@@ -119,8 +122,7 @@ def replay_demo(
             video.frame()
         if rep.numerical_failure:
             break
-    last = Command(demo.hand_pos[-1], demo.hand_quat[-1], demo.channels[-1])
-    for _ in range(SETTLE_STEPS):
+    for _ in range(SETTLE_STEPS):  # the hand held where the last row put it
         sim.control_step(last)
         if video is not None:
             video.frame()

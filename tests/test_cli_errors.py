@@ -283,13 +283,29 @@ def test_train_names_a_missing_dataset_and_makes_no_workdir(tmp_path):
 @pytest.mark.parametrize(
     "setting, problem",
     [
-        ("model.hidden=abc", "--set 'model.hidden=abc': hidden: 'abc' is not a valid int"),
-        ("optim.nope=1", "--set 'optim.nope=1': unknown config key 'nope'"),
+        ("model.hidden=abc", "'model.hidden=abc': hidden: 'abc' is not a valid int"),
+        ("optim.nope=1", "'optim.nope=1': unknown config key 'nope'"),
     ],
 )
 def test_a_bad_set_value_is_a_usage_error_naming_the_key(tmp_path, cmd, setting, problem):
     proc = run(*cmd, "--data", str(tmp_path / "nodata"), "--workdir", str(tmp_path / "run"), "--set", setting, ok=(2,))
-    assert problem in proc.stderr and not (tmp_path / "run").exists()
+    assert "error: --set" in proc.stderr and problem in proc.stderr and not (tmp_path / "run").exists()
+
+
+def test_a_bad_sweep_grid_value_is_a_usage_error_before_anything_trains(tmp_path):
+    proc = run(
+        "train",
+        "sweep",
+        "--data",
+        str(tmp_path / "nodata"),
+        "--workdir",
+        str(tmp_path / "run"),
+        "--grid",
+        "model.hidden=8,abc",
+        ok=(2,),
+    )
+    assert "--grid 'model.hidden=abc': hidden: 'abc' is not a valid int" in proc.stderr
+    assert not (tmp_path / "run").exists()
 
 
 def test_a_truncated_demo_is_named_by_train_and_by_check(nohap, tmp_path):

@@ -66,18 +66,18 @@ def main(argv: list[str] | None = None) -> int:
         unknown = [c for c in configs if c not in PRESETS]
         if unknown:
             p.error(f"argument --configs: unknown preset {unknown[0]!r} (choose from {', '.join(sorted(PRESETS))})")
-        for c in configs:  # a bad --set is a usage error, found before anything trains
-            try:
-                override(PRESETS[c], args.set)
-            except ValueError as e:
-                p.error(str(e))
         bad_grid = [g for g in args.grid if "=" not in g]
         if bad_grid:
             p.error(f"argument --grid: {bad_grid[0]!r}: expected KEY=V1,V2")
-        distributed.initialize(args)
         import itertools
 
         grid = [[f"{k}={v}" for v in vals.split(",")] for k, _, vals in (g.partition("=") for g in args.grid)]
+        for c, point in itertools.product(configs, itertools.product(*grid)):  # usage errors before anything trains
+            try:
+                override(PRESETS[c], args.set + list(point))
+            except ValueError as e:
+                p.error(f"--set/--grid {e}")
+        distributed.initialize(args)
         rows = []
         try:
             for data, name, point, seed in itertools.product(args.data, configs, itertools.product(*grid), args.seeds):
@@ -115,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = override(PRESETS[args.config], args.set)
     except ValueError as e:
-        p.error(str(e))
+        p.error(f"--set {e}")
     distributed.initialize(args)
     try:
         s = run_experiment(args.data, cfg, args.workdir, resume=args.resume, progress=not args.json)

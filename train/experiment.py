@@ -130,7 +130,7 @@ def override(cfg: Any, assignments: list[str]) -> Any:
         try:
             cfg = _set(cfg, key.split("."), text)
         except ValueError as e:
-            raise ValueError(f"--set {a!r}: {e}") from None
+            raise ValueError(f"{a!r}: {e}") from None
     return cfg
 
 
