@@ -27,6 +27,7 @@ def main() -> int:
     p.add_argument("--out", default=".gpu_carry/cl.tar")
     args = p.parse_args()
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from record.dataset import Dataset, DatasetError
     from train.data import fingerprint
 
     names = [s.partition("=")[0].split("/")[0] for s in args.run]
@@ -50,7 +51,11 @@ def main() -> int:
             if trained_on != fingerprint(data):
                 print(f"error: {run}: trained on other data than {data} (fingerprint {trained_on})", file=sys.stderr)
                 return 1
-            files = {e["name"]: e["file"] for e in json.loads(manifest.read_text())["demos"]}
+            try:
+                files = {e["name"]: e["file"] for e in Dataset(data).manifest.demos}
+            except DatasetError as e:
+                print(f"error: {e}", file=sys.stderr)
+                return 1
             test = json.loads(summary.read_text())["test_demos"]
             lost = [t for t in test if t not in files or not (data / files[t]).exists()]
             if lost:

@@ -72,16 +72,17 @@ def main(argv: list[str] | None = None) -> int:
         import itertools
 
         grid = [[f"{k}={v}" for v in vals.split(",")] for k, _, vals in (g.partition("=") for g in args.grid)]
-        for c, point in itertools.product(configs, itertools.product(*grid)):  # usage errors before anything trains
+        cfgs = {}  # every condition's config, built once: a bad value is a usage error before anything trains
+        for c, point in itertools.product(configs, itertools.product(*grid)):
             try:
-                override(PRESETS[c], args.set + list(point))
+                cfgs[c, point] = override(PRESETS[c], args.set + list(point))
             except ValueError as e:
                 p.error(f"--set/--grid {e}")
         distributed.initialize(args)
         rows = []
         try:
             for data, name, point, seed in itertools.product(args.data, configs, itertools.product(*grid), args.seeds):
-                cfg = override(PRESETS[name], args.set + list(point) + [f"seed={seed}"])
+                cfg = override(cfgs[name, point], [f"seed={seed}"])
                 cond = name + "".join(f"_{a.replace('=', '-')}" for a in point)
                 wd = Path(args.workdir) / Path(data).name / cond / f"seed{seed}"
                 done = wd / "summary.json"

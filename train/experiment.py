@@ -126,7 +126,7 @@ def override(cfg: Any, assignments: list[str]) -> Any:
     for a in assignments:
         key, _, text = a.partition("=")
         if not _:
-            raise ValueError(f"override {a!r}: expected key=value")
+            raise ValueError(f"{a!r}: expected key=value")
         try:
             cfg = _set(cfg, key.split("."), text)
         except ValueError as e:
