@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -84,7 +85,6 @@ def main() -> int:
         )
         return 2
 
-    from record.dataset import Dataset
     from record.import_thesis import import_thesis
     from record.replay import replay_dataset
 
@@ -103,8 +103,9 @@ def main() -> int:
             if names and name not in names:
                 continue
             ds = Path(args.work) / section / name
-            if not (ds / "manifest.json").exists() or len(Dataset(ds)) == 0:
-                import_thesis(Path(args.shared) / folder, ds, task, hand=hand, haptic=haptic, progress=False)
+            if ds.exists():  # re-imported every time: the spawn heights follow the task table's fits
+                shutil.rmtree(ds)
+            import_thesis(Path(args.shared) / folder, ds, task, hand=hand, haptic=haptic, progress=False)
             entry = dict(folder=folder, task=task, hand=hand, haptic=haptic)
             for mode in modes:
                 s = replay_dataset(str(ds), None, progress=False, pin_until_grasp=MODES[mode], carry=args.carry)

@@ -111,6 +111,7 @@ class TaskSpec:
     object_friction: float = 1.0
     notes: str = ""
     fit: Fit | None = None  # how object_parts were fitted to the thesis data (None: as designed)
+    design_parts: tuple[Part, ...] = ()  # the parts as designed, before `fit` (what record fit-geometry searches from)
 
 
 @dataclass(frozen=True)
@@ -185,7 +186,15 @@ def apply_fit(
     tgt = (spec.target_pos[0] + target_xy_shift[0], spec.target_pos[1] + target_xy_shift[1], spec.target_pos[2])
     tq = _q((0.0, 0.0, 1.0), fit.yaw_deg) if turn_target else spec.target_quat
     return replace(
-        spec, object_parts=parts, object_pos=obj, goal=goal, grasp=grasp, target_pos=tgt, target_quat=tq, fit=fit
+        spec,
+        object_parts=parts,
+        object_pos=obj,
+        goal=goal,
+        grasp=grasp,
+        target_pos=tgt,
+        target_quat=tq,
+        fit=fit,
+        design_parts=spec.object_parts,
     )
 
 
@@ -250,7 +259,9 @@ def _hammer() -> TaskSpec:
     )
     # Fitted (record fit-geometry on the 200 hammerShelf demos): our hand's thumb and index meet
     # a handle 1.8x thicker and longer than designed; kinematic grasp agreement 22% -> 91%.
-    # The hammers were released a median (+0.018, +0.017) m off our shelf centre.
+    # The hammers were released a median (+0.018, +0.017) m off our shelf centre. Kept over the hand-body refit
+    # (12th session: (-0.068, -0.011, -0.02), scale 1.0, consistent 3 -> 48 %), whose free replays succeed less,
+    # 83.0 -> 70.5 % (28 never released).
     return apply_fit(spec, Fit((0.0, 0.0, 0.0), 0.0, 1.8), (0.0177, 0.0173), rest_height=0.015)
 
 
@@ -289,8 +300,14 @@ def _bottle() -> TaskSpec:
         notes="bottle 0.158 m tall (fitted: its pivot near the top); thin square base 0.30 m behind",
     )
     # Fitted (bottlePlace, 200 demos): the grasp-row tips lie 0.12-0.15 m below and 0.06 m beside the
-    # Unity pivot, so the body sits there; agreement 0% -> 58%. The body centres were released (+0.053, -0.006) m off the Unity base origin's design spot.
-    return apply_fit(spec, Fit((0.06, 0.014, -0.066), 0.0, 1.0), (0.0533, -0.0064), rest_height=0.11)
+    # Unity pivot, so the body sits there. The body centres were released (+0.053, -0.006) m off the Unity base
+    # origin's design spot. Refitted (12th session, record fit-geometry with the hand-body test, BODY_TOL): the
+    # tips-only fit (0.06, 0.014, -0.066), scale 1.0 had our hand's body inside the bottle before the grasp in
+    # every demo (tip agreement 53 %, consistent 0 %); this one, a bottle 0.6x as wide (4 cm), is consistent in
+    # 14 % (tips 28 %), and the free replays succeed 22.0 -> 38.0 % (grasp ±2 rows 33.5 -> 38.5 %). The scale is
+    # the search's lower bound. The release residual it reports, (+0.005, -0.013) m, moved the base and lowered
+    # that to 36.5 %: not applied.
+    return apply_fit(spec, Fit((0.066, -0.001, -0.094), 0.0, 0.5985), (0.0533, -0.0064), rest_height=0.11)
 
 
 def _can() -> TaskSpec:
@@ -339,6 +356,8 @@ def _can() -> TaskSpec:
         hand_start_offset=(0.102, -0.209, 0.088),
         notes="can 0.12 m tall must end on its side inside an open box",
     )
+    # Kept over the hand-body refit (12th session: (0.09, 0.008, -0.089), scale 0.882, consistent 2.5 -> 42 %),
+    # whose free replays succeed less, 30.0 -> 24.5 % (never grasped 19 -> 63).
     # Fitted (canDrop, 200 demos): agreement 0% -> 66%; can centres released (+0.038, -0.006) m off (soft-weld
     # carry), then a further median (+0.032, +0.030) m with the kinematic carry (the box above): replay success
     # 11.0 -> 30.0 % free, 15.5 -> 37.5 % pinned (9.0 / 9.5 % with the kinematic carry and the old box).
@@ -368,6 +387,8 @@ def _knife() -> TaskSpec:
         notes="knife lying flat along x; rectangular base 0.28 m behind",
     )
     # Fitted (knifePlace, 200 demos): agreement 50% -> 75%; knife centres released (+0.082, -0.014) m off.
+    # Kept over the hand-body refit (12th session: (-0.024, -0.007, 0.005), scale 1.0, consistent 35.5 -> 71 %),
+    # whose free replays succeed less, 17.0 -> 8.5 %: the flat knife is grasped at its edge.
     return apply_fit(spec, Fit((0.085, -0.01, 0.005), 0.0, 0.9), (0.0817, -0.0143), rest_height=0.01)
 
 
@@ -394,12 +415,21 @@ def _mug() -> TaskSpec:
         hand_start_offset=(0.033, -0.447, 0.100),
         notes="mug 0.10 m tall; its base is in front of it (towards the user), §1.7",
     )
-    # Fitted (mugPlace, 200 demos): thumb and index ~0.125 m apart at the grasp: a mug 1.5x wider, its
-    # handle turned 90 deg; agreement 0% -> 80%; mug centres released (+0.065, -0.006) m off.
-    return apply_fit(spec, Fit((0.05, 0.008, -0.046), 90.0, 1.5), (0.0646, -0.0061), rest_height=0.05)
+    # Fitted (mugPlace, 200 demos): thumb and index ~0.125 m apart at the grasp; mug centres released
+    # (+0.065, -0.006) m off. The tips-only fit (0.05, 0.008, -0.046), yaw 90, scale 1.5 (tip agreement 80 %) had
+    # the phalanges 3-5 cm inside the mug at the grasp row in every demo (consistent 0 %), and the free replays
+    # knocked it away in 196 of 200 (success 0 %). Refitted with the hand-body test (12th session, BODY_TOL):
+    # consistent 28 % (tips 48 %); free replays 0 -> 34.0 % (grasp ±2 rows 1.5 -> 26.5 %). The release
+    # residual, (+0.010, -0.012) m, lowered that to 31.5 %: not applied.
+    return apply_fit(spec, Fit((0.06, -0.008, -0.09), 90.0, 1.3781), (0.0646, -0.0061), rest_height=0.05)
 
 
-CUBE_FIT = Fit((-0.01, -0.01, 0.014), 45.0, 1.375)
+# Refitted with the hand-body test (12th session, record fit-geometry, BODY_TOL): a 5.0 cm cube, the size of the
+# thesis' Cube prefab (§3.5); the tips-only fit (-0.01, -0.01, 0.014), 45 deg, scale 1.375 (5.5 cm) had our hand's
+# body inside it before the grasp in 187 of 200 demos (tips 68 %, consistent 6.5 %); now consistent 44 % (tips
+# 48 %), free replays 8.5 -> 14.0 % (grasp ±2 rows 24.5 -> 38.5 %). The release residual, (+0.024, -0.017) m,
+# lowered that to 6.5 %: not applied.
+CUBE_FIT = Fit((0.02, -0.022, -0.022), 45.0, 1.2469)
 # m a side between the fitted cube and its hole. Wider does not replay the thesis' cubes better (cubeFit,
 # free: +0/+10/+30 mm give 2.0/0.5/1.0 %: they fall in off-centre or tilted; benchmarks/replay_slot_clearance.py)
 CUBE_SLOT_CLEARANCE = 0.006
@@ -437,9 +467,8 @@ def _cube(clearance: float = CUBE_SLOT_CLEARANCE) -> TaskSpec:
         hand_start_offset=(-0.029, -0.211, 0.129),
         notes="4 cm cube into a blind square hole (52 mm) of a block 0.32 m behind",
     )
-    # Fitted (cubeFit, 200 demos): a 5.5 cm cube (the thesis' Cube prefab is 5 cm) turned 45 deg,
-    # agreement 42% -> 68%; the slot turns with it and sits where the cubes were released,
-    # (-0.013, +0.060) m off. (Unbounded, the search grows the cube to 8 cm for 77%: rejected.)
+    # Fitted (cubeFit, 200 demos): the cube turned 45 deg (CUBE_FIT); the slot turns with it and sits where the
+    # cubes were released, (-0.013, +0.060) m off. (Unbounded, the tips-only search grew the cube to 8 cm.)
     return apply_fit(spec, CUBE_FIT, (-0.0132, 0.0597), rest_height=0.02, turn_target=True)
 
 

@@ -19,7 +19,11 @@ import argparse
 import json
 import sys
 
-from .cli_errors import main_guard, nonnegative_int, positive_int, warn
+from .cli_errors import main_guard, nonnegative_float, nonnegative_int, positive_int, warn
+
+
+def _body_tol(text: str) -> float | None:
+    return None if text == "off" else nonnegative_float(text)
 
 
 def _print(summary: dict, as_json: bool, text: str) -> None:
@@ -28,6 +32,8 @@ def _print(summary: dict, as_json: bool, text: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     from mjx_scenes.builder import CARRY_MODES, SceneConfig
+
+    from .fit_geometry import BODY_TOL
     from mjx_scenes.hands import HAND_NAMES
     from mjx_scenes.tasks import TASK_NAMES
 
@@ -112,6 +118,14 @@ def main(argv: list[str] | None = None) -> int:
     fg = sub.add_parser("fit-geometry", help="fit a task's object geometry to a dataset (kinematic grasp agreement)")
     fg.add_argument("dataset")
     fg.add_argument("--no-search", action="store_true", help="only score the task table's current geometry")
+    fg.add_argument(
+        "--body-tol",
+        type=_body_tol,
+        default=BODY_TOL,
+        metavar="M|off",
+        help=f"how deep (m) the hand's body may be inside the object before the grasp (default {BODY_TOL}); "
+        "off: score the fingertips alone",
+    )
     fg.add_argument("--json", action="store_true")
     fh = sub.add_parser(
         "fit-hand",
@@ -179,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "fit-geometry":
         from .fit_geometry import fit_geometry, format_fit_geometry
 
-        s = fit_geometry(args.dataset, search=not args.no_search)
+        s = fit_geometry(args.dataset, search=not args.no_search, body_tol=args.body_tol)
         _print(s, args.json, format_fit_geometry(s))
         return 0
     if args.command == "fit-hand":

@@ -2,17 +2,25 @@
 driven through the recorded reach rows, touches it with the thumb and another fingertip at the
 recorded grasp row (and not long before)?
 
-Kinematics only (no physics): every reach row's fingertip positions are computed once in the
-object's frame, then a grid over a rigid shift (dx, dy, dz), a yaw of the parts about the object
-origin and a uniform size scale is scored by the fraction of demos whose predicted first grasp lies
-within ±2 rows of the recorded one, over the whole set (never one demo). The release rows give
-the target shift: where, in the target's frame, the objects were when the hand opened.
+Kinematics only (no physics): every reach row's fingertip positions and hand-body points are computed
+once in the object's frame, then a grid over a rigid shift (dx, dy, dz), a yaw of the parts about the
+object origin and a uniform size scale of the task's parts as designed is scored over the whole set (never
+one demo) by the fraction of demos that are *consistent*:
+* the predicted first grasp (thumb + another tip) lies within ±2 rows of the recorded one, and
+* before it, no part of our hand's body (phalanges, palm) is inside the object deeper than `BODY_TOL`.
+
+Why the second: a free object that the hand enters before its thumb and a finger close on it is shoved
+away, in our physics as in Unity's, so the human whose rows these are cannot have been there. Scored on the
+tips alone, the fits of the 5th session had the fingers of every mug demo 3-5 cm inside the mug at the grasp
+(a mug 1.5x as wide): 80 % tip agreement, 0 % consistent, and 0 % of the free replays succeeded.
+`body_tol=None` scores the tips alone (the earlier fits). The release rows give the target shift: where,
+in the target's frame, the objects were when the hand opened.
 """
 
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -23,9 +31,13 @@ from mjx_scenes.tasks import Fit, Part, lowest_z
 
 from .dataset import Dataset
 from .fit_report import fit_report
-from .hand_tips import in_frame, tips_world
+from .hand_tips import body_radii, hand_points_world, in_frame
 
 AGREEMENT_ROWS = 2
+# m: how deep our hand's body may be inside the object before the grasp (a capsule's radius is 8 mm). Deeper,
+# a free object is shoved away. Measured on mugPlace (free replays): 0 % success with the tips-only fit,
+# 34 % with the fit at this tolerance.
+BODY_TOL = 0.01
 SHIFTS = np.arange(-0.08, 0.0801, 0.02)
 FINE = np.arange(-0.01, 0.0101, 0.005)
 YAWS_DEG = (0.0, 45.0, 90.0, 135.0)
@@ -34,24 +46,28 @@ SCALES = (0.6, 0.8, 1.0, 1.25, 1.5, 1.8)
 
 @dataclass(frozen=True)
 class TipTracks:
-    """Fingertip positions over each grasped demo's reach rows, in the object's frame at spawn."""
+    """Fingertip and hand-body points over each grasped demo's reach rows, in the object's frame at spawn."""
 
     tips: list[np.ndarray]  # per demo (rows, 5, 3)
     grasp_rows: np.ndarray  # per demo: the recorded grasp row (index of the last reach row)
     tip_radius: float
+    body: list[np.ndarray] = field(default_factory=list)  # per demo (rows, P, 3): hand_points_world's body
+    body_radius: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (P,)
 
 
 def tip_tracks(path: str) -> TipTracks:
     ds = Dataset(path)
     scene = make_scene(ds.manifest.task, ds.manifest.hand)
-    tips, rows = [], []
+    tips, body, rows = [], [], []
     for demo in ds:
         g = demo.grasp_row - 1
         if g < 0:
             continue
-        tips.append(in_frame(tips_world(scene, demo, range(g + 1)), demo.object_pos[0], demo.object_quat[0]))
+        t, b = hand_points_world(scene, demo, range(g + 1))
+        tips.append(in_frame(t, demo.object_pos[0], demo.object_quat[0]))
+        body.append(in_frame(b, demo.object_pos[0], demo.object_quat[0]))
         rows.append(g)
-    return TipTracks(tips, np.array(rows), scene.hand.tip_radius)
+    return TipTracks(tips, np.array(rows), scene.hand.tip_radius, body, body_radii(scene))
 
 
 def part_distance(points: np.ndarray, part: Part) -> np.ndarray:
@@ -101,24 +117,55 @@ def agreement_rate(pred: np.ndarray, grasp_rows: np.ndarray) -> float:
     return float(np.mean((pred >= 0) & (np.abs(pred - grasp_rows) <= AGREEMENT_ROWS))) if len(pred) else 0.0
 
 
-def agreement(tracks: TipTracks, parts: tuple[Part, ...]) -> float:
-    return agreement_rate(predicted_grasp_rows(tracks, parts), tracks.grasp_rows)
+def body_inside(tracks: TipTracks, parts: tuple[Part, ...], before: np.ndarray, tol: float) -> np.ndarray:
+    """Per demo, whether our hand's body is inside the parts deeper than `tol` at some row before
+    `before` (the demo's predicted grasp row; a demo with before <= 0 is never inside)."""
+    idx = np.flatnonzero(before > 0)
+    out = np.zeros(len(before), dtype=bool)
+    if len(idx) == 0 or len(tracks.body_radius) == 0:
+        return out
+    pts = np.concatenate([tracks.body[i][: before[i]] for i in idx])
+    depth = tracks.body_radius - np.min([part_distance(pts, p) for p in parts], axis=0)
+    deep = (depth > tol).any(-1)
+    seg = np.r_[0, np.cumsum(before[idx])]
+    out[idx] = np.logical_or.reduceat(deep, seg[:-1])
+    return out
 
 
-def fit_object(tracks: TipTracks, parts: tuple[Part, ...]) -> dict[str, Any]:
-    """Grid search (coarse, then fine around the best) of shift, yaw and scale; ties keep the smaller change."""
+def consistent(tracks: TipTracks, parts: tuple[Part, ...], body_tol: float | None = BODY_TOL) -> np.ndarray:
+    """Per demo: the predicted grasp within ±AGREEMENT_ROWS of the recorded one and, unless body_tol is None,
+    our hand's body not inside the object deeper than body_tol before it."""
+    pred = predicted_grasp_rows(tracks, parts)
+    ok = (pred >= 0) & (np.abs(pred - tracks.grasp_rows) <= AGREEMENT_ROWS)
+    if body_tol is None or not ok.any():
+        return ok
+    return ok & ~body_inside(tracks, parts, np.where(ok, pred, 0), body_tol)
+
+
+def agreement(tracks: TipTracks, parts: tuple[Part, ...], body_tol: float | None = None) -> float:
+    """The share of consistent demos (`consistent`); body_tol=None: the tips alone."""
+    return float(np.mean(consistent(tracks, parts, body_tol))) if len(tracks.tips) else 0.0
+
+
+def fit_object(tracks: TipTracks, parts: tuple[Part, ...], body_tol: float | None = BODY_TOL) -> dict[str, Any]:
+    """Grid search (coarse, then fine around the best) of shift, yaw and scale of the parts as designed,
+    scored by `agreement` at body_tol; ties keep the smaller change. The tips-only agreement bounds the
+    consistent one from above, so the body test runs only where the tips could beat the best so far."""
 
     def search(shifts_xyz, yaws, scales):
         best = (-1.0, None)
         for (dx, dy, dz), yaw, sc in itertools.product(shifts_xyz, yaws, scales):
             cand = Fit((dx, dy, dz), yaw, sc).parts(parts)
-            a = agreement(tracks, cand)
             cost = abs(dx) + abs(dy) + abs(dz) + abs(sc - 1.0) * 0.01 + yaw * 1e-5
+            a = agreement(tracks, cand)
+            if body_tol is not None and a > best[0] - 1e-9:
+                a = agreement(tracks, cand, body_tol)
             if a > best[0] + 1e-9 or (abs(a - best[0]) <= 1e-9 and cost < best[1][0]):
                 best = (a, (cost, (dx, dy, dz), yaw, sc))
         return best
 
-    a0 = agreement(tracks, parts)
+    a0 = agreement(tracks, parts, body_tol)
+    t0 = agreement(tracks, parts)
     _, (_, shift, yaw, sc) = search(itertools.product(SHIFTS, SHIFTS, SHIFTS), YAWS_DEG, SCALES)
     fine = [tuple(np.array(shift) + np.array(f)) for f in itertools.product(FINE, FINE, FINE)]
     a2, (_, shift, yaw, sc2) = search(fine, (yaw,), tuple(sc * f for f in (0.9, 1.0, 1.1)))
@@ -128,6 +175,8 @@ def fit_object(tracks: TipTracks, parts: tuple[Part, ...]) -> dict[str, Any]:
     return dict(
         agreement_before=round(a0, 4),
         agreement_after=round(a2, 4),
+        tip_agreement_before=round(t0, 4),
+        tip_agreement_after=round(agreement(tracks, fitted), 4),
         shift=[round(float(v), 4) for v in shift],
         yaw_deg=yaw,
         scale=round(float(sc2), 4),
@@ -135,21 +184,25 @@ def fit_object(tracks: TipTracks, parts: tuple[Part, ...]) -> dict[str, Any]:
     )
 
 
-def fit_geometry(path: str, search: bool = True) -> dict[str, Any]:
+def fit_geometry(path: str, search: bool = True, body_tol: float | None = BODY_TOL) -> dict[str, Any]:
     """The fitted object parts and the target shift for one dataset, with the evidence numbers.
 
-    search=False only scores the task table's current geometry (a quick re-check of a fit).
+    The search starts from the task's parts as designed (`TaskSpec.design_parts`), so its shift, yaw and
+    scale are the `Fit` that tasks.py holds; `agreement_before` scores the design. search=False only scores
+    the task table's current geometry (a quick re-check of a fit).
     """
     ds = Dataset(path)
     scene = make_scene(ds.manifest.task, ds.manifest.hand)
     tracks = tip_tracks(path)
     if search:
-        obj = fit_object(tracks, scene.task.object_parts)
+        obj = fit_object(tracks, scene.task.design_parts or scene.task.object_parts, body_tol)
     else:
-        a = round(agreement(tracks, scene.task.object_parts), 4)
+        a, t = (round(agreement(tracks, scene.task.object_parts, b), 4) for b in (body_tol, None))
         obj = dict(
             agreement_before=a,
             agreement_after=a,
+            tip_agreement_before=t,
+            tip_agreement_after=t,
             shift=[0.0, 0.0, 0.0],
             yaw_deg=0.0,
             scale=1.0,
@@ -165,6 +218,7 @@ def fit_geometry(path: str, search: bool = True) -> dict[str, Any]:
         dataset=str(path),
         task=ds.manifest.task,
         demos=len(tracks.tips),
+        body_tol=body_tol,
         **{k: v for k, v in obj.items() if k != "parts"},
         parts=[p.__dict__ for p in obj["parts"]],
         lowest_point_object_frame=round(lowest_z(obj["parts"]), 4),
@@ -173,8 +227,10 @@ def fit_geometry(path: str, search: bool = True) -> dict[str, Any]:
 
 
 def format_fit_geometry(r: dict[str, Any]) -> str:
+    body = "tips only" if r["body_tol"] is None else f"hand body inside by at most {r['body_tol'] * 100:g} cm before it"
     return (
-        f"{r['task']}: {r['demos']} grasped demos; kinematic grasp agreement (±{AGREEMENT_ROWS} rows) "
-        f"{r['agreement_before']:.0%} -> {r['agreement_after']:.0%} with shift {r['shift']} m, yaw {r['yaw_deg']}°, "
+        f"{r['task']}: {r['demos']} grasped demos; consistent grasps (±{AGREEMENT_ROWS} rows, {body}) "
+        f"{r['agreement_before']:.0%} -> {r['agreement_after']:.0%} (tips alone {r['tip_agreement_before']:.0%} -> "
+        f"{r['tip_agreement_after']:.0%}) with shift {r['shift']} m, yaw {r['yaw_deg']}°, "
         f"scale {r['scale']}; lowest point {r['lowest_point_object_frame']} m; target xy shift {r['target_xy_shift']}"
     )

@@ -1,5 +1,5 @@
-"""Our hand's fingertips at a recording's rows: the recorded wrist pose and channels through the hand
-model's kinematics (no physics). What the VE fits (record.fit_report, fit_geometry, fit_hand) compare
+"""Our hand's fingertips and body at a recording's rows: the recorded wrist pose and channels through the
+hand model's kinematics (no physics). What the VE fits (record.fit_report, fit_geometry, fit_hand) compare
 against where the recorded grasps happened."""
 
 from __future__ import annotations
@@ -15,21 +15,68 @@ from mjx_scenes.scene import Scene
 
 from .dataset import Demo
 
+# Sample points of the hand's body (every collision geom but the fingertips): a phalanx capsule's two ends and
+# its middle, the palm box's mid-plane on a 3 x 3 grid (inset to 80 % of its half sizes). Each point stands for
+# a sphere of the geom's radius (the palm's: its half thickness).
+CAPSULE_STATIONS = (-1.0, 0.0, 1.0)
+PALM_GRID = (-0.8, 0.0, 0.8)
 
-def tips_world(scene: Scene, demo: Demo, rows: Sequence[int]) -> np.ndarray:
-    """Our hand's fingertip sites (len(rows), 5, 3) in the world at those rows of a demo: the recorded
-    wrist pose and channels through the hand's kinematics; inf for a finger the hand lacks."""
+
+def _body_geoms(scene: Scene) -> tuple[list[int], list[int]]:
+    m = scene.model
+    tips = {int(t) for t in scene.tip_geoms if t >= 0}
+    hand = [g for g in range(m.ngeom) if _on_hand(m, g, scene.hand_body) and m.geom_contype[g] and g not in tips]
+    caps = [g for g in hand if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE]
+    boxes = [g for g in hand if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX]
+    return caps, boxes
+
+
+def _on_hand(m: mujoco.MjModel, g: int, hand_body: int) -> bool:
+    b = int(m.geom_bodyid[g])
+    while b > 0:
+        if b == hand_body:
+            return True
+        b = int(m.body_parentid[b])
+    return False
+
+
+def body_radii(scene: Scene) -> np.ndarray:
+    """(P,) the radius of each body sample point of `hand_points_world`."""
+    m = scene.model
+    caps, boxes = _body_geoms(scene)
+    r = [m.geom_size[g][0] for g in caps for _ in CAPSULE_STATIONS]
+    r += [m.geom_size[g][2] for g in boxes for _ in PALM_GRID for _ in PALM_GRID]
+    return np.asarray(r, dtype=float)
+
+
+def hand_points_world(scene: Scene, demo: Demo, rows: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Our hand at those rows of a demo, in the world: the fingertip sites (len(rows), 5, 3), inf for a
+    finger the hand lacks, and the body sample points (len(rows), P, 3) whose radii are `body_radii`."""
     m, d = scene.model, mujoco.MjData(scene.model)
     sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{f}_tip") for f in FINGERS]
-    out = np.full((len(rows), len(FINGERS), 3), np.inf)
+    caps, boxes = _body_geoms(scene)
+    grid = np.array([(a, b, 0.0) for a in PALM_GRID for b in PALM_GRID])
+    tips = np.full((len(rows), len(FINGERS), 3), np.inf)
+    body = np.zeros((len(rows), len(caps) * len(CAPSULE_STATIONS) + len(boxes) * len(grid), 3))
+    st = np.asarray(CAPSULE_STATIONS)[:, None]
     for i, r in enumerate(rows):
         d.qpos[scene.hand_qpos] = np.concatenate([demo.hand_pos[r], demo.hand_quat[r]])
         d.qpos[scene.finger_qpos] = joint_targets(demo.channels[r], scene.cmap)
         mujoco.mj_kinematics(m, d)
         for k, s in enumerate(sites):
             if s >= 0:
-                out[i, k] = d.site_xpos[s]
-    return out
+                tips[i, k] = d.site_xpos[s]
+        pts = [d.geom_xpos[g] + st * (d.geom_xmat[g].reshape(3, 3)[:, 2] * m.geom_size[g][1]) for g in caps]
+        pts += [d.geom_xpos[g] + (grid * m.geom_size[g]) @ d.geom_xmat[g].reshape(3, 3).T for g in boxes]
+        if pts:
+            body[i] = np.concatenate(pts)
+    return tips, body
+
+
+def tips_world(scene: Scene, demo: Demo, rows: Sequence[int]) -> np.ndarray:
+    """Our hand's fingertip sites (len(rows), 5, 3) in the world at those rows of a demo: the recorded
+    wrist pose and channels through the hand's kinematics; inf for a finger the hand lacks."""
+    return hand_points_world(scene, demo, rows)[0]
 
 
 def in_frame(points: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> np.ndarray:

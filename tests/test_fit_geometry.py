@@ -1,0 +1,64 @@
+"""`record fit-geometry`'s score on the thesis' real mug set: the fingertips alone accept a mug the hand's
+body is inside of before the grasp; the body test rejects it, and the task table's fit passes it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from mjx_scenes.scene import make_scene
+from mjx_scenes.tasks import Fit, Part
+from record.fit_geometry import BODY_TOL, TipTracks, agreement, body_inside, tip_tracks
+from record.import_thesis import import_thesis
+
+from .paths import REPO, thesis_demos
+
+# The mug's tips-only fit of the 5th session (1.5x as wide, handle turned 90 deg): 80 % tip agreement, and
+# 0 % of the free replays succeeded.
+TIPS_ONLY_MUG = Fit((0.05, 0.008, -0.046), 90.0, 1.5)
+
+
+def test_the_body_test_rejects_the_tips_only_mug_and_passes_the_tables(tmp_path):
+    ds = tmp_path / "mug"
+    import_thesis(thesis_demos() / "mugPlace", ds, "mug_base", haptic=True, progress=False)
+    tr = tip_tracks(str(ds))
+    task = make_scene("mug_base").task
+    assert len(tr.tips) == 200 and tr.body[0].shape[1:] == (len(tr.body_radius), 3)
+    old = TIPS_ONLY_MUG.parts(task.design_parts)
+    assert agreement(tr, old) >= 0.75  # the fingertips alone are content
+    assert agreement(tr, old, BODY_TOL) <= 0.02  # but the hand is inside that mug before the grasp
+    assert agreement(tr, task.object_parts, BODY_TOL) >= 0.25
+    assert agreement(tr, task.object_parts, BODY_TOL) <= agreement(tr, task.object_parts)
+
+    out = subprocess.run(
+        [sys.executable, "-m", "record", "fit-geometry", str(ds), "--no-search", "--json"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout)
+    assert (
+        r["body_tol"] == BODY_TOL and r["agreement_after"] >= 0.25 and r["tip_agreement_after"] >= r["agreement_after"]
+    )
+    bad = subprocess.run(
+        [sys.executable, "-m", "record", "fit-geometry", str(ds), "--body-tol", "deep"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+    )
+    assert bad.returncode == 2 and "--body-tol" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_body_inside_counts_only_the_rows_before_the_grasp():
+    ball = (Part("ball", "sphere", (0.05,)),)
+    far, inside = (0.0, 0.0, 0.3), (0.0, 0.0, 0.045)  # the second: 13 mm deep for a point of radius 8 mm
+    body = [np.array([[far], [inside], [far], [far]])]
+    tr = TipTracks([np.zeros((4, 5, 3))], np.array([3]), 0.008, body, np.array([0.008]))
+    assert body_inside(tr, ball, np.array([3]), 0.01).tolist() == [True]
+    assert body_inside(tr, ball, np.array([1]), 0.01).tolist() == [False]  # row 1 is the grasp row itself
+    assert body_inside(tr, ball, np.array([3]), 0.02).tolist() == [False]  # shallower than the tolerance
+    assert body_inside(tr, ball, np.array([0]), 0.01).tolist() == [False]
