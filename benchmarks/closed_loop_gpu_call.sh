@@ -3,7 +3,7 @@
 # training starts (eval select on CPU), all at 2,048 spawns. Every stage bounded so a tar always comes back.
 : "${OUT:?set OUT (the device call sets it)}"
 export W=${W:-/tmp/cl} NO_TAR=1; mkdir -p "$W"
-S="hammer_shelf bottle_base can_box knife_base mug_base cube_slot"
+S=${SYN:-"hammer_shelf bottle_base can_box knife_base mug_base cube_slot"}
 STAGE=eval NEVAL=${NEVAL:-2048} PAR=6 ONLY="$S" EVARIANTS="key:" EVAL_TIMEOUT=${T1:-250} timeout ${T1B:-265} bash benchmarks/closed_loop_gpu.sh > $W/log1.txt 2>&1
 if [ -z "${SKIP_REAL:-}" ]; then
 ( STAGE=eval NEVAL=${NEVAL:-2048} PAR=3 ONLY="${NETS_ALONE:-hammerShelf canDrop cubeFit}" EVARIANTS="key:" EVAL_TIMEOUT=${T2:-130} timeout ${T2B:-160} bash benchmarks/closed_loop_gpu.sh > $W/log2.txt 2>&1 ) &
