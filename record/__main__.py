@@ -126,6 +126,13 @@ def main(argv: list[str] | None = None) -> int:
         help=f"how deep (m) the hand's body may be inside the object before the grasp (default {BODY_TOL}); "
         "off: score the fingertips alone",
     )
+    fg.add_argument(
+        "--folds",
+        type=nonnegative_int,
+        default=0,
+        help="k-fold held-out validation of the search (k more searches, ~1-2 min each); default 0: none",
+    )
+    fg.add_argument("--seed", type=int, default=0, help="the folds' shuffle")
     fg.add_argument("--json", action="store_true")
     fh = sub.add_parser(
         "fit-hand",
@@ -193,7 +200,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "fit-geometry":
         from .fit_geometry import fit_geometry, format_fit_geometry
 
-        s = fit_geometry(args.dataset, search=not args.no_search, body_tol=args.body_tol)
+        s = fit_geometry(
+            args.dataset, search=not args.no_search, body_tol=args.body_tol, folds=args.folds, seed=args.seed
+        )
         _print(s, args.json, format_fit_geometry(s))
         return 0
     if args.command == "fit-hand":

@@ -29,7 +29,7 @@ from mjx_scenes.frames import quat_conj, quat_rotate
 from mjx_scenes.scene import make_scene
 from mjx_scenes.tasks import Fit, Part, lowest_z
 
-from .dataset import Dataset
+from .dataset import Dataset, DatasetError
 from .fit_report import fit_report
 from .hand_tips import body_radii, hand_points_world, in_frame
 
@@ -53,6 +53,15 @@ class TipTracks:
     tip_radius: float
     body: list[np.ndarray] = field(default_factory=list)  # per demo (rows, P, 3): hand_points_world's body
     body_radius: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (P,)
+
+    def subset(self, idx: np.ndarray) -> TipTracks:
+        return TipTracks(
+            [self.tips[i] for i in idx],
+            self.grasp_rows[idx],
+            self.tip_radius,
+            [self.body[i] for i in idx] if len(self.body) else [],
+            self.body_radius,
+        )
 
 
 def tip_tracks(path: str) -> TipTracks:
@@ -147,7 +156,18 @@ def agreement(tracks: TipTracks, parts: tuple[Part, ...], body_tol: float | None
     return float(np.mean(consistent(tracks, parts, body_tol))) if len(tracks.tips) else 0.0
 
 
-def fit_object(tracks: TipTracks, parts: tuple[Part, ...], body_tol: float | None = BODY_TOL) -> dict[str, Any]:
+@dataclass(frozen=True)
+class Grid:
+    """The coarse search's candidates (the fine stages refine around its best)."""
+
+    shifts: tuple[float, ...] = tuple(SHIFTS)
+    yaws_deg: tuple[float, ...] = YAWS_DEG
+    scales: tuple[float, ...] = SCALES
+
+
+def fit_object(
+    tracks: TipTracks, parts: tuple[Part, ...], body_tol: float | None = BODY_TOL, grid: Grid = Grid()
+) -> dict[str, Any]:
     """Grid search (coarse, then fine around the best) of shift, yaw and scale of the parts as designed,
     scored by `agreement` at body_tol; ties keep the smaller change. The tips-only agreement bounds the
     consistent one from above, so the body test runs only where the tips could beat the best so far."""
@@ -166,7 +186,8 @@ def fit_object(tracks: TipTracks, parts: tuple[Part, ...], body_tol: float | Non
 
     a0 = agreement(tracks, parts, body_tol)
     t0 = agreement(tracks, parts)
-    _, (_, shift, yaw, sc) = search(itertools.product(SHIFTS, SHIFTS, SHIFTS), YAWS_DEG, SCALES)
+    g = grid.shifts
+    _, (_, shift, yaw, sc) = search(itertools.product(g, g, g), grid.yaws_deg, grid.scales)
     fine = [tuple(np.array(shift) + np.array(f)) for f in itertools.product(FINE, FINE, FINE)]
     a2, (_, shift, yaw, sc2) = search(fine, (yaw,), tuple(sc * f for f in (0.9, 1.0, 1.1)))
     finer = [tuple(np.array(shift) + np.array(f)) for f in itertools.product(FINE / 2.5, FINE / 2.5, FINE / 2.5)]
@@ -184,18 +205,73 @@ def fit_object(tracks: TipTracks, parts: tuple[Part, ...], body_tol: float | Non
     )
 
 
-def fit_geometry(path: str, search: bool = True, body_tol: float | None = BODY_TOL) -> dict[str, Any]:
+def held_out(
+    tracks: TipTracks,
+    design: tuple[Part, ...],
+    table: tuple[Part, ...],
+    body_tol: float | None,
+    folds: int,
+    seed: int = 0,
+    grid: Grid = Grid(),
+) -> list[dict[str, Any]]:
+    """k-fold validation of the search: each fold's demos scored with the fit of the other folds, beside the
+    design's and the task table's geometry on the same demos."""
+    n = len(tracks.tips)
+    if n < folds:
+        raise DatasetError(f"{n} grasped demos, fewer than the {folds} folds of the validation")
+    order = np.random.default_rng(seed).permutation(n)
+    out = []
+    for k in range(folds):
+        test = np.sort(order[k::folds])
+        f = fit_object(tracks.subset(np.setdiff1d(np.arange(n), test)), design, body_tol, grid)
+        held = tracks.subset(test)
+        out.append(
+            dict(
+                fold=k,
+                demos=len(test),
+                fit=dict(shift=f["shift"], yaw_deg=f["yaw_deg"], scale=f["scale"]),
+                train_agreement=f["agreement_after"],
+                held_out_design=round(agreement(held, design, body_tol), 4),
+                held_out_table=round(agreement(held, table, body_tol), 4),
+                held_out_fit=round(agreement(held, f["parts"], body_tol), 4),
+            )
+        )
+    return out
+
+
+def fit_geometry(
+    path: str,
+    search: bool = True,
+    body_tol: float | None = BODY_TOL,
+    folds: int = 0,
+    seed: int = 0,
+    grid: Grid = Grid(),
+) -> dict[str, Any]:
     """The fitted object parts and the target shift for one dataset, with the evidence numbers.
 
     The search starts from the task's parts as designed (`TaskSpec.design_parts`), so its shift, yaw and
-    scale are the `Fit` that tasks.py holds; `agreement_before` scores the design. search=False only scores
-    the task table's current geometry (a quick re-check of a fit).
+    scale are the `Fit` that tasks.py holds; `agreement_before` scores the design. folds=K adds K-fold
+    held-out validation (`held_out`; K more searches). search=False only scores the task table's current
+    geometry (a quick re-check of a fit).
     """
     ds = Dataset(path)
     scene = make_scene(ds.manifest.task, ds.manifest.hand)
     tracks = tip_tracks(path)
+    design = scene.task.design_parts or scene.task.object_parts
+    validation = None
+    if search and folds:
+        per_fold = held_out(tracks, design, scene.task.object_parts, body_tol, folds, seed, grid)
+        validation = dict(
+            folds=folds,
+            seed=seed,
+            **{
+                k: round(float(np.mean([f[k] for f in per_fold])), 4)
+                for k in ("held_out_design", "held_out_table", "held_out_fit")
+            },
+            per_fold=per_fold,
+        )
     if search:
-        obj = fit_object(tracks, scene.task.design_parts or scene.task.object_parts, body_tol)
+        obj = fit_object(tracks, design, body_tol, grid)
     else:
         a, t = (round(agreement(tracks, scene.task.object_parts, b), 4) for b in (body_tol, None))
         obj = dict(
@@ -223,14 +299,22 @@ def fit_geometry(path: str, search: bool = True, body_tol: float | None = BODY_T
         parts=[p.__dict__ for p in obj["parts"]],
         lowest_point_object_frame=round(lowest_z(obj["parts"]), 4),
         target_xy_shift=target_shift,
+        validation=validation,
     )
 
 
 def format_fit_geometry(r: dict[str, Any]) -> str:
     body = "tips only" if r["body_tol"] is None else f"hand body inside by at most {r['body_tol'] * 100:g} cm before it"
-    return (
+    text = (
         f"{r['task']}: {r['demos']} grasped demos; consistent grasps (±{AGREEMENT_ROWS} rows, {body}) "
         f"{r['agreement_before']:.0%} -> {r['agreement_after']:.0%} (tips alone {r['tip_agreement_before']:.0%} -> "
         f"{r['tip_agreement_after']:.0%}) with shift {r['shift']} m, yaw {r['yaw_deg']}°, "
         f"scale {r['scale']}; lowest point {r['lowest_point_object_frame']} m; target xy shift {r['target_xy_shift']}"
     )
+    v = r.get("validation")
+    if v:
+        text += (
+            f"\n  held out ({v['folds']}-fold, each fold scored with the fit of the others): "
+            f"{v['held_out_fit']:.0%} consistent (design {v['held_out_design']:.0%}, the task table {v['held_out_table']:.0%})"
+        )
+    return text

@@ -11,7 +11,7 @@ import numpy as np
 
 from mjx_scenes.scene import make_scene
 from mjx_scenes.tasks import Fit, Part
-from record.fit_geometry import BODY_TOL, TipTracks, agreement, body_inside, tip_tracks
+from record.fit_geometry import BODY_TOL, Grid, TipTracks, agreement, body_inside, fit_object, held_out, tip_tracks
 from record.import_thesis import import_thesis
 
 from .paths import REPO, thesis_demos
@@ -62,3 +62,20 @@ def test_body_inside_counts_only_the_rows_before_the_grasp():
     assert body_inside(tr, ball, np.array([1]), 0.01).tolist() == [False]  # row 1 is the grasp row itself
     assert body_inside(tr, ball, np.array([3]), 0.02).tolist() == [False]  # shallower than the tolerance
     assert body_inside(tr, ball, np.array([0]), 0.01).tolist() == [False]
+
+
+def test_the_search_recovers_a_moved_mug_and_its_folds_score_demos_they_never_saw(tmp_path):
+    """The table's mug moved by 2 cm: the search (a small grid around it) finds the table's geometry again,
+    and each held-out fold is scored with the fit of the other folds."""
+    ds = tmp_path / "mug"
+    import_thesis(thesis_demos() / "mugPlace", ds, "mug_base", haptic=True, progress=False)
+    tr = tip_tracks(str(ds)).subset(np.arange(60))
+    table = make_scene("mug_base").task.object_parts
+    moved = Fit((0.02, 0.0, 0.0)).parts(table)
+    grid = Grid(shifts=(-0.02, 0.0), yaws_deg=(0.0,), scales=(1.0,))
+    r = fit_object(tr, moved, BODY_TOL, grid)
+    assert r["agreement_after"] > r["agreement_before"] and r["agreement_after"] >= agreement(tr, table, BODY_TOL)
+    np.testing.assert_allclose(r["shift"], (-0.02, 0.0, 0.0), atol=0.0051)  # the fine stage steps by 5 mm
+    folds = held_out(tr, moved, table, BODY_TOL, 3, grid=grid)
+    assert sorted(f["demos"] for f in folds) == [20, 20, 20]
+    assert all(f["held_out_fit"] >= f["held_out_design"] for f in folds), folds
