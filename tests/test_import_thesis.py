@@ -301,11 +301,11 @@ def test_fit_report_locates_the_cube_between_thumb_and_index(imported):
 # rules or the importer moved away from what made these human demonstrations work.
 SUCCEEDING = {
     "hammer_shelf": (False, ["demo_00002", "demo_00003"]),
-    "bottle_base": (False, ["demo_00004", "demo_00009"]),
+    "bottle_base": (False, ["demo_00003", "demo_00004"]),
     "can_box": (False, ["demo_00007", "demo_00013"]),
     "knife_base": (False, ["demo_00002", "demo_00007"]),
-    "mug_base": (True, ["demo_00004", "demo_00006"]),
-    "cube_slot": (False, ["demo_00014", "demo_00143"]),
+    "mug_base": (False, ["demo_00009", "demo_00012"]),  # free since the hand-body refit (12th session)
+    "cube_slot": (False, ["demo_00010", "demo_00013"]),
 }
 
 
@@ -421,9 +421,10 @@ def test_replay_video_has_one_frame_per_control_step(imported, tmp_path, gl_back
 @pytest.mark.parametrize("carry", ["kinematic", "weld"])
 def test_a_held_object_rides_on_the_hand_as_in_unity_only_when_carried_kinematically(imported, carry):
     """Unity parented the grasped object to the hand as a kinematic body (thesis-system.md §2.1.2): it kept
-    its grasp pose in the hand and was let go at rest. A real bottle demo (demo_00008) replayed with the
-    kinematic carry keeps the grasp relpose to the end; with the soft weld the fingers and the base push it
-    over by more than 10 degrees in the hand before the release (this was why bottles fell)."""
+    its grasp pose in the hand and was let go at rest. A real bottle demo (demo_00013) replayed with the
+    kinematic carry keeps the grasp relpose to the end; with the soft weld the fingers and the base turn it
+    in the hand before the release (by 9 deg on the bottle refitted in the 12th session, 0.6x as wide; by more
+    than 10 deg on the earlier, wider one: this was why bottles fell)."""
     from mjx_scenes.builder import SceneConfig
     from mjx_scenes.control import Command
     from mjx_scenes.cpu_sim import CpuSim
@@ -432,7 +433,7 @@ def test_a_held_object_rides_on_the_hand_as_in_unity_only_when_carried_kinematic
 
     root, _ = imported
     ds = Dataset(root / "bottle_base")
-    demo = ds.load(ds.names().index("demo_00008"))
+    demo = ds.load(ds.names().index("demo_00013"))
     sim = CpuSim(make_scene("bottle_base", "skeletal", SceneConfig(carry=carry)), pin_until_grasp=True)
     sim.reset(np.asarray(demo.info["spawn_pos"]), np.asarray(demo.info["spawn_quat"]))
     worst_turn, worst_shift, speed_before_release, held_rows = 0.0, 0.0, None, 0
@@ -453,4 +454,4 @@ def test_a_held_object_rides_on_the_hand_as_in_unity_only_when_carried_kinematic
         assert worst_shift < 0.002 and np.degrees(worst_turn) < 1.0, (worst_shift, np.degrees(worst_turn))
         assert speed_before_release == 0.0
     else:
-        assert np.degrees(worst_turn) > 10.0, np.degrees(worst_turn)
+        assert np.degrees(worst_turn) > 5.0, np.degrees(worst_turn)

@@ -38,7 +38,10 @@ def test_synth_writes_successful_cube_demos(synth_cube):
     assert s.successes >= 1, s
     d = ds.load(0)
     assert d.grasp_row > 0 and d.flag[d.grasp_row - 1] == 1 and d.flag[-1] == 1
-    assert d.touch[d.grasp_row - 1, 0] == 1  # the thumb touched at the grasp
+    # the thumb touched as the grasp fired: `touch` is each 0.2 s row's last substep (StepReport.touch), and on the
+    # refitted 5 cm cube (12th session) the thumb's contact has ended by the end of the grasp row's step in 21 of
+    # 40 demos, so the rows up to the grasp are read
+    assert d.touch[max(0, d.grasp_row - 3) : d.grasp_row, 0].any()
     assert ds.manifest.haptic is True and ds.manifest.calibration["source"] == "thesis"
 
 
