@@ -428,7 +428,8 @@ def _mug() -> TaskSpec:
 # thesis' Cube prefab (§3.5); the tips-only fit (-0.01, -0.01, 0.014), 45 deg, scale 1.375 (5.5 cm) had our hand's
 # body inside it before the grasp in 187 of 200 demos (tips 68 %, consistent 6.5 %); now consistent 44 % (tips
 # 48 %), free replays 8.5 -> 14.0 % (grasp ±2 rows 24.5 -> 38.5 %). The release residual, (+0.024, -0.017) m,
-# lowered that to 6.5 %: not applied.
+# lowered that to 6.5 %: not applied. `record fit-geometry` over every row finds a 6.5 cm cube a point higher,
+# (0.02, -0.033, -0.033), scale 1.62, consistent 45 %; it replays worse (9.5 %): not applied.
 CUBE_FIT = Fit((0.02, -0.022, -0.022), 45.0, 1.2469)
 # m a side between the fitted cube and its hole. Wider does not replay the thesis' cubes better (cubeFit,
 # free: +0/+10/+30 mm give 2.0/0.5/1.0 %: they fall in off-centre or tilted; benchmarks/replay_slot_clearance.py)
