@@ -3,6 +3,7 @@
 # training starts (eval select on CPU), all at 2,048 spawns. Every stage bounded so a tar always comes back.
 : "${OUT:?set OUT (the device call sets it)}"
 export W=${W:-/tmp/cl} NO_TAR=1; mkdir -p "$W"
+rm -f "$W"/log[1-5].txt  # a warm machine's earlier call must not be read or packed as this one's
 S=${SYN:-"hammer_shelf bottle_base can_box knife_base mug_base cube_slot"}
 STAGE=eval NEVAL=${NEVAL:-2048} PAR=6 ONLY="$S" EVARIANTS="key:" EVAL_TIMEOUT=${T1:-250} timeout ${T1B:-265} bash benchmarks/closed_loop_gpu.sh > $W/log1.txt 2>&1
 if [ -z "${SKIP_REAL:-}" ]; then
@@ -15,4 +16,4 @@ wait
 fi
 nvidia-smi --query-gpu=name,memory.total --format=csv > $W/gpu.txt 2>&1
 (cd "$W" && tar -cf "$OUT/closed_loop.tar" --exclude=./run --exclude=./data .)
-cat $W/log1.txt | grep -v "it/s" | tail -15; tail -n 8 $W/log2.txt $W/log3.txt $W/log4.txt $W/log5.txt 2>/dev/null
+cat $W/log1.txt | grep -v "it/s" | tail -15; tail -n 8 $W/log2.txt $W/log3.txt $W/log4.txt $W/log5.txt 2>/dev/null || true

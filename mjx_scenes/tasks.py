@@ -424,7 +424,10 @@ def _mug() -> TaskSpec:
     return apply_fit(spec, Fit((0.06, -0.008, -0.09), 90.0, 1.3781), (0.0646, -0.0061), rest_height=0.05)
 
 
-# Refitted with the hand-body test (12th session, record fit-geometry, BODY_TOL): a 5.0 cm cube, the size of the
+# The 12th session's refits (bottle, mug, cube) come from its exploratory search with the hand-body test (the
+# last 8 rows before the grasp, fine scales x0.95 / x1.05); `record fit-geometry` (every row, x0.9 / x1.1) gives
+# the bottle (0.063, 0.0, -0.094) x0.6 and the mug (0.06, -0.008, -0.09) x1.375: within 3 mm and 0.4 % of them.
+# Refitted with the hand-body test (12th session, BODY_TOL): a 5.0 cm cube, the size of the
 # thesis' Cube prefab (§3.5); the tips-only fit (-0.01, -0.01, 0.014), 45 deg, scale 1.375 (5.5 cm) had our hand's
 # body inside it before the grasp in 187 of 200 demos (tips 68 %, consistent 6.5 %); now consistent 44 % (tips
 # 48 %), free replays 8.5 -> 14.0 % (grasp ±2 rows 24.5 -> 38.5 %). The release residual, (+0.024, -0.017) m,

@@ -22,6 +22,13 @@ import sys
 from .cli_errors import main_guard, nonnegative_float, nonnegative_int, positive_int, warn
 
 
+def _folds(text: str) -> int:
+    k = nonnegative_int(text)
+    if k == 1:
+        raise argparse.ArgumentTypeError("1 fold leaves no demo to fit on: give 0 (none) or 2 or more")
+    return k
+
+
 def _body_tol(text: str) -> float | None:
     return None if text == "off" else nonnegative_float(text)
 
@@ -128,11 +135,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     fg.add_argument(
         "--folds",
-        type=nonnegative_int,
+        type=_folds,
         default=0,
         help="k-fold held-out validation of the search (k more searches, ~1-2 min each); default 0: none",
     )
-    fg.add_argument("--seed", type=int, default=0, help="the folds' shuffle")
+    fg.add_argument("--seed", type=nonnegative_int, default=0, help="the folds' shuffle")
     fg.add_argument("--json", action="store_true")
     fh = sub.add_parser(
         "fit-hand",
@@ -200,6 +207,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "fit-geometry":
         from .fit_geometry import fit_geometry, format_fit_geometry
 
+        if args.folds and args.no_search:
+            warn("--folds validates the search: with --no-search there is none, so no folds are run")
         s = fit_geometry(
             args.dataset, search=not args.no_search, body_tol=args.body_tol, folds=args.folds, seed=args.seed
         )

@@ -215,7 +215,8 @@ def held_out(
     grid: Grid = Grid(),
 ) -> list[dict[str, Any]]:
     """k-fold validation of the search: each fold's demos scored with the fit of the other folds, beside the
-    design's and the task table's geometry on the same demos."""
+    design's and the task table's geometry on the same demos (the table's is not held out: it was fitted on
+    every demo)."""
     n = len(tracks.tips)
     if n < folds:
         raise DatasetError(f"{n} grasped demos, fewer than the {folds} folds of the validation")
@@ -250,7 +251,7 @@ def fit_geometry(
     """The fitted object parts and the target shift for one dataset, with the evidence numbers.
 
     The search starts from the task's parts as designed (`TaskSpec.design_parts`), so its shift, yaw and
-    scale are the `Fit` that tasks.py holds; `agreement_before` scores the design. folds=K adds K-fold
+    scale are in the form of the `Fit` that tasks.py holds; `agreement_before` scores the design. folds=K adds K-fold
     held-out validation (`held_out`; K more searches). search=False only scores the task table's current
     geometry (a quick re-check of a fit).
     """
@@ -315,6 +316,7 @@ def format_fit_geometry(r: dict[str, Any]) -> str:
     if v:
         text += (
             f"\n  held out ({v['folds']}-fold, each fold scored with the fit of the others): "
-            f"{v['held_out_fit']:.0%} consistent (design {v['held_out_design']:.0%}, the task table {v['held_out_table']:.0%})"
+            f"{v['held_out_fit']:.0%} consistent (on the same demos: the design {v['held_out_design']:.0%}; the task "
+            f"table, fitted on every demo, {v['held_out_table']:.0%})"
         )
     return text

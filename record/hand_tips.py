@@ -17,7 +17,9 @@ from .dataset import Demo
 
 # Sample points of the hand's body (every collision geom but the fingertips): a phalanx capsule's two ends and
 # its middle, the palm box's mid-plane on a 3 x 3 grid (inset to 80 % of its half sizes). Each point stands for
-# a sphere of the geom's radius (the palm's: its half thickness).
+# a sphere of the geom's radius (the palm's: its half thickness). Sparse by design (54 points for the skeletal
+# hand, one forward pass per row): an object part thinner than ~1.5 cm can sit between two palm columns (3.7 cm
+# apart) and be read as shallower than it is, so the test errs towards passing a geometry.
 CAPSULE_STATIONS = (-1.0, 0.0, 1.0)
 PALM_GRID = (-0.8, 0.0, 0.8)
 

@@ -79,3 +79,30 @@ def test_the_search_recovers_a_moved_mug_and_its_folds_score_demos_they_never_sa
     folds = held_out(tr, moved, table, BODY_TOL, 3, grid=grid)
     assert sorted(f["demos"] for f in folds) == [20, 20, 20]
     assert all(f["held_out_fit"] >= f["held_out_design"] for f in folds), folds
+
+
+def test_body_inside_reads_each_demo_up_to_its_own_grasp_row():
+    """Several demos at once: one never inside, one inside only at its grasp row, one inside before it, and
+    demos whose grasp row is 0 (nothing before it to read), in any order."""
+    ball = (Part("ball", "sphere", (0.05,)),)
+    far, inside = [0.0, 0.0, 0.3], [0.0, 0.0, 0.045]
+    body = [
+        np.array([[far]] * 3),
+        np.array([[far], [far], [inside]]),
+        np.array([[inside]]),
+        np.array([[far], [inside]]),
+    ]
+    tr = TipTracks([np.zeros((len(b), 5, 3)) for b in body], np.array([2, 2, 0, 1]), 0.008, body, np.array([0.008]))
+    got = body_inside(tr, ball, np.array([3, 2, 0, 2]), 0.01)
+    assert got.tolist() == [False, False, False, True]
+
+
+def test_fit_geometry_cli_refuses_one_fold_and_a_negative_seed(tmp_path):
+    for args, key in ((["--folds", "1"], "--folds"), (["--seed", "-1"], "--seed")):
+        out = subprocess.run(
+            [sys.executable, "-m", "record", "fit-geometry", str(tmp_path / "none"), *args],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+        )
+        assert out.returncode == 2 and key in out.stderr and "Traceback" not in out.stderr, out.stderr
