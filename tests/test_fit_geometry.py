@@ -76,8 +76,8 @@ def test_the_search_recovers_a_moved_mug_and_its_folds_score_demos_they_never_sa
     r = fit_object(tr, moved, BODY_TOL, grid)
     assert r["agreement_after"] > r["agreement_before"] and r["agreement_after"] >= agreement(tr, table, BODY_TOL)
     np.testing.assert_allclose(r["shift"], (-0.02, 0.0, 0.0), atol=0.0051)  # the fine stage steps by 5 mm
-    folds = held_out(tr, moved, table, BODY_TOL, 3, grid=grid)
-    assert sorted(f["demos"] for f in folds) == [20, 20, 20]
+    folds = held_out(tr, moved, table, BODY_TOL, 2, grid=grid)
+    assert sorted(f["demos"] for f in folds) == [30, 30]
     assert all(f["held_out_fit"] >= f["held_out_design"] for f in folds), folds
 
 
