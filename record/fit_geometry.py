@@ -156,6 +156,16 @@ def agreement(tracks: TipTracks, parts: tuple[Part, ...], body_tol: float | None
     return float(np.mean(consistent(tracks, parts, body_tol))) if len(tracks.tips) else 0.0
 
 
+def kfold_splits(n: int, folds: int, seed: int = 0, where: str = "") -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """The held-out validation's folds of n demos (shared by fit_geometry and fit_hand): (k, train, test)
+    index arrays, test = every folds-th demo of one seeded shuffle."""
+    if n < folds:
+        raise DatasetError(f"{where}{n} grasped demos, fewer than the {folds} folds of the validation")
+    order = np.random.default_rng(seed).permutation(n)
+    tests = [np.sort(order[k::folds]) for k in range(folds)]
+    return [(k, np.setdiff1d(np.arange(n), t), t) for k, t in enumerate(tests)]
+
+
 @dataclass(frozen=True)
 class Grid:
     """The coarse search's candidates (the fine stages refine around its best)."""
@@ -217,14 +227,9 @@ def held_out(
     """k-fold validation of the search: each fold's demos scored with the fit of the other folds, beside the
     design's and the task table's geometry on the same demos (the table's is not held out: it was fitted on
     every demo)."""
-    n = len(tracks.tips)
-    if n < folds:
-        raise DatasetError(f"{n} grasped demos, fewer than the {folds} folds of the validation")
-    order = np.random.default_rng(seed).permutation(n)
     out = []
-    for k in range(folds):
-        test = np.sort(order[k::folds])
-        f = fit_object(tracks.subset(np.setdiff1d(np.arange(n), test)), design, body_tol, grid)
+    for k, train, test in kfold_splits(len(tracks.tips), folds, seed):
+        f = fit_object(tracks.subset(train), design, body_tol, grid)
         held = tracks.subset(test)
         out.append(
             dict(

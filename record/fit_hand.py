@@ -26,7 +26,7 @@ from mjx_scenes.scene import make_scene
 from mjx_scenes.tasks import Part
 
 from .dataset import Dataset, DatasetError
-from .fit_geometry import AGREEMENT_ROWS, agreement_rate, first_grasp_rows
+from .fit_geometry import AGREEMENT_ROWS, agreement_rate, first_grasp_rows, kfold_splits
 from .hand_tips import in_frame, tips_world
 
 COARSE = np.arange(-0.08, 0.0801, 0.02)  # m, per axis of the wrist frame
@@ -129,13 +129,8 @@ def fit_hand(path: str, folds: int = 5, seed: int = 0, hand: str | None = None) 
     parts = scene.task.object_parts
     tr = wrist_tracks(path, hand)
     n = len(tr.grasp_rows)
-    if n < folds:
-        raise DatasetError(f"{path}: {n} grasped demos, fewer than the {folds} folds of the validation")
-    order = np.random.default_rng(seed).permutation(n)
     per_fold = []
-    for k in range(folds):
-        test = np.sort(order[k::folds])
-        train = np.setdiff1d(np.arange(n), test)
+    for k, train, test in kfold_splits(n, folds, seed, where=f"{path}: "):
         off, a_train = fit_offset(tr.subset(train), parts)
         held = tr.subset(test)
         per_fold.append(
