@@ -292,6 +292,25 @@ def on_wrist(hand: HandSpec, offset: tuple[float, float, float]) -> HandSpec:
     return replace(hand, bones=bones, palm_pos=tuple(float(v) for v in np.add(hand.palm_pos, o)))
 
 
+def with_lengths(hand: HandSpec, scales: tuple[float, ...]) -> HandSpec:
+    """The hand with each finger's phalanges (and its tip offset) scaled by `scales` (one per finger, FINGERS
+    order), the finger bases where they were: what `record fit-hand --lengths` searches. For fixed joint
+    angles a finger's tip and phalanges then move about its base by exactly that factor."""
+    s = tuple(float(v) for v in scales)
+    if len(s) != len(FINGERS):
+        raise ValueError(f"with_lengths: {len(s)} scales for {len(FINGERS)} fingers")
+    bones = tuple(
+        replace(
+            b,
+            pos=b.pos if b.parent is None else tuple(v * s[b.finger] for v in b.pos),
+            length=b.length * s[b.finger],
+        )
+        for b in hand.bones
+    )
+    tips = tuple((f, bone, tuple(v * s[f] for v in off)) for f, bone, off in hand.tips)
+    return replace(hand, bones=bones, tips=tips)
+
+
 # Fitted (record fit-hand on the 100 iCub/hammer demos, 5-fold): the iCub prefab's palm sits 0.13 m
 # from the wrist (§2.7) and the recorded wrist poses put its fingers there, not where the link table
 # alone puts them. Held-out kinematic grasp agreement 1% -> 65% (folds agree within 4 mm).

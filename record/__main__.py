@@ -150,6 +150,11 @@ def main(argv: list[str] | None = None) -> int:
     fh.add_argument("--folds", type=positive_int, default=5, help="folds of the held-out validation (default 5)")
     fh.add_argument("--seed", type=int, default=0, help="the folds' shuffle")
     fh.add_argument("--hand", default=None, choices=HAND_NAMES, help="the hand model to fit (default: the dataset's)")
+    fh.add_argument(
+        "--lengths",
+        action="store_true",
+        help="also fit each finger's phalanx lengths (a scale per finger within 0.85-1.15, after the offset)",
+    )
     fh.add_argument("--json", action="store_true")
     fa = sub.add_parser(
         "fit-all", help="re-run the fit evidence on the six shared thesis sets (import, report, geometry)"
@@ -217,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "fit-hand":
         from .fit_hand import fit_hand, format_fit_hand
 
-        s = fit_hand(args.dataset, folds=args.folds, seed=args.seed, hand=args.hand)
+        s = fit_hand(args.dataset, folds=args.folds, seed=args.seed, hand=args.hand, lengths=args.lengths)
         _print(s, args.json, format_fit_hand(s))
         return 0
     if args.command == "fit-all":

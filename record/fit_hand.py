@@ -8,15 +8,20 @@ hand in the wrist's frame (the palm and every finger base together) that makes o
 tip meet the task's object at the recorded grasp row (±2 rows, and not before): the kinematic grasp
 agreement of `fit_geometry`, but moving the hand instead of the object.
 
+`lengths=True` (`--lengths`) then searches each finger's phalanx lengths too, a scale per finger within
+LENGTH_BOUNDS (anatomical: a hand 15 % shorter or longer than the rig's), by coordinate descent after the
+offset; ties go to the design (1.0). For fixed joint angles a scaled finger's tip moves about its base by
+exactly that factor (`mjx_scenes.hands.with_lengths`), so a scale costs no forward kinematics either.
+
 Kinematics only: each reach row's tips are computed once in the wrist's frame, so an offset costs a
 rotation per row. Held-out validation: the demos are split into k folds; each fold's agreement is
-measured with the offset fitted on the other folds, before the final fit on all demos.
+measured with the offset (and lengths) fitted on the other folds, before the final fit on all demos.
 """
 
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -27,11 +32,13 @@ from mjx_scenes.tasks import Part
 
 from .dataset import Dataset, DatasetError
 from .fit_geometry import AGREEMENT_ROWS, agreement_rate, first_grasp_rows, kfold_splits
-from .hand_tips import in_frame, tips_world
+from .hand_tips import finger_bases, in_frame, tips_world
 
 COARSE = np.arange(-0.08, 0.0801, 0.02)  # m, per axis of the wrist frame
 FINE = np.arange(-0.015, 0.01501, 0.005)
 FINER = np.arange(-0.004, 0.00401, 0.002)
+LENGTH_BOUNDS = (0.85, 1.15)
+LENGTH_SCALES = np.round(np.arange(LENGTH_BOUNDS[0], LENGTH_BOUNDS[1] + 1e-9, 0.05), 2)
 
 
 @dataclass(frozen=True)
@@ -46,6 +53,7 @@ class WristTracks:
     grasp_rows: np.ndarray  # (n,) the recorded grasp row of each demo
     names: list[str]
     tip_radius: float
+    bases: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # (5, 3) finger bases, wrist frame
 
     def subset(self, idx: np.ndarray) -> WristTracks:
         rows = np.concatenate([np.arange(self.seg[i], self.seg[i + 1]) for i in idx])
@@ -58,7 +66,17 @@ class WristTracks:
             self.grasp_rows[idx],
             [self.names[i] for i in idx],
             self.tip_radius,
+            self.bases,
         )
+
+    def scaled(self, scales: np.ndarray | None) -> np.ndarray:
+        """The tips with each finger's phalanges scaled about its base (None: as designed)."""
+        if scales is None:
+            return self.tips
+        s = np.asarray(scales, dtype=float)[None, :, None]
+        finite = np.isfinite(self.tips[..., :1]) & np.isfinite(self.bases[None, :, :1])
+        b = np.where(np.isfinite(self.bases), self.bases, 0.0)[None]
+        return np.where(finite, b + s * (np.where(finite, self.tips, 0.0) - b), self.tips)
 
 
 def wrist_tracks(path: str, hand: str | None = None) -> WristTracks:
@@ -88,19 +106,42 @@ def wrist_tracks(path: str, hand: str | None = None) -> WristTracks:
         np.array(rows, dtype=int),
         names,
         scene.hand.tip_radius,
+        finger_bases(scene),
     )
 
 
-def predicted_rows(tr: WristTracks, parts: tuple[Part, ...], offset: np.ndarray) -> np.ndarray:
+def predicted_rows(
+    tr: WristTracks, parts: tuple[Part, ...], offset: np.ndarray, lengths: np.ndarray | None = None
+) -> np.ndarray:
     """Per demo, the first reach row of the grasp rule (fit_geometry.first_grasp_rows) with the hand
-    moved by `offset` (m) in the wrist's frame."""
-    finite = np.isfinite(tr.tips[..., :1])
-    pts = tr.wrist_pos[:, None, :] + quat_rotate(tr.wrist_quat[:, None, :], np.where(finite, tr.tips, 0.0) + offset)
+    moved by `offset` (m) in the wrist's frame and its fingers scaled by `lengths` (None: as designed)."""
+    tips = tr.scaled(lengths)
+    finite = np.isfinite(tips[..., :1])
+    pts = tr.wrist_pos[:, None, :] + quat_rotate(tr.wrist_quat[:, None, :], np.where(finite, tips, 0.0) + offset)
     return first_grasp_rows(np.where(finite, pts, np.inf), tr.seg, parts, tr.tip_radius)
 
 
-def agreement(tr: WristTracks, parts: tuple[Part, ...], offset: np.ndarray) -> float:
-    return agreement_rate(predicted_rows(tr, parts, offset), tr.grasp_rows)
+def agreement(tr: WristTracks, parts: tuple[Part, ...], offset: np.ndarray, lengths: np.ndarray | None = None) -> float:
+    return agreement_rate(predicted_rows(tr, parts, offset, lengths), tr.grasp_rows)
+
+
+def fit_lengths(
+    tr: WristTracks, parts: tuple[Part, ...], offset: np.ndarray, sweeps: int = 2
+) -> tuple[np.ndarray, float]:
+    """Per-finger length scales in LENGTH_SCALES by coordinate descent (the offset fixed); among equal
+    agreements the scale nearer 1 (the rig's lengths unless the data say otherwise). A finger the hand
+    lacks stays at 1."""
+    s = np.ones(len(tr.bases))
+    best = agreement(tr, parts, offset, s)
+    for _ in range(sweeps):
+        for f in np.flatnonzero(np.isfinite(tr.bases[:, 0])):
+            for v in LENGTH_SCALES:
+                c = s.copy()
+                c[f] = v
+                a = agreement(tr, parts, offset, c)
+                if a > best + 1e-9 or (abs(a - best) <= 1e-9 and abs(v - 1.0) < abs(s[f] - 1.0)):
+                    best, s = a, c
+    return s, best
 
 
 def fit_offset(tr: WristTracks, parts: tuple[Part, ...]) -> tuple[np.ndarray, float]:
@@ -122,8 +163,11 @@ def fit_offset(tr: WristTracks, parts: tuple[Part, ...]) -> tuple[np.ndarray, fl
     return c, a
 
 
-def fit_hand(path: str, folds: int = 5, seed: int = 0, hand: str | None = None) -> dict[str, Any]:
-    """The wrist offset of the dataset's hand (or `hand`), k-fold held-out agreement, and the final fit."""
+def fit_hand(
+    path: str, folds: int = 5, seed: int = 0, hand: str | None = None, lengths: bool = False
+) -> dict[str, Any]:
+    """The wrist offset of the dataset's hand (or `hand`), and with `lengths` each finger's length scale,
+    k-fold held-out agreement, and the final fit."""
     ds = Dataset(path)
     scene = make_scene(ds.manifest.task, hand or ds.manifest.hand)
     parts = scene.task.object_parts
@@ -131,20 +175,37 @@ def fit_hand(path: str, folds: int = 5, seed: int = 0, hand: str | None = None) 
     n = len(tr.grasp_rows)
     per_fold = []
     for k, train, test in kfold_splits(n, folds, seed, where=f"{path}: "):
-        off, a_train = fit_offset(tr.subset(train), parts)
+        fit_tr = tr.subset(train)
+        off, a_train = fit_offset(fit_tr, parts)
+        sc = fit_lengths(fit_tr, parts, off)[0] if lengths else None
         held = tr.subset(test)
         per_fold.append(
             dict(
                 fold=k,
                 demos=len(test),
                 offset=[round(float(v), 4) for v in off],
-                train_agreement=round(a_train, 4),
+                train_agreement=round(agreement(fit_tr, parts, off, sc), 4),
                 held_out_before=round(agreement(held, parts, np.zeros(3)), 4),
-                held_out_after=round(agreement(held, parts, off), 4),
+                held_out_after=round(agreement(held, parts, off, sc), 4),
             )
         )
+        if lengths:
+            per_fold[-1].update(
+                lengths=[round(float(v), 2) for v in sc], held_out_offset_only=round(agreement(held, parts, off), 4)
+            )
     off, a_all = fit_offset(tr, parts)
     offs = np.array([f["offset"] for f in per_fold])
+    extra: dict[str, Any] = {}
+    if lengths:
+        sc, a_len = fit_lengths(tr, parts, off)
+        lens = np.array([f["lengths"] for f in per_fold])
+        extra = dict(
+            lengths=[round(float(v), 2) for v in sc],
+            length_bounds=list(LENGTH_BOUNDS),
+            length_spread_across_folds=[round(float(v), 3) for v in lens.std(0)],
+            held_out_agreement_offset_only=round(float(np.mean([f["held_out_offset_only"] for f in per_fold])), 4),
+            agreement_with_lengths=round(a_len, 4),
+        )
     return dict(
         dataset=str(path),
         task=ds.manifest.task,
@@ -160,16 +221,23 @@ def fit_hand(path: str, folds: int = 5, seed: int = 0, hand: str | None = None) 
         agreement_before=round(agreement(tr, parts, np.zeros(3)), 4),
         agreement_after=round(a_all, 4),
         agreement_rows=AGREEMENT_ROWS,
+        **extra,
     )
 
 
 def format_fit_hand(r: dict[str, Any]) -> str:
-    return "\n".join(
-        [
-            f"{r['dataset']} ({r['task']}, {r['hand']} hand): {r['grasped_demos']} grasped demos",
-            f"  held-out kinematic grasp agreement (±{r['agreement_rows']} rows, {r['folds']}-fold): "
-            f"{r['held_out_agreement_before']:.0%} as designed -> {r['held_out_agreement_after']:.0%} with each fold's fit",
-            f"  wrist-frame offset on all demos: {r['offset']} m (spread across folds {r['offset_spread_across_folds']}); "
-            f"agreement {r['agreement_before']:.0%} -> {r['agreement_after']:.0%}",
-        ]
-    )
+    lines = [
+        f"{r['dataset']} ({r['task']}, {r['hand']} hand): {r['grasped_demos']} grasped demos",
+        f"  held-out kinematic grasp agreement (±{r['agreement_rows']} rows, {r['folds']}-fold): "
+        f"{r['held_out_agreement_before']:.0%} as designed -> {r['held_out_agreement_after']:.0%} with each fold's fit",
+        f"  wrist-frame offset on all demos: {r['offset']} m (spread across folds {r['offset_spread_across_folds']}); "
+        f"agreement {r['agreement_before']:.0%} -> {r['agreement_after']:.0%}",
+    ]
+    if "lengths" in r:
+        lines.append(
+            f"  phalanx length scales (thumb..little, within {r['length_bounds']}): {r['lengths']} "
+            f"(spread across folds {r['length_spread_across_folds']}); held out: offset alone "
+            f"{r['held_out_agreement_offset_only']:.0%}, with lengths {r['held_out_agreement_after']:.0%}; "
+            f"all demos {r['agreement_after']:.0%} -> {r['agreement_with_lengths']:.0%}"
+        )
+    return "\n".join(lines)

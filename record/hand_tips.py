@@ -75,6 +75,20 @@ def hand_points_world(scene: Scene, demo: Demo, rows: Sequence[int]) -> tuple[np
     return tips, body
 
 
+def finger_bases(scene: Scene) -> np.ndarray:
+    """(5, 3) each finger's base (its first phalanx's origin) in the wrist's frame, inf for a finger the hand
+    lacks: fixed on the palm, so the point a finger's length scales about (`mjx_scenes.hands.with_lengths`)."""
+    m, d = scene.model, mujoco.MjData(scene.model)
+    d.qpos[scene.hand_qpos] = np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+    mujoco.mj_kinematics(m, d)
+    out = np.full((len(FINGERS), 3), np.inf)
+    for k, f in enumerate(FINGERS):
+        b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{f}_1")
+        if b >= 0:
+            out[k] = d.xpos[b]
+    return out
+
+
 def tips_world(scene: Scene, demo: Demo, rows: Sequence[int]) -> np.ndarray:
     """Our hand's fingertip sites (len(rows), 5, 3) in the world at those rows of a demo: the recorded
     wrist pose and channels through the hand's kinematics; inf for a finger the hand lacks."""

@@ -9,6 +9,7 @@ import sys
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from mjx_scenes.hands import ICUB_WRIST_OFFSET
 from mjx_scenes.scene import make_scene
@@ -42,9 +43,46 @@ def test_fit_hand_cli_prints_json_and_refuses_more_folds_than_demos(tmp_path):
     ds = tmp_path / "vizzy"
     import_thesis(thesis_demos() / "Vizzy" / "hammer", ds, "hammer_shelf", hand="vizzy", progress=False)
     run = [sys.executable, "-m", "record", "fit-hand", str(ds)]
-    p = subprocess.run(run + ["--folds", "3", "--json"], cwd=REPO, capture_output=True, text=True, timeout=600)
+    p = subprocess.run(
+        run + ["--folds", "3", "--lengths", "--json"], cwd=REPO, capture_output=True, text=True, timeout=600
+    )
     assert p.returncode == 0, p.stderr[-2000:]
     s = json.loads(p.stdout)
-    assert s["hand"] == "vizzy" and s["folds"] == 3 and s["held_out_agreement_after"] >= 0.5, s
+    assert s["hand"] == "vizzy" and s["folds"] == 3 and s["held_out_agreement_offset_only"] >= 0.5, s
+    # Vizzy has no little finger: its scale stays at the design's 1.0; the others within the bounds
+    assert len(s["lengths"]) == 5 and s["lengths"][4] == 1.0 and all(0.85 <= v <= 1.15 for v in s["lengths"]), s
+    assert all(len(f["lengths"]) == 5 for f in s["per_fold"])
     p = subprocess.run(run + ["--folds", "1000"], cwd=REPO, capture_output=True, text=True, timeout=600)
     assert p.returncode == 1 and "Traceback" not in p.stderr and "fewer than the 1000 folds" in p.stderr
+
+
+def test_scaled_tips_are_the_kinematics_of_a_hand_with_those_lengths_and_the_search_recovers_one(tmp_path, monkeypatch):
+    """`fit-hand --lengths`: a finger's tips scaled about its base (WristTracks.scaled) equal our kinematics
+    of the hand with those phalanx lengths (hands.with_lengths); and with the index shortened by 1/1.15,
+    which costs the iCub set a fifth of its agreement, the search finds the index at 1.15 again."""
+    from mjx_scenes import hands
+    from record.dataset import Dataset
+    from record.fit_hand import fit_lengths
+    from record.hand_tips import in_frame, tips_world
+
+    ds = tmp_path / "icub"
+    import_thesis(thesis_demos() / "iCub" / "hammer", ds, "hammer_shelf", hand="icub", progress=False)
+    tr = wrist_tracks(str(ds))
+    s = np.array([0.9, 1.1, 1.0, 0.85, 1.15])
+    monkeypatch.setitem(hands.HANDS, "icub_lengths", replace(hands.with_lengths(hands.HANDS["icub"], s), name="x"))
+    scene = make_scene("hammer_shelf", "icub_lengths")
+    demo = Dataset(str(ds)).load(tr.names[0])
+    g = int(tr.grasp_rows[0])
+    local = in_frame(tips_world(scene, demo, range(g + 1)), demo.hand_pos[: g + 1, None], demo.hand_quat[: g + 1, None])
+    np.testing.assert_allclose(local, tr.scaled(s)[: g + 1], atol=1e-6)
+    assert np.abs(local - tr.tips[: g + 1]).max() > 0.005  # the lengths do move the tips
+
+    parts = make_scene("hammer_shelf", "icub").task.object_parts
+    short = np.ones(5)
+    short[1] = 1 / 1.15
+    shortened = replace(tr, tips=tr.scaled(short))
+    before, a0 = agreement(shortened, parts, np.zeros(3)), agreement(tr, parts, np.zeros(3))
+    assert before < a0 - 0.1, (before, a0)
+    found, a = fit_lengths(shortened, parts, np.zeros(3))
+    assert found[1] == pytest.approx(1.15) and a >= a0, (found, a, a0)
+    assert all(0.85 <= v <= 1.15 for v in found)
