@@ -28,8 +28,9 @@ Two families over the same trained pair of nets (reach, manip):
      channels are then no longer an echo of the net's own outputs, which compounded (a gain above 1
      a step: the hand closed early and far from the object);
   2. after the grasp the fingers keep the grip they closed with until the manip net decides to
-     let go, then open to the most open channels of its data: the release is a decision, not an
-     MSE drift of the channels 1000 below the grip;
+     let go, then open to the most open channels of its data, and below them where the grip was
+     too light for those to end 1000 under it (`mjx_scenes.rules.letting_go_channels`): the
+     release is a decision, not an MSE drift of the channels 1000 below the grip;
   3. once released, the wrist holds still (the demonstrations end at the release; the nets never
      saw what comes after, and a wandering open hand knocks the placed object);
   4. the keypose servo: near the demos' grasp pose (in the object's frame) and release pose (in the
@@ -50,7 +51,7 @@ import jax.numpy as jnp
 
 from mjx_scenes.control import Command
 from mjx_scenes.frames import IDENTITY_QUAT, quat_conj, quat_mul, quat_rotate, quat_slerp
-from mjx_scenes.rules import FINGER_CHANNEL_MATRIX
+from mjx_scenes.rules import FINGER_CHANNEL_MATRIX, letting_go_channels
 from record.iteration import CHANNELS, N_CHANNELS, N_POSE, POSE, hand_pose_from_iteration, iteration_from_poses
 from train.data import WINDOW, chunk_to_absolute, next_from_lead, prefix_from_reach, to_absolute
 from train.models import ModelConfig, build, event_logit, predict, predict_chunk
@@ -334,7 +335,7 @@ class GroundedLoop(ThesisLoop):
         touching = (obs.touch.astype(jnp.float32) @ jnp.asarray(FINGER_CHANNEL_MATRIX, jnp.float32)) > 0
         closing = obs.channels + self.close_rate * (a.grip - obs.channels)
         reach_ch = jnp.where(close & ~touching, closing, obs.channels)
-        manip_ch = jnp.where(release, a.manip_lo[CHANNELS], c.grip)
+        manip_ch = jnp.where(release, letting_go_channels(c.grip, a.manip_lo[CHANNELS], xp=jnp), c.grip)
         ch = jnp.where(c.phase, manip_ch, reach_ch)
         # the wrist holds from a decision on: where it was when the closing, then the release, was
         # decided (latched: when the head decided; else when the event fired)

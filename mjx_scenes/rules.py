@@ -87,6 +87,30 @@ def initial_grasp_state(n_joints: int, xp: Any = np) -> GraspState:
     )
 
 
+def fewest_grasp_channels(rules: GraspRules = GraspRules()) -> int:
+    """The fewest glove channels SumSensors() can sum over a grasp: the smallest set of touching fingers
+    whose weight fires the grasp (thumb 5 + one finger 1 = 6: its 3 channels and a finger's 2)."""
+    n = len(FINGER_SENSOR_CHANNELS)
+    best = sum(len(c) for c in FINGER_SENSOR_CHANNELS)
+    for mask in range(1, 2**n):
+        fingers = [f for f in range(n) if mask >> f & 1]
+        if sum(rules.finger_weights[f] for f in fingers) >= rules.grasp_threshold:
+            best = min(best, sum(len(FINGER_SENSOR_CHANNELS[f]) for f in fingers))
+    return best
+
+
+def letting_go_channels(grip: Any, open_channels: Any, rules: GraspRules = GraspRules(), xp: Any = np) -> Any:
+    """The channels a hand that has decided to let go commands: its most open ones, and lower still where the
+    grip was too light for them to end 1000 below it. Why: the release rule wants the frozen fingers'
+    sum `release_drop` below its value at the grasp, and a grasp can fire with that sum under 1000 (a
+    light pinch: 991 on a hammer, measured), which no channel in 0..1000 reaches; the real gloves went
+    below 0 (calibrated values down to -214 in the thesis' mugPlace), an open hand past its calibration.
+    Each channel ends at least release_drop / fewest_grasp_channels + 1 below the grip, so whatever
+    fingers froze the sum drops past the rule. The hand's joints clamp at open (0) either way."""
+    step = rules.release_drop / fewest_grasp_channels(rules) + 1.0
+    return xp.minimum(xp.asarray(open_channels), xp.asarray(grip) - step)
+
+
 def touch_weight(touch: Any, rules: GraspRules = GraspRules(), xp: Any = np) -> Any:
     return xp.sum(xp.where(touch, xp.asarray(rules.finger_weights), 0.0), axis=-1)
 

@@ -10,8 +10,10 @@ from mjx_scenes.frames import quat_conj, quat_mul, quat_rotate
 from mjx_scenes.rules import (
     GraspRules,
     GraspState,
+    fewest_grasp_channels,
     first_step,
     initial_grasp_state,
+    letting_go_channels,
     pair_touch,
     sum_sensors,
     touch_weight,
@@ -178,3 +180,28 @@ def test_numpy_fast_path_matches_full_rules():
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     np.testing.assert_array_equal(fast[1], full[1])
     assert isinstance(state, GraspState)
+
+
+def test_a_light_grip_is_let_go_only_by_channels_below_the_data_range():
+    """A thumb + index pinch with its five summed channels at 198 (S0 = 990) cannot drop 1000 below S0 with
+    channels in 0..1000: opening to 0 leaves it held. letting_go_channels (the grounded loop's release
+    command) goes below 0 where needed and the rule fires, for any grasp set, numpy and jax; a firm grip
+    (S0 = 4000) is let go by its open channels as before, which it leaves unchanged."""
+    assert fewest_grasp_channels() == 5 and fewest_grasp_channels(GraspRules(grasp_threshold=7.0)) == 7
+    grip = np.full(13, 198.0)
+    s0 = initial_grasp_state(7)
+    held, _, ev = step(s0, touch(T, I), grip)
+    assert bool(ev.grasped) and float(held.grip_ref) == pytest.approx(990.0)
+    opened, _, ev = step(held, touch(), np.zeros(13))
+    assert bool(opened.held) and not bool(ev.released)  # fully open, still held: 0 > 990 - 1000
+    for xp in (np, jnp):
+        let_go = letting_go_channels(grip, np.zeros(13), xp=xp)
+        out, _, ev = step(held, touch(), np.asarray(let_go))
+        assert bool(ev.released) and not bool(out.held)
+    for fingers in [(T, I), (T, M, R), (T, I, M, R, L)]:  # any frozen set: the drop passes the rule
+        g = np.full(13, 500.0)
+        h, _, _ = step(s0, touch(*fingers), g)
+        _, _, ev = step(h, touch(), letting_go_channels(g, np.full(13, 400.0)))
+        assert bool(ev.released), fingers
+    firm, open_ch = np.full(13, 800.0), np.full(13, 50.0)
+    np.testing.assert_array_equal(letting_go_channels(firm, open_ch), open_ch)
