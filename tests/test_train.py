@@ -57,16 +57,7 @@ def _train_cmd(data: Path, wd: Path, *extra: str) -> list[str]:
 
 
 def _env(**kw: str) -> dict[str, str]:
-    """The training subprocesses' environment: CPU, and the session's compilation cache (conftest), so a
-    rerun of the same training (a resume, a second process) loads the compiled steps instead of compiling
-    them again."""
-    return dict(
-        os.environ,
-        JAX_PLATFORMS="cpu",
-        PJRT_NPROC="8",
-        JAX_COMPILATION_CACHE_DIR=str(REPO / ".jax_cache"),
-        **kw,
-    )
+    return dict(os.environ, JAX_PLATFORMS="cpu", PJRT_NPROC="8", **kw)
 
 
 def _metrics(wd: Path, net: str) -> list[dict]:
