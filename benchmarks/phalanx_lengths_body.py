@@ -16,15 +16,21 @@ from pathlib import Path
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mjx_scenes.hands import FINGERS, joint_targets  # noqa: E402
+from mjx_scenes.frames import quat_rotate  # noqa: E402
 from mjx_scenes.scene import make_scene  # noqa: E402
 from record.dataset import Dataset  # noqa: E402
 from record.fit_geometry import TipTracks, agreement, kfold_splits  # noqa: E402
 from record.fit_hand import LENGTH_SCALES  # noqa: E402
-from record.hand_tips import CAPSULE_STATIONS, PALM_GRID, _body_geoms, body_radii, in_frame  # noqa: E402
+from record.hand_tips import (  # noqa: E402
+    body_fingers,
+    body_radii,
+    finger_bases,
+    hand_points_world,
+    in_frame,
+    scaled_about,
+)
 
 
 def tracks_with_bases(path: str):
@@ -32,55 +38,27 @@ def tracks_with_bases(path: str):
     each body point's finger (-1: the palm)."""
     ds = Dataset(path)
     scene = make_scene(ds.manifest.task, ds.manifest.hand)
-    m, d = scene.model, mujoco.MjData(scene.model)
-    caps, boxes = _body_geoms(scene)
-
-    def finger_of(b: int) -> int:
-        while b > 0:
-            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or ""
-            for k, f in enumerate(FINGERS):
-                if name.startswith(f + "_"):
-                    return k
-            b = int(m.body_parentid[b])
-        return -1
-
-    pt_finger = np.array(
-        [finger_of(int(m.geom_bodyid[g])) for g in caps for _ in CAPSULE_STATIONS]
-        + [-1] * (len(PALM_GRID) ** 2 * len(boxes))
-    )
-    bases = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{f}_1") for f in FINGERS]
-    sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{f}_tip") for f in FINGERS]
-    grid = np.array([(a, b, 0.0) for a in PALM_GRID for b in PALM_GRID])
-    st = np.asarray(CAPSULE_STATIONS)[:, None]
+    bases_wrist = finger_bases(scene)
     out = dict(tips=[], body=[], bases=[], rows=[])
     for demo in ds:
         g = demo.grasp_row - 1
         if g < 0:
             continue
-        tips, body, base = np.zeros((g + 1, 5, 3)), np.zeros((g + 1, len(pt_finger), 3)), np.zeros((g + 1, 5, 3))
-        for i in range(g + 1):
-            d.qpos[scene.hand_qpos] = np.concatenate([demo.hand_pos[i], demo.hand_quat[i]])
-            d.qpos[scene.finger_qpos] = joint_targets(demo.channels[i], scene.cmap)
-            mujoco.mj_kinematics(m, d)
-            tips[i], base[i] = d.site_xpos[sites], d.xpos[bases]
-            pts = [d.geom_xpos[q] + st * (d.geom_xmat[q].reshape(3, 3)[:, 2] * m.geom_size[q][1]) for q in caps]
-            pts += [d.geom_xpos[q] + (grid * m.geom_size[q]) @ d.geom_xmat[q].reshape(3, 3).T for q in boxes]
-            body[i] = np.concatenate(pts)
+        rows = range(g + 1)
+        tips, body = hand_points_world(scene, demo, rows)
+        base = demo.hand_pos[: g + 1, None] + quat_rotate(demo.hand_quat[: g + 1, None], bases_wrist[None])
         for key, v in (("tips", tips), ("body", body), ("bases", base)):
             out[key].append(in_frame(v, demo.object_pos[0], demo.object_quat[0]))
         out["rows"].append(g)
-    return scene, out, pt_finger
+    return scene, out, body_fingers(scene)
 
 
 def scaled_tracks(scene, tr, pt_finger, s, idx) -> TipTracks:
     s = np.asarray(s, dtype=float)
     f = np.maximum(pt_finger, 0)
-    on = (pt_finger >= 0)[None, :, None]
-    tips = [tr["bases"][i] + s[None, :, None] * (tr["tips"][i] - tr["bases"][i]) for i in idx]
-    body = [
-        np.where(on, tr["bases"][i][:, f] + s[f][None, :, None] * (tr["body"][i] - tr["bases"][i][:, f]), tr["body"][i])
-        for i in idx
-    ]
+    s_body = np.where(pt_finger >= 0, s[f], 1.0)
+    tips = [scaled_about(tr["tips"][i], tr["bases"][i], s) for i in idx]
+    body = [scaled_about(tr["body"][i], tr["bases"][i][:, f], s_body) for i in idx]
     return TipTracks(tips, np.asarray(tr["rows"])[list(idx)], scene.hand.tip_radius, body, body_radii(scene))
 
 

@@ -22,7 +22,7 @@ from .control import (
 )
 from .frames import HAND_REST_QUAT
 from .hands import N_CHANNELS
-from .rules import GraspState, RuleEvents, carried_pose, initial_grasp_state
+from .rules import GraspState, RuleEvents, carried_pose, initial_grasp_state, sum_sensors, weld_relpose
 from .scene import Scene
 from .success import GoalCheck, check_goal
 
@@ -94,6 +94,33 @@ class CpuSim:
     def object_pose(self) -> tuple[np.ndarray, np.ndarray]:
         q = self.data.qpos[self.scene.object_qpos]
         return q[:3].copy(), q[3:].copy()
+
+    def tip_distances(self) -> np.ndarray:
+        """(5,) each fingertip sphere's surface distance to the object (m; inf for a finger the hand lacks,
+        negative when they overlap), up to 0.1 m."""
+        s, m, d = self.scene, self.model, self.data
+        obj = np.flatnonzero(s.object_geom_mask & (m.geom_contype | m.geom_conaffinity).astype(bool))
+        out = np.full(len(s.tip_geoms), np.inf)
+        for k, t in enumerate(s.tip_geoms):
+            if t >= 0:
+                out[k] = min(mujoco.mj_geomDistance(m, d, int(t), int(g), 0.1, None) for g in obj)
+        return out
+
+    def force_grasp(self, fingers: np.ndarray, channels: np.ndarray) -> None:
+        """Hold the object now, where it is, with `fingers` (5,) frozen at their angles and S0 their channel
+        sum: the grasp put where a recording says it happened (`record.replay`'s grasp_at="recorded"),
+        whatever our hand's fingertips touch. The release rule then runs as usual."""
+        s, d = self.scene, self.data
+        f = np.asarray(fingers, dtype=bool)
+        self.state = GraspState(
+            held=np.bool_(True),
+            released=np.bool_(False),
+            frozen=f,
+            grip_ref=sum_sensors(np.asarray(channels, dtype=float), f),
+            frozen_targets=d.qpos[s.finger_qpos].copy(),
+            weld_relpose=weld_relpose(*self.hand_pose(), *self.object_pose()),
+        )
+        self.grasp_snap = self.contact_snapshot()
 
     def substep(self, command: Command, targets: np.ndarray | None = None) -> RuleEvents:
         """One physics step with the rules evaluated first; `targets` = glove_targets(command)."""

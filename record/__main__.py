@@ -118,6 +118,13 @@ def main(argv: list[str] | None = None) -> int:
         "imported; default) or object (where the object is now, as the thesis' own replay "
         "read them, so a hand that nudges it follows it)",
     )
+    rep.add_argument(
+        "--grasp-at",
+        choices=("rule", "recorded"),
+        default="rule",
+        help="when the grasp fires: rule (our fingertips' touches; default) or recorded (at the recorded "
+        "grasp row, the object pinned until then: the VE after the grasp alone)",
+    )
     rep.add_argument("--json", action="store_true")
     fit = sub.add_parser("fit-report", help="grasp and release statistics of a dataset, for fitting the VE")
     fit.add_argument("dataset")
@@ -420,10 +427,12 @@ def _replay(args: argparse.Namespace) -> int:
         pin_until_grasp=args.pin_until_grasp,
         carry=args.carry,
         reference=args.reference,
+        grasp_at=args.grasp_at,
     )
     lines = [
         f"{s['dataset']} ({s['task']}, {s['hand']}): {s['demos']} demos replayed in {s['seconds']} s"
         f"{' (object pinned until the grasp)' if s['pin_until_grasp'] else ''}, {s['carry']} carry, reach rows on the {s['reference']},"
+        f"{' grasp at the recorded row,' if s['grasp_at'] == 'recorded' else ''}"
         f" {s['excluded_never_grasped_in_thesis']} never grasped in the thesis (excluded)",
         f"grasp within ±2 rows of the recorded grasp: {100 * s['grasp_agreement']:.1f} %;"
         f" grasped at all {100 * s['grasped']:.1f} %; released {100 * s['released']:.1f} %;"

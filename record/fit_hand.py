@@ -21,7 +21,7 @@ measured with the offset (and lengths) fitted on the other folds, before the fin
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -32,7 +32,7 @@ from mjx_scenes.tasks import Part
 
 from .dataset import Dataset, DatasetError
 from .fit_geometry import AGREEMENT_ROWS, agreement_rate, first_grasp_rows, kfold_splits
-from .hand_tips import finger_bases, in_frame, tips_world
+from .hand_tips import finger_bases, in_frame, scaled_about, tips_world
 
 COARSE = np.arange(-0.08, 0.0801, 0.02)  # m, per axis of the wrist frame
 FINE = np.arange(-0.015, 0.01501, 0.005)
@@ -53,7 +53,7 @@ class WristTracks:
     grasp_rows: np.ndarray  # (n,) the recorded grasp row of each demo
     names: list[str]
     tip_radius: float
-    bases: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # (5, 3) finger bases, wrist frame
+    bases: np.ndarray  # (5, 3) finger bases, wrist frame: what `scaled` scales the phalanges about
 
     def subset(self, idx: np.ndarray) -> WristTracks:
         rows = np.concatenate([np.arange(self.seg[i], self.seg[i + 1]) for i in idx])
@@ -73,10 +73,7 @@ class WristTracks:
         """The tips with each finger's phalanges scaled about its base (None: as designed)."""
         if scales is None:
             return self.tips
-        s = np.asarray(scales, dtype=float)[None, :, None]
-        finite = np.isfinite(self.tips[..., :1]) & np.isfinite(self.bases[None, :, :1])
-        b = np.where(np.isfinite(self.bases), self.bases, 0.0)[None]
-        return np.where(finite, b + s * (np.where(finite, self.tips, 0.0) - b), self.tips)
+        return scaled_about(self.tips, self.bases[None], scales)
 
 
 def wrist_tracks(path: str, hand: str | None = None) -> WristTracks:
@@ -177,14 +174,14 @@ def fit_hand(
     for k, train, test in kfold_splits(n, folds, seed, where=f"{path}: "):
         fit_tr = tr.subset(train)
         off, a_train = fit_offset(fit_tr, parts)
-        sc = fit_lengths(fit_tr, parts, off)[0] if lengths else None
+        sc, a_train = fit_lengths(fit_tr, parts, off) if lengths else (None, a_train)
         held = tr.subset(test)
         per_fold.append(
             dict(
                 fold=k,
                 demos=len(test),
                 offset=[round(float(v), 4) for v in off],
-                train_agreement=round(agreement(fit_tr, parts, off, sc), 4),
+                train_agreement=round(a_train, 4),
                 held_out_before=round(agreement(held, parts, np.zeros(3)), 4),
                 held_out_after=round(agreement(held, parts, off, sc), 4),
             )

@@ -51,6 +51,35 @@ def body_radii(scene: Scene) -> np.ndarray:
     return np.asarray(r, dtype=float)
 
 
+def body_fingers(scene: Scene) -> np.ndarray:
+    """(P,) the finger (index into FINGERS) each body sample point of `hand_points_world` is on, -1 for the
+    palm: which base a point moves about when that finger's length is scaled."""
+    m = scene.model
+    caps, boxes = _body_geoms(scene)
+
+    def finger_of(b: int) -> int:
+        while b > 0:
+            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or ""
+            for k, f in enumerate(FINGERS):
+                if name.startswith(f + "_"):
+                    return k
+            b = int(m.body_parentid[b])
+        return -1
+
+    out = [finger_of(int(m.geom_bodyid[g])) for g in caps for _ in CAPSULE_STATIONS]
+    return np.asarray(out + [-1] * (len(PALM_GRID) ** 2 * len(boxes)), dtype=int)
+
+
+def scaled_about(points: np.ndarray, bases: np.ndarray, scales: np.ndarray) -> np.ndarray:
+    """Points (..., P, 3) moved along their bases' rays (..., P, 3) by `scales` (P,): a finger's phalanges
+    lengthened about the base it hinges on (`mjx_scenes.hands.with_lengths`). A missing (inf) point or base
+    leaves the point as it is."""
+    s = np.asarray(scales, dtype=float)[:, None]
+    finite = np.isfinite(points[..., :1]) & np.isfinite(bases[..., :1])
+    b = np.where(finite, bases, 0.0)
+    return np.where(finite, b + s * (np.where(finite, points, 0.0) - b), points)
+
+
 def hand_points_world(scene: Scene, demo: Demo, rows: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
     """Our hand at those rows of a demo, in the world: the fingertip sites (len(rows), 5, 3), inf for a
     finger the hand lacks, and the body sample points (len(rows), P, 3) whose radii are `body_radii`."""

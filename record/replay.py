@@ -18,7 +18,7 @@ from mjx_scenes.control import Command
 from mjx_scenes.frames import quat_conj, quat_mul, quat_normalize
 from mjx_scenes.cpu_sim import CpuSim
 from mjx_scenes.render import Mp4Writer
-from mjx_scenes.rules import first_step
+from mjx_scenes.rules import GraspRules, first_step
 from mjx_scenes.scene import make_scene
 from mjx_scenes.success import classify_outcome
 
@@ -75,6 +75,13 @@ class _Viewer:
 
 
 REFERENCES = ("spawn", "object")
+# When the grasp fires: "rule" (our fingertips' touches, the default) or "recorded" (at the recorded grasp
+# row, the object held where it spawned with the relative pose the recorded hand pose gives it, the object
+# pinned until then): isolates the VE after the grasp (targets, release, placement) from our hand's grasp.
+GRASP_AT = ("rule", "recorded")
+# With the grasp at the recorded row, the fingers frozen (and summed by the release rule) are the thumb and
+# every other fingertip this close to the object's surface then (the nearest one if none is).
+RECORDED_GRASP_FINGER_TOL = 0.01  # m
 
 
 def reach_command(demo: Demo, r: int, obj_pos: np.ndarray, obj_quat: np.ndarray) -> Command:
@@ -89,16 +96,36 @@ def reach_command(demo: Demo, r: int, obj_pos: np.ndarray, obj_quat: np.ndarray)
     return Command(demo.hand_pos[r] + (obj_pos - p0), quat, demo.channels[r])
 
 
+def recorded_grasp_fingers(tip_distance: np.ndarray, tol: float = RECORDED_GRASP_FINGER_TOL) -> np.ndarray:
+    """(5,) the fingers a grasp forced at the recorded row freezes: the thumb, and the other fingertips within
+    `tol` of the object (the nearest one where none is), as the thesis' rule needs the thumb and one more."""
+    f = np.asarray(tip_distance, dtype=float) <= tol
+    f[0] = True
+    if not f[1:].any():
+        f[1 + int(np.argmin(tip_distance[1:]))] = True
+    return f
+
+
 def replay_demo(
-    sim: CpuSim, demo: Demo, name: str = "", video: Mp4Writer | _Viewer | None = None, reference: str = "spawn"
+    sim: CpuSim,
+    demo: Demo,
+    name: str = "",
+    video: Mp4Writer | _Viewer | None = None,
+    reference: str = "spawn",
+    grasp_at: str = "rule",
 ) -> ReplayResult:
     """reference: what the reach rows are relative to. "spawn": the object's spawn pose (the rows as
     imported, world poses); "object": the object's current pose, as the thesis' own replay read them,
-    so a hand that nudges the object follows it (frozen at our grasp; manip rows stay on the target)."""
+    so a hand that nudges the object follows it (frozen at our grasp; manip rows stay on the target).
+    grasp_at: GRASP_AT; "recorded" needs a sim whose rules never grasp by touch and that pins the object
+    until the grasp (`replay_dataset` builds it)."""
     from mjx_scenes.hands import FINGERS
 
     if reference not in REFERENCES:
         raise ValueError(f"reference {reference!r}: one of {REFERENCES}")
+    if grasp_at not in GRASP_AT:
+        raise ValueError(f"grasp_at {grasp_at!r}: one of {GRASP_AT}")
+    forced_row = demo.grasp_row - 1 if grasp_at == "recorded" else -1
     sim.reset(np.asarray(demo.info["spawn_pos"]), np.asarray(demo.info["spawn_quat"]))
     grasped, released = [], []
     fingers: list[str] = []
@@ -110,6 +137,9 @@ def replay_demo(
             cmd = reach_command(demo, r, *(sim.object_pose() if ref is None else ref))
         rep = sim.control_step(cmd)
         last = cmd
+        if r == forced_row:  # the hand is where the recording's grasp fired
+            sim.force_grasp(recorded_grasp_fingers(sim.tip_distances()), demo.channels[r])
+            rep = rep._replace(grasped=True)
         if rep.grasped and reference == "object":
             ref = sim.object_pose()
         if rep.grasped:  # fires once (no re-grasp)
@@ -168,12 +198,14 @@ def replay_dataset(
     pin_until_grasp: bool = False,
     carry: str = SceneConfig.carry,
     reference: str = "spawn",
+    grasp_at: str = "rule",
 ) -> dict[str, Any]:
     """Replay demos (all by default) and summarise as the issue's replay table row.
 
     video: an MP4 path; the replayed demos are rendered into it one after another (CPU MuJoCo).
     carry: how the held object follows the hand (builder.SceneConfig.carry: kinematic or weld).
     reference: what the reach rows are read against (`replay_demo`): the spawn pose or the object now.
+    grasp_at: "rule" or "recorded" (GRASP_AT): the grasp at the recorded row, the object pinned until then.
     """
     from tqdm import tqdm
 
@@ -183,16 +215,20 @@ def replay_dataset(
     bad = [i for i in idx if not 0 <= i < len(ds)]
     if bad:
         raise DatasetError(f"{ds.path}: no demo {bad[0]}; it holds {len(ds)} demos (indices 0..{len(ds) - 1})")
+    if grasp_at not in GRASP_AT:
+        raise ValueError(f"grasp_at {grasp_at!r}: one of {GRASP_AT}")
+    forced = grasp_at == "recorded"
+    rules = GraspRules(grasp_threshold=float("inf")) if forced else GraspRules()
     scene = make_scene(
-        ds.manifest.task, ds.manifest.hand, SceneConfig(control_period=ds.manifest.sample_period, carry=carry)
+        ds.manifest.task, ds.manifest.hand, SceneConfig(control_period=ds.manifest.sample_period, carry=carry), rules
     )
-    sim = CpuSim(scene, pin_until_grasp=pin_until_grasp)
+    sim = CpuSim(scene, pin_until_grasp=pin_until_grasp or forced)
     results = []
     vid = _video(sim, video) if video else (_Viewer(sim) if viewer else None)
     try:
         for i in tqdm(idx, desc="replay", unit="demo", disable=not progress):
             entry = ds.manifest.demos[i]
-            results.append(replay_demo(sim, ds.load(i), entry["name"], vid, reference))
+            results.append(replay_demo(sim, ds.load(i), entry["name"], vid, reference, grasp_at))
     finally:
         if vid is not None:
             vid.close()
@@ -217,9 +253,10 @@ def replay_dataset(
         task=ds.manifest.task,
         hand=ds.manifest.hand,
         demos=len(results),
-        pin_until_grasp=pin_until_grasp,
+        pin_until_grasp=pin_until_grasp or forced,
         carry=carry,
         reference=reference,
+        grasp_at=grasp_at,
         excluded_never_grasped_in_thesis=len(results) - len(counted),
         grasp_agreement=round(sum(r.grasp_agrees for r in counted) / n, 4),
         grasped=round(sum(r.grasp_row >= 0 for r in counted) / n, 4),

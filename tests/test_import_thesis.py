@@ -374,6 +374,43 @@ def test_replay_counts_a_placement_without_the_grasp_apart(imported):
     assert s["success"] == 0.5 and s["success_without_grasp"] == 0.5
 
 
+def test_replay_with_the_grasp_at_the_recorded_row(imported):
+    """`--grasp-at recorded` (the VE after the grasp alone): the grasp fires at the recorded row for every
+    demo, whatever our fingertips touch, with the object where it spawned (pinned until then) held at the
+    pose the recorded hand gives it; the thumb and at least one other finger are frozen, so the release
+    rule runs as usual. Checked against the hand's recorded pose at that row on real cubeFit demos."""
+    from mjx_scenes.builder import SceneConfig
+    from mjx_scenes.cpu_sim import CpuSim
+    from mjx_scenes.frames import quat_conj, quat_mul, quat_rotate
+    from mjx_scenes.rules import GraspRules
+    from mjx_scenes.scene import make_scene
+    from record.dataset import Dataset
+    from record.replay import recorded_grasp_fingers, replay_dataset, replay_demo
+
+    root, _ = imported
+    s = replay_dataset(str(root / "cube_slot"), demos=[0, 10, 20], progress=False, grasp_at="recorded")
+    assert s["grasp_at"] == "recorded" and s["pin_until_grasp"] and s["grasp_agreement"] == 1.0
+    for r in s["per_demo"]:
+        assert r["grasp_row"] == r["recorded_grasp_row"] > 0
+        assert r["fingers_at_grasp"][0] == "thumb" and len(r["fingers_at_grasp"]) >= 2
+    # the relative pose the grasp holds is the recorded hand's at that row against the spawn pose
+    ds = Dataset(root / "cube_slot")
+    d = ds.load(10)
+    sc = make_scene("cube_slot", "skeletal", SceneConfig(), GraspRules(grasp_threshold=float("inf")))
+    sim = CpuSim(sc, pin_until_grasp=True)
+    replay_demo(sim, d, grasp_at="recorded")
+    g = d.grasp_row - 1
+    rel = sim.state.weld_relpose
+    p0, q0 = np.asarray(d.info["spawn_pos"]), np.asarray(d.info["spawn_quat"])
+    hq = quat_conj(d.hand_quat[g])
+    assert np.allclose(rel[:3], quat_rotate(hq, p0 - d.hand_pos[g]), atol=0.01)  # the weld's 1 cm lag at most
+    assert abs(abs(float(np.dot(rel[3:], quat_mul(hq, q0)))) - 1.0) < 1e-3
+    # the fingers: the thumb always, the others within the tolerance, the nearest where none is
+    assert recorded_grasp_fingers(np.array([0.05, 0.002, 0.03, 0.2, 0.2])).tolist() == [1, 1, 0, 0, 0]
+    assert recorded_grasp_fingers(np.array([0.05, 0.04, 0.03, 0.2, 0.2])).tolist() == [1, 0, 1, 0, 0]
+    assert recorded_grasp_fingers(np.array([0.0, 0.005, 0.0, 0.01, np.inf])).tolist() == [1, 1, 1, 1, 0]
+
+
 def test_reach_rows_read_against_the_object_now_keep_the_recorded_relation(imported):
     """`--reference object` reads a reach row as the thesis' autopilot did (§2.1.6): Δp in world axes
     and the recorded q = q_hand ⊗ q_obj kept against the object where it is now. At the spawn pose it
