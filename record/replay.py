@@ -49,6 +49,11 @@ class ReplayResult:
     # The evidence the targets are fitted on (tasks.py).
     release_offset: list[float] | None = None
     release_tilt_deg: float | None = None
+    # Where the object ended, judged by the goal: its goal centre minus the goal (target frame, m), its tilt,
+    # and which of the goal's tests failed (a "misplaced" object may be in place but tilted, or still moving).
+    final_offset: list[float] | None = None
+    final_tilt_deg: float | None = None
+    failed_tests: list[str] | None = None
 
 
 def _video(sim: CpuSim, path: str) -> Mp4Writer:
@@ -186,6 +191,20 @@ def replay_demo(
         fingers_at_grasp=fingers,
         release_offset=None if at_release is None else [round(float(v), 4) for v in at_release.offset],
         release_tilt_deg=None if at_release is None else round(float(at_release.tilt_deg), 1),
+        final_offset=[round(float(v), 4) for v in goal.offset],
+        final_tilt_deg=round(float(goal.tilt_deg), 1),
+        failed_tests=[
+            k
+            for k, ok in (
+                ("position", goal.in_position),
+                ("orientation", goal.orientation_ok),
+                ("at_rest", goal.at_rest),
+                ("released", goal.released),
+                ("touching_target", goal.touching_target or not sim.scene.task.goal.need_target_contact),
+                ("on_table", not goal.fell_off),
+            )
+            if not bool(ok)
+        ],
     )
 
 
