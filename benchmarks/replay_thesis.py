@@ -1,9 +1,11 @@
 """The VE against the real demonstrations: every shared thesis set imported and replayed open loop in
 CPU MuJoCo (free object, and pinned until the grasp), written to benchmarks/results/replay_thesis.json.
 
-    python benchmarks/replay_thesis.py [--sections tasks,held_out,hands] [--modes free,pinned] [--names cube_slot,...]
+    python benchmarks/replay_thesis.py [--sections tasks,held_out,hands] [--modes free,pinned,recorded] [--names cube_slot,...]
         [--shared ../shared/thesis-demos] [--work outputs/replay_thesis] [--out FILE]
 
+Modes: `free` (the object free), `pinned` (immovable until the grasp), `recorded` (the grasp forced at the
+recorded row, the object pinned until then: the VE after the grasp alone, `record replay --grasp-at recorded`).
 Sections: `tasks` the six with-haptics sets (what the VE was fitted on), `held_out` the six no-haptics
 sets (never fitted on: the fit's own check), `hands` iCub and Vizzy hammer. A section not run keeps
 its rows from the existing file, so one section can be refreshed alone.
@@ -38,10 +40,17 @@ SETS = {  # section -> (name, task, folder under shared, hand, haptic)
         ("vizzy_hammer", "hammer_shelf", "Vizzy/hammer", "vizzy", "on"),
     ],
 }
-MODES = {"free": False, "pinned": True}
+# mode -> (its key in the results file, replay_dataset's arguments): the object free, pinned until the grasp,
+# or the grasp forced at the recorded row (the VE after the grasp alone: what bounds the rest)
+MODES = {
+    "free": ("free", {}),
+    "pinned": ("pinned_until_grasp", {"pin_until_grasp": True}),
+    "recorded": ("grasp_at_recorded", {"grasp_at": "recorded"}),
+}
 KEYS = (
     "demos",
     "carry",
+    "grasp_at",
     "success",
     "success_without_grasp",
     "grasp_agreement",
@@ -56,7 +65,7 @@ KEYS = (
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sections", default="tasks,held_out,hands")
-    p.add_argument("--modes", default="free,pinned")
+    p.add_argument("--modes", default="free,pinned,recorded")
     p.add_argument(
         "--names", default="", help="only these sets of the sections (e.g. cube_slot); the others keep their rows"
     )
@@ -92,12 +101,13 @@ def main() -> int:
     res = json.loads(out.read_text()) if out.exists() else {}
     res["command"] = (
         "python benchmarks/replay_thesis.py (each shared set imported with record import-thesis, "
-        "then python -m record replay DATA [--pin-until-grasp] [--carry MODE] --json: every demo, CPU MuJoCo)"
+        "then python -m record replay DATA [--pin-until-grasp | --grasp-at recorded] [--carry MODE] --json: every "
+        "demo, CPU MuJoCo)"
     )
     today = time.strftime("%Y-%m-%d")
     rows = []
     for section in sections:
-        res[section] = res.get(section, {}) if names else {}
+        res[section] = res.get(section, {}) if names or len(modes) < len(MODES) else {}
         res.setdefault("section_dates", {})[section] = today
         for name, task, folder, hand, haptic in SETS[section]:
             if names and name not in names:
@@ -106,11 +116,13 @@ def main() -> int:
             if ds.exists():  # re-imported every time: the spawn heights follow the task table's fits
                 shutil.rmtree(ds)
             import_thesis(Path(args.shared) / folder, ds, task, hand=hand, haptic=haptic, progress=False)
-            entry = dict(folder=folder, task=task, hand=hand, haptic=haptic)
+            # the modes not run keep their rows
+            entry = {**res[section].get(name, {}), **dict(folder=folder, task=task, hand=hand, haptic=haptic)}
             for mode in modes:
-                s = replay_dataset(str(ds), None, progress=False, pin_until_grasp=MODES[mode], carry=args.carry)
+                key, kwargs = MODES[mode]
+                s = replay_dataset(str(ds), None, progress=False, carry=args.carry, **kwargs)
                 (ds.parent / f"{name}_{mode}.json").write_text(json.dumps(s))  # per demo, beside the dataset
-                entry["free" if mode == "free" else "pinned_until_grasp"] = {k: s[k] for k in KEYS if k in s}
+                entry[key] = {k: s[k] for k in KEYS if k in s}
                 rows.append((section, name, mode, s))
                 print(
                     f"{section:9s} {name:13s} {mode:6s} success {s['success']:.1%}  grasp ±2 {s['grasp_agreement']:.1%}"

@@ -26,6 +26,9 @@ from .dataset import PHASE_REACH, Dataset, DatasetError, Demo
 
 GRASP_AGREEMENT_ROWS = 2
 SETTLE_STEPS = 5  # control steps after the last row, hand still, before the goal is judged
+# ... and more, up to this many, while the object still moves (a can on its side rolling in its box, a knife
+# still sliding): the goal is judged at rest where it comes to rest within 5 s, not mid-roll.
+MAX_SETTLE_STEPS = 25
 
 
 @dataclass
@@ -54,6 +57,7 @@ class ReplayResult:
     final_offset: list[float] | None = None
     final_tilt_deg: float | None = None
     failed_tests: list[str] | None = None
+    settle_steps: int = SETTLE_STEPS  # control steps after the last row before the goal was judged
 
 
 def _video(sim: CpuSim, path: str) -> Mp4Writer:
@@ -157,7 +161,10 @@ def replay_demo(
             video.frame()
         if rep.numerical_failure:
             break
-    for _ in range(SETTLE_STEPS):  # the hand held where the last row put it
+    settle = 0
+    for settle in range(MAX_SETTLE_STEPS + 1):  # the hand held where the last row put it
+        if settle == MAX_SETTLE_STEPS or (settle >= SETTLE_STEPS and bool(sim.goal().at_rest)):
+            break
         sim.control_step(last)
         if video is not None:
             video.frame()
@@ -191,6 +198,7 @@ def replay_demo(
         fingers_at_grasp=fingers,
         release_offset=None if at_release is None else [round(float(v), 4) for v in at_release.offset],
         release_tilt_deg=None if at_release is None else round(float(at_release.tilt_deg), 1),
+        settle_steps=settle,
         final_offset=[round(float(v), 4) for v in goal.offset],
         final_tilt_deg=round(float(goal.tilt_deg), 1),
         failed_tests=[

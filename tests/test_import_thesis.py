@@ -443,14 +443,15 @@ def test_reach_rows_read_against_the_object_now_keep_the_recorded_relation(impor
 def test_replay_video_has_one_frame_per_control_step(imported, tmp_path, gl_backend):
     import imageio.v2 as imageio
 
-    from record.replay import SETTLE_STEPS, replay_dataset
+    from record.replay import MAX_SETTLE_STEPS, SETTLE_STEPS, replay_dataset
 
     root, _ = imported
     out = tmp_path / "replay.mp4"
     s = replay_dataset(str(root / "cube_slot"), demos=[0], progress=False, video=str(out))
     reader = imageio.get_reader(out)
     frames = [f for f in reader]
-    assert len(frames) == s["per_demo"][0]["rows"] + SETTLE_STEPS
+    settle = s["per_demo"][0]["settle_steps"]
+    assert SETTLE_STEPS <= settle <= MAX_SETTLE_STEPS and len(frames) == s["per_demo"][0]["rows"] + settle
     assert reader.get_meta_data()["fps"] == 5
     assert frames[0].std() > 5  # a rendered scene, not a blank frame
 
