@@ -434,8 +434,11 @@ def _mug() -> TaskSpec:
 # lowered that to 6.5 %: not applied. `record fit-geometry` over every row finds a 6.5 cm cube a point higher,
 # (0.02, -0.033, -0.033), scale 1.62, consistent 45 %; it replays worse (9.5 %): not applied.
 CUBE_FIT = Fit((0.02, -0.022, -0.022), 45.0, 1.2469)
-# m a side between the fitted cube and its hole. Wider does not replay the thesis' cubes better (cubeFit,
-# free: +0/+10/+30 mm give 2.0/0.5/1.0 %: they fall in off-centre or tilted; benchmarks/replay_slot_clearance.py)
+# m a side between the fitted cube and its hole; the thesis' scene does not say. With the grasp at the recorded
+# row (record replay --grasp-at recorded) the cubeFit releases spread 4.7 cm (p10-p90, x) and tilt 25 deg, so the
+# replays follow the clearance (the goal's tolerance widened with it, benchmarks/replay_slot_clearance.py; 14th
+# session): 6 / 12 / 18 / 25 mm give 18.5 / 52.5 / 75.5 / 86.5 % (free object, our grasp: 14 / 31 / 45 / 52.5 %).
+# Kept at 6 mm: the data do not fix the hole, and a hole 1.7x the cube would be a different task for the policies.
 CUBE_SLOT_CLEARANCE = 0.006
 
 
