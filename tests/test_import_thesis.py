@@ -411,6 +411,23 @@ def test_replay_with_the_grasp_at_the_recorded_row(imported):
     assert recorded_grasp_fingers(np.array([0.0, 0.005, 0.0, 0.01, np.inf])).tolist() == [1, 1, 1, 1, 0]
 
 
+def test_the_goal_is_judged_once_the_object_is_at_rest(imported, monkeypatch):
+    """A real canDrop demo, grasped at its recorded row, drops its can on its side into the box, where it
+    still rolls 1 s after the last row: judged then it is "misplaced" on the at-rest test alone; judged once
+    it stops (within MAX_SETTLE_STEPS) it is a success."""
+    import record.replay as replay
+    from record.dataset import Dataset
+
+    root, _ = imported
+    idx = [Dataset(root / "can_box").names().index("demo_00002")]
+    now = replay.replay_dataset(str(root / "can_box"), demos=idx, progress=False, grasp_at="recorded")["per_demo"][0]
+    assert now["outcome"] == "success" and replay.SETTLE_STEPS < now["settle_steps"] < replay.MAX_SETTLE_STEPS
+    monkeypatch.setattr(replay, "MAX_SETTLE_STEPS", replay.SETTLE_STEPS)
+    early = replay.replay_dataset(str(root / "can_box"), demos=idx, progress=False, grasp_at="recorded")["per_demo"][0]
+    assert early["outcome"] == "misplaced" and early["failed_tests"] == ["at_rest"]
+    assert early["settle_steps"] == replay.SETTLE_STEPS
+
+
 def test_reach_rows_read_against_the_object_now_keep_the_recorded_relation(imported):
     """`--reference object` reads a reach row as the thesis' autopilot did (§2.1.6): Δp in world axes
     and the recorded q = q_hand ⊗ q_obj kept against the object where it is now. At the spawn pose it
