@@ -125,6 +125,12 @@ def main(argv: list[str] | None = None) -> int:
         help="when the grasp fires: rule (our fingertips' touches; default) or recorded (at the recorded "
         "grasp row, the object pinned until then: the VE after the grasp alone)",
     )
+    rep.add_argument(
+        "--touch-distance",
+        type=nonnegative_float,
+        default=0.0,
+        help="m beyond its sphere a fingertip counts as touching (a trigger's reach; CPU MuJoCo only, default 0)",
+    )
     rep.add_argument("--json", action="store_true")
     fit = sub.add_parser("fit-report", help="grasp and release statistics of a dataset, for fitting the VE")
     fit.add_argument("dataset")
@@ -428,11 +434,14 @@ def _replay(args: argparse.Namespace) -> int:
         carry=args.carry,
         reference=args.reference,
         grasp_at=args.grasp_at,
+        touch_distance=args.touch_distance,
     )
+    touch = f" fingertips touch within {s['touch_distance']} m," if s["touch_distance"] else ""
     lines = [
         f"{s['dataset']} ({s['task']}, {s['hand']}): {s['demos']} demos replayed in {s['seconds']} s"
         f"{' (object pinned until the grasp)' if s['pin_until_grasp'] else ''}, {s['carry']} carry, reach rows on the {s['reference']},"
         f"{' grasp at the recorded row,' if s['grasp_at'] == 'recorded' else ''}"
+        f"{touch}"
         f" {s['excluded_never_grasped_in_thesis']} never grasped in the thesis (excluded)",
         f"grasp within ±2 rows of the recorded grasp: {100 * s['grasp_agreement']:.1f} %;"
         f" grasped at all {100 * s['grasped']:.1f} %; released {100 * s['released']:.1f} %;"

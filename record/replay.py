@@ -226,6 +226,7 @@ def replay_dataset(
     carry: str = SceneConfig.carry,
     reference: str = "spawn",
     grasp_at: str = "rule",
+    touch_distance: float = SceneConfig.touch_distance,
 ) -> dict[str, Any]:
     """Replay demos (all by default) and summarise as the issue's replay table row.
 
@@ -233,6 +234,8 @@ def replay_dataset(
     carry: how the held object follows the hand (builder.SceneConfig.carry: kinematic or weld).
     reference: what the reach rows are read against (`replay_demo`): the spawn pose or the object now.
     grasp_at: "rule" or "recorded" (GRASP_AT): the grasp at the recorded row, the object pinned until then.
+    touch_distance: how far beyond its sphere a fingertip touches (SceneConfig.touch_distance; CPU MuJoCo only:
+    MJX has no margin for sphere-mesh pairs, so the closed loop cannot share it).
     """
     from tqdm import tqdm
 
@@ -247,7 +250,10 @@ def replay_dataset(
     forced = grasp_at == "recorded"
     rules = GraspRules(grasp_threshold=float("inf")) if forced else GraspRules()
     scene = make_scene(
-        ds.manifest.task, ds.manifest.hand, SceneConfig(control_period=ds.manifest.sample_period, carry=carry), rules
+        ds.manifest.task,
+        ds.manifest.hand,
+        SceneConfig(control_period=ds.manifest.sample_period, carry=carry, touch_distance=touch_distance),
+        rules,
     )
     sim = CpuSim(scene, pin_until_grasp=pin_until_grasp or forced)
     results = []
@@ -284,6 +290,7 @@ def replay_dataset(
         carry=carry,
         reference=reference,
         grasp_at=grasp_at,
+        touch_distance=touch_distance,
         excluded_never_grasped_in_thesis=len(results) - len(counted),
         grasp_agreement=round(sum(r.grasp_agrees for r in counted) / n, 4),
         grasped=round(sum(r.grasp_row >= 0 for r in counted) / n, 4),

@@ -192,6 +192,20 @@ def test_replay_of_a_demo_past_the_end(nohap):
     assert proc.stderr.strip() == f"error: {nohap[0]}: no demo 200; it holds 200 demos (indices 0..199)"
 
 
+def test_replay_takes_a_touch_distance_and_the_grasp_at_the_recorded_row(nohap):
+    """--touch-distance reaches the replay's scene (reported back); a negative one is a usage error; --grasp-at
+    recorded grasps at the recorded row."""
+    proc = run(
+        "record", "replay", str(nohap[0]), "--demo", "0", "--touch-distance", "0.003", "--grasp-at", "recorded",
+        "--json", ok=(0,),
+    )  # fmt: skip
+    s = json.loads(proc.stdout)
+    assert s["touch_distance"] == 0.003 and s["grasp_at"] == "recorded"
+    assert s["per_demo"][0]["grasp_row"] == s["per_demo"][0]["recorded_grasp_row"]
+    proc = run("record", "replay", str(nohap[0]), "--touch-distance", "-0.01", ok=(2,))
+    assert "--touch-distance" in proc.stderr
+
+
 def test_info_into_a_closed_pipe_ends_quietly(nohap):
     proc = subprocess.Popen(
         [sys.executable, "-m", "record", "info", str(nohap[0])],
