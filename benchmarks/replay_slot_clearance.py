@@ -22,13 +22,14 @@ from pathlib import Path
 import numpy as np
 
 import mjx_scenes.tasks as tasks
+from record.replay import GRASP_AT
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("dataset", help="an imported cubeFit set (python -m record import-thesis --task cube_slot ...)")
     ap.add_argument("extra", type=float, help="m added to the hole's half-width")
-    ap.add_argument("--grasp-at", choices=("rule", "recorded"), default="rule")
+    ap.add_argument("--grasp-at", choices=GRASP_AT, default="rule")
     ap.add_argument("--tol-follows", action="store_true", help="the goal's position tolerance = clearance + 2 mm")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
@@ -58,7 +59,7 @@ def main() -> None:
         clearance_m=round(clearance, 4),
         grasp_at=args.grasp_at,
         goal_pos_tol_xy_m=round(tol, 4),
-        hole_half_width_m=0.02 * tasks.CUBE_FIT.scale + tasks.CUBE_SLOT_CLEARANCE + extra,
+        hole_half_width_m=0.02 * tasks.CUBE_FIT.scale + clearance,
         demos=r["demos"],
         success=r["success"],
         grasp_agreement=r["grasp_agreement"],

@@ -95,6 +95,21 @@ def check_goal(
     )
 
 
+def failed_tests(task: TaskSpec, check: GoalCheck) -> list[str]:
+    """The names of the goal's tests one (unbatched) GoalCheck fails: why an episode that is not a success
+    is not one (a "misplaced" object may be in place but tilted, or still rolling)."""
+    contact_ok = bool(check.touching_target) or not task.goal.need_target_contact
+    tests = (
+        ("position", bool(check.in_position)),
+        ("orientation", bool(check.orientation_ok)),
+        ("at_rest", bool(check.at_rest)),
+        ("released", bool(check.released)),
+        ("touching_target", contact_ok),
+        ("on_table", not bool(check.fell_off)),
+    )
+    return [name for name, ok in tests if not ok]
+
+
 def classify_outcome(success: bool, grasped: bool, released: bool, touching: bool, fell: bool, numerical: bool) -> str:
     """One outcome per episode, the same words for replays, reproductions and reports."""
     if numerical:

@@ -40,6 +40,8 @@ def _print(summary: dict, as_json: bool, text: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     from mjx_scenes.builder import CARRY_MODES, SceneConfig
 
+    from .replay import GRASP_AT, REFERENCES
+
     from .fit_geometry import BODY_TOL
     from mjx_scenes.hands import HAND_NAMES
     from mjx_scenes.tasks import TASK_NAMES
@@ -112,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     rep.add_argument(
         "--reference",
-        choices=("spawn", "object"),
+        choices=REFERENCES,
         default="spawn",
         help="what the reach rows are relative to: spawn (the object's spawn pose, the rows as "
         "imported; default) or object (where the object is now, as the thesis' own replay "
@@ -120,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     rep.add_argument(
         "--grasp-at",
-        choices=("rule", "recorded"),
+        choices=GRASP_AT,
         default="rule",
         help="when the grasp fires: rule (our fingertips' touches; default) or recorded (at the recorded "
         "grasp row, the object pinned until then: the VE after the grasp alone)",

@@ -20,7 +20,7 @@ from mjx_scenes.cpu_sim import CpuSim
 from mjx_scenes.render import Mp4Writer
 from mjx_scenes.rules import GraspRules, first_step
 from mjx_scenes.scene import make_scene
-from mjx_scenes.success import classify_outcome
+from mjx_scenes.success import classify_outcome, failed_tests
 
 from .dataset import PHASE_REACH, Dataset, DatasetError, Demo
 
@@ -134,6 +134,8 @@ def replay_demo(
         raise ValueError(f"reference {reference!r}: one of {REFERENCES}")
     if grasp_at not in GRASP_AT:
         raise ValueError(f"grasp_at {grasp_at!r}: one of {GRASP_AT}")
+    if grasp_at == "recorded" and not (sim.pin_until_grasp and sim.scene.rules.grasp_threshold == float("inf")):
+        raise ValueError('grasp_at="recorded" needs a sim that pins the object and never grasps by touch')
     forced_row = demo.grasp_row - 1 if grasp_at == "recorded" else -1
     sim.reset(np.asarray(demo.info["spawn_pos"]), np.asarray(demo.info["spawn_quat"]))
     grasped, released = [], []
@@ -201,18 +203,7 @@ def replay_demo(
         settle_steps=settle,
         final_offset=[round(float(v), 4) for v in goal.offset],
         final_tilt_deg=round(float(goal.tilt_deg), 1),
-        failed_tests=[
-            k
-            for k, ok in (
-                ("position", goal.in_position),
-                ("orientation", goal.orientation_ok),
-                ("at_rest", goal.at_rest),
-                ("released", goal.released),
-                ("touching_target", goal.touching_target or not sim.scene.task.goal.need_target_contact),
-                ("on_table", not goal.fell_off),
-            )
-            if not bool(ok)
-        ],
+        failed_tests=failed_tests(sim.scene.task, goal),
     )
 
 
