@@ -14,7 +14,9 @@ two cannot drift apart. Finger order everywhere: thumb, index, middle, ring, lit
   by the object is short of the glove's angle, and holding the measured angle (not the
   glove's) keeps it from squeezing the welded object and flicking it at the release.
 * grip reference S0 = the channel sum of the frozen fingers, taken at the grasp and
-  again whenever another finger freezes (the thesis re-computes it on contact changes).
+  again whenever another finger freezes (the thesis re-computes it on contact changes),
+  and while held it follows that sum up (`GraspRules.grip_ref_tracks_peak`): the grip
+  tightened after the grasp counts, as it did in Unity (why: below).
 * release: when the frozen fingers' channel sum drops more than 1000 below S0.
 """
 
@@ -47,6 +49,15 @@ class GraspRules:
     finger_weights: tuple[float, ...] = (5.0, 1.0, 1.0, 1.0, 1.0)
     grasp_threshold: float = 6.0
     release_drop: float = 1000.0  # the thesis' openTreshold
+    # S0 follows the frozen fingers' sum up while held, so the release is judged against the tightest grip
+    # since the grasp (or the last freeze), not the grip at the grasp row. Why: in Unity S0 was re-taken at
+    # every contact change, and the recordings show it was re-taken after the grasp. A recording runs until
+    # the person quits, once the object has let go. Summing all five fingers' channels over the 2,579 grasped
+    # demos of the shared sets, the rule releases in 2,339 against the sum at the grasp row (mugPlace: 43 of
+    # 200) and in 2,567 against its peak since the grasp (mugPlace 191), a median 4-5 rows (~0.9 s) before the
+    # recording stops in every set (p90 5-9 rows). `benchmarks/release_reference.py`, results in
+    # benchmarks/results/release_reference.json.
+    grip_ref_tracks_peak: bool = True
 
 
 class GraspState(NamedTuple):
@@ -121,6 +132,18 @@ def sum_sensors(channels: Any, fingers: Any, xp: Any = np) -> Any:
     return xp.sum(xp.where(fingers, per_finger, 0.0), axis=-1)
 
 
+def first_release_row(sums: Any, grasp_row: int, rules: GraspRules = GraspRules()) -> int:
+    """The first row at or after `grasp_row` at which the release rule holds for a series of the frozen fingers'
+    channel sums (one finger set throughout: S0 is taken at the grasp row and, under
+    `rules.grip_ref_tracks_peak`, follows the sum up); -1 if never. `update_grasp`'s release, over recorded rows."""
+    s = np.asarray(sums, dtype=float)[grasp_row:]
+    if len(s) == 0:
+        return -1
+    ref = np.maximum.accumulate(s) if rules.grip_ref_tracks_peak else np.full_like(s, s[0])
+    idx = np.flatnonzero(s < ref - rules.release_drop)
+    return int(grasp_row + idx[0]) if len(idx) else -1
+
+
 def pair_touch(contact_geom: Any, contact_dist: Any, geoms_a: Any, mask_b: Any, max_dist: float, xp: Any = np) -> Any:
     """For each geom id in `geoms_a` (k,), whether a contact joins it to a geom in `mask_b`.
 
@@ -184,7 +207,8 @@ def update_grasp(
     freeze_at = targets if joint_angles is None else joint_angles
     frozen_targets = xp.where(newly[jf], freeze_at, state.frozen_targets)
     s_now = sum_sensors(channels, frozen1, xp)
-    grip_ref = xp.where(grasp_now | (held & xp.any(newly)), s_now, state.grip_ref)
+    kept = xp.maximum(state.grip_ref, s_now) if rules.grip_ref_tracks_peak else state.grip_ref
+    grip_ref = xp.where(grasp_now | (held & xp.any(newly)), s_now, kept)
     release_now = held1 & ~grasp_now & (s_now < grip_ref - rules.release_drop)
     held2 = held1 & ~release_now
     frozen2 = frozen1 & held2

@@ -4,10 +4,10 @@ the object was when the hand opened, both over the whole set (never one demo).
 * Grasp: our hand's forward kinematics at each demo's grasp row (recorded wrist pose and channels),
   fingertip positions in the object's frame: the object's surface must pass near the thumb and at
   least one other tip there, and not earlier.
-* Release: the first manip row where the channels of the thumb, index and middle fingers (the
-  usual frozen set) have dropped more than 1000 below their value at the grasp (the thesis' rule
-  with that set assumed); the carried object's goal centre (Goal.center) then, in the Unity target
-  frame, against our task's goal position.
+* Release: the first manip row where the VE's release rule (`mjx_scenes.rules.first_release_row`) holds for
+  the channels of the thumb, index and middle fingers (the usual frozen set, assumed): their sum more than
+  1000 below its value at the grasp, or its peak since then; the carried object's goal centre
+  (Goal.center) then, in the Unity target frame, against our task's goal position.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import numpy as np
 
 from mjx_scenes.frames import quat_conj, quat_rotate
 from mjx_scenes.hands import FINGERS
-from mjx_scenes.rules import sum_sensors
+from mjx_scenes.rules import first_release_row, sum_sensors
 from mjx_scenes.scene import make_scene
 
 from .dataset import Dataset
@@ -49,10 +49,8 @@ def fit_report(path: str) -> dict[str, Any]:
         for k, f in enumerate(FINGERS):
             if f in at_grasp:
                 at_grasp[f].append(local[k])
-        s0 = sum_sensors(demo.channels[g + 1], RELEASE_FINGERS)
-        drop = np.flatnonzero(sum_sensors(demo.channels[g + 1 :], RELEASE_FINGERS) < s0 - 1000.0)
-        if len(drop):
-            r = g + 1 + int(drop[0])
+        r = first_release_row(sum_sensors(demo.channels, RELEASE_FINGERS), g + 1, scene.rules)
+        if r >= 0:
             release_rows.append(r - g)
             center = demo.object_pos[r] + quat_rotate(demo.object_quat[r], np.asarray(scene.task.goal.center))
             release_rel.append(quat_rotate(quat_conj(demo.target_quat[r]), center - demo.target_pos[r]))

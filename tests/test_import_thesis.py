@@ -510,3 +510,21 @@ def test_a_held_object_rides_on_the_hand_as_in_unity_only_when_carried_kinematic
         assert speed_before_release == 0.0
     else:
         assert np.degrees(worst_turn) > 5.0, np.degrees(worst_turn)
+
+
+def test_the_release_rule_lets_go_where_the_real_demonstrators_did(imported):
+    """A recording runs until the person quits, once the object has let go. With S0 following the grip up
+    while held (the VE's rule), the thesis' release fires in nearly every real mugPlace demo, about a second
+    before the recording stops; against the grip at the grasp row alone it fires in a fifth of them
+    (benchmarks/release_reference.py runs this over every shared set)."""
+    from mjx_scenes.rules import GraspRules
+    from train.data import release_row_of
+
+    root, _ = imported
+    demos = [d for d in Dataset(root / "mug_base") if d.grasp_row >= 0]
+    peak = [release_row_of(d.channels, d.touch, d.grasp_row) for d in demos]
+    at_grasp = [release_row_of(d.channels, d.touch, d.grasp_row, GraspRules(grip_ref_tracks_peak=False)) for d in demos]
+    assert len(demos) == 200 and sum(r >= 0 for r in peak) >= 185 and sum(r >= 0 for r in at_grasp) <= 60
+    before_end = [len(d) - 1 - r for d, r in zip(demos, peak) if r >= 0]
+    assert 2 <= np.median(before_end) <= 6 and np.percentile(before_end, 90) <= 8
+    assert all(a < 0 or 0 <= p <= a for a, p in zip(at_grasp, peak))  # the peak only ever lets go sooner

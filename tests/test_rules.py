@@ -11,6 +11,7 @@ from mjx_scenes.rules import (
     GraspRules,
     GraspState,
     fewest_grasp_channels,
+    first_release_row,
     first_step,
     initial_grasp_state,
     letting_go_channels,
@@ -96,6 +97,40 @@ def test_grip_reference_recomputed_when_another_finger_freezes():
     ch2[[4, 5]] -= 500.5
     s, _, ev = step(s, touch(T, I, M), ch2)
     assert ev.released
+
+
+def test_grip_reference_follows_the_grip_up_while_held():
+    """A person who squeezes after the grasp and then opens: 1000 below the tightest grip releases, though the
+    sum never falls 1000 below its value at the grasp row (Unity re-took S0 on the later contact changes)."""
+    s, _, _ = step(initial_grasp_state(7), touch(T, I), np.full(13, 300.0))  # S0 = 5 x 300 = 1500
+    squeezed = np.full(13, 500.0)  # 2500 over the frozen channels
+    s, _, ev = step(s, touch(T, I), squeezed)
+    assert float(s.grip_ref) == pytest.approx(2500.0) and not ev.released
+    opened = np.full(13, 299.0)  # 1495: 1005 under the peak, 5 under the grip at the grasp
+    s, _, ev = step(s, touch(T, I), opened)
+    assert ev.released
+    # the rule as read at the grasp row alone (GraspRules(grip_ref_tracks_peak=False)) keeps holding
+    at_grasp = GraspRules(grip_ref_tracks_peak=False)
+    s2, _, _ = update_grasp(
+        initial_grasp_state(7), touch(T, I), np.full(13, 300.0), np.zeros(7), JOINT_FINGERS, POSE, POSE, at_grasp
+    )
+    for ch in (squeezed, opened):
+        s2, _, ev2 = update_grasp(s2, touch(T, I), ch, np.zeros(7), JOINT_FINGERS, POSE, POSE, at_grasp)
+    assert not ev2.released and float(s2.grip_ref) == pytest.approx(1500.0)
+
+
+def test_first_release_row_is_the_rule_over_recorded_sums():
+    sums = np.array([0.0, 900.0, 1500.0, 2600.0, 2000.0, 1590.0, 1400.0, 100.0])  # grasp at row 2
+    assert first_release_row(sums, 2) == 5  # 1590 < 2600 - 1000, the peak at row 3
+    assert first_release_row(sums, 2, GraspRules(grip_ref_tracks_peak=False)) == 7  # 100 < 1500 - 1000
+    assert first_release_row(sums[:7], 2, GraspRules(grip_ref_tracks_peak=False)) == -1
+    assert first_release_row(sums, 8) == -1  # the grasp on the last row or past it: no manip rows left
+    # the same rows through update_grasp, one step per row, release on the same row
+    s, rows = initial_grasp_state(7), []
+    for r, v in enumerate(sums[2:], start=2):
+        s, _, ev = step(s, touch(T, I), np.full(13, v / 5.0))
+        rows += [r] if ev.released else []
+    assert rows == [5]
 
 
 def test_first_step_of_the_grasp_and_release_flags():

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from mjx_scenes.frames import quat_conj, quat_mean, quat_mul, quat_rotate
-from mjx_scenes.rules import GraspRules, sum_sensors
+from mjx_scenes.rules import GraspRules, first_release_row, sum_sensors
 from record.dataset import Dataset
 from record.iteration import CHANNELS, DELTA_P, N_CHANNELS, N_FEATURES, N_POSE, POSE, QUAT, iteration
 
@@ -80,16 +80,15 @@ class Scaler:
 
 
 def release_row_of(channels: np.ndarray, touch: np.ndarray, grasp_row: int, rules: GraspRules = GraspRules()) -> int:
-    """The first row at which the thesis' release rule holds: the channel sum of the fingers that
-    touched at the grasp (all five where the data have no touch flags, as the thesis files) more
-    than `release_drop` below its value at the grasp row. -1 if never (or never grasped)."""
+    """The first row at which the VE's release rule holds (`mjx_scenes.rules.first_release_row`): the channel sum of
+    the fingers that touched at the grasp (all five where the data have no touch flags, as the thesis files)
+    more than `release_drop` below its value at the grasp row, or below its peak since then under
+    `rules.grip_ref_tracks_peak`. -1 if never (or never grasped)."""
     if grasp_row < 0:
         return -1
     t = np.asarray(touch[grasp_row])
     fingers = (t > 0) if (t >= 0).all() and (t > 0).any() else np.ones(5, bool)
-    s = sum_sensors(np.asarray(channels, float), fingers)
-    idx = np.flatnonzero(s[grasp_row:] < s[grasp_row] - rules.release_drop)
-    return int(grasp_row + idx[0]) if len(idx) else -1
+    return first_release_row(sum_sensors(np.asarray(channels, float), fingers), grasp_row, rules)
 
 
 GRIP_FINGERS = np.array([True, True, False, False, False])  # thumb and index: every grasp closes them
