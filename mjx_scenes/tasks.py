@@ -436,8 +436,8 @@ def _mug() -> TaskSpec:
 CUBE_FIT = Fit((0.02, -0.022, -0.022), 45.0, 1.2469)
 # m a side between the fitted cube and its hole; the thesis' scene does not say. With the grasp at the recorded
 # row (record replay --grasp-at recorded) the cubeFit releases spread 4.7 cm (p10-p90, x) and tilt 25 deg, so the
-# replays follow the clearance (the goal's tolerance widened with it, benchmarks/replay_slot_clearance.py; 14th
-# session): 6 / 12 / 18 / 25 mm give 18.5 / 52.5 / 75.5 / 86.5 % (free object, our grasp: 14 / 31 / 45 / 52.5 %).
+# replays follow the clearance (the goal's tolerance widened with it, benchmarks/replay_slot_clearance.py; 15th
+# session): 6 / 12 / 18 / 25 mm give 22.5 / 55 / 78.5 / 89.5 % (free object, our grasp: 14 / 32 / 45.5 / 53 %).
 # Kept at 6 mm: the data do not fix the hole, and a hole 1.7x the cube would be a different task for the policies.
 CUBE_SLOT_CLEARANCE = 0.006
 
