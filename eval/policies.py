@@ -18,7 +18,7 @@ Two families over the same trained pair of nets (reach, manip):
   iteration from its window; the prediction's pose becomes a wrist target through the current
   reference, its channels are the glove command, and the measured iteration (the pose reached, the
   channels asked for) joins the window. The release happens when the predicted channels of the
-  frozen fingers drift 1000 below the grip (the VE's rule).
+  frozen fingers drift 1000 below the grip reference S0, the tightest grip since the grasp (the VE's rule).
 * `GroundedLoop` (the default): the same nets and windows; the two moments where a drifting
   regression fails in closed loop become decisions of the nets' event heads (train.models):
   1. reaching, the wrist follows the reach net and the fingers keep their start preshape until the

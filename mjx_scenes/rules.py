@@ -16,7 +16,8 @@ two cannot drift apart. Finger order everywhere: thumb, index, middle, ring, lit
 * grip reference S0 = the channel sum of the frozen fingers, taken at the grasp and
   again whenever another finger freezes (the thesis re-computes it on contact changes),
   and while held it follows that sum up (`GraspRules.grip_ref_tracks_peak`): the grip
-  tightened after the grasp counts, as it did in Unity (why: below).
+  tightened after the grasp counts, the upper bound of Unity's re-takes at contact changes
+  that the recordings fit (why: below).
 * release: when the frozen fingers' channel sum drops more than 1000 below S0.
 """
 
@@ -113,7 +114,8 @@ def fewest_grasp_channels(rules: GraspRules = GraspRules()) -> int:
 def letting_go_channels(grip: Any, open_channels: Any, rules: GraspRules = GraspRules(), xp: Any = np) -> Any:
     """The channels a hand that has decided to let go commands: its most open ones, and lower still where the
     grip was too light for them to end 1000 below it. Why: the release rule wants the frozen fingers'
-    sum `release_drop` below its value at the grasp, and a grasp can fire with that sum under 1000 (a
+    sum `release_drop` below the grip reference S0 (`grip` when the channels held it since the grasp, as
+    the grounded loop's do), and a grasp can fire with that sum under 1000 (a
     light pinch: 991 on a hammer, measured), which no channel in 0..1000 reaches; the real gloves went
     below 0 (calibrated values down to -214 in the thesis' mugPlace), an open hand past its calibration.
     Each channel ends at least release_drop / fewest_grasp_channels + 1 below the grip, so whatever
@@ -136,6 +138,8 @@ def first_release_row(sums: Any, grasp_row: int, rules: GraspRules = GraspRules(
     """The first row at or after `grasp_row` at which the release rule holds for a series of the frozen fingers'
     channel sums (one finger set throughout: S0 is taken at the grasp row and, under
     `rules.grip_ref_tracks_peak`, follows the sum up); -1 if never. `update_grasp`'s release, over recorded rows."""
+    if grasp_row < 0:
+        return -1
     s = np.asarray(sums, dtype=float)[grasp_row:]
     if len(s) == 0:
         return -1

@@ -124,7 +124,8 @@ def test_first_release_row_is_the_rule_over_recorded_sums():
     assert first_release_row(sums, 2) == 5  # 1590 < 2600 - 1000, the peak at row 3
     assert first_release_row(sums, 2, GraspRules(grip_ref_tracks_peak=False)) == 7  # 100 < 1500 - 1000
     assert first_release_row(sums[:7], 2, GraspRules(grip_ref_tracks_peak=False)) == -1
-    assert first_release_row(sums, 8) == -1  # the grasp on the last row or past it: no manip rows left
+    assert first_release_row(sums, 7) == -1  # the grasp on the last row: nothing after it to drop
+    assert first_release_row(sums, 8) == -1 and first_release_row(sums, -1) == -1  # past the end; never grasped
     # the same rows through update_grasp, one step per row, release on the same row
     s, rows = initial_grasp_state(7), []
     for r, v in enumerate(sums[2:], start=2):

@@ -32,7 +32,7 @@ class ModelConfig:
     min_std: float = 1e-3
     # One more output: the logit of "release now" (the demo's next row is past its release), trained
     # by cross-entropy beside the iteration. The closed loop then opens the hand on a decision, not
-    # when the predicted channels happen to drift 1000 below the grip (the thesis' MSE release).
+    # when the predicted channels happen to drift 1000 below the grip reference (the thesis' MSE release).
     event_head: bool = False
     # Predict the step to the next iteration (in units of the training steps' spread per feature,
     # PhaseData.step_scale) instead of the next iteration itself. At 5 Hz a hand moving 9 cm/s
