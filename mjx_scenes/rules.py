@@ -134,18 +134,30 @@ def sum_sensors(channels: Any, fingers: Any, xp: Any = np) -> Any:
     return xp.sum(xp.where(fingers, per_finger, 0.0), axis=-1)
 
 
+def held_grip_ref(grip_ref: Any, s_now: Any, rules: GraspRules = GraspRules(), xp: Any = np) -> Any:
+    """S0 one evaluation later while held, no finger newly frozen: it follows the frozen fingers' sum up under
+    `rules.grip_ref_tracks_peak`, else it stays."""
+    return xp.maximum(grip_ref, s_now) if rules.grip_ref_tracks_peak else grip_ref
+
+
+def release_due(s_now: Any, grip_ref: Any, rules: GraspRules = GraspRules()) -> Any:
+    """The thesis' release test: the frozen fingers' sum more than `release_drop` below S0."""
+    return s_now < grip_ref - rules.release_drop
+
+
 def first_release_row(sums: Any, grasp_row: int, rules: GraspRules = GraspRules()) -> int:
     """The first row at or after `grasp_row` at which the release rule holds for a series of the frozen fingers'
-    channel sums (one finger set throughout: S0 is taken at the grasp row and, under
-    `rules.grip_ref_tracks_peak`, follows the sum up); -1 if never. `update_grasp`'s release, over recorded rows."""
-    if grasp_row < 0:
+    channel sums (one finger set throughout: S0 is taken at the grasp row); -1 if never. The rows go through
+    `update_grasp`'s own two steps (`held_grip_ref`, then `release_due`), so labels and the VE cannot differ."""
+    s = np.asarray(sums, dtype=float)
+    if not 0 <= grasp_row < len(s):
         return -1
-    s = np.asarray(sums, dtype=float)[grasp_row:]
-    if len(s) == 0:
-        return -1
-    ref = np.maximum.accumulate(s) if rules.grip_ref_tracks_peak else np.full_like(s, s[0])
-    idx = np.flatnonzero(s < ref - rules.release_drop)
-    return int(grasp_row + idx[0]) if len(idx) else -1
+    ref = s[grasp_row]
+    for r in range(grasp_row + 1, len(s)):  # a grasp never releases on its own row
+        ref = held_grip_ref(ref, s[r], rules)
+        if release_due(s[r], ref, rules):
+            return r
+    return -1
 
 
 def pair_touch(contact_geom: Any, contact_dist: Any, geoms_a: Any, mask_b: Any, max_dist: float, xp: Any = np) -> Any:
@@ -211,9 +223,9 @@ def update_grasp(
     freeze_at = targets if joint_angles is None else joint_angles
     frozen_targets = xp.where(newly[jf], freeze_at, state.frozen_targets)
     s_now = sum_sensors(channels, frozen1, xp)
-    kept = xp.maximum(state.grip_ref, s_now) if rules.grip_ref_tracks_peak else state.grip_ref
+    kept = held_grip_ref(state.grip_ref, s_now, rules, xp)
     grip_ref = xp.where(grasp_now | (held & xp.any(newly)), s_now, kept)
-    release_now = held1 & ~grasp_now & (s_now < grip_ref - rules.release_drop)
+    release_now = held1 & ~grasp_now & release_due(s_now, grip_ref, rules)
     held2 = held1 & ~release_now
     frozen2 = frozen1 & held2
     relpose = xp.where(
