@@ -51,6 +51,8 @@ KEYS = (
     "demos",
     "carry",
     "grasp_at",
+    "release_clears_hand",
+    "wrist_motion",
     "success",
     "success_without_grasp",
     "grasp_agreement",
@@ -102,7 +104,8 @@ def main() -> int:
     res["command"] = (
         "python benchmarks/replay_thesis.py (each shared set imported with record import-thesis, "
         "then python -m record replay DATA [--pin-until-grasp | --grasp-at recorded] [--carry MODE] --json: every "
-        "demo, CPU MuJoCo)"
+        "demo, CPU MuJoCo, at the replay defaults: the wrist gliding through the rows, the hand clearing the released "
+        "object (SceneConfig.release_clears_hand); each mode records both)"
     )
     today = time.strftime("%Y-%m-%d")
     rows = []

@@ -8,6 +8,8 @@ from typing import Any
 
 SOLVER_FLAGS = ("timestep", "solver_iterations", "ls_iterations", "carry")  # eval.run.EvalConfig fields
 CARRY_MODES = ("kinematic", "weld")  # mjx_scenes.builder.CARRY_MODES (not imported: no mujoco before the GL choice)
+# --hand-at-release -> EvalConfig.release_clears_hand (mjx_scenes.builder.SceneConfig.release_clears_hand)
+HAND_AT_RELEASE = {"clears": True, "pushes": False}
 
 
 def physics_flags(p: argparse.ArgumentParser) -> None:
@@ -28,11 +30,21 @@ def physics_flags(p: argparse.ArgumentParser) -> None:
         default=None,
         help="how a held object follows the hand: kinematic (as Unity; default) or weld (the soft weld)",
     )
+    p.add_argument(
+        "--hand-at-release",
+        choices=tuple(HAND_AT_RELEASE),
+        default=None,
+        help="clears (default): from the release until they no longer overlap, the hand touches nothing, so the "
+        "released object drops clear of it; pushes: the hand's contacts stay on",
+    )
 
 
 def solver_overrides(args: argparse.Namespace) -> dict[str, Any]:
     """The solver settings given on the command line, as EvalConfig keywords."""
-    return {k: getattr(args, k) for k in SOLVER_FLAGS if getattr(args, k) is not None}
+    out = {k: getattr(args, k) for k in SOLVER_FLAGS if getattr(args, k) is not None}
+    if getattr(args, "hand_at_release", None) is not None:
+        out["release_clears_hand"] = HAND_AT_RELEASE[args.hand_at_release]
+    return out
 
 
 # The closed-loop policy families (eval.policies owns them; named here so that the CLI can offer

@@ -30,7 +30,7 @@ WRIST_MODES = ("mocap", "joints")
 PRISM_SIDES = 20
 # Controller settings: control.py reads them every control step; the MjModel does not depend on them,
 # so `build_model` leaves them out of its cache key (a new wrist limit reuses the compiled model).
-CONTROLLER_FIELDS = ("wrist_max_speed", "wrist_max_turn_deg", "carry")
+CONTROLLER_FIELDS = ("wrist_max_speed", "wrist_max_turn_deg", "wrist_glide", "carry", "release_clears_hand")
 CARRY_MODES = ("kinematic", "weld")
 
 
@@ -60,6 +60,12 @@ class SceneConfig:
     # (control.wrist_waypoint converts it to radians where it integrates).
     wrist_max_speed: float = float("inf")  # m/s
     wrist_max_turn_deg: float = float("inf")  # deg/s
+    # Glide: the wrist target moves from where the last period left it to the command along the straight line
+    # and the short arc, arriving as the period ends (control.period_waypoint), where a snap puts it there at
+    # the period's start. For human-demo replays: their rows are 5 Hz samples of a hand that moved continuously,
+    # and a snap moves our hand at up to 2.5 m/s for the first substeps of a row (measured at canDrop releases).
+    # Needs infinite speed limits.
+    wrist_glide: bool = False
     grasp_weld_solref: tuple[float, float] = (0.01, 1.0)
     # How a held object follows the hand (CARRY_MODES). "kinematic": every substep it is put at the hand
     # pose times the grasp's relpose with zero velocity, so nothing pushes or tilts it while held and it
@@ -68,10 +74,19 @@ class SceneConfig:
     # fingers, the table and the target push and tilt the object while held, and the release gives it the
     # hand's velocity. Measured in record replay on the shared thesis sets (benchmarks/results/replay_thesis.json).
     carry: str = "kinematic"
+    # From the release until the hand and the object no longer overlap, the hand touches nothing
+    # (control.clearing_release): the released object drops clear of our hand. Why: Unity's held object and
+    # hand were both kinematic, so they never pushed each other while it was held, and our hand is not Unity's:
+    # where our phalanges end up inside the object at the release, the contacts' depenetration flung it (a can
+    # to 6 m/s from a hand at rest, 14 mm overlaps at the release, measured on canDrop). False keeps every
+    # contact.
+    release_clears_hand: bool = True
 
     def __post_init__(self) -> None:
         if self.carry not in CARRY_MODES:
             raise ValueError(f"unknown carry mode {self.carry!r}; choose one of {', '.join(CARRY_MODES)}")
+        if self.wrist_glide and not (np.isinf(self.wrist_max_speed) and np.isinf(self.wrist_max_turn_deg)):
+            raise ValueError("wrist_glide moves the wrist at the rows' own pace: it needs infinite speed limits")
         if self.wrist not in WRIST_MODES:
             raise ValueError(f"unknown wrist mode {self.wrist!r}; choose one of {', '.join(WRIST_MODES)}")
 

@@ -55,10 +55,28 @@ def object_touches_target(scene: Scene, contact_geom: Any, contact_dist: Any, xp
 
 
 def wrist_rate_limited(scene: Scene) -> bool:
-    """Whether control steps move the wrist target gradually (mocap mode with a finite speed limit);
-    joints mode's wrist servos are compliant already, and infinite limits snap."""
+    """Whether control steps move the wrist target gradually (mocap mode with a finite speed limit, or
+    gliding: SceneConfig.wrist_glide); joints mode's wrist servos are compliant already, and infinite
+    limits snap."""
     c = scene.config
-    return scene.mocap_id >= 0 and not (np.isinf(c.wrist_max_speed) and np.isinf(c.wrist_max_turn_deg))
+    finite = not (np.isinf(c.wrist_max_speed) and np.isinf(c.wrist_max_turn_deg))
+    return scene.mocap_id >= 0 and (finite or c.wrist_glide)
+
+
+def period_waypoint(scene: Scene, start_pos: Any, start_quat: Any, command: Command, k: Any, xp: Any = np) -> Command:
+    """The wrist target at substep k (0-based) of a control period that started with the target at
+    (start_pos, start_quat): gliding (SceneConfig.wrist_glide), the straight line and the short arc to the
+    command, a fraction (k + 1) / n of the way, so that it arrives as the period ends; else `wrist_waypoint`
+    at the configured speed limits."""
+    c, n = scene.config, scene.control_period_steps
+    if c.wrist_glide:
+        f = (k + 1) / n
+        return command._replace(
+            wrist_pos=start_pos + f * (command.wrist_pos - start_pos),
+            wrist_quat=quat_slerp(start_quat, command.wrist_quat, f, xp),
+        )
+    dt = float(scene.model.opt.timestep)
+    return wrist_waypoint(start_pos, start_quat, command, (k + 1) * dt, c.wrist_max_speed, c.wrist_max_turn_deg, xp)
 
 
 def wrist_waypoint(
@@ -97,6 +115,31 @@ def glove_targets(scene: Scene, command: Command, xp: Any = np) -> Any:
     return joint_targets(command.channels, scene.cmap, xp)
 
 
+# How the hand's contacts carry no force while the released object drops clear (clearing_release), the
+# contacts still measured so that the overlap's end is seen. CPU MuJoCo: a contact within the geoms' margin is
+# reported, and pushes only below margin - gap. MJX (no gap): it pushes only below the margin, and reports every
+# candidate pair's distance anyway.
+NO_FORCE_GAP = 1.0  # m
+NO_FORCE_MARGIN = -1.0  # m
+
+
+def clearing_release(scene: Scene, state: GraspState, xp: Any = np) -> Any:
+    """bool: the object is released and has not yet come clear of the hand (SceneConfig.release_clears_hand)."""
+    return xp.asarray(scene.config.release_clears_hand) & xp.asarray(state.released) & ~xp.asarray(state.clear_of_hand)
+
+
+def hand_geom_gap(scene: Scene, gap: Any, state: GraspState, xp: Any = np) -> Any:
+    """CPU MuJoCo's geom gaps for the next physics step: the model's (`gap`), the hand's at NO_FORCE_GAP while
+    `clearing_release`."""
+    return xp.where(clearing_release(scene, state, xp) & scene.hand_geom_mask, NO_FORCE_GAP, gap)
+
+
+def hand_geom_margin(scene: Scene, margin: Any, state: GraspState, xp: Any = np) -> Any:
+    """MJX's geom margins for the next physics step: the model's (`margin`), the hand's at NO_FORCE_MARGIN while
+    `clearing_release`."""
+    return xp.where(clearing_release(scene, state, xp) & scene.hand_geom_mask, NO_FORCE_MARGIN, margin)
+
+
 def rules_step(
     scene: Scene,
     state: GraspState,
@@ -113,11 +156,12 @@ def rules_step(
 
     joint_angles: the finger joints' measured angles (qpos), frozen at the first touch.
     """
-    touch = fingertip_touch(scene, contact_geom, contact_dist, xp)
-    if xp is np and not state.held and not touch.any():
+    # the hand's contacts carry no force while the released object comes clear of it: no touches either
+    touch = fingertip_touch(scene, contact_geom, contact_dist, xp) & ~clearing_release(scene, state, xp)
+    if xp is np and not state.held and not state.released and not touch.any():
         # Nothing can change (no touch, nothing held): the full rules give exactly this.
         return state, targets, RuleEvents(np.bool_(False), np.bool_(False), touch)
-    return update_grasp(
+    new, finger_targets, events = update_grasp(
         state,
         touch,
         command.channels,
@@ -129,3 +173,7 @@ def rules_step(
         xp,
         joint_angles,
     )
+    # clear once, after the release, no hand geom overlaps the object (latched: contacts on again for good)
+    overlap = mask_touch(contact_geom, contact_dist, scene.hand_geom_mask, scene.object_geom_mask, 0.0, xp)
+    clear = xp.asarray(new.released) & (xp.asarray(state.clear_of_hand) | ~overlap)
+    return new._replace(clear_of_hand=clear), finger_targets, events

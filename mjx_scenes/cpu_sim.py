@@ -14,11 +14,12 @@ import numpy as np
 from .control import (
     Command,
     glove_targets,
+    hand_geom_gap,
     object_touches_target,
+    period_waypoint,
     rules_step,
     wrist_joint_targets,
     wrist_rate_limited,
-    wrist_waypoint,
 )
 from .frames import HAND_REST_QUAT
 from .hands import N_CHANNELS
@@ -119,6 +120,7 @@ class CpuSim:
             grip_ref=sum_sensors(np.asarray(channels, dtype=float), f),
             frozen_targets=d.qpos[s.finger_qpos].copy(),
             weld_relpose=weld_relpose(*self.hand_pose(), *self.object_pose()),
+            clear_of_hand=np.bool_(False),
         )
         self.grasp_snap = self.contact_snapshot()
 
@@ -141,6 +143,7 @@ class CpuSim:
         held, kinematic = bool(self.state.held), s.config.carry == "kinematic"
         d.eq_active[s.grasp_weld] = held and not kinematic
         m.eq_data[s.grasp_weld, 3:10] = self.state.weld_relpose
+        m.geom_gap[:] = hand_geom_gap(s, s.model.geom_gap, self.state, np)
         mujoco.mj_step(m, d)
         if held and kinematic:  # the held object rides on the hand, at rest relative to it (SceneConfig.carry)
             d.qpos[s.object_qpos] = carried_pose(*self.hand_pose(), np.asarray(self.state.weld_relpose), np)
@@ -160,14 +163,14 @@ class CpuSim:
         ev = None
         s, d = self.scene, self.data
         targets = glove_targets(s, command, np)
-        cfg, dt, limited = s.config, float(s.model.opt.timestep), wrist_rate_limited(s)
+        limited = wrist_rate_limited(s)
         start = (d.mocap_pos[s.mocap_id].copy(), d.mocap_quat[s.mocap_id].copy()) if limited else None
         cmd = command
         for k in range(n):
             if self.numerical_failure:
                 break
             if limited:  # once the waypoint is the command it stays so (elapsed only grows): no need to ask again
-                cmd = wrist_waypoint(*start, command, (k + 1) * dt, cfg.wrist_max_speed, cfg.wrist_max_turn_deg, np)
+                cmd = period_waypoint(s, *start, command, k, np)
                 if np.array_equal(cmd.wrist_pos, command.wrist_pos) and np.array_equal(
                     cmd.wrist_quat, command.wrist_quat
                 ):

@@ -24,11 +24,12 @@ with contextlib.redirect_stdout(sys.stderr):  # mujoco-mjx prints its optional-b
 from .control import (
     Command,
     glove_targets,
+    hand_geom_margin,
     object_touches_target,
+    period_waypoint,
     rules_step,
     wrist_joint_targets,
     wrist_rate_limited,
-    wrist_waypoint,
 )
 from .rules import GraspState, carried_pose, initial_grasp_state
 from .scene import Scene
@@ -168,7 +169,10 @@ class MjxSim:
         )
         weld_on = grasp.held & (s.config.carry != "kinematic")
         d = d.replace(ctrl=ctrl, eq_active=d.eq_active.at[s.grasp_weld].set(weld_on))
-        m = c.model.replace(eq_data=c.model.eq_data.at[s.grasp_weld, 3:10].set(grasp.weld_relpose))
+        m = c.model.replace(
+            eq_data=c.model.eq_data.at[s.grasp_weld, 3:10].set(grasp.weld_relpose),
+            geom_margin=hand_geom_margin(s, c.model.geom_margin, grasp, jnp),
+        )
         # The cast keeps the carry's types where mjx.step widens (contact indices are int64 under
         # jax_enable_x64, int32 from put_data).
         d_next = jax.tree.map(lambda new, old: new.astype(old.dtype), mjx.step(m, d), d)
@@ -185,16 +189,12 @@ class MjxSim:
         s = self.scene
         targets = glove_targets(s, command, jnp)
         n = s.control_period_steps
-        cfg, dt, limited = s.config, float(s.model.opt.timestep), wrist_rate_limited(s)
+        limited = wrist_rate_limited(s)
         start = (env.data.mocap_pos[s.mocap_id], env.data.mocap_quat[s.mocap_id]) if limited else None
 
         def body(carry, k):
             env, grasped, released = carry
-            cmd = (
-                wrist_waypoint(*start, command, (k + 1) * dt, cfg.wrist_max_speed, cfg.wrist_max_turn_deg, jnp)
-                if limited
-                else command
-            )
+            cmd = period_waypoint(s, *start, command, k, jnp) if limited else command
             env, ev = self._substep(c, env, cmd, targets)
             return (env, grasped | ev.grasped, released | ev.released), ev.touch
 

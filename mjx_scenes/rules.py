@@ -70,6 +70,10 @@ class GraspState(NamedTuple):
     grip_ref: Any  # S0
     frozen_targets: Any  # (n_finger_joints,) radians
     weld_relpose: Any  # (7,) object pose in the hand frame at the grasp: pos, quat
+    # bool: released, and since the release no hand geom has overlapped the object at some substep; False until
+    # then. Set by control.rules_step from the contacts; while released and not clear, the hand touches nothing
+    # (control.clearing_release).
+    clear_of_hand: Any
 
 
 class RuleEvents(NamedTuple):
@@ -96,6 +100,7 @@ def initial_grasp_state(n_joints: int, xp: Any = np) -> GraspState:
         grip_ref=xp.asarray(0.0),
         frozen_targets=xp.zeros(n_joints),
         weld_relpose=xp.asarray((0.0, 0.0, 0.0) + IDENTITY_QUAT),
+        clear_of_hand=xp.asarray(False),
     )
 
 
@@ -231,6 +236,8 @@ def update_grasp(
     relpose = xp.where(
         grasp_now, weld_relpose(hand_pose[0], hand_pose[1], obj_pose[0], obj_pose[1], xp), state.weld_relpose
     )
-    new_state = GraspState(held2, released | release_now, frozen2, grip_ref, frozen_targets, relpose)
+    new_state = GraspState(
+        held2, released | release_now, frozen2, grip_ref, frozen_targets, relpose, state.clear_of_hand
+    )
     finger_targets = xp.where(frozen2[jf], frozen_targets, targets)
     return new_state, finger_targets, RuleEvents(grasp_now, release_now, touch)

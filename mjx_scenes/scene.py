@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from .builder import SceneConfig, build_model
+from .builder import HAND_BITS, SceneConfig, build_model
 from .hands import FINGERS, ChannelMap, HandSpec, channel_map, get_hand
 from .rules import GraspRules
 from .tasks import TaskSpec, get_task
@@ -37,6 +37,7 @@ class Scene:
     tip_geoms: np.ndarray  # (5,) geom id per finger, -1 where the hand has no such finger
     object_geom_mask: np.ndarray  # (ngeom,) bool
     target_geom_mask: np.ndarray  # (ngeom,) bool
+    hand_geom_mask: np.ndarray  # (ngeom,) bool: the hand's colliding geoms (they collide with the object only)
     finger_actuators: np.ndarray  # (n_joints,) actuator ids, in hand.joints order
     finger_qpos: np.ndarray  # (n_joints,) qpos addresses
     wrist_actuators: np.ndarray  # (6,) joints mode: x, y, z, yaw, pitch, roll; else empty
@@ -101,6 +102,7 @@ def make_scene(
         tip_geoms=tips,
         object_geom_mask=obj_mask,
         target_geom_mask=tgt_mask,
+        hand_geom_mask=(m.geom_contype == HAND_BITS[0]) & (m.geom_conaffinity == HAND_BITS[1]),
         finger_actuators=fa,
         finger_qpos=fq,
         wrist_actuators=wa,

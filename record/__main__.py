@@ -40,7 +40,7 @@ def _print(summary: dict, as_json: bool, text: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     from mjx_scenes.builder import CARRY_MODES, SceneConfig
 
-    from .replay import GRASP_AT, REFERENCES
+    from .replay import GRASP_AT, REFERENCES, WRIST_MOTIONS
 
     from .fit_geometry import BODY_TOL
     from mjx_scenes.hands import HAND_NAMES
@@ -132,6 +132,21 @@ def main(argv: list[str] | None = None) -> int:
         type=nonnegative_float,
         default=0.0,
         help="m beyond its sphere a fingertip counts as touching (a trigger's reach; CPU MuJoCo only, default 0)",
+    )
+    rep.add_argument(
+        "--hand-at-release",
+        choices=("clears", "pushes"),
+        default="clears" if SceneConfig.release_clears_hand else "pushes",
+        help="clears (default): from the release until they no longer overlap, the hand touches nothing, so the "
+        "released object drops clear of it; pushes: the hand's contacts stay on (our phalanges inside the "
+        "object at the release push it out)",
+    )
+    rep.add_argument(
+        "--wrist-motion",
+        choices=WRIST_MOTIONS,
+        default="glide",
+        help="how the hand moves between rows: glide (through each 0.2 s row at its own pace, as the recorded "
+        "hand moved; default) or snap (sent to each row's pose at the row's start)",
     )
     rep.add_argument("--json", action="store_true")
     fit = sub.add_parser("fit-report", help="grasp and release statistics of a dataset, for fitting the VE")
@@ -437,6 +452,8 @@ def _replay(args: argparse.Namespace) -> int:
         reference=args.reference,
         grasp_at=args.grasp_at,
         touch_distance=args.touch_distance,
+        release_clears_hand=args.hand_at_release == "clears",
+        wrist_motion=args.wrist_motion,
     )
     touch = f" fingertips touch within {s['touch_distance']} m," if s["touch_distance"] else ""
     lines = [
@@ -444,6 +461,7 @@ def _replay(args: argparse.Namespace) -> int:
         f"{' (object pinned until the grasp)' if s['pin_until_grasp'] else ''}, {s['carry']} carry, reach rows on the {s['reference']},"
         f"{' grasp at the recorded row,' if s['grasp_at'] == 'recorded' else ''}"
         f"{touch}"
+        f" the hand {'clears' if s['release_clears_hand'] else 'pushes'} the released object, wrist {s['wrist_motion']},"
         f" {s['excluded_never_grasped_in_thesis']} never grasped in the thesis (excluded)",
         f"grasp within ±2 rows of the recorded grasp: {100 * s['grasp_agreement']:.1f} %;"
         f" grasped at all {100 * s['grasped']:.1f} %; released {100 * s['released']:.1f} %;"

@@ -84,6 +84,8 @@ class _Viewer:
 
 
 REFERENCES = ("spawn", "object")
+# How the hand moves between the 5 Hz rows (replay_dataset's wrist_motion).
+WRIST_MOTIONS = ("glide", "snap")
 # When the grasp fires: "rule" (our fingertips' touches, the default) or "recorded" (at the recorded grasp
 # row, the object held where it spawned with the relative pose the recorded hand pose gives it, the object
 # pinned until then): isolates the VE after the grasp (targets, release, placement) from our hand's grasp.
@@ -218,6 +220,8 @@ def replay_dataset(
     reference: str = "spawn",
     grasp_at: str = "rule",
     touch_distance: float = SceneConfig.touch_distance,
+    release_clears_hand: bool = SceneConfig.release_clears_hand,
+    wrist_motion: str = "glide",
 ) -> dict[str, Any]:
     """Replay demos (all by default) and summarise as the issue's replay table row.
 
@@ -227,6 +231,11 @@ def replay_dataset(
     grasp_at: "rule" or "recorded" (GRASP_AT): the grasp at the recorded row, the object pinned until then.
     touch_distance: how far beyond its sphere a fingertip touches (SceneConfig.touch_distance; CPU MuJoCo only:
     MJX has no margin for sphere-mesh pairs, so the closed loop cannot share it).
+    release_clears_hand: from the release until they no longer overlap, the hand touches nothing, so the
+    released object drops clear of it (SceneConfig.release_clears_hand; False: the hand's contacts stay on).
+    wrist_motion: WRIST_MOTIONS: "glide" (the default: the hand moves through each 0.2 s row at its own pace, as
+    the recorded hand moved continuously; SceneConfig.wrist_glide) or "snap" (the hand is sent to each row's pose
+    at the row's start).
     """
     from tqdm import tqdm
 
@@ -238,12 +247,20 @@ def replay_dataset(
         raise DatasetError(f"{ds.path}: no demo {bad[0]}; it holds {len(ds)} demos (indices 0..{len(ds) - 1})")
     if grasp_at not in GRASP_AT:
         raise ValueError(f"grasp_at {grasp_at!r}: one of {GRASP_AT}")
+    if wrist_motion not in WRIST_MOTIONS:
+        raise ValueError(f"wrist_motion {wrist_motion!r}: one of {WRIST_MOTIONS}")
     forced = grasp_at == "recorded"
     rules = GraspRules(grasp_threshold=float("inf")) if forced else GraspRules()
     scene = make_scene(
         ds.manifest.task,
         ds.manifest.hand,
-        SceneConfig(control_period=ds.manifest.sample_period, carry=carry, touch_distance=touch_distance),
+        SceneConfig(
+            control_period=ds.manifest.sample_period,
+            carry=carry,
+            touch_distance=touch_distance,
+            release_clears_hand=release_clears_hand,
+            wrist_glide=wrist_motion == "glide",
+        ),
         rules,
     )
     sim = CpuSim(scene, pin_until_grasp=pin_until_grasp or forced)
@@ -282,6 +299,8 @@ def replay_dataset(
         reference=reference,
         grasp_at=grasp_at,
         touch_distance=touch_distance,
+        release_clears_hand=release_clears_hand,
+        wrist_motion=wrist_motion,
         excluded_never_grasped_in_thesis=len(results) - len(counted),
         grasp_agreement=round(sum(r.grasp_agrees for r in counted) / n, 4),
         grasped=round(sum(r.grasp_row >= 0 for r in counted) / n, 4),

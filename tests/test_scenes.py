@@ -179,6 +179,42 @@ def test_wrist_waypoint_follows_the_command_at_bounded_speed_on_the_short_arc():
     np.testing.assert_allclose(snap.wrist_pos, cmd.wrist_pos)
 
 
+def test_a_gliding_wrist_crosses_the_period_at_the_rows_pace_in_cpu_mujoco():
+    """SceneConfig.wrist_glide (human-demo replays): the target is a fraction (k + 1) / n of the way along the
+    line and the short arc at substep k, the command itself at the last; in CPU MuJoCo the hand then ends
+    the period where a snapping one does, having moved at the rows' pace, not at metres per second."""
+    from mjx_scenes.control import Command, period_waypoint
+    from mjx_scenes.cpu_sim import CpuSim, home_command
+    from mjx_scenes.frames import yaw_quat
+
+    glide = make_scene("cube_slot", "skeletal", SceneConfig(wrist_glide=True))
+    assert glide.model is make_scene("cube_slot").model and wrist_rate_limited(glide)
+    n = glide.control_period_steps
+    p0, q0 = np.zeros(3), yaw_quat(0.0)
+    cmd = Command(np.array([0.16, 0.0, -0.12]), -yaw_quat(np.deg2rad(90.0)), np.zeros(13))
+    half = period_waypoint(glide, p0, q0, cmd, n // 2 - 1)
+    np.testing.assert_allclose(half.wrist_pos, [0.08, 0.0, -0.06])
+    np.testing.assert_allclose(half.wrist_quat, yaw_quat(np.deg2rad(45.0)), atol=1e-12)
+    end = period_waypoint(glide, p0, q0, cmd, n - 1)
+    np.testing.assert_allclose(end.wrist_pos, cmd.wrist_pos)
+    with pytest.raises(ValueError, match="infinite speed limits"):
+        SceneConfig(wrist_glide=True, wrist_max_speed=1.0)
+    first = {}
+    for name, scene in (("glide", glide), ("snap", make_scene("cube_slot"))):
+        sim = CpuSim(scene)
+        home = home_command(scene)
+        sim.control_step(home)
+        start = sim.hand_pose()[0]
+        moved = home._replace(wrist_pos=home.wrist_pos + np.array([0.0, 0.06, 0.0]))  # 6 cm in one row
+        sim.control_step(moved, n_substeps=2)  # the period's first 10 ms
+        first[name] = float(np.linalg.norm(sim.hand_pose()[0] - start))
+        for _ in range(3):
+            sim.control_step(moved)
+        np.testing.assert_allclose(sim.hand_pose()[0], moved.wrist_pos, atol=2e-3)
+    # gliding, 2 substeps' worth of the row is 2/40 of 6 cm (3 mm); snapping, the weld pulls it centimetres
+    assert first["glide"] < 0.004 < 0.01 < first["snap"], first
+
+
 @pytest.mark.parametrize("max_speed", [1.0, float("inf")])
 def test_hand_moves_at_the_commands_speed_not_the_welds(max_speed):
     """A 0.2 m step of the command in one 0.2 s period: limited to 1 m/s, the hand is still moving at
