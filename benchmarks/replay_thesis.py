@@ -51,7 +51,7 @@ KEYS = (
     "demos",
     "carry",
     "grasp_at",
-    "release_clears_hand",
+    "release_clear_s",
     "wrist_motion",
     "success",
     "success_without_grasp",
@@ -104,8 +104,8 @@ def main() -> int:
     res["command"] = (
         "python benchmarks/replay_thesis.py (each shared set imported with record import-thesis, "
         "then python -m record replay DATA [--pin-until-grasp | --grasp-at recorded] [--carry MODE] --json: every "
-        "demo, CPU MuJoCo, at the replay defaults: the wrist gliding through the rows, the hand clearing the released "
-        "object (SceneConfig.release_clears_hand); each mode records both)"
+        "demo, CPU MuJoCo, at the replay defaults: the wrist gliding through the rows, the hand off the released "
+        "object for SceneConfig.release_clear_s; each mode records both)"
     )
     today = time.strftime("%Y-%m-%d")
     rows = []
@@ -125,7 +125,7 @@ def main() -> int:
                 key, kwargs = MODES[mode]
                 s = replay_dataset(str(ds), None, progress=False, carry=args.carry, **kwargs)
                 (ds.parent / f"{name}_{mode}.json").write_text(json.dumps(s))  # per demo, beside the dataset
-                entry[key] = {k: s[k] for k in KEYS if k in s}
+                entry[key] = {**{k: s[k] for k in KEYS if k in s}, "date": today}  # rows of modes not run keep theirs
                 rows.append((section, name, mode, s))
                 print(
                     f"{section:9s} {name:13s} {mode:6s} success {s['success']:.1%}  grasp ±2 {s['grasp_agreement']:.1%}"

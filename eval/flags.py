@@ -6,15 +6,19 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-SOLVER_FLAGS = ("timestep", "solver_iterations", "ls_iterations", "carry")  # eval.run.EvalConfig fields
+SOLVER_FLAGS = (
+    "timestep",
+    "solver_iterations",
+    "ls_iterations",
+    "carry",
+    "release_clear_s",
+)  # eval.run.EvalConfig fields
 CARRY_MODES = ("kinematic", "weld")  # mjx_scenes.builder.CARRY_MODES (not imported: no mujoco before the GL choice)
-# --hand-at-release -> EvalConfig.release_clears_hand (mjx_scenes.builder.SceneConfig.release_clears_hand)
-HAND_AT_RELEASE = {"clears": True, "pushes": False}
 
 
 def physics_flags(p: argparse.ArgumentParser) -> None:
     """The solver settings of eval.run.EvalConfig; left out, its defaults (the recorder's)."""
-    from record.cli_errors import positive_float, positive_int
+    from record.cli_errors import nonnegative_float, positive_float, positive_int
 
     p.add_argument(
         "--timestep",
@@ -31,20 +35,18 @@ def physics_flags(p: argparse.ArgumentParser) -> None:
         help="how a held object follows the hand: kinematic (as Unity; default) or weld (the soft weld)",
     )
     p.add_argument(
-        "--hand-at-release",
-        choices=tuple(HAND_AT_RELEASE),
+        "--release-clear",
+        type=nonnegative_float,
         default=None,
-        help="clears (default): from the release until they no longer overlap, the hand touches nothing, so the "
-        "released object drops clear of it; pushes: the hand's contacts stay on",
+        dest="release_clear_s",
+        help="s after the release during which the hand touches nothing, so the released object drops clear of it "
+        "(default 0.2; 0: the hand's contacts stay on)",
     )
 
 
 def solver_overrides(args: argparse.Namespace) -> dict[str, Any]:
     """The solver settings given on the command line, as EvalConfig keywords."""
-    out = {k: getattr(args, k) for k in SOLVER_FLAGS if getattr(args, k) is not None}
-    if getattr(args, "hand_at_release", None) is not None:
-        out["release_clears_hand"] = HAND_AT_RELEASE[args.hand_at_release]
-    return out
+    return {k: getattr(args, k) for k in SOLVER_FLAGS if getattr(args, k) is not None}
 
 
 # The closed-loop policy families (eval.policies owns them; named here so that the CLI can offer

@@ -69,7 +69,7 @@ class EvalConfig:
     solver_iterations: int = SceneConfig.iterations
     ls_iterations: int = SceneConfig.ls_iterations
     carry: str = SceneConfig.carry  # how a held object follows the hand (SceneConfig.carry: kinematic / weld)
-    release_clears_hand: bool = SceneConfig.release_clears_hand  # the released object drops clear of the hand
+    release_clear_s: float = SceneConfig.release_clear_s  # s the released object drops clear of the hand
     # the simulator: "mjx" (batched, jitted: GPUs), "cpu" (CPU MuJoCo one env at a time, the same
     # policy function: eval.cpu_backend), "auto" = mjx on an accelerator, cpu where JAX has only the CPU
     backend: str = "mjx"
@@ -122,7 +122,7 @@ def eval_scene(task: str, hand: str, cfg: EvalConfig) -> Scene:
             iterations=int(cfg.solver_iterations),
             ls_iterations=int(cfg.ls_iterations),
             carry=cfg.carry,
-            release_clears_hand=bool(cfg.release_clears_hand),
+            release_clear_s=float(cfg.release_clear_s),
         ),
     )
 

@@ -237,12 +237,12 @@ RESULT_KEYS = (
     "keypose_arrive",
     "keypose_imported",
     "carry",
-    "release_clears_hand",
+    "release_clear_s",
 )
 # a key older summaries lack that then had another value than today's default: the servo came later, before
 # the kinematic carry (2026-12-17) a held object rode on the soft weld, and before 2026-12-21 the hand kept
 # pushing the released object
-LEGACY = {"keypose_far": 0.0, "carry": "weld", "release_clears_hand": False}
+LEGACY = {"keypose_far": 0.0, "carry": "weld", "release_clear_s": 0.0}
 
 
 def _check_same(path: Path, s: dict[str, Any], cfg: EvalConfig, c: Condition, hand: str | None) -> None:

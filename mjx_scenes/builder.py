@@ -30,7 +30,13 @@ WRIST_MODES = ("mocap", "joints")
 PRISM_SIDES = 20
 # Controller settings: control.py reads them every control step; the MjModel does not depend on them,
 # so `build_model` leaves them out of its cache key (a new wrist limit reuses the compiled model).
-CONTROLLER_FIELDS = ("wrist_max_speed", "wrist_max_turn_deg", "wrist_glide", "carry", "release_clears_hand")
+CONTROLLER_FIELDS = (
+    "wrist_max_speed",
+    "wrist_max_turn_deg",
+    "wrist_glide",
+    "carry",
+    "release_clear_s",
+)
 CARRY_MODES = ("kinematic", "weld")
 
 
@@ -74,13 +80,14 @@ class SceneConfig:
     # fingers, the table and the target push and tilt the object while held, and the release gives it the
     # hand's velocity. Measured in record replay on the shared thesis sets (benchmarks/results/replay_thesis.json).
     carry: str = "kinematic"
-    # From the release until the hand and the object no longer overlap, the hand touches nothing
-    # (control.clearing_release): the released object drops clear of our hand. Why: Unity's held object and
-    # hand were both kinematic, so they never pushed each other while it was held, and our hand is not Unity's:
-    # where our phalanges end up inside the object at the release, the contacts' depenetration flung it (a can
-    # to 6 m/s from a hand at rest, 14 mm overlaps at the release, measured on canDrop). False keeps every
-    # contact.
-    release_clears_hand: bool = True
+    # s after the release during which the hand touches nothing (control.clearing_release): the released object
+    # drops clear of our hand (in one control period, 0.2 s, it falls 0.2 m). Why: Unity's held object and hand
+    # were both kinematic, so they never pushed each other while it was held, and our hand is not Unity's: where
+    # our phalanges end up inside the object at the release, the contacts' depenetration flung it (a can to
+    # 6 m/s from a hand at rest, 14 mm overlaps at the release, measured on canDrop), and the opening fingers
+    # dragged the tall bottle over. 0 keeps every contact. (Measured in record replay on the shared sets: 0.2 s
+    # and the rest of the replay give the same 175 of 200 canDrop successes with the grasp at the recorded row.)
+    release_clear_s: float = 0.2
 
     def __post_init__(self) -> None:
         if self.carry not in CARRY_MODES:

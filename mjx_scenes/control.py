@@ -115,27 +115,20 @@ def glove_targets(scene: Scene, command: Command, xp: Any = np) -> Any:
     return joint_targets(command.channels, scene.cmap, xp)
 
 
-# How the hand's contacts carry no force while the released object drops clear (clearing_release), the
-# contacts still measured so that the overlap's end is seen. CPU MuJoCo: a contact within the geoms' margin is
-# reported, and pushes only below margin - gap. MJX (no gap): it pushes only below the margin, and reports every
-# candidate pair's distance anyway.
-NO_FORCE_GAP = 1.0  # m
+# The hand's geom margin while the released object drops clear (clearing_release): a pair's margin is the sum
+# of its geoms' and a contact pushes only below it, so with this one the hand's contacts carry no force, in CPU
+# MuJoCo and MJX alike. (CPU MuJoCo 4.0 ignores geom gaps.)
 NO_FORCE_MARGIN = -1.0  # m
 
 
 def clearing_release(scene: Scene, state: GraspState, xp: Any = np) -> Any:
-    """bool: the object is released and has not yet come clear of the hand (SceneConfig.release_clears_hand)."""
-    return xp.asarray(scene.config.release_clears_hand) & xp.asarray(state.released) & ~xp.asarray(state.clear_of_hand)
-
-
-def hand_geom_gap(scene: Scene, gap: Any, state: GraspState, xp: Any = np) -> Any:
-    """CPU MuJoCo's geom gaps for the next physics step: the model's (`gap`), the hand's at NO_FORCE_GAP while
-    `clearing_release`."""
-    return xp.where(clearing_release(scene, state, xp) & scene.hand_geom_mask, NO_FORCE_GAP, gap)
+    """bool: the object was released at most SceneConfig.release_clear_s ago, and drops clear of the hand."""
+    n = int(round(scene.config.release_clear_s / float(scene.model.opt.timestep)))
+    return xp.asarray(state.released) & (xp.asarray(state.since_release) <= n)
 
 
 def hand_geom_margin(scene: Scene, margin: Any, state: GraspState, xp: Any = np) -> Any:
-    """MJX's geom margins for the next physics step: the model's (`margin`), the hand's at NO_FORCE_MARGIN while
+    """The geom margins for the next physics step: the model's (`margin`), the hand's at NO_FORCE_MARGIN while
     `clearing_release`."""
     return xp.where(clearing_release(scene, state, xp) & scene.hand_geom_mask, NO_FORCE_MARGIN, margin)
 
@@ -161,7 +154,7 @@ def rules_step(
     if xp is np and not state.held and not state.released and not touch.any():
         # Nothing can change (no touch, nothing held): the full rules give exactly this.
         return state, targets, RuleEvents(np.bool_(False), np.bool_(False), touch)
-    new, finger_targets, events = update_grasp(
+    return update_grasp(
         state,
         touch,
         command.channels,
@@ -173,7 +166,3 @@ def rules_step(
         xp,
         joint_angles,
     )
-    # clear once, after the release, no hand geom overlaps the object (latched: contacts on again for good)
-    overlap = mask_touch(contact_geom, contact_dist, scene.hand_geom_mask, scene.object_geom_mask, 0.0, xp)
-    clear = xp.asarray(new.released) & (xp.asarray(state.clear_of_hand) | ~overlap)
-    return new._replace(clear_of_hand=clear), finger_targets, events

@@ -14,7 +14,7 @@ import numpy as np
 from .control import (
     Command,
     glove_targets,
-    hand_geom_gap,
+    hand_geom_margin,
     object_touches_target,
     period_waypoint,
     rules_step,
@@ -120,7 +120,7 @@ class CpuSim:
             grip_ref=sum_sensors(np.asarray(channels, dtype=float), f),
             frozen_targets=d.qpos[s.finger_qpos].copy(),
             weld_relpose=weld_relpose(*self.hand_pose(), *self.object_pose()),
-            clear_of_hand=np.bool_(False),
+            since_release=np.int32(0),
         )
         self.grasp_snap = self.contact_snapshot()
 
@@ -143,7 +143,7 @@ class CpuSim:
         held, kinematic = bool(self.state.held), s.config.carry == "kinematic"
         d.eq_active[s.grasp_weld] = held and not kinematic
         m.eq_data[s.grasp_weld, 3:10] = self.state.weld_relpose
-        m.geom_gap[:] = hand_geom_gap(s, s.model.geom_gap, self.state, np)
+        m.geom_margin[:] = hand_geom_margin(s, s.model.geom_margin, self.state, np)
         mujoco.mj_step(m, d)
         if held and kinematic:  # the held object rides on the hand, at rest relative to it (SceneConfig.carry)
             d.qpos[s.object_qpos] = carried_pose(*self.hand_pose(), np.asarray(self.state.weld_relpose), np)

@@ -70,10 +70,9 @@ class GraspState(NamedTuple):
     grip_ref: Any  # S0
     frozen_targets: Any  # (n_finger_joints,) radians
     weld_relpose: Any  # (7,) object pose in the hand frame at the grasp: pos, quat
-    # bool: released, and since the release no hand geom has overlapped the object at some substep; False until
-    # then. Set by control.rules_step from the contacts; while released and not clear, the hand touches nothing
-    # (control.clearing_release).
-    clear_of_hand: Any
+    # rule evaluations (substeps) since the release, the release's own counted: 0 until it fires. The released
+    # object drops clear of the hand for SceneConfig.release_clear_s by it (control.clearing_release).
+    since_release: Any  # int
 
 
 class RuleEvents(NamedTuple):
@@ -100,7 +99,7 @@ def initial_grasp_state(n_joints: int, xp: Any = np) -> GraspState:
         grip_ref=xp.asarray(0.0),
         frozen_targets=xp.zeros(n_joints),
         weld_relpose=xp.asarray((0.0, 0.0, 0.0) + IDENTITY_QUAT),
-        clear_of_hand=xp.asarray(False),
+        since_release=xp.asarray(0, dtype=xp.int32),
     )
 
 
@@ -236,8 +235,8 @@ def update_grasp(
     relpose = xp.where(
         grasp_now, weld_relpose(hand_pose[0], hand_pose[1], obj_pose[0], obj_pose[1], xp), state.weld_relpose
     )
-    new_state = GraspState(
-        held2, released | release_now, frozen2, grip_ref, frozen_targets, relpose, state.clear_of_hand
-    )
+    released2 = released | release_now
+    since = xp.where(released2, xp.asarray(state.since_release) + 1, 0).astype(np.int32)
+    new_state = GraspState(held2, released2, frozen2, grip_ref, frozen_targets, relpose, since)
     finger_targets = xp.where(frozen2[jf], frozen_targets, targets)
     return new_state, finger_targets, RuleEvents(grasp_now, release_now, touch)

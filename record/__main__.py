@@ -134,12 +134,11 @@ def main(argv: list[str] | None = None) -> int:
         help="m beyond its sphere a fingertip counts as touching (a trigger's reach; CPU MuJoCo only, default 0)",
     )
     rep.add_argument(
-        "--hand-at-release",
-        choices=("clears", "pushes"),
-        default="clears" if SceneConfig.release_clears_hand else "pushes",
-        help="clears (default): from the release until they no longer overlap, the hand touches nothing, so the "
-        "released object drops clear of it; pushes: the hand's contacts stay on (our phalanges inside the "
-        "object at the release push it out)",
+        "--release-clear",
+        type=nonnegative_float,
+        default=SceneConfig.release_clear_s,
+        help="s after the release during which the hand touches nothing, so the released object drops clear of "
+        f"it (default {SceneConfig.release_clear_s}; 0: the hand's contacts stay on)",
     )
     rep.add_argument(
         "--wrist-motion",
@@ -452,7 +451,7 @@ def _replay(args: argparse.Namespace) -> int:
         reference=args.reference,
         grasp_at=args.grasp_at,
         touch_distance=args.touch_distance,
-        release_clears_hand=args.hand_at_release == "clears",
+        release_clear_s=args.release_clear,
         wrist_motion=args.wrist_motion,
     )
     touch = f" fingertips touch within {s['touch_distance']} m," if s["touch_distance"] else ""
@@ -461,7 +460,7 @@ def _replay(args: argparse.Namespace) -> int:
         f"{' (object pinned until the grasp)' if s['pin_until_grasp'] else ''}, {s['carry']} carry, reach rows on the {s['reference']},"
         f"{' grasp at the recorded row,' if s['grasp_at'] == 'recorded' else ''}"
         f"{touch}"
-        f" the hand {'clears' if s['release_clears_hand'] else 'pushes'} the released object, wrist {s['wrist_motion']},"
+        f" the hand off the released object for {s['release_clear_s']} s, wrist {s['wrist_motion']},"
         f" {s['excluded_never_grasped_in_thesis']} never grasped in the thesis (excluded)",
         f"grasp within ±2 rows of the recorded grasp: {100 * s['grasp_agreement']:.1f} %;"
         f" grasped at all {100 * s['grasped']:.1f} %; released {100 * s['released']:.1f} %;"

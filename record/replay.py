@@ -220,7 +220,7 @@ def replay_dataset(
     reference: str = "spawn",
     grasp_at: str = "rule",
     touch_distance: float = SceneConfig.touch_distance,
-    release_clears_hand: bool = SceneConfig.release_clears_hand,
+    release_clear_s: float = SceneConfig.release_clear_s,
     wrist_motion: str = "glide",
 ) -> dict[str, Any]:
     """Replay demos (all by default) and summarise as the issue's replay table row.
@@ -231,8 +231,8 @@ def replay_dataset(
     grasp_at: "rule" or "recorded" (GRASP_AT): the grasp at the recorded row, the object pinned until then.
     touch_distance: how far beyond its sphere a fingertip touches (SceneConfig.touch_distance; CPU MuJoCo only:
     MJX has no margin for sphere-mesh pairs, so the closed loop cannot share it).
-    release_clears_hand: from the release until they no longer overlap, the hand touches nothing, so the
-    released object drops clear of it (SceneConfig.release_clears_hand; False: the hand's contacts stay on).
+    release_clear_s: how long after the release the hand touches nothing, so that the released object drops
+    clear of it (SceneConfig.release_clear_s; 0: the hand's contacts stay on).
     wrist_motion: WRIST_MOTIONS: "glide" (the default: the hand moves through each 0.2 s row at its own pace, as
     the recorded hand moved continuously; SceneConfig.wrist_glide) or "snap" (the hand is sent to each row's pose
     at the row's start).
@@ -258,7 +258,7 @@ def replay_dataset(
             control_period=ds.manifest.sample_period,
             carry=carry,
             touch_distance=touch_distance,
-            release_clears_hand=release_clears_hand,
+            release_clear_s=release_clear_s,
             wrist_glide=wrist_motion == "glide",
         ),
         rules,
@@ -299,7 +299,7 @@ def replay_dataset(
         reference=reference,
         grasp_at=grasp_at,
         touch_distance=touch_distance,
-        release_clears_hand=release_clears_hand,
+        release_clear_s=release_clear_s,
         wrist_motion=wrist_motion,
         excluded_never_grasped_in_thesis=len(results) - len(counted),
         grasp_agreement=round(sum(r.grasp_agrees for r in counted) / n, 4),

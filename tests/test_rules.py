@@ -86,55 +86,41 @@ def test_freeze_release_and_no_regrasp():
     assert not ev.grasped and not s.held
 
 
-def test_the_hand_touches_nothing_until_the_released_object_is_clear_of_it():
-    """control.rules_step with SceneConfig.release_clears_hand: from the release, while a hand geom overlaps
-    the object, the hand's contacts carry no force (CPU MuJoCo: gap NO_FORCE_GAP; MJX: margin NO_FORCE_MARGIN)
-    and its tips feel nothing; the first substep with no overlap latches `clear_of_hand`, and the contacts are
-    the model's again for good. Before the release nothing changes; numpy and jax under jit agree."""
+def test_the_hand_touches_nothing_while_the_released_object_drops_clear():
+    """control.clearing_release / hand_geom_margin: for SceneConfig.release_clear_s after the release (0.2 s =
+    40 substeps of 5 ms, counted by the rules' since_release) the hand's geoms get a margin no contact reaches,
+    and its tips feel nothing; before and after, the model's margins and touches. No other geom changes, and
+    jax under jit gives the same margins."""
     from mjx_scenes.builder import SceneConfig
-    from mjx_scenes.control import (
-        NO_FORCE_GAP,
-        NO_FORCE_MARGIN,
-        Command,
-        clearing_release,
-        glove_targets,
-        hand_geom_gap,
-        hand_geom_margin,
-    )
+    from mjx_scenes.control import NO_FORCE_MARGIN, Command, clearing_release, glove_targets, hand_geom_margin
 
     scene = make_scene("can_box")
-    assert scene.config.release_clears_hand and SceneConfig().release_clears_hand
+    assert scene.config.release_clear_s == SceneConfig().release_clear_s == 0.2
     hand, obj = scene.hand_geom_mask, scene.object_geom_mask
     assert hand.sum() >= 16 and not (hand & obj).any() and not (hand & scene.target_geom_mask).any()
     assert set(scene.tip_geoms[scene.tip_geoms >= 0]) <= set(np.flatnonzero(hand))
     tip, og = int(scene.tip_geoms[1]), int(np.flatnonzero(obj)[0])
-    overlap = (np.array([[tip, og]]), np.array([-0.004]))  # the index tip 4 mm inside the can
-    apart = (np.zeros((0, 2), dtype=np.int32), np.zeros(0))
+    touching = (np.array([[tip, og]]), np.array([-0.004]))  # the index tip 4 mm inside the can
     nj = len(scene.finger_actuators)
     cmd = Command(np.zeros(3), np.array([1.0, 0, 0, 0]), np.full(13, 300.0))
     targets = glove_targets(scene, cmd)
-    s = initial_grasp_state(nj)._replace(released=np.bool_(True))  # just released, the tip still inside
-
-    def step(state, contacts):
-        return rules_step(scene, state, cmd, targets, *contacts, POSE, POSE, np.zeros(nj), np)
-
-    gap, margin = scene.model.geom_gap, scene.model.geom_margin
+    margin = scene.model.geom_margin
     jit_margin = jax.jit(lambda st: hand_geom_margin(scene, jnp.asarray(margin), st, jnp))
-    for contacts, clearing_after in ((overlap, True), (overlap, True), (apart, False), (overlap, False)):
-        assert bool(clearing_release(scene, s)) == (not bool(s.clear_of_hand))
-        s, _, ev = step(s, contacts)
-        assert bool(clearing_release(scene, s)) == clearing_after and bool(s.clear_of_hand) == (not clearing_after)
-        g, mg = hand_geom_gap(scene, gap, s), hand_geom_margin(scene, margin, s)
-        np.testing.assert_array_equal(g[~hand], gap[~hand])
-        np.testing.assert_array_equal(mg[~hand], margin[~hand])
-        np.testing.assert_array_equal(g[hand], NO_FORCE_GAP if clearing_after else gap[hand])
-        np.testing.assert_array_equal(mg[hand], NO_FORCE_MARGIN if clearing_after else margin[hand])
-        np.testing.assert_allclose(np.asarray(jit_margin(jax.tree.map(jnp.asarray, s))), mg)
-    assert ev.touch[1]  # clear: the tip touching it is felt again
-    held = initial_grasp_state(nj)._replace(held=np.bool_(True))  # held, not released: contacts untouched
-    np.testing.assert_array_equal(hand_geom_gap(scene, gap, step(held, overlap)[0]), gap)
-    off = make_scene("can_box", config=SceneConfig(release_clears_hand=False))
-    assert not bool(clearing_release(off, initial_grasp_state(nj)._replace(released=np.bool_(True))))
+    s = initial_grasp_state(nj)._replace(released=np.bool_(True))  # released on the step before
+    for k in range(1, 45):
+        s, _, ev = rules_step(scene, s, cmd, targets, *touching, POSE, POSE, np.zeros(nj), np)
+        off = k <= 40
+        assert int(s.since_release) == k and bool(clearing_release(scene, s)) == off
+        m = hand_geom_margin(scene, margin, s)
+        np.testing.assert_array_equal(m[~hand], margin[~hand])
+        np.testing.assert_array_equal(m[hand], NO_FORCE_MARGIN if off else margin[hand])
+        np.testing.assert_allclose(np.asarray(jit_margin(jax.tree.map(jnp.asarray, s))), m)
+        assert bool(ev.touch[1]) == (k > 41)  # touches come from the state the step starts with
+    held = initial_grasp_state(nj)._replace(held=np.bool_(True))  # held, not released: nothing changes
+    np.testing.assert_array_equal(hand_geom_margin(scene, margin, held), margin)
+    never = make_scene("can_box", config=SceneConfig(release_clear_s=0.0))
+    s = initial_grasp_state(nj)._replace(released=np.bool_(True), since_release=np.int32(1))
+    np.testing.assert_array_equal(hand_geom_margin(never, margin, s), margin)
 
 
 def test_grip_reference_recomputed_when_another_finger_freezes():
