@@ -104,8 +104,8 @@ def main() -> int:
     res["command"] = (
         "python benchmarks/replay_thesis.py (each shared set imported with record import-thesis, "
         "then python -m record replay DATA [--pin-until-grasp | --grasp-at recorded] [--carry MODE] --json: every "
-        "demo, CPU MuJoCo, at the replay defaults: the wrist gliding through the rows, the hand off the released "
-        "object for SceneConfig.release_clear_s; each mode records both)"
+        "demo, CPU MuJoCo, at the replay defaults (the hand off the released object for "
+        "SceneConfig.release_clear_s, the wrist snapping to each row); each mode records both)"
     )
     today = time.strftime("%Y-%m-%d")
     rows = []

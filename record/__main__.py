@@ -143,9 +143,9 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument(
         "--wrist-motion",
         choices=WRIST_MOTIONS,
-        default="glide",
-        help="how the hand moves between rows: glide (through each 0.2 s row at its own pace, as the recorded "
-        "hand moved; default) or snap (sent to each row's pose at the row's start)",
+        default="snap",
+        help="how the hand moves between rows: snap (sent to each row's pose at the row's start, as the thesis' "
+        "replay set it; default) or glide (through each 0.2 s row at the row's pace, as the recorded hand moved)",
     )
     rep.add_argument("--json", action="store_true")
     fit = sub.add_parser("fit-report", help="grasp and release statistics of a dataset, for fitting the VE")

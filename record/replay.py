@@ -221,7 +221,7 @@ def replay_dataset(
     grasp_at: str = "rule",
     touch_distance: float = SceneConfig.touch_distance,
     release_clear_s: float = SceneConfig.release_clear_s,
-    wrist_motion: str = "glide",
+    wrist_motion: str = "snap",
 ) -> dict[str, Any]:
     """Replay demos (all by default) and summarise as the issue's replay table row.
 
@@ -233,9 +233,9 @@ def replay_dataset(
     MJX has no margin for sphere-mesh pairs, so the closed loop cannot share it).
     release_clear_s: how long after the release the hand touches nothing, so that the released object drops
     clear of it (SceneConfig.release_clear_s; 0: the hand's contacts stay on).
-    wrist_motion: WRIST_MOTIONS: "glide" (the default: the hand moves through each 0.2 s row at its own pace, as
-    the recorded hand moved continuously; SceneConfig.wrist_glide) or "snap" (the hand is sent to each row's pose
-    at the row's start).
+    wrist_motion: WRIST_MOTIONS: "snap" (the default: the hand is sent to each row's pose at the row's start, as
+    the thesis' replay set it) or "glide" (it moves through each 0.2 s row at the row's pace, as the recorded hand
+    moved continuously; SceneConfig.wrist_glide).
     """
     from tqdm import tqdm
 

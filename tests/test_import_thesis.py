@@ -434,7 +434,7 @@ def test_the_released_can_drops_clear_of_the_hand(imported):
     """A real canDrop demo (demo_00007), grasped at its recorded row: at the release our phalanges overlap the
     can by 14 mm with the hand at rest. With the hand's contacts on, their depenetration throws the can out of
     its box and off the table; with the hand touching nothing for SceneConfig.release_clear_s (0.2 s, the
-    default) it drops into the box and lies there, a success. Both glide through the rows."""
+    default) it drops into the box and lies there, a success."""
     from record.dataset import Dataset
     from record.replay import replay_dataset
 
@@ -442,7 +442,7 @@ def test_the_released_can_drops_clear_of_the_hand(imported):
     idx = [Dataset(root / "can_box").names().index("demo_00007")]
     clear = replay_dataset(str(root / "can_box"), demos=idx, progress=False, grasp_at="recorded")
     kept = replay_dataset(str(root / "can_box"), demos=idx, progress=False, grasp_at="recorded", release_clear_s=0.0)
-    assert clear["release_clear_s"] == 0.2 and kept["release_clear_s"] == 0.0 and clear["wrist_motion"] == "glide"
+    assert clear["release_clear_s"] == 0.2 and kept["release_clear_s"] == 0.0 and clear["wrist_motion"] == "snap"
     assert clear["per_demo"][0]["outcome"] == "success", clear["per_demo"][0]
     assert kept["per_demo"][0]["outcome"] == "fell_off", kept["per_demo"][0]
     assert clear["per_demo"][0]["release_row"] == kept["per_demo"][0]["release_row"]  # the same release
