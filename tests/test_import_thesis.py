@@ -307,7 +307,9 @@ SUCCEEDING = {
     "can_box": (False, ["demo_00007", "demo_00008"]),
     "knife_base": (False, ["demo_00002", "demo_00007"]),
     "mug_base": (False, ["demo_00009", "demo_00012"]),  # free since the hand-body refit (12th session)
-    "cube_slot": (False, ["demo_00010", "demo_00013"]),
+    # cube: demo_00010 until the 16th session; with the hand off the released cube for 0.2 s it lands on the slot's
+    # rim ("misplaced"), while demo_00019 now succeeds (21.5 % of the free cubeFit replays do, 14 % before).
+    "cube_slot": (False, ["demo_00013", "demo_00019"]),
 }
 
 
@@ -421,7 +423,8 @@ def test_the_goal_is_judged_once_the_object_is_at_rest(imported, monkeypatch):
     from record.dataset import Dataset
 
     root, _ = imported
-    idx = [Dataset(root / "can_box").names().index("demo_00002")]
+    # demo_00002 until the 16th session: with the hand off the released can it now lies still within 1 s
+    idx = [Dataset(root / "can_box").names().index("demo_00010")]
     now = replay.replay_dataset(str(root / "can_box"), demos=idx, progress=False, grasp_at="recorded")["per_demo"][0]
     assert now["outcome"] == "success" and replay.SETTLE_STEPS < now["settle_steps"] < replay.MAX_SETTLE_STEPS
     monkeypatch.setattr(replay, "MAX_SETTLE_STEPS", replay.SETTLE_STEPS)
