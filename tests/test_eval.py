@@ -191,15 +191,20 @@ def test_solver_settings_reach_the_scene_are_checked_and_guard_a_resumed_sweep(t
     ap = argparse.ArgumentParser()
     _eval_flags(ap)
     off = eval_config(ap.parse_args(["--keypose", "off"]))
-    # and before the kinematic carry, on the soft weld
+    # and before the kinematic carry, on the soft weld, and before the released object dropped clear of the hand
     before_servo = replace(
-        CFG, **{k: getattr(off, k) for k in ("keypose_far", "keypose_near", "keypose_arrive")}, carry="weld"
+        CFG,
+        **{k: getattr(off, k) for k in ("keypose_far", "keypose_near", "keypose_arrive")},
+        carry="weld",
+        release_clear_s=0.0,
     )
     _check_same(tmp_path / "summary.json", old, before_servo, c, None)  # its defaults are this config's
     with pytest.raises(ValueError, match="keypose_far"):
         _check_same(tmp_path / "summary.json", old, replace(CFG, carry="weld"), c, None)
     with pytest.raises(ValueError, match="carry"):
         _check_same(tmp_path / "summary.json", old, replace(before_servo, carry="kinematic"), c, None)
+    with pytest.raises(ValueError, match="release_clear_s"):  # a summary that predates the window ran without it
+        _check_same(tmp_path / "summary.json", old, replace(before_servo, release_clear_s=0.2), c, None)
     # a summary that names its carry is compared on it (a --carry weld resume must not read kinematic results)
     kin = dict(old, config=dict(old["config"], carry="kinematic", keypose_far=0.0))
     _check_same(tmp_path / "summary.json", kin, replace(before_servo, carry="kinematic"), c, None)
@@ -207,7 +212,9 @@ def test_solver_settings_reach_the_scene_are_checked_and_guard_a_resumed_sweep(t
         _check_same(tmp_path / "summary.json", kin, before_servo, c, None)
     # the thesis' loop never servos: its old summaries resume whatever the servo's settings
     thesis = dict(old, policy="thesis", config=dict(old["config"], policy="thesis"))
-    _check_same(tmp_path / "summary.json", thesis, replace(CFG, policy="thesis", carry="weld"), c, None)
+    _check_same(
+        tmp_path / "summary.json", thesis, replace(CFG, policy="thesis", carry="weld", release_clear_s=0.0), c, None
+    )
     with pytest.raises(ValueError, match="timestep"):
         _check_same(tmp_path / "summary.json", old, replace(before_servo, timestep=0.01), c, None)
 
