@@ -22,7 +22,7 @@ import numpy as np
 from mjx_scenes.control import Command
 from mjx_scenes.cpu_sim import CpuSim
 from mjx_scenes.frames import IDENTITY_QUAT
-from mjx_scenes.mjx_sim import EnvState, MjxSim, SimConsts
+from mjx_scenes.mjx_sim import EnvState, MjxSim, SimConsts, swap_batch_time
 from mjx_scenes.rules import first_step
 from mjx_scenes.scene import Scene
 from record.dataset import Dataset
@@ -224,7 +224,7 @@ class BatchedReproduction:
         # The MJX model and home state are program arguments (MjxSim's SimConsts), not constants baked
         # into the compiled program.
         self.consts = self.sim.consts
-        self._jit = jax.jit(jax.vmap(self._run_and_judge, in_axes=(None, None, 0, 0, 0)))
+        self._jit = jax.jit(self._run_and_judge)
         self._compiled: dict[Any, Any] = {}
         self.compile_s: dict[Any, float] = {}
 
@@ -258,13 +258,16 @@ class BatchedReproduction:
         return env._replace(data=d), start_observation(hp, hq, obj_pos, obj_quat, win)
 
     def _run(self, c: SimConsts, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win0: Any) -> tuple[EnvState, ReproLog]:
-        env, obs = self._reset(c, a, obj_pos, obj_quat, win0)
+        """B reproductions (leading env axis on the spawns and windows): a scan over control steps of the
+        policy and the physics vmapped over the envs (MjxSim.step_batch says why the vmap is inside)."""
+        env, obs = jax.vmap(self._reset, in_axes=(None, None, 0, 0, 0))(c, a, obj_pos, obj_quat, win0)
         pol = self.policy
+        act = jax.vmap(pol.act, in_axes=(None, 0, 0))
 
         def step(carry, _):
             env, pc, obs, phase = carry
-            cmd, pc = pol.act(a, pc, obs)
-            env, log = self.sim.step_env(c, env, cmd)
+            cmd, pc = act(a, pc, obs)
+            env, log = self.sim.step_batch(c, env, cmd)
             obs = _f32(
                 Observation(
                     log.hand_pos,
@@ -282,16 +285,17 @@ class BatchedReproduction:
                 log.grasped, log.released, phase, log.obj_pos, log.hand_pos, env.data.qpos
             )
 
-        carry0 = (env, pol.init(a, win0), _f32(obs), jnp.asarray(False))
+        pc0 = jax.vmap(pol.init, in_axes=(None, 0))(a, win0)
+        carry0 = (env, pc0, _f32(obs), jnp.zeros_like(env.numerical_failure))
         (env, _, _, _), logs = jax.lax.scan(step, carry0, None, length=self.horizon)
-        return env, logs
+        return env, swap_batch_time(logs)
 
     def _run_and_judge(
         self, c: SimConsts, a: PolicyArrays, obj_pos: Any, obj_quat: Any, win0: Any
     ) -> tuple[EnvState, ReproLog, Any]:
-        """The reproduction and the task predicate at its end, one program."""
+        """The reproductions and the task predicate at their end, one program."""
         env, logs = self._run(c, a, obj_pos, obj_quat, win0)
-        return env, logs, self.sim.goal_env(env)
+        return env, logs, jax.vmap(self.sim.goal_env)(env)
 
 
 def cpu_policy_step(policy: Policy) -> Any:

@@ -389,6 +389,15 @@ VIZZY_COLUMNS = ((0,), (1,), tuple(range(2, N_CHANNELS)))
 VIZZY_WRIST_OFFSET = (-0.003, -0.008, 0.02)
 
 
+# Fitted (benchmarks/tip_radius_scan.py on the 99 grasped Vizzy/hammer demos, free replays, 5-fold held out): the
+# fingertip spheres, which are the hand's touch sensors and solid tips at once, 8 mm larger than the 9 mm of the
+# phalanges. Free replay success 50.5 % (9 mm) -> 64.6 / 66.7 / 69.7 / 75.8 / 75.8 % at 11 / 13 / 15 / 17 / 19 mm,
+# never grasped 49 -> 21; held out (each fold on the size the other four chose) 72.7 %. iCub's did not move
+# with the size (57 / 55 / 55 / 54 / 57 % at +0 / 2 / 3 / 4 / 6 mm): its never-grasped hammers are pushed away
+# before the grasp (pinned until the grasp: 69 %), so iCub keeps its 7 mm.
+VIZZY_TIP_RADIUS = 0.017
+
+
 def _vizzy() -> HandSpec:
     # The joints read the recorded composites: T (column 0), I (column 1), M (columns 2-12, all one value).
     # Reading the glove's own channel numbers here instead drove the index with M and the thumb with
@@ -426,7 +435,7 @@ def _vizzy() -> HandSpec:
             palm_pos=(0.065, 0.0, -0.012),
             palm_half=(0.05, 0.035, 0.008),
             capsule_radius=0.009,
-            tip_radius=0.009,
+            tip_radius=VIZZY_TIP_RADIUS,
             finger_kp=1.5,
             mass_palm=0.5,
             composites=VIZZY_COMPOSITES,

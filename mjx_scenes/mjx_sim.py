@@ -1,7 +1,7 @@
 """B environments in MJX, driven by `Command`s through the shared rules (jax.numpy).
 
 `MjxSim` owns one jitted program per scene: a `lax.scan` over control steps of a scan
-over substeps, vmapped over environments. Each env's grasp weld pose lives in its own
+over substeps of the substep vmapped over environments. Each env's grasp weld pose lives in its own
 rule state and is written into its own copy of `eq_data` inside the vmap, so switching
 the weld needs no recompile. An env whose state turns non-finite is frozen and flagged
 ("numerical"), so it cannot poison the batch.
@@ -88,6 +88,11 @@ class StepLog(NamedTuple):
     hand_quat: Any
 
 
+def swap_batch_time(tree: Any) -> Any:
+    """(B, T, ...) leaves <-> (T, B, ...): batched commands into a scan over time, its stacked logs out."""
+    return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), tree)
+
+
 def _contacts(d: Any) -> tuple[Any, Any]:
     c = _contact(d)
     return c.geom, c.dist
@@ -105,9 +110,10 @@ class SimConsts(NamedTuple):
 class MjxSim:
     """Batched MJX twin of `CpuSim` for one scene.
 
-    `reset_env`, `step_env`, `rollout_env` and `goal_env` are pure per-env functions of (`SimConsts`,
-    state, inputs); a caller that builds its own program (eval's batched reproduction) composes them;
-    `reset` / `rollout` / `goal` are their jitted, vmapped forms over this instance's `consts`."""
+    `reset_env`, `_substep` and `goal_env` are pure per-env functions of (`SimConsts`, state, inputs);
+    `step_batch` and `rollout_batch` run B envs (the vmap inside their scans); a caller that builds its own
+    program (eval's batched reproduction) composes them; `reset` / `rollout` / `goal` are the jitted forms
+    over this instance's `consts`."""
 
     def __init__(self, scene: Scene, sharding: Any = None):
         """sharding: where the model and home state live (e.g. replicated over this process's device
@@ -122,7 +128,7 @@ class MjxSim:
         consts = SimConsts(mjx.put_model(scene.model, device=local), mjx.put_data(scene.model, d, device=local))
         self.consts = consts if sharding is None else jax.device_put(consts, sharding)
         self._reset_b = jax.jit(jax.vmap(self.reset_env, in_axes=(None, 0, 0)))
-        self._rollout_b = jax.jit(jax.vmap(self.rollout_env, in_axes=(None, 0, 0)))
+        self._rollout_b = jax.jit(self.rollout_batch)
         self.goal = jax.jit(jax.vmap(self.goal_env))
 
     def reset(self, obj_pos: Any, obj_quat: Any) -> EnvState:
@@ -184,23 +190,33 @@ class MjxSim:
             )
         return EnvState(d_next, grasp, env.numerical_failure, snap), events
 
-    def step_env(self, c: SimConsts, env: EnvState, command: Command) -> tuple[EnvState, StepLog]:
-        """One control step (0.2 s of substeps with the rules) of one env."""
+    def step_batch(self, c: SimConsts, env: EnvState, command: Command) -> tuple[EnvState, StepLog]:
+        """One control step (0.2 s of substeps with the rules) of B envs: `env` and `command` have a leading
+        env axis. The substep scan runs over the vmapped `_substep` (a vmap inside the scan, not a scan
+        inside a vmap), so jax traces the physics once, batched as it goes, instead of tracing the scan body
+        and then batching that trace again (measured on CPU, the cube scene's rollout of the parity test:
+        trace 12.5 -> 7.8 s, XLA compile 39 -> 33 s, run 5.7 -> 2.0 s, the same states to the bit)."""
         s = self.scene
-        targets = glove_targets(s, command, jnp)
-        n = s.control_period_steps
+        targets = jax.vmap(lambda cm: glove_targets(s, cm, jnp))(command)
+        substep = jax.vmap(self._substep, in_axes=(None, 0, 0, 0))
         limited = wrist_rate_limited(s)
-        start = (env.data.mocap_pos[s.mocap_id], env.data.mocap_quat[s.mocap_id]) if limited else None
+        start = (env.data.mocap_pos[:, s.mocap_id], env.data.mocap_quat[:, s.mocap_id]) if limited else None
+        waypoint = jax.vmap(lambda p, q, cm, k: period_waypoint(s, p, q, cm, k, jnp), in_axes=(0, 0, 0, None))
 
         def body(carry, k):
             env, grasped, released = carry
-            cmd = period_waypoint(s, *start, command, k, jnp) if limited else command
-            env, ev = self._substep(c, env, cmd, targets)
+            cmd = waypoint(*start, command, k) if limited else command
+            env, ev = substep(c, env, cmd, targets)
             return (env, grasped | ev.grasped, released | ev.released), ev.touch
 
-        (out, grasped, released), touch = jax.lax.scan(
-            body, (env, jnp.asarray(False), jnp.asarray(False)), jnp.arange(n)
-        )
+        none = jnp.zeros_like(env.numerical_failure)
+        (out, grasped, released), touch = jax.lax.scan(body, (env, none, none), jnp.arange(s.control_period_steps))
+        return jax.vmap(self._end_of_step)(env, out, grasped, released, touch[-1])
+
+    def _end_of_step(
+        self, env: EnvState, out: EnvState, grasped: Any, released: Any, touch: Any
+    ) -> tuple[EnvState, StepLog]:
+        """One env after its control step's substeps: `env` as the step began, `out` after them."""
         # A non-finite env is failed from here on and keeps its state (physics and rules) from the
         # start of this control step; envs are independent under vmap, so it poisons no other. Checked
         # once per control step, not per substep (measured on CPU, B = 32: 0.32 vs 0.35 reproductions/s, no gain).
@@ -212,7 +228,7 @@ class MjxSim:
         log = StepLog(
             grasped,
             released,
-            touch[-1],
+            touch,
             env.grasp.held,
             d.qpos[s.object_qpos[:3]],
             d.qpos[s.object_qpos[3:]],
@@ -221,9 +237,10 @@ class MjxSim:
         )
         return env, log
 
-    def rollout_env(self, c: SimConsts, env: EnvState, commands: Command) -> tuple[EnvState, StepLog]:
-        """commands: a Command of arrays with a leading time axis (T, ...); batched (B, T, ...) outside."""
-        return jax.lax.scan(lambda e, cmd: self.step_env(c, e, cmd), env, commands)
+    def rollout_batch(self, c: SimConsts, env: EnvState, commands: Command) -> tuple[EnvState, StepLog]:
+        """B envs driven by commands with axes (B, T, ...) -> the final envs and (B, T, ...) logs."""
+        env, logs = jax.lax.scan(lambda e, cmd: self.step_batch(c, e, cmd), env, swap_batch_time(commands))
+        return env, swap_batch_time(logs)
 
     def goal_env(self, env: EnvState) -> GoalCheck:
         """The task predicate on one env."""

@@ -451,6 +451,31 @@ def test_the_released_can_drops_clear_of_the_hand(imported):
     assert clear["per_demo"][0]["release_row"] == kept["per_demo"][0]["release_row"]  # the same release
 
 
+def test_vizzys_fitted_fingertips_grasp_the_hammer_where_the_recording_did(tmp_path, monkeypatch):
+    """A real Vizzy/hammer demo (demo_00005) replayed free: with the hand table's fingertips (VIZZY_TIP_RADIUS,
+    fitted by benchmarks/tip_radius_scan.py) our Vizzy grasps within a row of the recorded grasp and puts the
+    hammer on the shelf; with the phalanges' 9 mm tips it grasps nothing."""
+    from dataclasses import replace
+
+    from mjx_scenes import hands
+    from mjx_scenes.builder import SceneConfig
+    from mjx_scenes.cpu_sim import CpuSim
+    from mjx_scenes.scene import make_scene
+    from record.replay import replay_demo
+
+    import_thesis(thesis_demos() / "Vizzy" / "hammer", tmp_path / "vizzy", "hammer_shelf", hand="vizzy", progress=False)
+    ds = Dataset(tmp_path / "vizzy")
+    demo = ds.load(ds.names().index("demo_00005"))
+    monkeypatch.setitem(hands.HANDS, "vizzy_9mm", replace(hands.get_hand("vizzy"), tip_radius=0.009))
+    cfg = SceneConfig(control_period=ds.manifest.sample_period)
+    fitted = replay_demo(CpuSim(make_scene("hammer_shelf", "vizzy", cfg)), demo)
+    small = replay_demo(CpuSim(make_scene("hammer_shelf", "vizzy_9mm", cfg)), demo)
+    assert hands.get_hand("vizzy").tip_radius == hands.VIZZY_TIP_RADIUS > 0.009
+    assert fitted.outcome == "success" and abs(fitted.grasp_row - fitted.recorded_grasp_row) <= 1, fitted
+    assert {"thumb", "index"} <= set(fitted.fingers_at_grasp)
+    assert small.outcome == "never_grasped" and small.grasp_row == -1, small
+
+
 def test_reach_rows_read_against_the_object_now_keep_the_recorded_relation(imported):
     """`--reference object` reads a reach row as the thesis' autopilot did (§2.1.6): Δp in world axes
     and the recorded q = q_hand ⊗ q_obj kept against the object where it is now. At the spawn pose it
