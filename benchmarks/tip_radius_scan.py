@@ -22,6 +22,8 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
@@ -51,20 +53,21 @@ def replay_grown(data: str, grow: float) -> dict:
 
 
 def held_out(runs: list[dict], folds: int) -> dict:
-    """k-fold: each fold's demos scored with the growth that succeeds most on the others."""
+    """k-fold on the folds fit-hand and fit-geometry use (`kfold_splits`): each fold's demos scored with the
+    growth that succeeds most on the others."""
+    from record.fit_geometry import kfold_splits
+
+    succ = {r["grow"]: np.array([d[1] for d in r["per_demo"]]) for r in runs}
+    agree = {r["grow"]: np.array([d[2] for d in r["per_demo"]]) for r in runs}
     n = len(runs[0]["per_demo"])
-    fold = [i % folds for i in range(n)]
-    succ = {r["grow"]: [d[1] for d in r["per_demo"]] for r in runs}
-    agree = {r["grow"]: [d[2] for d in r["per_demo"]] for r in runs}
     s = a = 0
     chosen = []
-    for k in range(folds):
-        train = [i for i in range(n) if fold[i] != k]
-        best = max(sorted(succ), key=lambda g: sum(succ[g][i] for i in train))  # max keeps the first (smaller) tie
+    for _, train, test in kfold_splits(n, folds):
+        best = max(sorted(succ), key=lambda g: succ[g][train].sum())  # max keeps the first (smaller) of a tie
         chosen.append(best)
-        s += sum(succ[best][i] for i in range(n) if fold[i] == k)
-        a += sum(agree[best][i] for i in range(n) if fold[i] == k)
-    final = max(sorted(succ), key=lambda g: sum(succ[g]))
+        s += int(succ[best][test].sum())
+        a += int(agree[best][test].sum())
+    final = max(sorted(succ), key=lambda g: succ[g].sum())
     return dict(folds=folds, success=round(s / n, 4), grasp_agreement=round(a / n, 4), chosen=chosen, final=final)
 
 
@@ -99,7 +102,7 @@ def main() -> int:
         data=a.data,
         hand=runs[0]["hand"],
         held_out=ho,
-        runs=[{k: v for k, v in r.items() if k != "per_demo"} for r in runs],
+        runs=runs,
     )
     path = Path(a.out)
     table = json.loads(path.read_text()) if path.exists() else {}

@@ -394,7 +394,7 @@ VIZZY_WRIST_OFFSET = (-0.003, -0.008, 0.02)
 # phalanges. Free replay success 50.5 % (9 mm) -> 64.6 / 66.7 / 69.7 / 75.8 / 75.8 % at 11 / 13 / 15 / 17 / 19 mm,
 # never grasped 49 -> 21; held out (each fold on the size the other four chose) 72.7 %. iCub's did not move
 # with the size (57 / 55 / 55 / 54 / 57 % at +0 / 2 / 3 / 4 / 6 mm): its never-grasped hammers are pushed away
-# before the grasp (pinned until the grasp: 69 %), so iCub keeps its 7 mm.
+# before the grasp (pinned until the grasp: 80 %), so iCub keeps its 7 mm.
 VIZZY_TIP_RADIUS = 0.017
 
 

@@ -194,8 +194,9 @@ class MjxSim:
         """One control step (0.2 s of substeps with the rules) of B envs: `env` and `command` have a leading
         env axis. The substep scan runs over the vmapped `_substep` (a vmap inside the scan, not a scan
         inside a vmap), so jax traces the physics once, batched as it goes, instead of tracing the scan body
-        and then batching that trace again (measured on CPU, the cube scene's rollout of the parity test:
-        trace 12.5 -> 7.8 s, XLA compile 39 -> 33 s, run 5.7 -> 2.0 s, the same states to the bit)."""
+        and then batching that trace again (measured on CPU: the parity test's cube rollout traced in 12.5 -> 7.8 s,
+        the closed-loop program in 16-17 -> 8 s, the same states to the bit; XLA compile times within run-to-run
+        noise)."""
         s = self.scene
         targets = jax.vmap(lambda cm: glove_targets(s, cm, jnp))(command)
         substep = jax.vmap(self._substep, in_axes=(None, 0, 0, 0))
