@@ -132,8 +132,10 @@ class Glove:
         while not self._stop.is_set():
             try:
                 # all that waits, not a fixed chunk: a reader that fell behind (a busy recorder) catches up
-                # at once, so latest() stays the glove's newest frame
-                data = self._ser.read(max(256, self._ser.in_waiting))
+                # at once, so latest() stays the glove's newest frame; and at least one byte, not 256, so a
+                # lone packet is read when it arrives, not at the 10 ms timeout (measured: 8 synthetic demos
+                # through the emulator 20.3 -> 13.6 s, the same files; 11.2 s with no serial link)
+                data = self._ser.read(max(1, self._ser.in_waiting))
                 self._refresh_vibration()
             except (serial.SerialException, OSError, TypeError, AttributeError):
                 data, silent = b"", True
