@@ -362,7 +362,9 @@ def test_a_sweep_killed_mid_way_reruns_only_what_did_not_finish(trained, tmp_pat
     done_before = {c.name for c in out.iterdir() if (c / "summary.json").exists()}
     assert 1 <= len(done_before) < 4 and not (out / "sweep.json").exists()
     stamp = first.stat().st_mtime_ns
-    again = subprocess.run(_sweep_cmd(run, out, "0,10,20,30"), env=_sweep_env(), capture_output=True, text=True, cwd=REPO)
+    again = subprocess.run(
+        _sweep_cmd(run, out, "0,10,20,30"), env=_sweep_env(), capture_output=True, text=True, cwd=REPO
+    )
     assert again.returncode == 0, again.stderr[-2000:]
     s = json.loads(again.stdout)
     assert s["conditions"] == 4 and s["ran_now"] == 4 - len(done_before)
