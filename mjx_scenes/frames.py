@@ -15,8 +15,25 @@ import numpy as np
 IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
 
 
+def _one_f64(*arrays: Any) -> bool:
+    """Single float64 vectors in numpy: the CPU sim's per-substep case, where numpy's per-call overhead on
+    4-element arrays costs more than the arithmetic. Those go through Python floats, the same IEEE double
+    operations in the same order, so the results are bit-identical (tests/test_rules.py checks it)."""
+    return all(type(a) is np.ndarray and a.ndim == 1 and a.dtype == np.float64 for a in arrays)
+
+
 def quat_mul(a: Any, b: Any, xp: Any = np) -> Any:
     """Hamilton product a ⊗ b of w-first quaternions (broadcasts over leading axes)."""
+    if xp is np and _one_f64(a, b):
+        (aw, ax, ay, az), (bw, bx, by, bz) = a.tolist(), b.tolist()
+        return np.array(
+            [
+                aw * bw - ax * bx - ay * by - az * bz,
+                aw * bx + ax * bw + ay * bz - az * by,
+                aw * by - ax * bz + ay * bw + az * bx,
+                aw * bz + ax * by - ay * bx + az * bw,
+            ]
+        )
     aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
     return xp.stack(
@@ -48,6 +65,16 @@ def cross(a: Any, b: Any, xp: Any = np) -> Any:
 
 def quat_rotate(q: Any, v: Any, xp: Any = np) -> Any:
     """Rotate vector(s) v by unit quaternion(s) q."""
+    if xp is np and _one_f64(q, v):
+        (w, u0, u1, u2), (v0, v1, v2) = q.tolist(), v.tolist()
+        t0, t1, t2 = 2.0 * (u1 * v2 - u2 * v1), 2.0 * (u2 * v0 - u0 * v2), 2.0 * (u0 * v1 - u1 * v0)
+        return np.array(
+            [
+                v0 + w * t0 + (u1 * t2 - u2 * t1),
+                v1 + w * t1 + (u2 * t0 - u0 * t2),
+                v2 + w * t2 + (u0 * t1 - u1 * t0),
+            ]
+        )
     w = q[..., :1]
     u = q[..., 1:]
     t = 2.0 * cross(u, v, xp)

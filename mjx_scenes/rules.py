@@ -232,9 +232,12 @@ def update_grasp(
     release_now = held1 & ~grasp_now & release_due(s_now, grip_ref, rules)
     held2 = held1 & ~release_now
     frozen2 = frozen1 & held2
-    relpose = xp.where(
-        grasp_now, weld_relpose(hand_pose[0], hand_pose[1], obj_pose[0], obj_pose[1], xp), state.weld_relpose
-    )
+    if xp is np and not grasp_now:  # the CPU sim's every substep: the where below would keep the old relpose
+        relpose = state.weld_relpose
+    else:
+        relpose = xp.where(
+            grasp_now, weld_relpose(hand_pose[0], hand_pose[1], obj_pose[0], obj_pose[1], xp), state.weld_relpose
+        )
     released2 = released | release_now
     since = xp.where(released2, xp.asarray(state.since_release) + 1, 0).astype(np.int32)
     new_state = GraspState(held2, released2, frozen2, grip_ref, frozen_targets, relpose, since)

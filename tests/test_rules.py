@@ -198,6 +198,19 @@ def test_weld_relpose_is_the_object_in_the_hand_frame():
     np.testing.assert_allclose(quat_conj(quat_conj(rel[3:])), rel[3:])
 
 
+def test_single_quaternions_in_numpy_take_python_floats_and_give_the_same_bits():
+    """The CPU sim's one-quaternion calls skip numpy's per-call overhead (frames._one_f64); the results must
+    be the broadcasting path's to the bit, or CPU recordings and replays would change with the speed-up."""
+    rng = np.random.default_rng(7)
+    for _ in range(2000):
+        a, b = rng.normal(size=4) * rng.choice([1e-3, 1.0, 1e3]), rng.normal(size=4)
+        q, v = a / np.linalg.norm(a), rng.normal(size=3) * rng.choice([1e-3, 1.0, 10.0])
+        assert quat_mul(a, b).tobytes() == quat_mul(a[None], b[None])[0].tobytes()
+        assert quat_rotate(q, v).tobytes() == quat_rotate(q[None], v[None])[0].tobytes()
+    f32 = quat_mul(a.astype(np.float32), b.astype(np.float32))
+    assert f32.dtype == np.float32  # other dtypes keep numpy's path and its dtype
+
+
 def test_jax_rules_equal_numpy_rules_on_a_random_sequence():
     rng = np.random.default_rng(3)
     seq_touch = rng.random((60, 5)) < 0.35
