@@ -277,21 +277,18 @@ def _free_port() -> int:
         return sock.getsockname()[1]
 
 
-def _sweep_env() -> dict[str, str]:
-    return dict(
-        os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(REPO / ".jax_cache"), PYTHONPATH=str(REPO)
-    )
-
-
 def _two_processes(run, outs, yaws: str, logs) -> list[subprocess.Popen]:
     """The sweep over 2 jax.distributed processes on this host, each with its own folder (as hosts
     without a shared file system) and log file (a process blocked on a full pipe would stall the other)."""
+    env = dict(
+        os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(REPO / ".jax_cache"), PYTHONPATH=str(REPO)
+    )
     port = _free_port()
     return [
         subprocess.Popen(
             _sweep_cmd(run, outs[i], yaws)
             + ["--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", str(i)],
-            env=_sweep_env(),
+            env=env,
             stdout=logs[i].open("w"),
             stderr=subprocess.STDOUT,
             cwd=REPO,
@@ -300,79 +297,80 @@ def _two_processes(run, outs, yaws: str, logs) -> list[subprocess.Popen]:
     ]
 
 
-def _wait_all(procs: list[subprocess.Popen], timeout: float = 900) -> list[int]:
+def test_a_sweep_packs_conditions_into_one_chunk_and_gets_their_separate_results(trained, tmp_path):
+    """n below the batch: the sweep runs two yaw conditions of one run in one chunk of 2n envs; each
+    condition's records are those it gets alone (same spawns, start demos and outcomes)."""
+    from eval.sweep import conditions, parse_run, run_sweep
+
+    conds = conditions([parse_run(f"cube={trained / 'run'}")], [0.0, 10.0], [0])
+    assert CFG.batch == 2 * CFG.n
+    s = run_sweep(conds, CFG, str(tmp_path / "sweep"), progress=False)
+    assert s["ran_now"] == 2 and [r["packed_with"] for r in s["rows"]] == [2, 2]
+    keys = ("spawn_x", "spawn_y", "spawn_yaw_deg", "start_demo", "outcome", "grasp_step", "release_step")
+    for c in conds:
+        alone = evaluate(str(trained / "run"), str(trained / "cube"), replace(CFG, yaw_deg=c.yaw_deg), progress=False)[
+            "records"
+        ]
+        packed = pq.read_table(tmp_path / "sweep" / c.key / "records.parquet").to_pylist()
+        assert [tuple(r[k] for k in keys) for r in packed] == [tuple(r[k] for k in keys) for r in alone], c.key
+        assert np.allclose([r["position_error"] for r in packed], [r["position_error"] for r in alone], atol=1e-4)
+    assert (
+        len(
+            {
+                r["spawn_yaw_deg"]
+                for r in pq.read_table(tmp_path / "sweep" / conds[1].key / "records.parquet").to_pylist()
+            }
+        )
+        == CFG.n
+    )  # yaw 10 spawns really are rotated, each its own way
+
+
+def test_two_processes_share_one_sweep_and_resume_it_after_a_kill(trained, tmp_path):
+    """jax.distributed over 2 processes, each with its own folder: process 0's folder already holds the
+    yaw-0 condition, so both skip it on process 0's word and run the rest together, the env batch
+    sharded over both; only process 0 writes. Killed (SIGKILL) after its first new condition, the rerun
+    reads the finished ones back and runs only the rest; the per-env results equal this process's
+    1-device run."""
+    run, outs = trained / "run", [tmp_path / "host0", tmp_path / "host1"]
+    evaluate(str(run), str(trained / "cube"), CFG, out=str(outs[0] / "cube__yaw0__seed0"), progress=False)
+    logs = [tmp_path / f"p{i}.log" for i in range(2)]
+    procs = _two_processes(run, outs, "0,10,20,30", logs)
     try:
-        return [p.wait(timeout=timeout) for p in procs]
+        first = outs[0] / "cube__yaw10__seed0" / "summary.json"
+        deadline = time.time() + 600
+        while not first.exists() and all(p.poll() is None for p in procs) and time.time() < deadline:
+            time.sleep(0.02)
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+    assert first.exists(), [f.read_text()[-2000:] for f in logs]
+    done_before = {c.name for c in outs[0].iterdir() if (c / "summary.json").exists()}
+    assert 2 <= len(done_before) < 4 and not (outs[0] / "sweep.json").exists()
+    stamp = first.stat().st_mtime_ns
+    logs = [tmp_path / f"p{i}_resume.log" for i in range(2)]
+    procs = _two_processes(run, outs, "0,10,20,30", logs)
+    try:
+        codes = [p.wait(timeout=900) for p in procs]
     finally:
         for p in procs:
             if p.poll() is None:
                 p.kill()
                 p.wait()
-
-
-def _summary_in(log_text: str) -> dict:
-    return json.JSONDecoder().raw_decode(log_text[log_text.index("{\n") :])[0]  # after gloo's connection logs
-
-
-def test_two_processes_share_one_sweep_on_process_0s_word(trained, tmp_path):
-    """jax.distributed over 2 processes, each with its own folder: process 0's folder already holds the
-    yaw-0 condition, so both skip it on process 0's word and run the rest together, the env batch
-    sharded over both; only process 0 writes, and the per-env results equal this process's 1-device run.
-    (One launch: in each, process 1 compiles the whole program afresh, since jax keys CPU programs per
-    process; the kill and the resume are tested on one process below.)"""
-    run, outs = trained / "run", [tmp_path / "host0", tmp_path / "host1"]
-    evaluate(str(run), str(trained / "cube"), CFG, out=str(outs[0] / "cube__yaw0__seed0"), progress=False)
-    stamp = (outs[0] / "cube__yaw0__seed0" / "summary.json").stat().st_mtime_ns
-    logs = [tmp_path / f"p{i}.log" for i in range(2)]
-    codes = _wait_all(_two_processes(run, outs, "0,10,20", logs))
     text = [f.read_text() for f in logs]
     assert codes == [0, 0], text
-    s = _summary_in(text[0])
-    assert s["conditions"] == 3 and s["ran_now"] == 2
-    assert [row["key"] for row in s["rows"] if not row["ran_now"]] == ["cube__yaw0__seed0"]
-    assert (outs[0] / "cube__yaw0__seed0" / "summary.json").stat().st_mtime_ns == stamp
-    assert {(r["key"], r["devices"]) for r in s["rows"] if r["ran_now"]} == {
-        (f"cube__yaw{y}__seed0", 2) for y in (10, 20)
-    }
-    assert (outs[0] / "sweep.png").stat().st_size > 0
-    assert '"conditions"' not in text[1] and not any(outs[1].rglob("*.parquet"))  # process 0 alone writes
-    one = evaluate(str(run), str(trained / "cube"), replace(CFG, yaw_deg=10.0), progress=False)["records"]
-    two = pq.read_table(outs[0] / "cube__yaw10__seed0" / "records.parquet").to_pylist()
-    assert [(r["outcome"], r["grasp_step"]) for r in one] == [(r["outcome"], r["grasp_step"]) for r in two]
-
-
-def test_a_sweep_killed_mid_way_reruns_only_what_did_not_finish(trained, tmp_path):
-    """Killed (SIGKILL) after its first group of conditions, the rerun reads the finished ones back and
-    runs only the rest; a sweep cut short is reported as it stands with --finished-only; other settings
-    in the same folder are refused, never mixed into old results."""
-    run, out = trained / "run", tmp_path / "sweep"
-    log = tmp_path / "killed.log"
-    proc = subprocess.Popen(
-        _sweep_cmd(run, out, "0,10,20,30"), env=_sweep_env(), stdout=log.open("w"), stderr=subprocess.STDOUT, cwd=REPO
-    )
-    try:
-        first = out / "cube__yaw0__seed0" / "summary.json"
-        deadline = time.time() + 600
-        while not first.exists() and proc.poll() is None and time.time() < deadline:
-            time.sleep(0.02)
-    finally:
-        proc.kill()
-        proc.wait()
-    assert first.exists(), log.read_text()[-2000:]
-    done_before = {c.name for c in out.iterdir() if (c / "summary.json").exists()}
-    assert 1 <= len(done_before) < 4 and not (out / "sweep.json").exists()
-    stamp = first.stat().st_mtime_ns
-    again = subprocess.run(
-        _sweep_cmd(run, out, "0,10,20,30"), env=_sweep_env(), capture_output=True, text=True, cwd=REPO
-    )
-    assert again.returncode == 0, again.stderr[-2000:]
-    s = json.loads(again.stdout)
+    s = json.JSONDecoder().raw_decode(text[0][text[0].index("{\n") :])[0]  # after gloo's connection logs
     assert s["conditions"] == 4 and s["ran_now"] == 4 - len(done_before)
     assert {row["key"] for row in s["rows"] if not row["ran_now"]} == done_before
-    assert first.stat().st_mtime_ns == stamp and (out / "sweep.png").stat().st_size > 0
+    assert first.stat().st_mtime_ns == stamp and (outs[0] / "sweep.png").stat().st_size > 0
+    assert {(r["key"], r["devices"]) for r in s["rows"] if r["key"] != "cube__yaw0__seed0"} == {
+        (f"cube__yaw{y}__seed0", 2) for y in (10, 20, 30)
+    }
+    assert '"conditions"' not in text[1] and not any(outs[1].rglob("*.parquet"))  # process 0 alone writes
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO))
     report = subprocess.run(
-        _sweep_cmd(run, out, "0,10,20,30,45") + ["--finished-only"],
-        env=_sweep_env(),
+        _sweep_cmd(run, outs[0], "0,10,20,30,45") + ["--finished-only"],
+        env=env,
         capture_output=True,
         text=True,
         cwd=REPO,
@@ -380,13 +378,13 @@ def test_a_sweep_killed_mid_way_reruns_only_what_did_not_finish(trained, tmp_pat
     )
     s = json.loads(report.stdout)  # a sweep cut short, reported as it stands: nothing run, the rest listed
     assert s["ran_now"] == 0 and len(s["rows"]) == 4 and s["missing"] == ["cube__yaw45__seed0"]
-    assert not (out / "cube__yaw45__seed0").exists()
+    assert not (outs[0] / "cube__yaw45__seed0").exists()
     other = subprocess.run(
-        _sweep_cmd(run, out, "0", n=CFG.n + 1), env=_sweep_env(), capture_output=True, text=True, cwd=REPO
+        _sweep_cmd(run, outs[0], "0", n=CFG.n + 1), env=env, capture_output=True, text=True, cwd=REPO
     )
     assert other.returncode == 1 and "finished with other settings" in other.stderr  # never mixed into old results
     one = evaluate(str(run), str(trained / "cube"), replace(CFG, yaw_deg=10.0), progress=False)["records"]
-    two = pq.read_table(out / "cube__yaw10__seed0" / "records.parquet").to_pylist()
+    two = pq.read_table(outs[0] / "cube__yaw10__seed0" / "records.parquet").to_pylist()
     assert [(r["outcome"], r["grasp_step"]) for r in one] == [(r["outcome"], r["grasp_step"]) for r in two]
 
 
