@@ -17,7 +17,7 @@ import numpy as np
 from mjx_scenes.cpu_sim import CpuSim
 from mjx_scenes.scene import Scene
 
-from .reproduce import Policy, PolicyArrays, cpu_policy_step, cpu_reproduction, cpu_start
+from .reproduce import ENV_RESULT_FIELDS, Policy, PolicyArrays, cpu_policy_step, cpu_reproduction, cpu_start
 
 
 def run_cpu(
@@ -38,21 +38,7 @@ def run_cpu(
 
     sim, act = CpuSim(scene), cpu_policy_step(policy)
     n = len(pos)
-    out: dict[str, list] = {
-        k: []
-        for k in (
-            "grasp_step",
-            "release_step",
-            "success",
-            "position_error",
-            "tilt_deg",
-            "touching_target",
-            "fell_off",
-            "numerical",
-            "qpos",
-            "snaps",
-        )
-    }
+    out: dict[str, list] = {k: [] for k in (*ENV_RESULT_FIELDS, "qpos", "snaps")}
     t0 = time.perf_counter()
     obs, carry = cpu_start(sim, policy, arrays, pos[0].astype(float), quat[0].astype(float), wins[0])
     act(arrays, carry, obs)  # the policy's one compile, timed apart from the run

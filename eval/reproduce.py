@@ -33,6 +33,20 @@ from train.experiment import TrainedNet, load_trained
 from .policies import Observation, PolicyFn, default_policy, make_policy, net_output
 
 
+# The per-env end results every evaluator backend returns (eval.run's batched MJX, eval.cpu_backend's CPU
+# MuJoCo), in one place so the two backends' records cannot drift apart.
+ENV_RESULT_FIELDS = (
+    "grasp_step",
+    "release_step",
+    "success",
+    "position_error",
+    "tilt_deg",
+    "touching_target",
+    "fell_off",
+    "numerical",
+)
+
+
 @dataclass(frozen=True)
 class Policy:
     """Both nets and the frames their iterations are expressed in."""

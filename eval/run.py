@@ -32,7 +32,7 @@ from .flags import KEYPOSE_DEFAULT, START_SETS
 from .grasp_contacts import batch_snaps, object_radius, snap_closure
 from .grasp_quality import summarize_closures
 from .metrics import wilson
-from .reproduce import BatchedReproduction, Policy, PolicyArrays, load_policy, policy_arrays
+from .reproduce import ENV_RESULT_FIELDS, BatchedReproduction, Policy, PolicyArrays, load_policy, policy_arrays
 
 
 @dataclass(frozen=True)
@@ -232,21 +232,7 @@ def run_batches(
     batch = per * nproc
     arr = jax.tree.map(lambda x: _global(np.asarray(x), rep_sh), arrays)
     n = len(pos)
-    out: dict[str, list] = {
-        k: []
-        for k in (
-            "grasp_step",
-            "release_step",
-            "success",
-            "position_error",
-            "tilt_deg",
-            "touching_target",
-            "fell_off",
-            "numerical",
-            "qpos",
-            "snap",
-        )
-    }
+    out: dict[str, list] = {k: [] for k in (*ENV_RESULT_FIELDS, "qpos", "snap")}
     compiled_before = sum(repro.compile_s.values())
     t0 = time.perf_counter()
     bar = tqdm(total=n, desc=desc, unit="env", disable=not progress or pid != 0)
