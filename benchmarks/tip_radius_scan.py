@@ -52,13 +52,13 @@ def replay_grown(data: str, grow: float) -> dict:
     )
 
 
-def held_out(runs: list[dict], folds: int) -> dict:
+def held_out(runs: list[dict], folds: int, key: str = "grow") -> dict:
     """k-fold on the folds fit-hand and fit-geometry use (`kfold_splits`): each fold's demos scored with the
-    growth that succeeds most on the others."""
+    run (its `key`: the growth here) that succeeds most on the others; ties go to the smaller key."""
     from record.fit_geometry import kfold_splits
 
-    succ = {r["grow"]: np.array([d[1] for d in r["per_demo"]]) for r in runs}
-    agree = {r["grow"]: np.array([d[2] for d in r["per_demo"]]) for r in runs}
+    succ = {r[key]: np.array([d[1] for d in r["per_demo"]]) for r in runs}
+    agree = {r[key]: np.array([d[2] for d in r["per_demo"]]) for r in runs}
     n = len(runs[0]["per_demo"])
     s = a = 0
     chosen = []

@@ -311,6 +311,23 @@ def with_lengths(hand: HandSpec, scales: tuple[float, ...]) -> HandSpec:
     return replace(hand, bones=bones, tips=tips)
 
 
+def with_closure_scales(hand: HandSpec, scales: tuple[float, ...]) -> HandSpec:
+    """The hand with every glove-driven joint of finger f closing k_f times as far (one factor per finger,
+    FINGERS order): a joint's angle then runs open_deg -> open_deg + k (closed_deg - open_deg) over its
+    channels' 0 -> 1000, the mapping's per-finger gain. What benchmarks/finger_closure_scan.py searches."""
+    s = tuple(float(v) for v in scales)
+    if len(s) != len(FINGERS):
+        raise ValueError(f"with_closure_scales: {len(s)} scales for {len(FINGERS)} fingers")
+
+    def seg(x: Segment, f: int) -> Segment:
+        if isinstance(x, JointMap) and s[f] != 1.0:
+            return replace(x, closed_deg=x.open_deg + (x.closed_deg - x.open_deg) * s[f])
+        return x
+
+    bones = tuple(replace(b, segments=tuple(seg(x, b.finger) for x in b.segments)) for b in hand.bones)
+    return replace(hand, bones=bones)
+
+
 # Fitted (record fit-hand on the 100 iCub/hammer demos, 5-fold): the iCub prefab's palm sits 0.13 m
 # from the wrist (§2.7) and the recorded wrist poses put its fingers there, not where the link table
 # alone puts them. Held-out kinematic grasp agreement 1% -> 65% (folds agree within 4 mm).

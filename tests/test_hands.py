@@ -174,3 +174,24 @@ def test_every_hand_has_a_thumb_and_named_tips(hand):
         found = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{f}_tip") >= 0
         assert found == present
     assert h.finger_present[0]
+
+
+def test_closure_scales_scale_each_fingers_closing_range_and_nothing_else():
+    """hands.with_closure_scales (benchmarks/finger_closure_scan.py's candidates): the middle finger at 0.5
+    closes half as far over the same channels, the thumb at 1.2 a fifth further; open hands, the other
+    fingers and the geometry are the table's."""
+    from mjx_scenes.hands import with_closure_scales
+
+    h = get_hand("icub")
+    s = with_closure_scales(h, (1.2, 1.0, 0.5, 1.0, 1.0))
+    full, zero = np.full(13, 1000.0), np.zeros(13)
+    a0, a1 = (np.degrees(joint_targets(full, channel_map(x))) for x in (h, s))
+    fingers = {j.name: j.name.split("_")[0] for j in h.joints}
+    for j, x, y in zip(h.joints, a0, a1):
+        k = {"thumb": 1.2, "middle": 0.5}.get(fingers[j.name], 1.0)
+        open_deg = np.degrees(joint_targets(zero, channel_map(h)))[[jj.name for jj in h.joints].index(j.name)]
+        assert y == pytest.approx(open_deg + k * (x - open_deg), abs=1e-9), j.name
+    np.testing.assert_array_equal(joint_targets(zero, channel_map(h)), joint_targets(zero, channel_map(s)))
+    assert [b.pos for b in s.bones] == [b.pos for b in h.bones] and s.tips == h.tips
+    with pytest.raises(ValueError, match="4 scales for 5 fingers"):
+        with_closure_scales(h, (1, 1, 1, 1))
