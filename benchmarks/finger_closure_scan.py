@@ -28,31 +28,17 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
+from hand_scan import held_out, replay_with_hand, save_scan  # noqa: E402
+
 
 def replay_scaled(data: str, scales: tuple[float, ...]) -> dict:
     """One free replay of `data` with its hand's closing ranges scaled per finger (this process only)."""
-    import mjx_scenes.hands as hands
-    from record.dataset import Dataset
-    from record.replay import replay_dataset
+    from mjx_scenes.hands import with_closure_scales
 
-    name = Dataset(data).manifest.hand
-    hands.HANDS[name] = hands.with_closure_scales(hands.HANDS[name], scales)  # before any scene of it is built
-    r = replay_dataset(data, progress=False)
-    per = [d for d in r["per_demo"] if d["recorded_grasp_row"] >= 0]  # the demos the thesis grasped in
-    return dict(
-        hand=name,
-        scales=list(scales),
-        success=r["success"],
-        grasp_agreement=r["grasp_agreement"],
-        outcomes=r["outcomes"],
-        seconds=r["seconds"],
-        per_demo=[[d["demo"], bool(d["success"]), bool(d["grasp_agrees"])] for d in per],
-    )
+    return dict(replay_with_hand(data, lambda h: with_closure_scales(h, scales)), scales=list(scales))
 
 
 def main() -> int:
-    from tip_radius_scan import held_out
-
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("data")
     p.add_argument("--scales", default="1,1,1,1,1", help="candidates separated by ';', each 5 comma-separated factors")
@@ -88,18 +74,7 @@ def main() -> int:
     ho = held_out(runs, a.folds, key="order")
     ho["chosen"] = [runs[i]["scales"] for i in ho["chosen"]]
     ho["final"] = runs[ho["final"]]["scales"]
-    res = dict(
-        command=" ".join([Path(sys.argv[0]).name] + sys.argv[1:]),
-        data=a.data,
-        hand=runs[0]["hand"],
-        held_out=ho,
-        runs=runs,
-    )
-    path = Path(a.out)
-    table = json.loads(path.read_text()) if path.exists() else {}
-    table[runs[0]["hand"]] = res
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(table, indent=1) + "\n")
+    res = save_scan(a.out, a.data, runs, ho)
     print(json.dumps({k: v for k, v in res.items() if k != "runs"}, indent=1))
     return 0
 

@@ -22,53 +22,20 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "benchmarks"))
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+from hand_scan import held_out, replay_with_hand, save_scan  # noqa: E402
 
 
 def replay_grown(data: str, grow: float) -> dict:
     """One free replay of `data` with its hand's tip spheres `grow` m larger (this process only)."""
+    r = replay_with_hand(data, lambda h: replace(h, tip_radius=h.tip_radius + grow))
     import mjx_scenes.hands as hands
-    from record.dataset import Dataset
-    from record.replay import replay_dataset
 
-    name = Dataset(data).manifest.hand
-    h = hands.HANDS[name]
-    hands.HANDS[name] = replace(h, tip_radius=h.tip_radius + grow)  # before any scene of it is built
-    r = replay_dataset(data, progress=False)
-    per = [d for d in r["per_demo"] if d["recorded_grasp_row"] >= 0]  # the demos the thesis grasped in
-    return dict(
-        hand=name,
-        grow=grow,
-        tip_radius=round(h.tip_radius + grow, 4),
-        success=r["success"],
-        grasp_agreement=r["grasp_agreement"],
-        outcomes=r["outcomes"],
-        seconds=r["seconds"],
-        per_demo=[[d["demo"], bool(d["success"]), bool(d["grasp_agrees"])] for d in per],
-    )
-
-
-def held_out(runs: list[dict], folds: int, key: str = "grow") -> dict:
-    """k-fold on the folds fit-hand and fit-geometry use (`kfold_splits`): each fold's demos scored with the
-    run (its `key`: the growth here) that succeeds most on the others; ties go to the smaller key."""
-    from record.fit_geometry import kfold_splits
-
-    succ = {r[key]: np.array([d[1] for d in r["per_demo"]]) for r in runs}
-    agree = {r[key]: np.array([d[2] for d in r["per_demo"]]) for r in runs}
-    n = len(runs[0]["per_demo"])
-    s = a = 0
-    chosen = []
-    for _, train, test in kfold_splits(n, folds):
-        best = max(sorted(succ), key=lambda g: succ[g][train].sum())  # max keeps the first (smaller) of a tie
-        chosen.append(best)
-        s += int(succ[best][test].sum())
-        a += int(agree[best][test].sum())
-    final = max(sorted(succ), key=lambda g: succ[g].sum())
-    return dict(folds=folds, success=round(s / n, 4), grasp_agreement=round(a / n, 4), chosen=chosen, final=final)
+    return dict(r, grow=grow, tip_radius=round(hands.HANDS[r["hand"]].tip_radius, 4))
 
 
 def main() -> int:
@@ -96,19 +63,7 @@ def main() -> int:
             file=sys.stderr,
             flush=True,
         )
-    ho = held_out(runs, a.folds)
-    res = dict(
-        command=" ".join([Path(sys.argv[0]).name] + sys.argv[1:]),
-        data=a.data,
-        hand=runs[0]["hand"],
-        held_out=ho,
-        runs=runs,
-    )
-    path = Path(a.out)
-    table = json.loads(path.read_text()) if path.exists() else {}
-    table[runs[0]["hand"]] = res
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(table, indent=1) + "\n")
+    res = save_scan(a.out, a.data, runs, held_out(runs, a.folds, key="grow"))
     print(json.dumps(res, indent=1))
     return 0
 

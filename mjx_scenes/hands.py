@@ -320,7 +320,7 @@ def with_closure_scales(hand: HandSpec, scales: tuple[float, ...]) -> HandSpec:
         raise ValueError(f"with_closure_scales: {len(s)} scales for {len(FINGERS)} fingers")
 
     def seg(x: Segment, f: int) -> Segment:
-        if isinstance(x, JointMap) and s[f] != 1.0:
+        if isinstance(x, JointMap) and s[f] != 1.0:  # k = 1 keeps the table's closed_deg to the bit
             return replace(x, closed_deg=x.open_deg + (x.closed_deg - x.open_deg) * s[f])
         return x
 
