@@ -22,4 +22,4 @@ if [ "${PART:-all}" != syn ]; then
 fi
 nvidia-smi --query-gpu=name,memory.total --format=csv > $W/gpu.txt 2>&1
 (cd "$W" && tar -cf "$OUT/closed_loop.tar" --exclude=./run --exclude=./data .)
-for f in $W/log[1-5].txt; do grep "^eval_" $f; done 2>/dev/null
+grep -h "^eval_" $W/log[1-5].txt 2>/dev/null | sort -u  # each stage prints every eval in $W: once each

@@ -27,6 +27,8 @@ import numpy as np  # noqa: E402
 import record.replay as replay  # noqa: E402
 from mjx_scenes.cpu_sim import CpuSim  # noqa: E402
 
+HINGE = mujoco.mjtJoint.mjJNT_HINGE
+
 
 def pushing_sim(newtons: float) -> type[CpuSim]:
     """A CpuSim whose touching fingertips push the free object with `newtons` each before the grasp."""
@@ -41,7 +43,7 @@ def pushing_sim(newtons: float) -> type[CpuSim]:
                     self._closing.append(None)
                     continue
                 b = int(m.geom_bodyid[g])
-                while not (hinges := [j for j in range(m.njnt) if m.jnt_bodyid[j] == b and m.jnt_type[j] == 3]):
+                while not (hinges := [j for j in range(m.njnt) if m.jnt_bodyid[j] == b and m.jnt_type[j] == HINGE]):
                     b = int(m.body_parentid[b])
                 j = hinges[-1]
                 spec = scene.hand.joints[names.index(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j))]
