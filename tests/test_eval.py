@@ -329,8 +329,10 @@ def test_two_processes_share_one_sweep_and_resume_it_after_a_kill(trained, tmp_p
     """jax.distributed over 2 processes, each with its own folder: process 0's folder already holds the
     yaw-0 condition, so both skip it on process 0's word and run the rest together, the env batch
     sharded over both; only process 0 writes. Killed (SIGKILL) after its first new condition, the rerun
-    reads the finished ones back and runs only the rest; the per-env results equal this process's
-    1-device run."""
+    (here on one process, as a sweep resumed on fewer hosts: the skip on process 0's word is the launch
+    above, and one process reuses this module's compiled program where a second 2-process launch compiled
+    the sharded one twice again) reads the finished ones back and runs only the rest; the per-env results
+    equal this process's 1-device run."""
     run, outs = trained / "run", [tmp_path / "host0", tmp_path / "host1"]
     evaluate(str(run), str(trained / "cube"), CFG, out=str(outs[0] / "cube__yaw0__seed0"), progress=False)
     logs = [tmp_path / f"p{i}.log" for i in range(2)]
@@ -348,26 +350,23 @@ def test_two_processes_share_one_sweep_and_resume_it_after_a_kill(trained, tmp_p
     done_before = {c.name for c in outs[0].iterdir() if (c / "summary.json").exists()}
     assert 2 <= len(done_before) < 4 and not (outs[0] / "sweep.json").exists()
     stamp = first.stat().st_mtime_ns
-    logs = [tmp_path / f"p{i}_resume.log" for i in range(2)]
-    procs = _two_processes(run, outs, "0,10,20,30", logs)
-    try:
-        codes = [p.wait(timeout=900) for p in procs]
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-                p.wait()
-    text = [f.read_text() for f in logs]
-    assert codes == [0, 0], text
-    s = json.JSONDecoder().raw_decode(text[0][text[0].index("{\n") :])[0]  # after gloo's connection logs
+    killed = [f.read_text() for f in logs]
+    assert '"conditions"' not in killed[1] and not any(outs[1].rglob("*.parquet"))  # process 0 alone writes
+    env = dict(
+        os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(REPO / ".jax_cache"), PYTHONPATH=str(REPO)
+    )
+    resumed = subprocess.run(
+        _sweep_cmd(run, outs[0], "0,10,20,30"), env=env, capture_output=True, text=True, cwd=REPO, timeout=900
+    )
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    s = json.loads(resumed.stdout)
     assert s["conditions"] == 4 and s["ran_now"] == 4 - len(done_before)
     assert {row["key"] for row in s["rows"] if not row["ran_now"]} == done_before
     assert first.stat().st_mtime_ns == stamp and (outs[0] / "sweep.png").stat().st_size > 0
+    # the conditions the 2-process launch finished keep its 2 devices; the rest ran on this one
     assert {(r["key"], r["devices"]) for r in s["rows"] if r["key"] != "cube__yaw0__seed0"} == {
-        (f"cube__yaw{y}__seed0", 2) for y in (10, 20, 30)
+        (f"cube__yaw{y}__seed0", 2 if f"cube__yaw{y}__seed0" in done_before else 1) for y in (10, 20, 30)
     }
-    assert '"conditions"' not in text[1] and not any(outs[1].rglob("*.parquet"))  # process 0 alone writes
-    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO))
     report = subprocess.run(
         _sweep_cmd(run, outs[0], "0,10,20,30,45") + ["--finished-only"],
         env=env,

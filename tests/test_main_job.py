@@ -53,10 +53,11 @@ def test_demo_rejects_unknown_names(tmp_path):
 @pytest.mark.timeout(900)
 def test_pipeline_runs_scenes_record_train_eval_end_to_end(tmp_path):
     """`make demo` = python -m eval pipeline: every stage runs and hands its output to the next, on the
-    main job's own data (40 synthetic cube demos, seed 0) and nets (64 units), with 40 epochs and 8
-    reproductions instead of 80 and 16: the grounded loop in CPU MuJoCo, from held-out starts, grasps
-    and places the cube in its slot (measured 8/8 with the keypose servo; the nets alone 7/16 of the
-    main job's 16; the thesis' loop 0/16). This is CI's small closed loop that must succeed."""
+    main job's nets (64 units) on 20 synthetic cube demos (seed 0), with 30 epochs and 8 reproductions
+    instead of the main job's 40 demos, 80 epochs and 16 (half the recording, for CI's time): the grounded
+    loop in CPU MuJoCo, from held-out starts, grasps and places the cube in its slot (measured 8/8 at these
+    sizes, as at 40 demos and 40 epochs; the nets alone 7/16 of the main job's 16; the thesis' loop 0/16).
+    This is CI's small closed loop that must succeed."""
     out = tmp_path / "pipe"
     proc = subprocess.run(
         [
@@ -64,8 +65,10 @@ def test_pipeline_runs_scenes_record_train_eval_end_to_end(tmp_path):
             "-m",
             "eval",
             "pipeline",
+            "--demos",
+            "20",
             "--epochs",
-            "40",
+            "30",
             "--reproductions",
             "8",
             "--backend",
@@ -82,7 +85,7 @@ def test_pipeline_runs_scenes_record_train_eval_end_to_end(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     s = json.loads(proc.stdout)
     st = s["stages"]
-    assert st["scenes"]["placed"] >= 5 and st["record"]["demos"] == 40 and st["record"]["successes"] == 40
+    assert st["scenes"]["placed"] >= 5 and st["record"]["demos"] == 20 and st["record"]["successes"] == 20
     assert set(st["train"]["nets"]) == {"reach", "manip"}
     ev = st["eval"]
     assert ev["n"] == 8 and sum(ev["outcomes"].values()) == 8 and ev["backend"] == "cpu_mujoco"
