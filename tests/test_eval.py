@@ -277,12 +277,18 @@ def _free_port() -> int:
         return sock.getsockname()[1]
 
 
+def _sweep_env() -> dict:
+    """A sweep subprocess's environment: CPU, this repository, and the session's compilation cache, so a
+    one-process run reuses the program this module compiled."""
+    return dict(
+        os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(REPO / ".jax_cache"), PYTHONPATH=str(REPO)
+    )
+
+
 def _two_processes(run, outs, yaws: str, logs) -> list[subprocess.Popen]:
     """The sweep over 2 jax.distributed processes on this host, each with its own folder (as hosts
     without a shared file system) and log file (a process blocked on a full pipe would stall the other)."""
-    env = dict(
-        os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(REPO / ".jax_cache"), PYTHONPATH=str(REPO)
-    )
+    env = _sweep_env()
     port = _free_port()
     return [
         subprocess.Popen(
@@ -352,9 +358,7 @@ def test_two_processes_share_one_sweep_and_resume_it_after_a_kill(trained, tmp_p
     stamp = first.stat().st_mtime_ns
     killed = [f.read_text() for f in logs]
     assert '"conditions"' not in killed[1] and not any(outs[1].rglob("*.parquet"))  # process 0 alone writes
-    env = dict(
-        os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(REPO / ".jax_cache"), PYTHONPATH=str(REPO)
-    )
+    env = _sweep_env()
     resumed = subprocess.run(
         _sweep_cmd(run, outs[0], "0,10,20,30"), env=env, capture_output=True, text=True, cwd=REPO, timeout=900
     )
