@@ -40,8 +40,9 @@ if [ "${STAGE:-train}" = train ]; then
   done; done; wait
   echo "train done $(( $(date +%s) - t0 )) s"
   for f in $W/synth_*.json; do python3 -c "import json; s=json.load(open('$f')); print('$f'.split('/')[-1], {k: s[k] for k in s if k in ('demos_written','successes','seconds')})"; done
-  # keep what an eval needs: manifests + held-out demos, the best checkpoints
-  python3 - <<'PY'
+  # keep what an eval needs: manifests + held-out demos, the best checkpoints (KEEP_DATA=1 keeps the training
+  # demos too: eval select judges from their starts in the same call)
+  [ -n "${KEEP_DATA:-}" ] || python3 - <<'PY'
 import json, os, shutil, pathlib
 W = pathlib.Path(os.environ.get("W", "/tmp/cl"))
 keep = set()
