@@ -199,6 +199,7 @@ def _add_hand(spec: mujoco.MjSpec, parent: mujoco.MjsBody, hand: HandSpec, cfg: 
         name="hand_palm",
         type=mujoco.mjtGeom.mjGEOM_BOX,
         pos=list(hand.palm_pos),
+        quat=list(hand.palm_quat),
         size=list(hand.palm_half),
         rgba=SKIN,
         contype=HAND_BITS[0],

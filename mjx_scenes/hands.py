@@ -24,7 +24,7 @@ from typing import Any, Union
 
 import numpy as np
 
-from .frames import axis_angle_quat, quat_mul, unity_pos_to_mujoco
+from .frames import axis_angle_quat, quat_mul, quat_rotate, unity_pos_to_mujoco
 
 FINGERS: tuple[str, ...] = ("thumb", "index", "middle", "ring", "little")
 # The glove's 13 channels: their one owner. They live here, upstream of record/, because the
@@ -95,6 +95,7 @@ class HandSpec:
     tip_radius: float
     finger_kp: float  # N m / rad, position servo per joint
     mass_palm: float = 0.4
+    palm_quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)  # the palm box's turn on the wrist (`turned`)
     # How a recording with this hand stores the glove: None = the 13 calibrated channels as they are;
     # otherwise motor composites, each the mean of some glove channels, written to the columns in
     # `composite_columns` (Vizzy, §2.7: Unity wrote T, I and M, M in columns 2-12). The hand's own
@@ -315,17 +316,47 @@ def with_closure_scales(hand: HandSpec, scales: tuple[float, ...]) -> HandSpec:
     """The hand with every glove-driven joint of finger f closing k_f times as far (one factor per finger,
     FINGERS order): a joint's angle then runs open_deg -> open_deg + k (closed_deg - open_deg) over its
     channels' 0 -> 1000, the mapping's per-finger gain. What benchmarks/finger_closure_scan.py searches."""
-    s = tuple(float(v) for v in scales)
-    if len(s) != len(FINGERS):
-        raise ValueError(f"with_closure_scales: {len(s)} scales for {len(FINGERS)} fingers")
+    return with_closure_map(hand, scales, (0.0,) * len(FINGERS))
+
+
+def with_closure_map(hand: HandSpec, gains: tuple[float, ...], offsets: tuple[float, ...]) -> HandSpec:
+    """The hand with finger f's channel mapping given a gain k_f and an offset b_f (FINGERS order): each of its
+    glove-driven joints then reads the closure b + k c (c = its channels / 1000, clamped to 0..1 as before), i.e.
+    its angle runs open + b (closed - open) -> open + (b + k) (closed - open). What `record fit-hand --mapping`
+    searches: the thesis rig's channel calibration, per finger, as the data say it was."""
+    k, b = tuple(float(v) for v in gains), tuple(float(v) for v in offsets)
+    if len(k) != len(FINGERS) or len(b) != len(FINGERS):
+        raise ValueError(f"with_closure_map: {len(k)} gains and {len(b)} offsets for {len(FINGERS)} fingers")
 
     def seg(x: Segment, f: int) -> Segment:
-        if isinstance(x, JointMap) and s[f] != 1.0:  # k = 1 keeps the table's closed_deg to the bit
-            return replace(x, closed_deg=x.open_deg + (x.closed_deg - x.open_deg) * s[f])
+        if isinstance(x, JointMap) and (k[f] != 1.0 or b[f] != 0.0):  # (1, 0) keeps the table's angles to the bit
+            span = x.closed_deg - x.open_deg
+            return replace(x, open_deg=x.open_deg + b[f] * span, closed_deg=x.open_deg + (b[f] + k[f]) * span)
         return x
 
-    bones = tuple(replace(b, segments=tuple(seg(x, b.finger) for x in b.segments)) for b in hand.bones)
+    bones = tuple(replace(b_, segments=tuple(seg(x, b_.finger) for x in b_.segments)) for b_ in hand.bones)
     return replace(hand, bones=bones)
+
+
+def turned(hand: HandSpec, quat: tuple[float, float, float, float]) -> HandSpec:
+    """The hand turned rigidly about the wrist's origin by `quat` (w-first, wrist frame): the palm and every finger
+    base with their frames. Then `on_wrist` moves it: together the hand's pose on the wrist that `record fit-hand
+    --turn` fits (the rig's hand may sit turned on the tracker, as it may sit shifted)."""
+    q = np.asarray(quat, dtype=float)
+    q = q / np.linalg.norm(q)
+    rot = (FixedRot(tuple(float(v) for v in q)),)
+
+    def turn(b: Bone) -> Bone:
+        if b.parent is not None:
+            return b
+        return replace(b, pos=tuple(float(v) for v in quat_rotate(q, np.asarray(b.pos))), segments=rot + b.segments)
+
+    return replace(
+        hand,
+        bones=tuple(turn(b) for b in hand.bones),
+        palm_pos=tuple(float(v) for v in quat_rotate(q, np.asarray(hand.palm_pos))),
+        palm_quat=tuple(float(v) for v in quat_mul(q, np.asarray(hand.palm_quat))),
+    )
 
 
 # Fitted (record fit-hand on the 100 iCub/hammer demos, 5-fold): the iCub prefab's palm sits 0.13 m

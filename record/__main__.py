@@ -8,7 +8,7 @@ export         a dataset -> the thesis text format, robomimic HDF5 or LeRobot v3
 replay         drive our VE open loop through a dataset's demos (CPU MuJoCo)
 fit-report     where fingertips touched at the grasp and where objects were released (fitting evidence)
 fit-geometry   search the shift/yaw/scale of a task's object that best explains a dataset's grasps
-fit-hand       fit the hand's offset on the wrist to a dataset's grasps, with k-fold held-out validation
+fit-hand       fit the hand on the wrist (offset, turn), its channel mapping and lengths to a dataset's grasps, k-fold held out
 synth          the scripted virtual demonstrator through the glove emulator + recorder
 session        record with a glove: a person (/dev/ttyUSB0) or headless (emulate:SCRIPT, direct:SCRIPT)
 """
@@ -173,7 +173,8 @@ def main(argv: list[str] | None = None) -> int:
     fh = sub.add_parser(
         "fit-hand",
         help="fit where the hand model's fingers sit on the wrist to a dataset's grasps "
-        "(one rigid offset, kinematic grasp agreement), with k-fold held-out validation",
+        "(a rigid offset, and optionally a turn, the channel mapping and the phalanx lengths; kinematic grasp "
+        "agreement), with k-fold held-out validation",
     )
     fh.add_argument("dataset")
     fh.add_argument("--folds", type=positive_int, default=5, help="folds of the held-out validation (default 5)")
@@ -182,7 +183,17 @@ def main(argv: list[str] | None = None) -> int:
     fh.add_argument(
         "--lengths",
         action="store_true",
-        help="also fit each finger's phalanx lengths (a scale per finger within 0.85-1.15, after the offset)",
+        help="also fit each finger's phalanx lengths (a scale per finger within 0.85-1.15, after the others)",
+    )
+    fh.add_argument(
+        "--turn",
+        action="store_true",
+        help="also fit the hand's turn on the wrist (roll, pitch, yaw within 15 deg, after the offset)",
+    )
+    fh.add_argument(
+        "--mapping",
+        action="store_true",
+        help="also fit each finger's channel gain (0.8-1.2) and closure offset (-0.1-0.1), after the turn",
     )
     fh.add_argument("--json", action="store_true")
     fa = sub.add_parser(
@@ -251,7 +262,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "fit-hand":
         from .fit_hand import fit_hand, format_fit_hand
 
-        s = fit_hand(args.dataset, folds=args.folds, seed=args.seed, hand=args.hand, lengths=args.lengths)
+        s = fit_hand(
+            args.dataset,
+            folds=args.folds,
+            seed=args.seed,
+            hand=args.hand,
+            lengths=args.lengths,
+            turn=args.turn,
+            mapping=args.mapping,
+            progress=True,
+        )
         _print(s, args.json, format_fit_hand(s))
         return 0
     if args.command == "fit-all":

@@ -13,6 +13,15 @@ LENGTH_BOUNDS (anatomical: a hand 15 % shorter or longer than the rig's), by coo
 offset; ties go to the design (1.0). For fixed joint angles a scaled finger's tip moves about its base by
 exactly that factor (`mjx_scenes.hands.with_lengths`), so a scale costs no forward kinematics either.
 
+`turn=True` (`--turn`) searches a rigid turn of the hand about the wrist's origin (roll, pitch, yaw about the wrist
+frame's x, y, z within TURN_BOUND degrees) after the offset, then refines the offset with it: the rig's hand may
+sit turned on the tracker as it may sit shifted. `mapping=True` (`--mapping`) then searches the channel mapping,
+a gain and an offset per finger (every glove-driven joint of the finger reads the closure b + k c, k within
+GAIN_BOUNDS, b within CLOSURE_OFFSET_BOUNDS of its range; `mjx_scenes.hands.with_closure_map`), by coordinate
+descent, re-running the fingers' kinematics per candidate. Every search breaks ties towards the design (no turn,
+k = 1, b = 0, scale 1), and the bounds are the regularisation: the hand stays within what a glove calibration and
+a rig could plausibly be off by.
+
 Kinematics only: each reach row's tips are computed once in the wrist's frame, so an offset costs a
 rotation per row. Held-out validation: the demos are split into k folds; each fold's agreement is
 measured with the offset (and lengths) fitted on the other folds, before the final fit on all demos.
@@ -21,24 +30,32 @@ measured with the offset (and lengths) fitted on the other folds, before the fin
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
-from typing import Any
+import sys
+from dataclasses import dataclass, replace
+from typing import Any, Callable
 
 import numpy as np
 
-from mjx_scenes.frames import quat_conj, quat_mul, quat_rotate
+from mjx_scenes.frames import axis_angle_quat, quat_conj, quat_mul, quat_rotate
 from mjx_scenes.scene import make_scene
 from mjx_scenes.tasks import Part
 
 from .dataset import Dataset, DatasetError
 from .fit_geometry import AGREEMENT_ROWS, agreement_rate, first_grasp_rows, kfold_splits
-from .hand_tips import finger_bases, in_frame, scaled_about, tips_world
+from .hand_tips import finger_bases, in_frame, scaled_about, tips_world, wrist_frame_tips
 
 COARSE = np.arange(-0.08, 0.0801, 0.02)  # m, per axis of the wrist frame
 FINE = np.arange(-0.015, 0.01501, 0.005)
 FINER = np.arange(-0.004, 0.00401, 0.002)
 LENGTH_BOUNDS = (0.85, 1.15)
 LENGTH_SCALES = np.round(np.arange(LENGTH_BOUNDS[0], LENGTH_BOUNDS[1] + 1e-9, 0.05), 2)
+TURN_BOUND = 15.0  # deg per axis
+TURN_COARSE = np.arange(-TURN_BOUND, TURN_BOUND + 1e-9, 5.0)
+TURN_FINE = np.arange(-4.0, 4.0 + 1e-9, 2.0)
+GAIN_BOUNDS = (0.8, 1.2)
+GAINS = np.round(np.arange(GAIN_BOUNDS[0], GAIN_BOUNDS[1] + 1e-9, 0.1), 2)
+CLOSURE_OFFSET_BOUNDS = (-0.1, 0.1)  # of each joint's open -> closed range
+CLOSURE_OFFSETS = np.round(np.arange(CLOSURE_OFFSET_BOUNDS[0], CLOSURE_OFFSET_BOUNDS[1] + 1e-9, 0.05), 2)
 
 
 @dataclass(frozen=True)
@@ -54,6 +71,7 @@ class WristTracks:
     names: list[str]
     tip_radius: float
     bases: np.ndarray  # (5, 3) finger bases, wrist frame: what `scaled` scales the phalanges about
+    channels: np.ndarray  # (rows, 13) the recorded channels: what a candidate mapping re-maps (`mapped`)
 
     def subset(self, idx: np.ndarray) -> WristTracks:
         rows = np.concatenate([np.arange(self.seg[i], self.seg[i + 1]) for i in idx])
@@ -67,6 +85,7 @@ class WristTracks:
             [self.names[i] for i in idx],
             self.tip_radius,
             self.bases,
+            self.channels[rows],
         )
 
     def scaled(self, scales: np.ndarray | None) -> np.ndarray:
@@ -79,7 +98,7 @@ class WristTracks:
 def wrist_tracks(path: str, hand: str | None = None) -> WristTracks:
     ds = Dataset(path)
     scene = make_scene(ds.manifest.task, hand or ds.manifest.hand)
-    tips, wp, wq, rows, names = [], [], [], [], []
+    tips, wp, wq, rows, names, chans = [], [], [], [], [], []
     for name in ds.names():
         demo = ds.load(name)
         g = demo.grasp_row - 1
@@ -92,6 +111,7 @@ def wrist_tracks(path: str, hand: str | None = None) -> WristTracks:
         wq.append(quat_mul(np.broadcast_to(oi, (g + 1, 4)), demo.hand_quat[: g + 1]))
         rows.append(g)
         names.append(name)
+        chans.append(demo.channels[: g + 1])
     if not names:
         raise DatasetError(f"{path}: no grasped demo to fit the hand to")
     seg = np.r_[0, np.cumsum([len(t) for t in tips])]
@@ -104,104 +124,301 @@ def wrist_tracks(path: str, hand: str | None = None) -> WristTracks:
         names,
         scene.hand.tip_radius,
         finger_bases(scene),
+        np.concatenate(chans),
     )
 
 
+@dataclass(frozen=True)
+class Mapping:
+    """A candidate channel mapping: a gain and an offset per finger (FINGERS order), as
+    `mjx_scenes.hands.with_closure_map` applies them."""
+
+    gains: tuple[float, ...] = (1.0,) * 5
+    offsets: tuple[float, ...] = (0.0,) * 5
+
+    def arrays(self, scene: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The per-joint open and closed angles (radians) of the scene's hand under this mapping."""
+        lo, hi, f = scene.cmap.open_rad, scene.cmap.closed_rad, scene.cmap.joint_fingers
+        k, b = np.asarray(self.gains)[f], np.asarray(self.offsets)[f]
+        return lo + b * (hi - lo), lo + (b + k) * (hi - lo)
+
+    def is_design(self) -> bool:
+        return all(v == 1.0 for v in self.gains) and all(v == 0.0 for v in self.offsets)
+
+
+def mapped(tr: WristTracks, scene: Any, mapping: Mapping) -> WristTracks:
+    """The tracks with their tips re-computed under `mapping` (the design's: unchanged)."""
+    if mapping.is_design():
+        return tr
+    return replace(tr, tips=wrist_frame_tips(scene, tr.channels, *mapping.arrays(scene)))
+
+
+def turn_quat(turn_deg: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw (deg) about the wrist frame's x, y, z as one rotation: z, then y, then x (intrinsic)."""
+    r, p, y = np.deg2rad(np.asarray(turn_deg, dtype=float))
+    q = quat_mul(axis_angle_quat(np.array([0.0, 0.0, 1.0]), y), axis_angle_quat(np.array([0.0, 1.0, 0.0]), p))
+    return quat_mul(q, axis_angle_quat(np.array([1.0, 0.0, 0.0]), r))
+
+
 def predicted_rows(
-    tr: WristTracks, parts: tuple[Part, ...], offset: np.ndarray, lengths: np.ndarray | None = None
+    tr: WristTracks,
+    parts: tuple[Part, ...],
+    offset: np.ndarray,
+    lengths: np.ndarray | None = None,
+    turn: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Per demo, the first reach row of the grasp rule (fit_geometry.first_grasp_rows) with the hand
-    moved by `offset` (m) in the wrist's frame and its fingers scaled by `lengths` (None: as designed)."""
+    """Per demo, the first reach row of the grasp rule (fit_geometry.first_grasp_rows) with the hand's fingers
+    scaled by `lengths` (None: as designed), turned by `turn` (a quaternion, None: not) about the wrist's origin
+    and moved by `offset` (m), all in the wrist's frame."""
     tips = tr.scaled(lengths)
     finite = np.isfinite(tips[..., :1])
-    pts = tr.wrist_pos[:, None, :] + quat_rotate(tr.wrist_quat[:, None, :], np.where(finite, tips, 0.0) + offset)
+    local = np.where(finite, tips, 0.0)
+    if turn is not None:
+        local = quat_rotate(np.asarray(turn, dtype=float), local)
+    pts = tr.wrist_pos[:, None, :] + quat_rotate(tr.wrist_quat[:, None, :], local + offset)
     return first_grasp_rows(np.where(finite, pts, np.inf), tr.seg, parts, tr.tip_radius)
 
 
-def agreement(tr: WristTracks, parts: tuple[Part, ...], offset: np.ndarray, lengths: np.ndarray | None = None) -> float:
-    return agreement_rate(predicted_rows(tr, parts, offset, lengths), tr.grasp_rows)
+def agreement(
+    tr: WristTracks,
+    parts: tuple[Part, ...],
+    offset: np.ndarray,
+    lengths: np.ndarray | None = None,
+    turn: np.ndarray | None = None,
+) -> float:
+    return agreement_rate(predicted_rows(tr, parts, offset, lengths, turn), tr.grasp_rows)
 
 
 def fit_lengths(
-    tr: WristTracks, parts: tuple[Part, ...], offset: np.ndarray, sweeps: int = 2
+    tr: WristTracks, parts: tuple[Part, ...], offset: np.ndarray, sweeps: int = 2, turn: np.ndarray | None = None
 ) -> tuple[np.ndarray, float]:
-    """Per-finger length scales in LENGTH_SCALES by coordinate descent (the offset fixed); among equal
+    """Per-finger length scales in LENGTH_SCALES by coordinate descent (the offset and turn fixed); among equal
     agreements the scale nearer 1 (the rig's lengths unless the data say otherwise). A finger the hand
     lacks stays at 1."""
     s = np.ones(len(tr.bases))
-    best = agreement(tr, parts, offset, s)
+    best = agreement(tr, parts, offset, s, turn)
     for _ in range(sweeps):
         for f in np.flatnonzero(np.isfinite(tr.bases[:, 0])):
             for v in LENGTH_SCALES:
                 c = s.copy()
                 c[f] = v
-                a = agreement(tr, parts, offset, c)
+                a = agreement(tr, parts, offset, c, turn)
                 if a > best + 1e-9 or (abs(a - best) <= 1e-9 and abs(v - 1.0) < abs(s[f] - 1.0)):
                     best, s = a, c
     return s, best
 
 
-def fit_offset(tr: WristTracks, parts: tuple[Part, ...]) -> tuple[np.ndarray, float]:
-    """Coarse-to-fine grid over the offset; among equal agreements the smaller offset (the model as
-    designed unless the data say otherwise)."""
+def fit_offset(
+    tr: WristTracks, parts: tuple[Part, ...], turn: np.ndarray | None = None, around: np.ndarray | None = None
+) -> tuple[np.ndarray, float]:
+    """Coarse-to-fine grid over the offset (or, with `around`, the fine grids about that offset); among equal
+    agreements the smaller offset (the model as designed unless the data say otherwise)."""
 
     def search(cands):
         best = (-1.0, np.inf, np.zeros(3))
         for c in cands:
             c = np.asarray(c, dtype=float)
-            a, size = agreement(tr, parts, c), float(np.abs(c).sum())
+            a, size = agreement(tr, parts, c, None, turn), float(np.abs(c).sum())
             if a > best[0] + 1e-9 or (abs(a - best[0]) <= 1e-9 and size < best[1]):
                 best = (a, size, c)
         return best
 
-    a, _, c = search(itertools.product(COARSE, COARSE, COARSE))
+    if around is None:
+        a, _, c = search(itertools.product(COARSE, COARSE, COARSE))
+    else:
+        c = np.asarray(around, dtype=float)
     for grid in (FINE, FINER):
         a, _, c = search(c + np.array(f) for f in itertools.product(grid, grid, grid))
     return c, a
 
 
+def fit_turn(tr: WristTracks, parts: tuple[Part, ...], offset: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """The hand's turn about the wrist (roll, pitch, yaw in deg, each within TURN_BOUND), coarse then fine with
+    the offset fixed, then the offset refined about its value with that turn. Among equal agreements the smaller
+    turn. Returns (turn_deg, offset, agreement)."""
+
+    def search(cands):
+        best = (-1.0, np.inf, np.zeros(3))
+        for c in cands:
+            c = np.clip(np.asarray(c, dtype=float), -TURN_BOUND, TURN_BOUND)
+            a, size = agreement(tr, parts, offset, None, turn_quat(c)), float(np.abs(c).sum())
+            if a > best[0] + 1e-9 or (abs(a - best[0]) <= 1e-9 and size < best[1]):
+                best = (a, size, c)
+        return best
+
+    _, _, t = search(itertools.product(TURN_COARSE, TURN_COARSE, TURN_COARSE))
+    _, _, t = search(t + np.array(f) for f in itertools.product(TURN_FINE, TURN_FINE, TURN_FINE))
+    off, a = fit_offset(tr, parts, turn_quat(t), around=offset)
+    return t, off, a
+
+
+def fit_mapping(
+    tr: WristTracks,
+    scene: Any,
+    parts: tuple[Part, ...],
+    offset: np.ndarray,
+    turn: np.ndarray | None = None,
+    sweeps: int = 2,
+) -> tuple[Mapping, float]:
+    """Per finger, the channel mapping's gain (GAINS) and offset (CLOSURE_OFFSETS) by coordinate descent, the
+    hand's pose on the wrist fixed; each candidate re-runs the kinematics of every row. Among equal agreements
+    the candidate nearer the design (k = 1, b = 0). A finger the hand lacks keeps the design's."""
+    cur = Mapping()
+    best = agreement(tr, parts, offset, None, turn)
+    present = [f for f in range(len(tr.bases)) if np.isfinite(tr.bases[f, 0])]
+    for _ in range(sweeps):
+        moved = False
+        for f in present:
+            for k, b in itertools.product(GAINS, CLOSURE_OFFSETS):
+                g, o = list(cur.gains), list(cur.offsets)
+                if (g[f], o[f]) == (k, b):
+                    continue
+                g[f], o[f] = float(k), float(b)
+                cand = Mapping(tuple(g), tuple(o))
+                a = agreement(mapped(tr, scene, cand), parts, offset, None, turn)
+                nearer = abs(k - 1.0) + abs(b) < abs(cur.gains[f] - 1.0) + abs(cur.offsets[f])
+                if a > best + 1e-9 or (abs(a - best) <= 1e-9 and nearer):
+                    best, cur, moved = a, cand, True
+        if not moved:
+            break
+    return cur, best
+
+
+STAGES = ("offset", "turn", "mapping", "lengths")
+
+
+@dataclass(frozen=True)
+class HandFit:
+    """One fit of the hand to a set of tracks, stage by stage (STAGES): what `fit_tracks` returns."""
+
+    offset: np.ndarray
+    turn_deg: np.ndarray
+    mapping: Mapping
+    lengths: np.ndarray | None
+    train_agreement: float
+
+    def agreement(self, tr: WristTracks, scene: Any, parts: tuple[Part, ...], upto: str = "lengths") -> float:
+        """The agreement on `tr` with the stages up to `upto` applied (the offset alone, + the turn, ...)."""
+        n = STAGES.index(upto)
+        turn = turn_quat(self.turn_deg) if n >= 1 and np.any(self.turn_deg) else None
+        t = mapped(tr, scene, self.mapping) if n >= 2 else tr
+        return agreement(t, parts, self.offset, self.lengths if n >= 3 else None, turn)
+
+
+def fit_tracks(
+    tr: WristTracks,
+    scene: Any,
+    parts: tuple[Part, ...],
+    turn: bool,
+    mapping: bool,
+    lengths: bool,
+    say: Callable[[str], None] = lambda _: None,
+) -> HandFit:
+    """The stages asked for, in STAGES order, each with the ones before it fixed (the turn refines the offset);
+    `say` hears each stage's result (the CLI's progress)."""
+    off, a = fit_offset(tr, parts)
+    say(f"offset {np.round(off, 3).tolist()} m: {a:.0%}")
+    t = np.zeros(3)
+    if turn:
+        t, off, a = fit_turn(tr, parts, off)
+        say(f"turn {t.tolist()} deg: {a:.0%}")
+    tq = turn_quat(t) if np.any(t) else None
+    m = Mapping()
+    if mapping:
+        m, a = fit_mapping(tr, scene, parts, off, tq)
+        say(f"mapping gains {list(m.gains)} offsets {list(m.offsets)}: {a:.0%}")
+    sc = None
+    if lengths:
+        sc, a = fit_lengths(mapped(tr, scene, m), parts, off, turn=tq)
+        say(f"lengths {sc.tolist()}: {a:.0%}")
+    return HandFit(off, t, m, sc, a)
+
+
 def fit_hand(
-    path: str, folds: int = 5, seed: int = 0, hand: str | None = None, lengths: bool = False
+    path: str,
+    folds: int = 5,
+    seed: int = 0,
+    hand: str | None = None,
+    lengths: bool = False,
+    turn: bool = False,
+    mapping: bool = False,
+    progress: bool = False,
 ) -> dict[str, Any]:
-    """The wrist offset of the dataset's hand (or `hand`), and with `lengths` each finger's length scale,
-    k-fold held-out agreement, and the final fit."""
+    """The wrist offset of the dataset's hand (or `hand`), and with `turn`, `mapping` and `lengths` the hand's
+    turn on the wrist, each finger's channel gain and offset and each finger's length scale; k-fold held-out
+    agreement after each stage, and the final fit on all demos. `progress` reports each fold's stages on stderr
+    (a fit with the mapping takes minutes)."""
     ds = Dataset(path)
     scene = make_scene(ds.manifest.task, hand or ds.manifest.hand)
     parts = scene.task.object_parts
     tr = wrist_tracks(path, hand)
     n = len(tr.grasp_rows)
+    stages = [s for s, on in zip(STAGES, (True, turn, mapping, lengths)) if on]
     per_fold = []
+
+    def say_for(label: str) -> Callable[[str], None]:
+        return (
+            (lambda msg: print(f"fit-hand {label}: {msg}", file=sys.stderr, flush=True))
+            if progress
+            else (lambda _: None)
+        )
+
     for k, train, test in kfold_splits(n, folds, seed, where=f"{path}: "):
-        fit_tr = tr.subset(train)
-        off, a_train = fit_offset(fit_tr, parts)
-        sc, a_train = fit_lengths(fit_tr, parts, off) if lengths else (None, a_train)
+        fit = fit_tracks(tr.subset(train), scene, parts, turn, mapping, lengths, say_for(f"fold {k + 1}/{folds}"))
         held = tr.subset(test)
+        by_stage = {s: round(fit.agreement(held, scene, parts, s), 4) for s in stages}
         per_fold.append(
             dict(
                 fold=k,
                 demos=len(test),
-                offset=[round(float(v), 4) for v in off],
-                train_agreement=round(a_train, 4),
+                offset=[round(float(v), 4) for v in fit.offset],
+                train_agreement=round(fit.train_agreement, 4),
                 held_out_before=round(agreement(held, parts, np.zeros(3)), 4),
-                held_out_after=round(agreement(held, parts, off, sc), 4),
+                held_out_after=by_stage[stages[-1]],
+                held_out_by_stage=by_stage,
             )
         )
+        if turn:
+            per_fold[-1]["turn_deg"] = [round(float(v), 1) for v in fit.turn_deg]
+        if mapping:
+            per_fold[-1].update(gains=list(fit.mapping.gains), closure_offsets=list(fit.mapping.offsets))
         if lengths:
             per_fold[-1].update(
-                lengths=[round(float(v), 2) for v in sc], held_out_offset_only=round(agreement(held, parts, off), 4)
+                lengths=[round(float(v), 2) for v in fit.lengths], held_out_offset_only=by_stage["offset"]
             )
-    off, a_all = fit_offset(tr, parts)
+    fit = fit_tracks(tr, scene, parts, turn, mapping, lengths, say_for("all demos"))
     offs = np.array([f["offset"] for f in per_fold])
-    extra: dict[str, Any] = {}
+    extra: dict[str, Any] = dict(
+        stages=stages,
+        held_out_agreement_by_stage={
+            s: round(float(np.mean([f["held_out_by_stage"][s] for f in per_fold])), 4) for s in stages
+        },
+    )
+    if turn:
+        extra.update(
+            turn_deg=[round(float(v), 1) for v in fit.turn_deg],
+            turn_bound_deg=TURN_BOUND,
+            turn_spread_across_folds=[round(float(v), 2) for v in np.array([f["turn_deg"] for f in per_fold]).std(0)],
+        )
+    if mapping:
+        extra.update(
+            gains=list(fit.mapping.gains),
+            closure_offsets=list(fit.mapping.offsets),
+            gain_bounds=list(GAIN_BOUNDS),
+            closure_offset_bounds=list(CLOSURE_OFFSET_BOUNDS),
+            gain_spread_across_folds=[round(float(v), 3) for v in np.array([f["gains"] for f in per_fold]).std(0)],
+            closure_offset_spread_across_folds=[
+                round(float(v), 3) for v in np.array([f["closure_offsets"] for f in per_fold]).std(0)
+            ],
+        )
     if lengths:
-        sc, a_len = fit_lengths(tr, parts, off)
         lens = np.array([f["lengths"] for f in per_fold])
-        extra = dict(
-            lengths=[round(float(v), 2) for v in sc],
+        extra.update(
+            lengths=[round(float(v), 2) for v in fit.lengths],
             length_bounds=list(LENGTH_BOUNDS),
             length_spread_across_folds=[round(float(v), 3) for v in lens.std(0)],
-            held_out_agreement_offset_only=round(float(np.mean([f["held_out_offset_only"] for f in per_fold])), 4),
-            agreement_with_lengths=round(a_len, 4),
+            held_out_agreement_offset_only=extra["held_out_agreement_by_stage"]["offset"],
+            agreement_with_lengths=round(fit.train_agreement, 4),
         )
     return dict(
         dataset=str(path),
@@ -214,27 +431,39 @@ def fit_hand(
         held_out_agreement_after=round(float(np.mean([f["held_out_after"] for f in per_fold])), 4),
         offset_spread_across_folds=[round(float(v), 4) for v in offs.std(0)],
         per_fold=per_fold,
-        offset=[round(float(v), 4) for v in off],
+        offset=[round(float(v), 4) for v in fit.offset],
         agreement_before=round(agreement(tr, parts, np.zeros(3)), 4),
-        agreement_after=round(a_all, 4),
+        agreement_after=round(fit.train_agreement, 4),
         agreement_rows=AGREEMENT_ROWS,
         **extra,
     )
 
 
 def format_fit_hand(r: dict[str, Any]) -> str:
+    ho = r["held_out_agreement_by_stage"]
     lines = [
         f"{r['dataset']} ({r['task']}, {r['hand']} hand): {r['grasped_demos']} grasped demos",
         f"  held-out kinematic grasp agreement (±{r['agreement_rows']} rows, {r['folds']}-fold): "
-        f"{r['held_out_agreement_before']:.0%} as designed -> {r['held_out_agreement_after']:.0%} with each fold's fit",
-        f"  wrist-frame offset on all demos: {r['offset']} m (spread across folds {r['offset_spread_across_folds']}); "
-        f"agreement {r['agreement_before']:.0%} -> {r['agreement_after']:.0%}",
+        f"{r['held_out_agreement_before']:.0%} as designed -> "
+        + " -> ".join(f"{ho[s]:.0%} + {s}" for s in r["stages"])
+        + " (each fold's fit)",
+        f"  on all demos: agreement {r['agreement_before']:.0%} -> {r['agreement_after']:.0%}; "
+        f"wrist-frame offset {r['offset']} m (spread across folds {r['offset_spread_across_folds']})",
     ]
+    if "turn_deg" in r:
+        lines.append(
+            f"  turn on the wrist (roll, pitch, yaw; within ±{r['turn_bound_deg']:g} deg): {r['turn_deg']} deg "
+            f"(spread across folds {r['turn_spread_across_folds']})"
+        )
+    if "gains" in r:
+        lines.append(
+            f"  channel mapping per finger (thumb..little): gains {r['gains']} within {r['gain_bounds']}, "
+            f"closure offsets {r['closure_offsets']} within {r['closure_offset_bounds']} "
+            f"(spread across folds {r['gain_spread_across_folds']}, {r['closure_offset_spread_across_folds']})"
+        )
     if "lengths" in r:
         lines.append(
             f"  phalanx length scales (thumb..little, within {r['length_bounds']}): {r['lengths']} "
-            f"(spread across folds {r['length_spread_across_folds']}); held out: offset alone "
-            f"{r['held_out_agreement_offset_only']:.0%}, with lengths {r['held_out_agreement_after']:.0%}; "
-            f"all demos {r['agreement_after']:.0%} -> {r['agreement_with_lengths']:.0%}"
+            f"(spread across folds {r['length_spread_across_folds']})"
         )
     return "\n".join(lines)

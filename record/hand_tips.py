@@ -5,6 +5,7 @@ against where the recorded grasps happened."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 import mujoco
 import numpy as np
@@ -122,6 +123,27 @@ def tips_world(scene: Scene, demo: Demo, rows: Sequence[int]) -> np.ndarray:
     """Our hand's fingertip sites (len(rows), 5, 3) in the world at those rows of a demo: the recorded
     wrist pose and channels through the hand's kinematics; inf for a finger the hand lacks."""
     return hand_points_world(scene, demo, rows)[0]
+
+
+def wrist_frame_tips(scene: Scene, channels: np.ndarray, open_rad: np.ndarray, closed_rad: np.ndarray) -> np.ndarray:
+    """Our fingertip sites (rows, 5, 3) in the wrist's frame for recorded channels (rows, 13), the joints mapped
+    with these per-joint open and closed angles (the scene's `cmap` arrays, or a candidate mapping's): the
+    kinematics `record fit-hand --mapping` re-runs per candidate. inf for a finger the hand lacks."""
+    m, d = scene.model, mujoco.MjData(scene.model)
+    sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{f}_tip") for f in FINGERS]
+    have = [k for k, s in enumerate(sites) if s >= 0]
+    ids = [sites[k] for k in have]
+    cmap = replace(
+        scene.cmap, open_rad=np.asarray(open_rad, dtype=float), closed_rad=np.asarray(closed_rad, dtype=float)
+    )
+    q = joint_targets(np.asarray(channels, dtype=float), cmap)
+    out = np.full((len(q), len(FINGERS), 3), np.inf)
+    d.qpos[scene.hand_qpos] = np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+    for i, row in enumerate(q):
+        d.qpos[scene.finger_qpos] = row
+        mujoco.mj_kinematics(m, d)
+        out[i, have] = d.site_xpos[ids]
+    return out
 
 
 def in_frame(points: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> np.ndarray:

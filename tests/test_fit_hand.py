@@ -86,3 +86,87 @@ def test_scaled_tips_are_the_kinematics_of_a_hand_with_those_lengths_and_the_sea
     found, a = fit_lengths(shortened, parts, np.zeros(3))
     assert found[1] == pytest.approx(1.15) and a >= a0, (found, a, a0)
     assert all(0.85 <= v <= 1.15 for v in found)
+
+
+def test_a_mapping_and_a_turn_are_the_kinematics_of_the_hand_built_with_them(tmp_path, monkeypatch):
+    """`fit-hand --mapping --turn`: the tips the searches score (`mapped`, a turn of the tips about the wrist) are
+    the kinematics of the hand table entry they would write (hands.with_closure_map, hands.turned), on real
+    iCub rows; the design's mapping leaves the recorded kinematics as they are."""
+    from mjx_scenes import hands
+    from mjx_scenes.frames import quat_mul, quat_rotate
+    from record.fit_hand import Mapping, mapped, turn_quat
+    from record.hand_tips import wrist_frame_tips
+
+    ds = tmp_path / "icub"
+    import_thesis(thesis_demos() / "iCub" / "hammer", ds, "hammer_shelf", hand="icub", progress=False)
+    tr = wrist_tracks(str(ds)).subset(np.arange(8))
+    scene = make_scene("hammer_shelf", "icub")
+    design = wrist_frame_tips(scene, tr.channels, scene.cmap.open_rad, scene.cmap.closed_rad)
+    np.testing.assert_allclose(design, tr.tips, atol=1e-5)
+    assert mapped(tr, scene, Mapping()) is tr
+
+    m = Mapping((1.1, 0.8, 1.2, 1.0, 0.9), (0.05, -0.1, 0.0, 0.1, 0.0))
+    entry = hands.with_closure_map(hands.HANDS["icub"], m.gains, m.offsets)
+    monkeypatch.setitem(hands.HANDS, "icub_mapped", replace(entry, name="icub_mapped"))
+    built = make_scene("hammer_shelf", "icub_mapped")
+    tips = mapped(tr, scene, m).tips
+    np.testing.assert_allclose(tips, wrist_frame_tips(built, tr.channels, built.cmap.open_rad, built.cmap.closed_rad))
+    moved = np.linalg.norm(tips - tr.tips, axis=-1).max(0)
+    assert moved[1] > 0.005 and moved[3] > 0.005, moved  # the index's gain and the ring's offset move their tips
+    # the closure scales of the closing-range scans are the mapping with no offsets
+    scaled = hands.with_closure_scales(hands.HANDS["icub"], m.gains)
+    assert scaled == hands.with_closure_map(hands.HANDS["icub"], m.gains, (0.0,) * 5)
+
+    q = turn_quat([10.0, -5.0, 15.0])
+    monkeypatch.setitem(hands.HANDS, "icub_turned", replace(hands.turned(hands.HANDS["icub"], tuple(q)), name="t"))
+    turned = make_scene("hammer_shelf", "icub_turned")
+    np.testing.assert_allclose(
+        wrist_frame_tips(turned, tr.channels, turned.cmap.open_rad, turned.cmap.closed_rad),
+        quat_rotate(q, tr.tips),
+        atol=1e-6,
+    )
+    palm = turned.model.geom("hand_palm")
+    np.testing.assert_allclose(palm.pos, quat_rotate(q, np.asarray(hands.HANDS["icub"].palm_pos)), atol=1e-9)
+    np.testing.assert_allclose(palm.quat, quat_mul(q, np.array([1.0, 0.0, 0.0, 0.0])), atol=1e-9)
+
+
+def test_the_turn_and_mapping_searches_undo_a_perturbation_within_their_bounds(tmp_path, monkeypatch):
+    """The hand turned 10 deg off about the wrist, or the index's closure off by a tenth of its range, costs the
+    iCub set agreement; each search gets it back at least to the unperturbed model's (on these 40 demos other
+    optima score higher still) and stays within its bounds."""
+    from mjx_scenes import hands
+    from mjx_scenes.frames import quat_conj, quat_rotate
+    from record.fit_hand import (
+        CLOSURE_OFFSET_BOUNDS,
+        GAIN_BOUNDS,
+        TURN_BOUND,
+        fit_mapping,
+        fit_turn,
+        turn_quat,
+    )
+    from record.hand_tips import wrist_frame_tips
+
+    ds = tmp_path / "icub"
+    import_thesis(thesis_demos() / "iCub" / "hammer", ds, "hammer_shelf", hand="icub", progress=False)
+    tr = wrist_tracks(str(ds)).subset(np.arange(40))
+    scene = make_scene("hammer_shelf", "icub")
+    parts = scene.task.object_parts
+    a0 = agreement(tr, parts, np.zeros(3))
+
+    off_turn = replace(tr, tips=quat_rotate(quat_conj(turn_quat([0.0, 10.0, 0.0])), tr.tips))
+    assert agreement(off_turn, parts, np.zeros(3)) < a0 - 0.2
+    t, off, a = fit_turn(off_turn, parts, np.zeros(3))
+    assert a >= a0 and np.all(np.abs(t) <= TURN_BOUND) and np.all(np.abs(off) <= 0.02), (t, off, a, a0)
+    assert a == pytest.approx(agreement(off_turn, parts, off, None, turn_quat(t)))
+
+    wrong = [0.0] * 5
+    wrong[1] = 0.1
+    entry = hands.with_closure_map(hands.HANDS["icub"], (1.0,) * 5, tuple(wrong))
+    monkeypatch.setitem(hands.HANDS, "icub_off", replace(entry, name="icub_off"))
+    bad_scene = make_scene("hammer_shelf", "icub_off")
+    bad = replace(tr, tips=wrist_frame_tips(bad_scene, tr.channels, bad_scene.cmap.open_rad, bad_scene.cmap.closed_rad))
+    assert agreement(bad, parts, np.zeros(3)) < a0 - 0.05
+    m, a = fit_mapping(bad, bad_scene, parts, np.zeros(3))
+    assert a >= a0, (m, a, a0)
+    assert all(GAIN_BOUNDS[0] <= k <= GAIN_BOUNDS[1] for k in m.gains), m
+    assert all(CLOSURE_OFFSET_BOUNDS[0] <= b <= CLOSURE_OFFSET_BOUNDS[1] for b in m.offsets), m
