@@ -497,6 +497,35 @@ HANDS: dict[str, HandSpec] = {"skeletal": _skeletal(), "icub": _icub(), "vizzy":
 HAND_NAMES: tuple[str, ...] = tuple(HANDS)
 
 
+def fitted(
+    hand: HandSpec,
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    turn_quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0),
+    gains: tuple[float, ...] | None = None,
+    closure_offsets: tuple[float, ...] | None = None,
+    lengths: tuple[float, ...] | None = None,
+) -> HandSpec:
+    """The hand as `record fit-hand` fitted it: each finger's phalanx lengths and channel mapping, then the whole
+    hand turned about the wrist and moved by `offset` (wrist frame), the order the fit scores them in."""
+    n = len(FINGERS)
+    h = with_lengths(hand, lengths) if lengths is not None else hand
+    if gains is not None or closure_offsets is not None:
+        h = with_closure_map(h, gains or (1.0,) * n, closure_offsets or (0.0,) * n)
+    if tuple(turn_quat) != (1.0, 0.0, 0.0, 0.0):
+        h = turned(h, turn_quat)
+    return on_wrist(h, offset) if any(offset) else h
+
+
+def register_hand(hand: HandSpec) -> str:
+    """Add a hand built in this process (a fit, a scan's candidate) to the table under its own name, so that
+    scenes can be made of it; the same spec twice is one entry, another spec under a taken name an error."""
+    have = HANDS.get(hand.name)
+    if have is not None and have != hand:
+        raise ValueError(f"a different hand is already called {hand.name!r}")
+    HANDS[hand.name] = hand
+    return hand.name
+
+
 def get_hand(name: str) -> HandSpec:
     """The hand called `name`; a clear error lists the valid names."""
     try:

@@ -147,6 +147,12 @@ def main(argv: list[str] | None = None) -> int:
         help="how the hand moves between rows: snap (sent to each row's pose at the row's start, as the thesis' "
         "replay set it; default) or glide (through each 0.2 s row at the row's pace, as the recorded hand moved)",
     )
+    rep.add_argument(
+        "--hand-fit",
+        default=None,
+        metavar="FIT.json",
+        help="replay with the hand as a `record fit-hand --json` result fitted it (offset, turn, mapping, lengths)",
+    )
     rep.add_argument("--json", action="store_true")
     fit = sub.add_parser("fit-report", help="grasp and release statistics of a dataset, for fitting the VE")
     fit.add_argument("dataset")
@@ -473,6 +479,7 @@ def _replay(args: argparse.Namespace) -> int:
         touch_distance=args.touch_distance,
         release_clear_s=args.release_clear,
         wrist_motion=args.wrist_motion,
+        hand_fit=args.hand_fit,
     )
     touch = f" fingertips touch within {s['touch_distance']} m," if s["touch_distance"] else ""
     lines = [
@@ -480,6 +487,7 @@ def _replay(args: argparse.Namespace) -> int:
         f"{' (object pinned until the grasp)' if s['pin_until_grasp'] else ''}, {s['carry']} carry, reach rows on the {s['reference']},"
         f"{' grasp at the recorded row,' if s['grasp_at'] == 'recorded' else ''}"
         f"{touch}"
+        f"{' the hand of ' + s['hand_fit'] + ',' if s['hand_fit'] else ''}"
         f" the hand off the released object for {s['release_clear_s']} s, wrist {s['wrist_motion']},"
         f" {s['excluded_never_grasped_in_thesis']} never grasped in the thesis (excluded)",
         f"grasp within ±2 rows of the recorded grasp: {100 * s['grasp_agreement']:.1f} %;"

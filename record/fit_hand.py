@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import itertools
 import sys
+from pathlib import Path
 from dataclasses import dataclass, replace
 from typing import Any, Callable
 
@@ -437,6 +438,48 @@ def fit_hand(
         agreement_rows=AGREEMENT_ROWS,
         **extra,
     )
+
+
+FIT_KEYS = ("offset", "turn_deg", "gains", "closure_offsets", "lengths")
+
+
+def hand_from_fit(path: str, hand: str) -> str:
+    """Register the hand `hand` as the `record fit-hand --json` result in `path` fitted it (offset, and turn,
+    mapping and lengths where the fit has them) and return its name (`<hand>@fit-<digest>`): what
+    `record replay --hand-fit` replays with. A file that is not such a result, or a fit of another hand, is
+    a DatasetError naming the file."""
+    import hashlib
+    import json
+
+    from mjx_scenes.hands import fitted, get_hand, register_hand
+
+    try:
+        r = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise DatasetError(f"{path}: not a readable fit-hand result ({e})") from None
+    if not isinstance(r, dict) or "offset" not in r or "hand" not in r:
+        raise DatasetError(f"{path}: not a fit-hand result (no 'hand' and 'offset'; write one with fit-hand --json)")
+    if r["hand"] != hand:
+        raise DatasetError(f"{path}: a fit of the {r['hand']} hand, and this dataset's hand is {hand}")
+    try:
+        vals = {k: tuple(float(v) for v in r[k]) for k in FIT_KEYS if r.get(k) is not None}
+        sizes = dict(offset=3, turn_deg=3, gains=5, closure_offsets=5, lengths=5)
+        bad = [k for k, v in vals.items() if len(v) != sizes[k] or not all(np.isfinite(v))]
+    except (TypeError, ValueError):
+        bad = ["a value that is not a list of numbers"]
+    if bad:
+        raise DatasetError(f"{path}: bad fit values: {', '.join(bad)}")
+    turn = tuple(float(v) for v in turn_quat(np.array(vals.get("turn_deg", (0.0, 0.0, 0.0)))))
+    spec = fitted(
+        get_hand(hand),
+        offset=vals["offset"],
+        turn_quat=turn if any(vals.get("turn_deg", ())) else (1.0, 0.0, 0.0, 0.0),
+        gains=vals.get("gains"),
+        closure_offsets=vals.get("closure_offsets"),
+        lengths=vals.get("lengths"),
+    )
+    digest = hashlib.sha1(json.dumps(vals, sort_keys=True).encode()).hexdigest()[:8]
+    return register_hand(replace(spec, name=f"{hand}@fit-{digest}"))
 
 
 def format_fit_hand(r: dict[str, Any]) -> str:

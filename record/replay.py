@@ -222,6 +222,7 @@ def replay_dataset(
     touch_distance: float = SceneConfig.touch_distance,
     release_clear_s: float = SceneConfig.release_clear_s,
     wrist_motion: str = "snap",
+    hand_fit: str | None = None,
 ) -> dict[str, Any]:
     """Replay demos (all by default) and summarise as the issue's replay table row.
 
@@ -236,6 +237,8 @@ def replay_dataset(
     wrist_motion: WRIST_MOTIONS: "snap" (the default: the hand is sent to each row's pose at the row's start, as
     the thesis' replay set it) or "glide" (it moves through each 0.2 s row at the row's pace, as the recorded hand
     moved continuously; SceneConfig.wrist_glide).
+    hand_fit: a `record fit-hand --json` result: the dataset's hand as that fit has it (offset, turn, mapping,
+    lengths; `record.fit_hand.hand_from_fit`), in place of the table's.
     """
     from tqdm import tqdm
 
@@ -251,9 +254,14 @@ def replay_dataset(
         raise ValueError(f"wrist_motion {wrist_motion!r}: one of {WRIST_MOTIONS}")
     forced = grasp_at == "recorded"
     rules = GraspRules(grasp_threshold=float("inf")) if forced else GraspRules()
+    hand = ds.manifest.hand
+    if hand_fit is not None:
+        from .fit_hand import hand_from_fit
+
+        hand = hand_from_fit(hand_fit, ds.manifest.hand)
     scene = make_scene(
         ds.manifest.task,
-        ds.manifest.hand,
+        hand,
         SceneConfig(
             control_period=ds.manifest.sample_period,
             carry=carry,
@@ -301,6 +309,8 @@ def replay_dataset(
         touch_distance=touch_distance,
         release_clear_s=release_clear_s,
         wrist_motion=wrist_motion,
+        hand_fit=hand_fit,
+        hand_model=hand,
         excluded_never_grasped_in_thesis=len(results) - len(counted),
         grasp_agreement=round(sum(r.grasp_agrees for r in counted) / n, 4),
         grasped=round(sum(r.grasp_row >= 0 for r in counted) / n, 4),

@@ -170,3 +170,46 @@ def test_the_turn_and_mapping_searches_undo_a_perturbation_within_their_bounds(t
     assert a >= a0, (m, a, a0)
     assert all(GAIN_BOUNDS[0] <= k <= GAIN_BOUNDS[1] for k in m.gains), m
     assert all(CLOSURE_OFFSET_BOUNDS[0] <= b <= CLOSURE_OFFSET_BOUNDS[1] for b in m.offsets), m
+
+
+def test_replay_takes_a_fit_hand_result_and_refuses_one_of_another_hand(tmp_path):
+    """`record replay --hand-fit FIT.json` replays with the hand the fit describes: a fit that changes nothing
+    replays exactly as the table's hand, a fitted turn and offset place the tips where the fit scored them, and
+    a file that is no fit of this dataset's hand is one error line naming it."""
+    from record.fit_hand import hand_from_fit, turn_quat
+    from record.hand_tips import wrist_frame_tips
+    from record.replay import replay_dataset
+
+    from mjx_scenes.frames import quat_rotate
+
+    ds = tmp_path / "icub"
+    import_thesis(thesis_demos() / "iCub" / "hammer", ds, "hammer_shelf", hand="icub", progress=False)
+    none = tmp_path / "none.json"
+    none.write_text(json.dumps(dict(hand="icub", offset=[0, 0, 0], turn_deg=[0, 0, 0], gains=[1] * 5)))
+    demos = [0, 1]
+    base = replay_dataset(str(ds), demos, progress=False)
+    same = replay_dataset(str(ds), demos, progress=False, hand_fit=str(none))
+    assert same["hand_fit"] == str(none) and same["hand_model"].startswith("icub@fit-")
+    assert same["per_demo"] == base["per_demo"] and same["outcomes"] == base["outcomes"]
+
+    moved = tmp_path / "moved.json"
+    moved.write_text(json.dumps(dict(hand="icub", offset=[0.01, -0.02, 0.005], turn_deg=[5, 0, -10])))
+    name = hand_from_fit(str(moved), "icub")
+    tr = wrist_tracks(str(ds)).subset(np.arange(3))
+    s = make_scene("hammer_shelf", name)
+    got = wrist_frame_tips(s, tr.channels, s.cmap.open_rad, s.cmap.closed_rad)
+    want = quat_rotate(turn_quat([5.0, 0.0, -10.0]), tr.tips) + np.array([0.01, -0.02, 0.005])
+    np.testing.assert_allclose(got, want, atol=1e-6)
+
+    other = tmp_path / "skeletal.json"
+    other.write_text(json.dumps(dict(hand="skeletal", offset=[0, 0, 0])))
+    for bad, says in ((other, "a fit of the skeletal hand"), (tmp_path / "missing.json", "not a readable fit-hand")):
+        p = subprocess.run(
+            [sys.executable, "-m", "record", "replay", str(ds), "--demo", "0", "--hand-fit", str(bad)],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr[-2000:]
+        assert str(bad) in p.stderr and says in p.stderr, p.stderr
