@@ -1,0 +1,130 @@
+"""The hand fitted with its turn on the wrist and its channel mapping (`record fit-hand --turn --mapping
+--lengths`), judged by physics: each set's fit (k-fold held out, kinematic) and the free replays of that set and of
+the same task's no-haptics set (recordings the fit never saw) with the fitted hand (`record replay --hand-fit`),
+written to benchmarks/results/fit_hand_mapping.json beside replay_thesis.json's free rows (the table's hand).
+
+    python benchmarks/fit_hand_mapping.py [--names bottle_base,...] [--work outputs/replay_thesis] [--jobs 2]
+        [--fits DIR] [--out FILE]
+
+The sets are the ones benchmarks/replay_thesis.py imports (its --work folder: <work>/tasks/<task>,
+<work>/held_out/<task>, <work>/hands/<name>; run it first on a fresh checkout). A fit already in --fits
+(<name>.json, a fit-hand --json result) is reused, so a run can resume.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "benchmarks"))
+
+from replay_thesis import SETS  # noqa: E402
+
+FIT_KEYS = (
+    "grasped_demos",
+    "held_out_agreement_before",
+    "held_out_agreement_by_stage",
+    "agreement_before",
+    "agreement_after",
+    "offset",
+    "turn_deg",
+    "turn_spread_across_folds",
+    "gains",
+    "gain_spread_across_folds",
+    "closure_offsets",
+    "closure_offset_spread_across_folds",
+    "lengths",
+)
+REPLAY_KEYS = ("demos", "success", "success_without_grasp", "grasp_agreement", "grasped", "outcomes", "seconds")
+
+
+def run(cmd: list[str], out: Path | None = None) -> dict:
+    p = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
+    if p.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed:\n{p.stderr[-2000:]}")
+    if out is not None:
+        out.write_text(p.stdout)
+    return json.loads(p.stdout)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--names", default=None, help="comma-separated set names (default: the six tasks and both hands)")
+    p.add_argument("--work", default=str(REPO / "outputs" / "replay_thesis"))
+    p.add_argument("--fits", default=None, help="where the fits are kept (default <work>/hand_fits)")
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "fit_hand_mapping.json"))
+    a = p.parse_args()
+    work = Path(a.work)
+    fits = Path(a.fits) if a.fits else work / "hand_fits"
+    fits.mkdir(parents=True, exist_ok=True)
+    held = {name: work / "held_out" / name for name, *_ in SETS["held_out"]}
+    sets = [(n, work / "tasks" / n) for n, *_ in SETS["tasks"]] + [(n, work / "hands" / n) for n, *_ in SETS["hands"]]
+    if a.names:
+        want = a.names.split(",")
+        sets = [s for s in sets if s[0] in want]
+    missing = [str(d) for _, d in sets if not (d / "manifest.json").exists()]
+    if missing:
+        p.error(f"not imported: {missing} (run benchmarks/replay_thesis.py --work {work} first)")
+    py = [sys.executable, "-m", "record"]
+
+    def fit(name: str, data: Path) -> dict:
+        f = fits / f"{name}.json"
+        if f.exists():
+            return json.loads(f.read_text())
+        print(f"fit-hand {name} ...", file=sys.stderr, flush=True)
+        return run(py + ["fit-hand", str(data), "--turn", "--mapping", "--lengths", "--json"], f)
+
+    with ThreadPoolExecutor(max(1, a.jobs)) as pool:
+        fitted = dict(zip([n for n, _ in sets], pool.map(lambda s: fit(*s), sets)))
+    jobs = [(n, "own", d) for n, d in sets] + [(n, "held_out", held[n]) for n, _ in sets if n in held]
+
+    def replay(job: tuple[str, str, Path]) -> tuple[str, str, dict]:
+        name, which, data = job
+        print(f"replay {name} ({which}) with its fit ...", file=sys.stderr, flush=True)
+        r = run(py + ["replay", str(data), "--hand-fit", str(fits / f"{name}.json"), "--json"])
+        return name, which, {k: r[k] for k in REPLAY_KEYS}
+
+    with ThreadPoolExecutor(max(1, a.jobs)) as pool:
+        replays = list(pool.map(replay, jobs))
+    before = json.loads((REPO / "benchmarks" / "results" / "replay_thesis.json").read_text())
+    section = {n: "tasks" for n, *_ in SETS["tasks"]} | {n: "hands" for n, *_ in SETS["hands"]}
+    out = Path(a.out)
+    res = json.loads(out.read_text()) if out.exists() else {}
+    res.update(
+        command="python benchmarks/fit_hand_mapping.py " + " ".join(sys.argv[1:]),
+        note="fit: record fit-hand DATA --turn --mapping --lengths --json (5-fold, kinematic grasp agreement ±2 rows); "
+        "replays: record replay DATA --hand-fit FIT --json (free object, every demo); 'table' = "
+        "replay_thesis.json's free row (the hand table as it is)",
+    )
+    rows = res.setdefault("sets", {})
+    for name, _ in sets:
+        rows[name] = dict(fit={k: fitted[name].get(k) for k in FIT_KEYS})
+    for name, which, r in replays:
+        sec = section[name] if which == "own" else "held_out"
+        r["table"] = {k: before[sec][name]["free"].get(k) for k in ("success", "grasp_agreement")}
+        rows[name][f"replay_{which}"] = r
+    out.write_text(json.dumps(res, indent=1) + "\n")
+    print(
+        f"{'set':14} {'held-out agreement: design -> stages':48} {'own: success (table)':22} {'held-out set: success (table)'}"
+    )
+    for name, _ in sets:
+        f, row = rows[name]["fit"], rows[name]
+        st = " -> ".join(f"{v:.2f}" for v in f["held_out_agreement_by_stage"].values())
+        own = row["replay_own"]
+        ho = row.get("replay_held_out")
+        hs = f"{ho['success']:.3f} ({ho['table']['success']})" if ho else "-"
+        print(
+            f"{name:14} {f['held_out_agreement_before']:.2f} -> {st:38} {own['success']:.3f} ({own['table']['success']}){'':6} {hs}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
