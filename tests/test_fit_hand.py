@@ -4,6 +4,7 @@ recovers it from the model as it was before the fit, and its k-fold held-out agr
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from dataclasses import replace
@@ -13,7 +14,7 @@ import pytest
 
 from mjx_scenes.hands import ICUB_WRIST_OFFSET
 from mjx_scenes.scene import make_scene
-from record.fit_hand import agreement, fit_hand, fit_offset, wrist_tracks
+from record.fit_hand import agreement, fit_hand, fit_offset, format_fit_hand, wrist_tracks
 from record.import_thesis import import_thesis
 
 from .paths import REPO, thesis_demos
@@ -54,6 +55,34 @@ def test_fit_hand_cli_prints_json_and_refuses_more_folds_than_demos(tmp_path):
     assert all(len(f["lengths"]) == 5 for f in s["per_fold"])
     p = subprocess.run(run + ["--folds", "1000"], cwd=REPO, capture_output=True, text=True, timeout=600)
     assert p.returncode == 1 and "Traceback" not in p.stderr and "fewer than the 1000 folds" in p.stderr
+
+
+def test_fit_hand_cli_fits_turn_and_mapping_within_bounds_and_reports_each_stage(tmp_path):
+    """Every stage on 24 real Vizzy demos (a copy of their files, to keep it quick): the JSON has the held-out
+    agreement after each stage, the turn, gains and closure offsets within their bounds (Vizzy's missing little
+    finger at the design's), progress lines on stderr, and the printed summary names each stage."""
+    src = tmp_path / "src"
+    src.mkdir()
+    for i in range(1, 25):
+        for kind in ("reach", "manip"):
+            shutil.copy(thesis_demos() / "Vizzy" / "hammer" / f"{kind}{i}.txt", src / f"{kind}{i}.txt")
+    ds = tmp_path / "vizzy"
+    import_thesis(src, ds, "hammer_shelf", hand="vizzy", progress=False)
+    run = [sys.executable, "-m", "record", "fit-hand", str(ds), "--folds", "2", "--turn", "--mapping", "--lengths"]
+    p = subprocess.run(run + ["--json"], cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    s = json.loads(p.stdout)
+    assert s["stages"] == ["offset", "turn", "mapping", "lengths"]
+    assert set(s["held_out_agreement_by_stage"]) == set(s["stages"])
+    assert s["held_out_agreement_after"] == s["held_out_agreement_by_stage"]["lengths"]
+    assert all(abs(v) <= s["turn_bound_deg"] for v in s["turn_deg"]), s["turn_deg"]
+    lo, hi = s["gain_bounds"]
+    assert all(lo <= v <= hi for v in s["gains"]) and s["gains"][4] == 1.0 and s["closure_offsets"][4] == 0.0, s
+    lo, hi = s["closure_offset_bounds"]
+    assert all(lo <= v <= hi for v in s["closure_offsets"]), s
+    assert "fit-hand fold 1/2: mapping" in p.stderr and "fit-hand all demos: turn" in p.stderr, p.stderr[-2000:]
+    text = format_fit_hand(s)  # what the command prints without --json
+    assert "+ mapping" in text and "turn on the wrist" in text and "channel mapping per finger" in text, text
 
 
 def test_scaled_tips_are_the_kinematics_of_a_hand_with_those_lengths_and_the_search_recovers_one(tmp_path, monkeypatch):
