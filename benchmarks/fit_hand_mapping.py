@@ -6,6 +6,10 @@ written to benchmarks/results/fit_hand_mapping.json beside replay_thesis.json's 
     python benchmarks/fit_hand_mapping.py [--names bottle_base,...] [--work outputs/replay_thesis] [--jobs 2]
         [--fits DIR] [--out FILE]
 
+`--kfold-replays` adds the physics of the fit's own k-fold validation: each fold's demos replayed free with the fit
+made on the other folds (the fit-hand result's `per_fold`), pooled: for the robot hands, whose only recordings
+are the sets they are fitted on, the held-out check of the replays themselves.
+
 The sets are the ones benchmarks/replay_thesis.py imports (its --work folder: <work>/tasks/<task>,
 <work>/held_out/<task>, <work>/hands/<name>; run it first on a fresh checkout). A fit already in --fits
 (<name>.json, a fit-hand --json result) is reused, so a run can resume.
@@ -41,6 +45,7 @@ FIT_KEYS = (
     "closure_offset_spread_across_folds",
     "lengths",
 )
+FOLD_KEYS = ("offset", "turn_deg", "gains", "closure_offsets", "lengths")
 REPLAY_KEYS = ("demos", "success", "success_without_grasp", "grasp_agreement", "grasped", "outcomes", "seconds")
 
 
@@ -53,6 +58,32 @@ def run(cmd: list[str], out: Path | None = None) -> dict:
     return json.loads(p.stdout)
 
 
+def kfold_replays(py: list[str], name: str, data: Path, fit: dict, fits: Path) -> dict:
+    """Each fold's held-out demos replayed free with the hand fitted on the other folds, pooled."""
+    from record.dataset import Dataset
+    from record.fit_geometry import kfold_splits
+
+    ds = Dataset(str(data))
+    names = ds.names()
+    grasped = [i for i, n in enumerate(names) if ds.load(n).grasp_row >= 1]  # wrist_tracks' demos, in its order
+    assert len(grasped) == fit["grasped_demos"], (name, len(grasped), fit["grasped_demos"])
+    ok = agree = 0
+    outcomes: dict[str, int] = {}
+    for (k, _, test), f in zip(kfold_splits(len(grasped), fit["folds"], fit["seed"]), fit["per_fold"]):
+        ff = fits / f"{name}.fold{k}.json"
+        ff.write_text(json.dumps(dict(hand=fit["hand"], **{key: f.get(key) for key in FOLD_KEYS})))
+        demos = [str(grasped[i]) for i in test]
+        print(f"replay {name} fold {k + 1}/{fit['folds']} with the other folds' fit ...", file=sys.stderr, flush=True)
+        r = run(py + ["replay", str(data), "--hand-fit", str(ff), "--json"] + [x for d in demos for x in ("--demo", d)])
+        for d in r["per_demo"]:
+            if d["recorded_grasp_row"] >= 0:
+                ok += bool(d["success"])
+                agree += bool(d["grasp_agrees"])
+                outcomes[d["outcome"]] = outcomes.get(d["outcome"], 0) + 1
+    n = len(grasped)
+    return dict(demos=n, success=round(ok / n, 4), grasp_agreement=round(agree / n, 4), outcomes=outcomes)
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--names", default=None, help="comma-separated set names (default: the six tasks and both hands)")
@@ -60,6 +91,7 @@ def main() -> int:
     p.add_argument("--fits", default=None, help="where the fits are kept (default <work>/hand_fits)")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "fit_hand_mapping.json"))
+    p.add_argument("--kfold-replays", action="store_true", help="replay each fold with the other folds' fit")
     a = p.parse_args()
     work = Path(a.work)
     fits = Path(a.fits) if a.fits else work / "hand_fits"
@@ -93,6 +125,10 @@ def main() -> int:
 
     with ThreadPoolExecutor(max(1, a.jobs)) as pool:
         replays = list(pool.map(replay, jobs))
+    kfold = {}
+    if a.kfold_replays:
+        for name, data in sets:
+            kfold[name] = kfold_replays(py, name, data, fitted[name], fits)
     before = json.loads((REPO / "benchmarks" / "results" / "replay_thesis.json").read_text())
     section = {n: "tasks" for n, *_ in SETS["tasks"]} | {n: "hands" for n, *_ in SETS["hands"]}
     out = Path(a.out)
@@ -106,6 +142,8 @@ def main() -> int:
     rows = res.setdefault("sets", {})
     for name, _ in sets:
         rows[name] = dict(fit={k: fitted[name].get(k) for k in FIT_KEYS})
+    for name, r in kfold.items():
+        rows[name]["replay_kfold"] = r
     for name, which, r in replays:
         sec = section[name] if which == "own" else "held_out"
         r["table"] = {k: before[sec][name]["free"].get(k) for k in ("success", "grasp_agreement")}
@@ -119,7 +157,9 @@ def main() -> int:
         st = " -> ".join(f"{v:.2f}" for v in f["held_out_agreement_by_stage"].values())
         own = row["replay_own"]
         ho = row.get("replay_held_out")
+        kf = row.get("replay_kfold")
         hs = f"{ho['success']:.3f} ({ho['table']['success']})" if ho else "-"
+        hs += f"; k-fold replays {kf['success']:.3f}" if kf else ""
         print(
             f"{name:14} {f['held_out_agreement_before']:.2f} -> {st:38} {own['success']:.3f} ({own['table']['success']}){'':6} {hs}"
         )

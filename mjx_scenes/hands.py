@@ -338,6 +338,14 @@ def with_closure_map(hand: HandSpec, gains: tuple[float, ...], offsets: tuple[fl
     return replace(hand, bones=bones)
 
 
+def turn_quat(turn_deg: Any) -> np.ndarray:
+    """Roll, pitch, yaw (deg) about the wrist frame's x, y, z as one rotation (z, then y, then x, intrinsic): how
+    `record fit-hand --turn` and the hand table write a hand's turn on the wrist."""
+    r, p, y = np.deg2rad(np.asarray(turn_deg, dtype=float))
+    q = quat_mul(axis_angle_quat(np.array(_Z), y), axis_angle_quat(np.array(_Y), p))
+    return quat_mul(q, axis_angle_quat(np.array(_X), r))
+
+
 def turned(hand: HandSpec, quat: tuple[float, float, float, float]) -> HandSpec:
     """The hand turned rigidly about the wrist's origin by `quat` (w-first, wrist frame): the palm and every finger
     base with their frames. Then `on_wrist` moves it: together the hand's pose on the wrist that `record fit-hand
@@ -363,9 +371,17 @@ def turned(hand: HandSpec, quat: tuple[float, float, float, float]) -> HandSpec:
 # from the wrist (§2.7) and the recorded wrist poses put its fingers there, not where the link table
 # alone puts them. Held-out kinematic grasp agreement 1% -> 65% (folds agree within 4 mm).
 ICUB_WRIST_OFFSET = (0.051, -0.071, 0.001)
+# Fitted (21st session, `record fit-hand DATA --turn --mapping --lengths` on the same 100 demos, 5-fold, from the
+# hand above): the hand turned on the wrist (roll, pitch, yaw; the folds' roll -11 to -15 deg, at the search's
+# 15 deg bound in three of five), then moved 2 mm, and the index and little fingers' closure offset by -0.05 of
+# their range; no gain or length moved. Held-out kinematic grasp agreement 68 -> 74 %. Free replays, every demo:
+# 57 -> 78 %, and 79 % with each fold replayed with the hand the other four fitted
+# (`benchmarks/fit_hand_mapping.py --kfold-replays`, benchmarks/results/fit_hand_mapping.json).
+ICUB_FIT = dict(offset=(0.0, 0.002, 0.0), turn_deg=(-15.0, 10.0, 13.0), closure_offsets=(0.0, -0.05, 0.0, 0.0, -0.05))
 
 
-def _icub() -> HandSpec:
+def icub_rig() -> HandSpec:
+    """iCub as §2.7 and the 17th session's offset have it, before the 21st session's fit (ICUB_FIT)."""
     # iCub link lengths (§2.7): proximal, distal; a middle phalanx of 0.6 x distal is added.
     links = {
         "index": (0.0148, 0.0259),
@@ -435,6 +451,12 @@ VIZZY_COLUMNS = ((0,), (1,), tuple(range(2, N_CHANNELS)))
 # Fitted (record fit-hand on the 99 grasped Vizzy/hammer demos, 5-fold, after the T/I/M columns): the
 # fingers 2 cm further along the back of the hand; held-out kinematic grasp agreement 3% -> 60%.
 VIZZY_WRIST_OFFSET = (-0.003, -0.008, 0.02)
+# Fitted (21st session, `record fit-hand DATA --turn --mapping --lengths`, 5-fold, from the hand above with its
+# 17 mm tips): the hand rolled -10 deg on the wrist (the folds: -3 to -13), moved under 1 cm, and the thumb's
+# phalanges 0.85 as long; the mapping stays. Held-out kinematic grasp agreement 68 -> 88 %. Free replays, every
+# demo: 75.8 -> 85.9 %, and 87.9 % with each fold replayed with the hand the other four fitted
+# (benchmarks/results/fit_hand_mapping.json).
+VIZZY_FIT = dict(offset=(0.001, -0.007, -0.005), turn_deg=(-10.0, -2.0, 1.0), lengths=(0.85, 1.0, 1.0, 1.0, 1.0))
 
 
 # Fitted (benchmarks/tip_radius_scan.py on the 99 grasped Vizzy/hammer demos, free replays, 5-fold held out): the
@@ -446,7 +468,22 @@ VIZZY_WRIST_OFFSET = (-0.003, -0.008, 0.02)
 VIZZY_TIP_RADIUS = 0.017
 
 
-def _vizzy() -> HandSpec:
+def _with_fit(rig: HandSpec, fit: dict[str, Any]) -> HandSpec:
+    """A robot hand's table entry: its rig with a `record fit-hand` result (offset, turn_deg, gains,
+    closure_offsets, lengths) applied as `fitted` applies one."""
+    turn = fit.get("turn_deg")
+    return fitted(
+        rig,
+        offset=fit.get("offset", (0.0, 0.0, 0.0)),
+        turn_quat=tuple(float(v) for v in turn_quat(turn)) if turn is not None else (1.0, 0.0, 0.0, 0.0),
+        gains=fit.get("gains"),
+        closure_offsets=fit.get("closure_offsets"),
+        lengths=fit.get("lengths"),
+    )
+
+
+def vizzy_rig() -> HandSpec:
+    """Vizzy as §2.7, the 17th session's offset and tip radius have it, before the 21st session's fit (VIZZY_FIT)."""
     # The joints read the recorded composites: T (column 0), I (column 1), M (columns 2-12, all one value).
     # Reading the glove's own channel numbers here instead drove the index with M and the thumb with
     # the mean of T, I and M on the thesis' Vizzy files (replays: 96 of 99 never grasped).
@@ -493,10 +530,6 @@ def _vizzy() -> HandSpec:
     )
 
 
-HANDS: dict[str, HandSpec] = {"skeletal": _skeletal(), "icub": _icub(), "vizzy": _vizzy()}
-HAND_NAMES: tuple[str, ...] = tuple(HANDS)
-
-
 def fitted(
     hand: HandSpec,
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
@@ -524,6 +557,14 @@ def register_hand(hand: HandSpec) -> str:
         raise ValueError(f"a different hand is already called {hand.name!r}")
     HANDS[hand.name] = hand
     return hand.name
+
+
+HANDS: dict[str, HandSpec] = {
+    "skeletal": _skeletal(),
+    "icub": _with_fit(icub_rig(), ICUB_FIT),
+    "vizzy": _with_fit(vizzy_rig(), VIZZY_FIT),
+}
+HAND_NAMES: tuple[str, ...] = tuple(HANDS)
 
 
 def get_hand(name: str) -> HandSpec:

@@ -37,7 +37,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from mjx_scenes.frames import axis_angle_quat, quat_conj, quat_mul, quat_rotate
+from mjx_scenes.frames import quat_conj, quat_mul, quat_rotate
+from mjx_scenes.hands import turn_quat
 from mjx_scenes.scene import make_scene
 from mjx_scenes.tasks import Part
 
@@ -152,13 +153,6 @@ def mapped(tr: WristTracks, scene: Any, mapping: Mapping) -> WristTracks:
     if mapping.is_design():
         return tr
     return replace(tr, tips=wrist_frame_tips(scene, tr.channels, *mapping.arrays(scene)))
-
-
-def turn_quat(turn_deg: np.ndarray) -> np.ndarray:
-    """Roll, pitch, yaw (deg) about the wrist frame's x, y, z as one rotation: z, then y, then x (intrinsic)."""
-    r, p, y = np.deg2rad(np.asarray(turn_deg, dtype=float))
-    q = quat_mul(axis_angle_quat(np.array([0.0, 0.0, 1.0]), y), axis_angle_quat(np.array([0.0, 1.0, 0.0]), p))
-    return quat_mul(q, axis_angle_quat(np.array([1.0, 0.0, 0.0]), r))
 
 
 def predicted_rows(

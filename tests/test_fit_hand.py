@@ -12,6 +12,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from mjx_scenes import hands
+from mjx_scenes.frames import quat_rotate
 from mjx_scenes.hands import ICUB_WRIST_OFFSET
 from mjx_scenes.scene import make_scene
 from record.fit_hand import agreement, fit_hand, fit_offset, format_fit_hand, wrist_tracks
@@ -20,7 +22,7 @@ from record.import_thesis import import_thesis
 from .paths import REPO, thesis_demos
 
 
-def test_the_icub_fit_generalises_and_recovers_the_offset_from_the_unfitted_model(tmp_path):
+def test_the_icub_fit_generalises_and_recovers_the_offset_from_the_unfitted_model(tmp_path, monkeypatch):
     ds = tmp_path / "icub"
     import_thesis(thesis_demos() / "iCub" / "hammer", ds, "hammer_shelf", hand="icub", progress=False)
     r = fit_hand(str(ds), folds=5)
@@ -32,8 +34,12 @@ def test_the_icub_fit_generalises_and_recovers_the_offset_from_the_unfitted_mode
 
     tr = wrist_tracks(str(ds))
     parts = make_scene("hammer_shelf", "icub").task.object_parts
+    # the rig before the 21st session's fit (hands.icub_rig), then its 17th-session offset undone: the model before
+    monkeypatch.setitem(hands.HANDS, "icub_rig", replace(hands.icub_rig(), name="icub_rig"))
+    rig = wrist_tracks(str(ds), hand="icub_rig")
     d = np.asarray(ICUB_WRIST_OFFSET)
-    before = replace(tr, tips=tr.tips - d)  # the rigid offset undone: the model before the fit
+    before = replace(rig, tips=rig.tips - d)
+    assert agreement(tr, parts, np.zeros(3)) > agreement(rig, parts, np.zeros(3)) + 0.05  # the turn's gain
     assert agreement(before, parts, np.zeros(3)) < 0.1
     found, a = fit_offset(before, parts)
     np.testing.assert_allclose(found, d, atol=0.006)
@@ -156,11 +162,11 @@ def test_a_mapping_and_a_turn_are_the_kinematics_of_the_hand_built_with_them(tmp
     )
     palm = turned.model.geom("hand_palm")
     np.testing.assert_allclose(palm.pos, quat_rotate(q, np.asarray(hands.HANDS["icub"].palm_pos)), atol=1e-9)
-    np.testing.assert_allclose(palm.quat, quat_mul(q, np.array([1.0, 0.0, 0.0, 0.0])), atol=1e-9)
+    np.testing.assert_allclose(palm.quat, quat_mul(q, np.asarray(hands.HANDS["icub"].palm_quat)), atol=1e-9)
 
 
 def test_the_turn_and_mapping_searches_undo_a_perturbation_within_their_bounds(tmp_path, monkeypatch):
-    """The hand turned 10 deg off about the wrist, or the index's closure off by a tenth of its range, costs the
+    """The hand turned 10 deg off about the wrist, or the thumb's and index's closures off by a tenth of their ranges, costs the
     iCub set agreement; each search gets it back at least to the unperturbed model's (on these 40 demos other
     optima score higher still) and stays within its bounds."""
     from mjx_scenes import hands
@@ -183,13 +189,12 @@ def test_the_turn_and_mapping_searches_undo_a_perturbation_within_their_bounds(t
     a0 = agreement(tr, parts, np.zeros(3))
 
     off_turn = replace(tr, tips=quat_rotate(quat_conj(turn_quat([0.0, 10.0, 0.0])), tr.tips))
-    assert agreement(off_turn, parts, np.zeros(3)) < a0 - 0.2
+    assert agreement(off_turn, parts, np.zeros(3)) < a0 - 0.1
     t, off, a = fit_turn(off_turn, parts, np.zeros(3))
     assert a >= a0 and np.all(np.abs(t) <= TURN_BOUND) and np.all(np.abs(off) <= 0.02), (t, off, a, a0)
     assert a == pytest.approx(agreement(off_turn, parts, off, None, turn_quat(t)))
 
-    wrong = [0.0] * 5
-    wrong[1] = 0.1
+    wrong = [0.1, 0.1, 0.0, 0.0, 0.0]  # the thumb and the index closed by a tenth of their range more
     entry = hands.with_closure_map(hands.HANDS["icub"], (1.0,) * 5, tuple(wrong))
     monkeypatch.setitem(hands.HANDS, "icub_off", replace(entry, name="icub_off"))
     bad_scene = make_scene("hammer_shelf", "icub_off")
@@ -208,8 +213,6 @@ def test_replay_takes_a_fit_hand_result_and_refuses_one_of_another_hand(tmp_path
     from record.fit_hand import hand_from_fit, turn_quat
     from record.hand_tips import wrist_frame_tips
     from record.replay import replay_dataset
-
-    from mjx_scenes.frames import quat_rotate
 
     ds = tmp_path / "icub"
     import_thesis(thesis_demos() / "iCub" / "hammer", ds, "hammer_shelf", hand="icub", progress=False)
