@@ -316,6 +316,8 @@ def with_closure_scales(hand: HandSpec, scales: tuple[float, ...]) -> HandSpec:
     """The hand with every glove-driven joint of finger f closing k_f times as far (one factor per finger,
     FINGERS order): a joint's angle then runs open_deg -> open_deg + k (closed_deg - open_deg) over its
     channels' 0 -> 1000, the mapping's per-finger gain. What benchmarks/finger_closure_scan.py searches."""
+    if len(scales) != len(FINGERS):
+        raise ValueError(f"with_closure_scales: {len(scales)} scales for {len(FINGERS)} fingers")
     return with_closure_map(hand, scales, (0.0,) * len(FINGERS))
 
 

@@ -133,15 +133,21 @@ def test_vizzy_files_drive_the_index_from_column_1(tmp_path):
 
 
 def test_icub_structure():
+    from mjx_scenes.hands import ICUB_FIT, icub_rig
+
     h = get_hand("icub")
     assert h.finger_present.all()
     assert sum(1 for b in h.bones if b.finger == 0) == 4  # 4 thumb segments
     assert len(h.joints) == 19
-    # ring and little are driven independently (the recordings did not couple them, §2.7)
+    # ring and little are driven independently (the recordings did not couple them, §2.7): on the rig, the
+    # little's channel closes it to §2.7's 90 deg; the table's fitted closure offset takes 5 % of that range off
     v = np.zeros(13)
     v[9] = 1000.0
+    rig = dict(zip([j.name for j in icub_rig().joints], np.degrees(joint_targets(v, channel_map(icub_rig())))))
+    assert rig["little_1_flex"] == pytest.approx(90.0) and rig["ring_1_flex"] == pytest.approx(0.0)
     a = _angles_deg("icub", v)
-    assert a["little_1_flex"] == pytest.approx(90.0) and a["ring_1_flex"] == pytest.approx(0.0)
+    b = ICUB_FIT["closure_offsets"][4]
+    assert a["little_1_flex"] == pytest.approx(90.0 * (1 + b)) and a["ring_1_flex"] == pytest.approx(0.0)
 
 
 def test_skeletal_phalanx_lengths_follow_the_rig():
