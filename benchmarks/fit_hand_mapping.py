@@ -30,7 +30,7 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 
 from replay_thesis import SETS  # noqa: E402
 
-FIT_KEYS = (
+SUMMARY_KEYS = (
     "grasped_demos",
     "held_out_agreement_before",
     "held_out_agreement_by_stage",
@@ -45,7 +45,6 @@ FIT_KEYS = (
     "closure_offset_spread_across_folds",
     "lengths",
 )
-FOLD_KEYS = ("offset", "turn_deg", "gains", "closure_offsets", "lengths")
 REPLAY_KEYS = ("demos", "success", "success_without_grasp", "grasp_agreement", "grasped", "outcomes", "seconds")
 
 
@@ -62,16 +61,16 @@ def kfold_replays(py: list[str], name: str, data: Path, fit: dict, fits: Path) -
     """Each fold's held-out demos replayed free with the hand fitted on the other folds, pooled."""
     from record.dataset import Dataset
     from record.fit_geometry import kfold_splits
+    from record.fit_hand import FIT_KEYS, wrist_tracks
 
-    ds = Dataset(str(data))
-    names = ds.names()
-    grasped = [i for i, n in enumerate(names) if ds.load(n).grasp_row >= 1]  # wrist_tracks' demos, in its order
+    index = {n: i for i, n in enumerate(Dataset(str(data)).names())}
+    grasped = [index[n] for n in wrist_tracks(str(data), fit["hand"]).names]  # the demos the folds split, in order
     assert len(grasped) == fit["grasped_demos"], (name, len(grasped), fit["grasped_demos"])
     ok = agree = 0
     outcomes: dict[str, int] = {}
     for (k, _, test), f in zip(kfold_splits(len(grasped), fit["folds"], fit["seed"]), fit["per_fold"]):
         ff = fits / f"{name}.fold{k}.json"
-        ff.write_text(json.dumps(dict(hand=fit["hand"], **{key: f.get(key) for key in FOLD_KEYS})))
+        ff.write_text(json.dumps(dict(hand=fit["hand"], **{key: f.get(key) for key in FIT_KEYS})))
         demos = [str(grasped[i]) for i in test]
         print(f"replay {name} fold {k + 1}/{fit['folds']} with the other folds' fit ...", file=sys.stderr, flush=True)
         r = run(py + ["replay", str(data), "--hand-fit", str(ff), "--json"] + [x for d in demos for x in ("--demo", d)])
@@ -141,7 +140,7 @@ def main() -> int:
     )
     rows = res.setdefault("sets", {})
     for name, _ in sets:
-        rows[name] = dict(fit={k: fitted[name].get(k) for k in FIT_KEYS})
+        rows[name] = dict(fit={k: fitted[name].get(k) for k in SUMMARY_KEYS})
     for name, r in kfold.items():
         rows[name]["replay_kfold"] = r
     for name, which, r in replays:

@@ -470,20 +470,6 @@ VIZZY_FIT = dict(offset=(0.001, -0.007, -0.005), turn_deg=(-10.0, -2.0, 1.0), le
 VIZZY_TIP_RADIUS = 0.017
 
 
-def _with_fit(rig: HandSpec, fit: dict[str, Any]) -> HandSpec:
-    """A robot hand's table entry: its rig with a `record fit-hand` result (offset, turn_deg, gains,
-    closure_offsets, lengths) applied as `fitted` applies one."""
-    turn = fit.get("turn_deg")
-    return fitted(
-        rig,
-        offset=fit.get("offset", (0.0, 0.0, 0.0)),
-        turn_quat=tuple(float(v) for v in turn_quat(turn)) if turn is not None else (1.0, 0.0, 0.0, 0.0),
-        gains=fit.get("gains"),
-        closure_offsets=fit.get("closure_offsets"),
-        lengths=fit.get("lengths"),
-    )
-
-
 def vizzy_rig() -> HandSpec:
     """Vizzy as §2.7, the 17th session's offset and tip radius have it, before the 21st session's fit (VIZZY_FIT)."""
     # The joints read the recorded composites: T (column 0), I (column 1), M (columns 2-12, all one value).
@@ -535,19 +521,20 @@ def vizzy_rig() -> HandSpec:
 def fitted(
     hand: HandSpec,
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
-    turn_quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0),
+    turn_deg: tuple[float, float, float] | None = None,
     gains: tuple[float, ...] | None = None,
     closure_offsets: tuple[float, ...] | None = None,
     lengths: tuple[float, ...] | None = None,
 ) -> HandSpec:
-    """The hand as `record fit-hand` fitted it: each finger's phalanx lengths and channel mapping, then the whole
-    hand turned about the wrist and moved by `offset` (wrist frame), the order the fit scores them in."""
+    """The hand as a `record fit-hand` result has it (its keys as arguments): each finger's phalanx lengths and
+    channel mapping, then the whole hand turned about the wrist (`turn_quat`) and moved by `offset` (wrist frame),
+    the order the fit scores them in. The robot hands' table entries and `record replay --hand-fit` both use it."""
     n = len(FINGERS)
     h = with_lengths(hand, lengths) if lengths is not None else hand
     if gains is not None or closure_offsets is not None:
         h = with_closure_map(h, gains or (1.0,) * n, closure_offsets or (0.0,) * n)
-    if tuple(turn_quat) != (1.0, 0.0, 0.0, 0.0):
-        h = turned(h, turn_quat)
+    if turn_deg is not None and any(turn_deg):
+        h = turned(h, tuple(float(v) for v in turn_quat(turn_deg)))
     return on_wrist(h, offset) if any(offset) else h
 
 
@@ -563,8 +550,8 @@ def register_hand(hand: HandSpec) -> str:
 
 HANDS: dict[str, HandSpec] = {
     "skeletal": _skeletal(),
-    "icub": _with_fit(icub_rig(), ICUB_FIT),
-    "vizzy": _with_fit(vizzy_rig(), VIZZY_FIT),
+    "icub": fitted(icub_rig(), **ICUB_FIT),
+    "vizzy": fitted(vizzy_rig(), **VIZZY_FIT),
 }
 HAND_NAMES: tuple[str, ...] = tuple(HANDS)
 

@@ -38,13 +38,13 @@ from typing import Any, Callable
 import numpy as np
 
 from mjx_scenes.frames import quat_conj, quat_mul, quat_rotate
-from mjx_scenes.hands import turn_quat
+from mjx_scenes.hands import channel_map, turn_quat, with_closure_map
 from mjx_scenes.scene import make_scene
 from mjx_scenes.tasks import Part
 
 from .dataset import Dataset, DatasetError
 from .fit_geometry import AGREEMENT_ROWS, agreement_rate, first_grasp_rows, kfold_splits
-from .hand_tips import finger_bases, in_frame, scaled_about, tips_world, wrist_frame_tips
+from .hand_tips import finger_bases, scaled_about, wrist_frame_tips
 
 COARSE = np.arange(-0.08, 0.0801, 0.02)  # m, per axis of the wrist frame
 FINE = np.arange(-0.015, 0.01501, 0.005)
@@ -100,14 +100,12 @@ class WristTracks:
 def wrist_tracks(path: str, hand: str | None = None) -> WristTracks:
     ds = Dataset(path)
     scene = make_scene(ds.manifest.task, hand or ds.manifest.hand)
-    tips, wp, wq, rows, names, chans = [], [], [], [], [], []
+    wp, wq, rows, names, chans = [], [], [], [], []
     for name in ds.names():
         demo = ds.load(name)
         g = demo.grasp_row - 1
         if g < 0:
             continue
-        world = tips_world(scene, demo, range(g + 1))
-        tips.append(in_frame(world, demo.hand_pos[: g + 1, None], demo.hand_quat[: g + 1, None]))
         oi = quat_conj(demo.object_quat[0])
         wp.append(quat_rotate(oi, demo.hand_pos[: g + 1] - demo.object_pos[0]))
         wq.append(quat_mul(np.broadcast_to(oi, (g + 1, 4)), demo.hand_quat[: g + 1]))
@@ -116,9 +114,10 @@ def wrist_tracks(path: str, hand: str | None = None) -> WristTracks:
         chans.append(demo.channels[: g + 1])
     if not names:
         raise DatasetError(f"{path}: no grasped demo to fit the hand to")
-    seg = np.r_[0, np.cumsum([len(t) for t in tips])]
+    seg = np.r_[0, np.cumsum([len(c) for c in chans])]
+    channels = np.concatenate(chans)
     return WristTracks(
-        np.concatenate(tips),
+        wrist_frame_tips(scene, channels, scene.cmap.open_rad, scene.cmap.closed_rad),
         np.concatenate(wp),
         np.concatenate(wq),
         seg,
@@ -126,7 +125,7 @@ def wrist_tracks(path: str, hand: str | None = None) -> WristTracks:
         names,
         scene.hand.tip_radius,
         finger_bases(scene),
-        np.concatenate(chans),
+        channels,
     )
 
 
@@ -139,10 +138,10 @@ class Mapping:
     offsets: tuple[float, ...] = (0.0,) * 5
 
     def arrays(self, scene: Any) -> tuple[np.ndarray, np.ndarray]:
-        """The per-joint open and closed angles (radians) of the scene's hand under this mapping."""
-        lo, hi, f = scene.cmap.open_rad, scene.cmap.closed_rad, scene.cmap.joint_fingers
-        k, b = np.asarray(self.gains)[f], np.asarray(self.offsets)[f]
-        return lo + b * (hi - lo), lo + (b + k) * (hi - lo)
+        """The per-joint open and closed angles (radians) of the scene's hand under this mapping: the channel map
+        of the hand `with_closure_map` builds, so the search scores exactly the hand a fit writes."""
+        cmap = channel_map(with_closure_map(scene.hand, self.gains, self.offsets))
+        return cmap.open_rad, cmap.closed_rad
 
     def is_design(self) -> bool:
         return all(v == 1.0 for v in self.gains) and all(v == 0.0 for v in self.offsets)
@@ -203,27 +202,33 @@ def fit_lengths(
     return s, best
 
 
+def _best_on_grid(cands: Any, score: Callable[[np.ndarray], float]) -> tuple[float, np.ndarray]:
+    """The candidate (a 3-vector) of highest score; among equal scores the smallest (sum of magnitudes): the
+    design unless the data say otherwise. What the offset and the turn searches share."""
+    best = (-1.0, np.inf, np.zeros(3))
+    for c in cands:
+        c = np.asarray(c, dtype=float)
+        a, size = score(c), float(np.abs(c).sum())
+        if a > best[0] + 1e-9 or (abs(a - best[0]) <= 1e-9 and size < best[1]):
+            best = (a, size, c)
+    return best[0], best[2]
+
+
 def fit_offset(
     tr: WristTracks, parts: tuple[Part, ...], turn: np.ndarray | None = None, around: np.ndarray | None = None
 ) -> tuple[np.ndarray, float]:
     """Coarse-to-fine grid over the offset (or, with `around`, the fine grids about that offset); among equal
     agreements the smaller offset (the model as designed unless the data say otherwise)."""
 
-    def search(cands):
-        best = (-1.0, np.inf, np.zeros(3))
-        for c in cands:
-            c = np.asarray(c, dtype=float)
-            a, size = agreement(tr, parts, c, None, turn), float(np.abs(c).sum())
-            if a > best[0] + 1e-9 or (abs(a - best[0]) <= 1e-9 and size < best[1]):
-                best = (a, size, c)
-        return best
+    def score(c: np.ndarray) -> float:
+        return agreement(tr, parts, c, None, turn)
 
     if around is None:
-        a, _, c = search(itertools.product(COARSE, COARSE, COARSE))
+        a, c = _best_on_grid(itertools.product(COARSE, COARSE, COARSE), score)
     else:
         c = np.asarray(around, dtype=float)
     for grid in (FINE, FINER):
-        a, _, c = search(c + np.array(f) for f in itertools.product(grid, grid, grid))
+        a, c = _best_on_grid((c + np.array(f) for f in itertools.product(grid, grid, grid)), score)
     return c, a
 
 
@@ -232,17 +237,14 @@ def fit_turn(tr: WristTracks, parts: tuple[Part, ...], offset: np.ndarray) -> tu
     the offset fixed, then the offset refined about its value with that turn. Among equal agreements the smaller
     turn. Returns (turn_deg, offset, agreement)."""
 
-    def search(cands):
-        best = (-1.0, np.inf, np.zeros(3))
-        for c in cands:
-            c = np.clip(np.asarray(c, dtype=float), -TURN_BOUND, TURN_BOUND)
-            a, size = agreement(tr, parts, offset, None, turn_quat(c)), float(np.abs(c).sum())
-            if a > best[0] + 1e-9 or (abs(a - best[0]) <= 1e-9 and size < best[1]):
-                best = (a, size, c)
-        return best
+    def score(c: np.ndarray) -> float:
+        return agreement(tr, parts, offset, None, turn_quat(c))
 
-    _, _, t = search(itertools.product(TURN_COARSE, TURN_COARSE, TURN_COARSE))
-    _, _, t = search(t + np.array(f) for f in itertools.product(TURN_FINE, TURN_FINE, TURN_FINE))
+    _, t = _best_on_grid(itertools.product(TURN_COARSE, TURN_COARSE, TURN_COARSE), score)
+    fine = (
+        np.clip(t + np.array(f), -TURN_BOUND, TURN_BOUND) for f in itertools.product(TURN_FINE, TURN_FINE, TURN_FINE)
+    )
+    _, t = _best_on_grid(fine, score)
     off, a = fit_offset(tr, parts, turn_quat(t), around=offset)
     return t, off, a
 
@@ -463,15 +465,7 @@ def hand_from_fit(path: str, hand: str) -> str:
         bad = ["a value that is not a list of numbers"]
     if bad:
         raise DatasetError(f"{path}: bad fit values: {', '.join(bad)}")
-    turn = tuple(float(v) for v in turn_quat(np.array(vals.get("turn_deg", (0.0, 0.0, 0.0)))))
-    spec = fitted(
-        get_hand(hand),
-        offset=vals["offset"],
-        turn_quat=turn if any(vals.get("turn_deg", ())) else (1.0, 0.0, 0.0, 0.0),
-        gains=vals.get("gains"),
-        closure_offsets=vals.get("closure_offsets"),
-        lengths=vals.get("lengths"),
-    )
+    spec = fitted(get_hand(hand), **vals)
     digest = hashlib.sha1(json.dumps(vals, sort_keys=True).encode()).hexdigest()[:8]
     return register_hand(replace(spec, name=f"{hand}@fit-{digest}"))
 
