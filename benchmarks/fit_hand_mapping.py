@@ -6,6 +6,10 @@ written to benchmarks/results/fit_hand_mapping.json beside replay_thesis.json's 
     python benchmarks/fit_hand_mapping.py [--names bottle_base,...] [--work outputs/replay_thesis] [--jobs 2]
         [--fits DIR] [--out FILE]
 
+`--joint` fits the skeletal sets among --names as one (`record fit-hand A B ...`: one hand to every task's grasps,
+each scored against its own object), the fit a hand table entry would be, and replays each of those sets and its
+no-haptics set with it (the results' `joint` section; the fit is <fits>/joint.json).
+
 `--kfold-replays` adds the physics of the fit's own k-fold validation: each fold's demos replayed free with the fit
 made on the other folds (the fit-hand result's `per_fold`), pooled: for the robot hands, whose only recordings
 are the sets they are fitted on, the held-out check of the replays themselves.
@@ -23,6 +27,7 @@ import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Callable
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -83,6 +88,59 @@ def kfold_replays(py: list[str], name: str, data: Path, fit: dict, fits: Path) -
     return dict(demos=n, success=round(ok / n, 4), grasp_agreement=round(agree / n, 4), outcomes=outcomes)
 
 
+def replayer(py: list[str], fit_of: Callable[[str], Path]) -> Callable[[tuple[str, str, Path]], tuple[str, str, dict]]:
+    """A job (set, which, data) -> (set, which, its free replay with the fit `fit_of(set)`)."""
+
+    def replay(job: tuple[str, str, Path]) -> tuple[str, str, dict]:
+        name, which, data = job
+        print(f"replay {name} ({which}) with {fit_of(name).name} ...", file=sys.stderr, flush=True)
+        r = run(py + ["replay", str(data), "--hand-fit", str(fit_of(name)), "--json"])
+        return name, which, {k: r[k] for k in REPLAY_KEYS}
+
+    return replay
+
+
+def joint(a: argparse.Namespace, py: list[str], fits: Path, sets: list[tuple[str, Path]], held: dict) -> int:
+    """One fit over the skeletal sets, and every set's own and no-haptics replays with it."""
+    f = fits / "joint.json"
+    if f.exists():
+        fit = json.loads(f.read_text())
+    else:
+        print(f"fit-hand {' + '.join(n for n, _ in sets)} (one fit) ...", file=sys.stderr, flush=True)
+        cmd = ["fit-hand", *(str(d) for _, d in sets), "--turn", "--mapping", "--lengths", "--body-tol", a.body_tol]
+        fit = run(py + cmd + ["--json"], f)
+    jobs = [(n, "own", d) for n, d in sets] + [(n, "held_out", held[n]) for n, _ in sets]
+    with ThreadPoolExecutor(max(1, a.jobs)) as pool:
+        replays = list(pool.map(replayer(py, lambda _: f), jobs))
+    before = json.loads((REPO / "benchmarks" / "results" / "replay_thesis.json").read_text())
+    out = Path(a.out)
+    res = json.loads(out.read_text()) if out.exists() else {}
+    by_set = dict(zip(fit["datasets"], fit["held_out_by_set"].values()))
+    res["joint"] = dict(
+        command="python benchmarks/fit_hand_mapping.py " + " ".join(sys.argv[1:]),
+        fit={k: fit.get(k) for k in SUMMARY_KEYS + ("body_tol", "held_out_agreement_after")},
+        sets={n: dict(fit=by_set[str(d)]) for n, d in sets},
+    )
+    for name, which, r in replays:
+        sec = "tasks" if which == "own" else "held_out"
+        r["table"] = {k: before[sec][name]["free"].get(k) for k in ("success", "grasp_agreement")}
+        res["joint"]["sets"][name][f"replay_{which}"] = r
+    out.write_text(json.dumps(res, indent=1) + "\n")
+    print(
+        f"one fit over {len(sets)} sets: held-out agreement {fit['held_out_agreement_before']:.2f} -> "
+        f"{fit['held_out_agreement_after']:.2f}"
+    )
+    print(f"{'set':14} {'held out: design -> fit':24} {'own: success (table)':22} {'no-haptics: success (table)'}")
+    for name, _ in sets:
+        row = res["joint"]["sets"][name]
+        own, ho, ft = row["replay_own"], row["replay_held_out"], row["fit"]
+        print(
+            f"{name:14} {ft['held_out_before']:.2f} -> {ft['held_out_after']:.2f}{'':14} "
+            f"{own['success']:.3f} ({own['table']['success']}){'':6} {ho['success']:.3f} ({ho['table']['success']})"
+        )
+    return 0
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--names", default=None, help="comma-separated set names (default: the six tasks and both hands)")
@@ -91,6 +149,12 @@ def main() -> int:
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "fit_hand_mapping.json"))
     p.add_argument("--kfold-replays", action="store_true", help="replay each fold with the other folds' fit")
+    p.add_argument(
+        "--body-tol",
+        default="0.01",
+        help="fit-hand's body test (m, or off: the tips alone, as the 21st session's fits were made)",
+    )
+    p.add_argument("--joint", action="store_true", help="one fit over the skeletal sets, replayed on each (above)")
     a = p.parse_args()
     work = Path(a.work)
     fits = Path(a.fits) if a.fits else work / "hand_fits"
@@ -110,17 +174,16 @@ def main() -> int:
         if f.exists():
             return json.loads(f.read_text())
         print(f"fit-hand {name} ...", file=sys.stderr, flush=True)
-        return run(py + ["fit-hand", str(data), "--turn", "--mapping", "--lengths", "--json"], f)
+        return run(
+            py + ["fit-hand", str(data), "--turn", "--mapping", "--lengths", "--body-tol", a.body_tol, "--json"], f
+        )
 
+    if a.joint:
+        return joint(a, py, fits, [(n, d) for n, d in sets if n in held], held)
     with ThreadPoolExecutor(max(1, a.jobs)) as pool:
         fitted = dict(zip([n for n, _ in sets], pool.map(lambda s: fit(*s), sets)))
     jobs = [(n, "own", d) for n, d in sets] + [(n, "held_out", held[n]) for n, _ in sets if n in held]
-
-    def replay(job: tuple[str, str, Path]) -> tuple[str, str, dict]:
-        name, which, data = job
-        print(f"replay {name} ({which}) with its fit ...", file=sys.stderr, flush=True)
-        r = run(py + ["replay", str(data), "--hand-fit", str(fits / f"{name}.json"), "--json"])
-        return name, which, {k: r[k] for k in REPLAY_KEYS}
+    replay = replayer(py, lambda name: fits / f"{name}.json")
 
     with ThreadPoolExecutor(max(1, a.jobs)) as pool:
         replays = list(pool.map(replay, jobs))
@@ -134,7 +197,8 @@ def main() -> int:
     res = json.loads(out.read_text()) if out.exists() else {}
     res.update(
         command="python benchmarks/fit_hand_mapping.py " + " ".join(sys.argv[1:]),
-        note="fit: record fit-hand DATA --turn --mapping --lengths --json (5-fold, kinematic grasp agreement ±2 rows); "
+        note=f"fit: record fit-hand DATA --turn --mapping --lengths --body-tol {a.body_tol} --json (5-fold, kinematic "
+        "grasp agreement ±2 rows, the hand's body inside the object by at most --body-tol before it); "
         "replays: record replay DATA --hand-fit FIT --json (free object, every demo); 'table' = "
         "replay_thesis.json's free row (the hand table as it is)",
     )

@@ -182,7 +182,9 @@ def main(argv: list[str] | None = None) -> int:
         "(a rigid offset, and optionally a turn, the channel mapping and the phalanx lengths; kinematic grasp "
         "agreement), with k-fold held-out validation",
     )
-    fh.add_argument("dataset")
+    fh.add_argument(
+        "dataset", nargs="+", help="a dataset, or several of one hand: one fit to all their grasps (each its own task)"
+    )
     fh.add_argument("--folds", type=positive_int, default=5, help="folds of the held-out validation (default 5)")
     fh.add_argument("--seed", type=int, default=0, help="the folds' shuffle")
     fh.add_argument("--hand", default=None, choices=HAND_NAMES, help="the hand model to fit (default: the dataset's)")
@@ -200,6 +202,14 @@ def main(argv: list[str] | None = None) -> int:
         "--mapping",
         action="store_true",
         help="also fit each finger's channel gain (0.8-1.2) and closure offset (-0.1-0.1), after the turn",
+    )
+    fh.add_argument(
+        "--body-tol",
+        type=_body_tol,
+        default=BODY_TOL,
+        metavar="M|off",
+        help=f"a grasp counts only where the hand's body is inside the object by at most M (m) before it (default "
+        f"{BODY_TOL}); off: score the fingertips alone",
     )
     fh.add_argument("--json", action="store_true")
     fa = sub.add_parser(
@@ -269,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
         from .fit_hand import fit_hand, format_fit_hand
 
         s = fit_hand(
-            args.dataset,
+            args.dataset[0] if len(args.dataset) == 1 else args.dataset,
             folds=args.folds,
             seed=args.seed,
             hand=args.hand,
@@ -277,6 +287,7 @@ def main(argv: list[str] | None = None) -> int:
             turn=args.turn,
             mapping=args.mapping,
             progress=True,
+            body_tol=args.body_tol,
         )
         _print(s, args.json, format_fit_hand(s))
         return 0

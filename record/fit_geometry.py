@@ -103,7 +103,12 @@ def first_grasp_rows(
     """The grasp rule on kinematic tips: per demo, the first row where the thumb and another tip touch
     the parts (-1: never). points: every demo's rows stacked (rows, 5, 3), object frame; seg: the demos'
     row offsets (n + 1)."""
-    dist = np.min([part_distance(points, p) for p in parts], axis=0)
+    return first_touch_rows(np.min([part_distance(points, p) for p in parts], axis=0), seg, tip_radius, margin)
+
+
+def first_touch_rows(dist: np.ndarray, seg: np.ndarray, tip_radius: float, margin: float = 0.0) -> np.ndarray:
+    """`first_grasp_rows` from the tips' distances to the object (rows, 5): what a fit over several sets, each
+    with its own object, shares."""
     touch = dist <= tip_radius + margin  # a missing (inf) tip never touches
     fires = touch[:, 0] & touch[:, 1:].any(-1)
     counts = np.diff(seg)

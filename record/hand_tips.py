@@ -129,6 +129,14 @@ def wrist_frame_tips(scene: Scene, channels: np.ndarray, open_rad: np.ndarray, c
     """Our fingertip sites (rows, 5, 3) in the wrist's frame for recorded channels (rows, 13), the joints mapped
     with these per-joint open and closed angles (the scene's `cmap` arrays, or a candidate mapping's): the
     kinematics `record fit-hand --mapping` re-runs per candidate. inf for a finger the hand lacks."""
+    return wrist_frame_points(scene, channels, open_rad, closed_rad, body=False)[0]
+
+
+def wrist_frame_points(
+    scene: Scene, channels: np.ndarray, open_rad: np.ndarray, closed_rad: np.ndarray, body: bool = True
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """`wrist_frame_tips` and, with `body`, the hand-body sample points (rows, P, 3) of `hand_points_world` in
+    the wrist's frame (radii `body_radii`), from the same kinematics pass: what a body-aware fit-hand scores."""
     m, d = scene.model, mujoco.MjData(scene.model)
     sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{f}_tip") for f in FINGERS]
     have = [k for k, s in enumerate(sites) if s >= 0]
@@ -138,12 +146,30 @@ def wrist_frame_tips(scene: Scene, channels: np.ndarray, open_rad: np.ndarray, c
     )
     q = joint_targets(np.asarray(channels, dtype=float), cmap)
     out = np.full((len(q), len(FINGERS), 3), np.inf)
+    caps, boxes = _body_geoms(scene) if body else ([], [])
+    geoms = caps + boxes
+    gpos = np.zeros((len(q), len(geoms), 3))
+    gmat = np.zeros((len(q), len(geoms), 3, 3))
     d.qpos[scene.hand_qpos] = np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
     for i, row in enumerate(q):
         d.qpos[scene.finger_qpos] = row
         mujoco.mj_kinematics(m, d)
         out[i, have] = d.site_xpos[ids]
-    return out
+        if geoms:
+            gpos[i] = d.geom_xpos[geoms]
+            gmat[i] = d.geom_xmat[geoms].reshape(-1, 3, 3)
+    if not body:
+        return out, None
+    nc = len(caps)
+    st = np.asarray(CAPSULE_STATIONS)
+    half = m.geom_size[caps, 1] if caps else np.zeros(0)
+    # a capsule's stations along its z axis: (rows, caps, stations, 3)
+    cap_pts = gpos[:, :nc, None, :] + st[None, None, :, None] * (gmat[:, :nc, :, 2] * half[None, :, None])[:, :, None]
+    grid = np.array([(a, b, 0.0) for a in PALM_GRID for b in PALM_GRID])
+    box_local = grid[None] * m.geom_size[boxes][:, None, :] if boxes else np.zeros((0, len(grid), 3))
+    box_pts = gpos[:, nc:, None, :] + np.einsum("rgij,gkj->rgki", gmat[:, nc:], box_local)
+    pts = np.concatenate([cap_pts.reshape(len(q), -1, 3), box_pts.reshape(len(q), -1, 3)], axis=1)
+    return out, pts
 
 
 def in_frame(points: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> np.ndarray:

@@ -3,6 +3,7 @@ recovers it from the model as it was before the fit, and its k-fold held-out agr
 
 from __future__ import annotations
 
+import itertools
 import json
 import shutil
 import subprocess
@@ -25,8 +26,8 @@ from .paths import REPO, thesis_demos
 def test_the_icub_fit_generalises_and_recovers_the_offset_from_the_unfitted_model(tmp_path, monkeypatch):
     ds = tmp_path / "icub"
     import_thesis(thesis_demos() / "iCub" / "hammer", ds, "hammer_shelf", hand="icub", progress=False)
-    r = fit_hand(str(ds), folds=5)
-    assert r["grasped_demos"] == 100 and len(r["per_fold"]) == 5
+    r = fit_hand(str(ds), folds=5, body_tol=None)  # the table's iCub entry is the tips-only fit
+    assert r["grasped_demos"] == 100 and r["body_tol"] is None and len(r["per_fold"]) == 5
     assert all(f["demos"] == 20 for f in r["per_fold"])
     # the table's offset is the fit: nothing more to move, and demos no fold was fitted on agree
     assert max(abs(v) for v in r["offset"]) <= 0.005, r["offset"]
@@ -51,10 +52,15 @@ def test_fit_hand_cli_prints_json_and_refuses_more_folds_than_demos(tmp_path):
     import_thesis(thesis_demos() / "Vizzy" / "hammer", ds, "hammer_shelf", hand="vizzy", progress=False)
     run = [sys.executable, "-m", "record", "fit-hand", str(ds)]
     p = subprocess.run(
-        run + ["--folds", "3", "--lengths", "--json"], cwd=REPO, capture_output=True, text=True, timeout=600
+        run + ["--folds", "3", "--lengths", "--body-tol", "off", "--json"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert p.returncode == 0, p.stderr[-2000:]
     s = json.loads(p.stdout)
+    assert s["body_tol"] is None and "tips only" in format_fit_hand(s)
     assert s["hand"] == "vizzy" and s["folds"] == 3 and s["held_out_agreement_offset_only"] >= 0.5, s
     # Vizzy has no little finger: its scale stays at the design's 1.0; the others within the bounds
     assert len(s["lengths"]) == 5 and s["lengths"][4] == 1.0 and all(0.85 <= v <= 1.15 for v in s["lengths"]), s
@@ -79,6 +85,7 @@ def test_fit_hand_cli_fits_turn_and_mapping_within_bounds_and_reports_each_stage
     assert p.returncode == 0, p.stderr[-2000:]
     s = json.loads(p.stdout)
     assert s["stages"] == ["offset", "turn", "mapping", "lengths"]
+    assert s["body_tol"] == 0.01  # the default: the body test of fit-geometry
     assert set(s["held_out_agreement_by_stage"]) == set(s["stages"])
     assert s["held_out_agreement_after"] == s["held_out_agreement_by_stage"]["lengths"]
     assert all(abs(v) <= s["turn_bound_deg"] for v in s["turn_deg"]), s["turn_deg"]
@@ -89,6 +96,7 @@ def test_fit_hand_cli_fits_turn_and_mapping_within_bounds_and_reports_each_stage
     assert "fit-hand fold 1/2: mapping" in p.stderr and "fit-hand all demos: turn" in p.stderr, p.stderr[-2000:]
     text = format_fit_hand(s)  # what the command prints without --json
     assert "+ mapping" in text and "turn on the wrist" in text and "channel mapping per finger" in text, text
+    assert "hand body inside by at most 1 cm" in text, text
 
 
 def test_scaled_tips_are_the_kinematics_of_a_hand_with_those_lengths_and_the_search_recovers_one(tmp_path, monkeypatch):
@@ -245,3 +253,102 @@ def test_replay_takes_a_fit_hand_result_and_refuses_one_of_another_hand(tmp_path
         )
         assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr[-2000:]
         assert str(bad) in p.stderr and says in p.stderr, p.stderr
+
+
+def test_the_body_test_is_fit_geometrys_with_the_hand_moved_and_rejects_a_hand_pushed_into_the_mug(tmp_path):
+    """`fit-hand --body-tol`: on the real mugPlace set the body points in the wrist's frame are our kinematics of
+    the hand's body (hand_points_world), the per-demo verdicts at the design equal fit-geometry's body test; the
+    21st session's tips-only mug fit (4 cm down into the mug, whose replays collapsed to 1 %) is consistent in
+    far fewer demos than its tips say, and the body-aware offset search (on 60 demos) never picks such a hand."""
+    from record.dataset import Dataset
+    from record.fit_geometry import BODY_TOL, tip_tracks
+    from record.fit_geometry import consistent as geometry_consistent
+    from record.fit_hand import _best_first, consistent
+    from record.hand_tips import hand_points_world, in_frame
+
+    ds = tmp_path / "mug"  # the whole set: its Unity frames are inferred from the folder (import_thesis)
+    import_thesis(thesis_demos() / "mugPlace", ds, "mug_base", progress=False)
+    tr = wrist_tracks(str(ds), body=True)
+    scene = make_scene("mug_base", "skeletal")
+    parts = scene.task.object_parts
+    demo = Dataset(str(ds)).load(tr.names[0])
+    g = int(tr.grasp_rows[0])
+    _, body = hand_points_world(scene, demo, range(g + 1))
+    local = in_frame(body, demo.hand_pos[: g + 1, None], demo.hand_quat[: g + 1, None])
+    np.testing.assert_allclose(local, tr.body[: g + 1], atol=1e-6)
+
+    design = consistent(tr, parts, np.zeros(3), body_tol=BODY_TOL)
+    np.testing.assert_array_equal(design, geometry_consistent(tip_tracks(str(ds)), parts, BODY_TOL))
+    tips = consistent(tr, parts, np.zeros(3))
+    assert design.sum() < tips.sum(), (design.sum(), tips.sum())  # the body test does reject grasps here
+
+    tr = tr.subset(np.arange(60))
+    pushed = np.array([-0.012, -0.007, -0.04])  # the tips-only fit's offset (benchmarks/results/hand_fits)
+    a_tips = agreement(tr, parts, pushed)
+    a_body = agreement(tr, parts, pushed, body_tol=BODY_TOL)
+    assert a_tips > agreement(tr, parts, np.zeros(3)) and a_body < a_tips / 2, (a_tips, a_body)
+    # the searches score the body only where the tips' agreement (its upper bound) could beat the best so far:
+    # the same choice as scoring every candidate
+    grid = [np.array(c) for c in itertools.product((-0.04, 0.0, 0.04), (-0.04, 0.0, 0.04), (-0.04, 0.0, 0.04))]
+    sizes = [float(np.abs(c).sum()) for c in grid]
+    scored = []
+
+    def exact(c):
+        scored.append(c)
+        return agreement(tr, parts, c, body_tol=BODY_TOL)
+
+    pruned = _best_first(grid, sizes, exact, lambda c: agreement(tr, parts, c))
+    n_pruned = len(scored)
+    full = _best_first(grid, sizes, exact)
+    assert pruned[0] == full[0] and np.array_equal(pruned[2], full[2]) and n_pruned < len(grid), (pruned, full)
+
+    found, a = fit_offset(tr, parts, body_tol=BODY_TOL)
+    assert a == pytest.approx(agreement(tr, parts, found, body_tol=BODY_TOL))
+    assert a >= agreement(tr, parts, np.zeros(3), body_tol=BODY_TOL) and a > a_body, (found, a, a_body)
+
+
+def _first_demos(ds, n: int, dst):
+    """A dataset of the first n demos of an imported one (its manifest, Unity frames included, kept)."""
+    m = json.loads((ds / "manifest.json").read_text())
+    m["demos"] = m["demos"][:n]
+    (dst / "demos").mkdir(parents=True)
+    for d in m["demos"]:
+        shutil.copy(ds / "demos" / f"{d['name']}.npz", dst / "demos")
+    (dst / "manifest.json").write_text(json.dumps(m))
+    return dst
+
+
+def test_one_fit_over_several_sets_scores_each_against_its_own_object_and_refuses_two_hands(tmp_path):
+    """`record fit-hand A B`: one hand fitted to the grasps of two real sets of different tasks (24 mugPlace and
+    24 cubeFit demos), each scored against its own object: the pooled agreement is the sets' own, weighted by
+    their demos, each set's held-out agreement is reported, and a set of another hand is one error line."""
+    for folder, task in (("mugPlace", "mug_base"), ("cubeFit", "cube_slot")):
+        import_thesis(thesis_demos() / folder, tmp_path / f"all_{task}", task, progress=False)
+    mug = _first_demos(tmp_path / "all_mug_base", 24, tmp_path / "mug")
+    cube = _first_demos(tmp_path / "all_cube_slot", 24, tmp_path / "cube")
+    run = [sys.executable, "-m", "record", "fit-hand", str(mug), str(cube), "--folds", "2"]
+    p = subprocess.run(run + ["--json"], cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    s = json.loads(p.stdout)
+    assert s["datasets"] == [str(mug), str(cube)] and s["tasks"] == ["mug_base", "cube_slot"], s
+    by = s["held_out_by_set"]
+    assert sum(v["grasped_demos"] for v in by.values()) == s["grasped_demos"] > 40
+    # the pooled agreement is each set's against its own object (every demo held out once: the folds' mean is
+    # the pooled one up to the folds' sizes)
+    pooled = sum(v["agreement_after"] * v["grasped_demos"] for v in by.values()) / s["grasped_demos"]
+    assert pooled == pytest.approx(s["agreement_after"], abs=1e-3), (pooled, s["agreement_after"])
+    for path, task in ((mug, "mug_base"), (cube, "cube_slot")):
+        tr = wrist_tracks(str(path), body=True)
+        parts = make_scene(task, "skeletal").task.object_parts
+        own = agreement(tr, parts, np.asarray(s["offset"]), body_tol=s["body_tol"])
+        assert by[str(path)]["agreement_after"] == pytest.approx(own, abs=1e-4), (task, own, by[str(path)])
+        assert by[str(path)]["agreement_before"] == pytest.approx(
+            agreement(tr, parts, np.zeros(3), body_tol=s["body_tol"]), abs=1e-4
+        )
+    assert "cube_slot (" in format_fit_hand(s) and "mug_base + cube_slot" in format_fit_hand(s)
+
+    vizzy = tmp_path / "vizzy"
+    import_thesis(thesis_demos() / "Vizzy" / "hammer", vizzy, "hammer_shelf", hand="vizzy", progress=False)
+    p = subprocess.run(run[:4] + [str(mug), str(vizzy)], cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr[-2000:]
+    assert str(vizzy) in p.stderr and "one fit is of one hand" in p.stderr, p.stderr
