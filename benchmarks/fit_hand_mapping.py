@@ -108,6 +108,7 @@ def joint(a: argparse.Namespace, py: list[str], fits: Path, sets: list[tuple[str
     else:
         print(f"fit-hand {' + '.join(n for n, _ in sets)} (one fit) ...", file=sys.stderr, flush=True)
         cmd = ["fit-hand", *(str(d) for _, d in sets), "--turn", "--mapping", "--lengths", "--body-tol", a.body_tol]
+        cmd += ["--workers", a.workers]
         fit = run(py + cmd + ["--json"], f)
     jobs = [(n, "own", d) for n, d in sets] + [(n, "held_out", held[n]) for n, _ in sets]
     with ThreadPoolExecutor(max(1, a.jobs)) as pool:
@@ -155,6 +156,7 @@ def main() -> int:
         help="fit-hand's body test (m, or off: the tips alone, as the 21st session's fits were made)",
     )
     p.add_argument("--joint", action="store_true", help="one fit over the skeletal sets, replayed on each (above)")
+    p.add_argument("--workers", default="1", help="fit-hand --workers: processes per fit (its folds side by side)")
     a = p.parse_args()
     work = Path(a.work)
     fits = Path(a.fits) if a.fits else work / "hand_fits"
@@ -175,7 +177,10 @@ def main() -> int:
             return json.loads(f.read_text())
         print(f"fit-hand {name} ...", file=sys.stderr, flush=True)
         return run(
-            py + ["fit-hand", str(data), "--turn", "--mapping", "--lengths", "--body-tol", a.body_tol, "--json"], f
+            py
+            + ["fit-hand", str(data), "--turn", "--mapping", "--lengths", "--body-tol", a.body_tol]
+            + ["--workers", a.workers, "--json"],
+            f,
         )
 
     if a.joint:

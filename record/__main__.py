@@ -211,6 +211,12 @@ def main(argv: list[str] | None = None) -> int:
         help=f"a grasp counts only where the hand's body is inside the object by at most M (m) before it (default "
         f"{BODY_TOL}); off: score the fingertips alone",
     )
+    fh.add_argument(
+        "--workers",
+        type=positive_int,
+        default=1,
+        help="processes for the k fold fits and the final one (default 1; the result does not depend on it)",
+    )
     fh.add_argument("--json", action="store_true")
     fa = sub.add_parser(
         "fit-all", help="re-run the fit evidence on the six shared thesis sets (import, report, geometry)"
@@ -288,6 +294,7 @@ def main(argv: list[str] | None = None) -> int:
             mapping=args.mapping,
             progress=True,
             body_tol=args.body_tol,
+            workers=args.workers,
         )
         _print(s, args.json, format_fit_hand(s))
         return 0

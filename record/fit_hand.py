@@ -524,6 +524,42 @@ def fit_tracks(
     return HandFit(off, t, m, sc, a, body_tol)
 
 
+# What the fit jobs of one fit_hand call share (tracks, scene, parts, stages, body_tol, progress): set before the
+# worker processes fork, so that they inherit it instead of unpickling 25k rows of tracks per job.
+_JOB_STATE: tuple[Any, ...] | None = None
+
+
+def _say_for(label: str, progress: bool) -> Callable[[str], None]:
+    if not progress:
+        return lambda _: None
+    return lambda msg: print(f"fit-hand {label}: {msg}", file=sys.stderr, flush=True)
+
+
+def _fit_job(job: tuple[np.ndarray | None, str]) -> HandFit:
+    """One of fit_hand's fits: on the demos `train` (None: all of them), its progress labelled `label`."""
+    assert _JOB_STATE is not None
+    tr, scene, parts, turn, mapping, lengths, body_tol, progress = _JOB_STATE
+    train, label = job
+    sub = tr if train is None else tr.subset(train)
+    return fit_tracks(sub, scene, parts, turn, mapping, lengths, _say_for(label, progress), body_tol)
+
+
+def _run_fits(jobs: list[tuple[np.ndarray | None, str]], state: tuple[Any, ...], workers: int) -> list[HandFit]:
+    """The fits of `jobs`, in order: in this process, or in `workers` forked ones (POSIX; each fit is a pure
+    function of its rows, so the results are the same either way)."""
+    global _JOB_STATE
+    _JOB_STATE = state
+    try:
+        if workers <= 1 or len(jobs) <= 1:
+            return [_fit_job(j) for j in jobs]
+        import multiprocessing as mp
+
+        with mp.get_context("fork").Pool(min(workers, len(jobs))) as pool:
+            return pool.map(_fit_job, jobs, chunksize=1)
+    finally:
+        _JOB_STATE = None
+
+
 def fit_hand(
     path: str | list[str],
     folds: int = 5,
@@ -534,12 +570,14 @@ def fit_hand(
     mapping: bool = False,
     progress: bool = False,
     body_tol: float | None = BODY_TOL,
+    workers: int = 1,
 ) -> dict[str, Any]:
     """The wrist offset of the dataset's hand (or `hand`), and with `turn`, `mapping` and `lengths` the hand's
     turn on the wrist, each finger's channel gain and offset and each finger's length scale; k-fold held-out
     agreement after each stage, and the final fit on all demos. A grasp counts only where the hand's body is
     not inside the object deeper than `body_tol` before it (fit_geometry's test; None: the tips alone).
-    `progress` reports each fold's stages on stderr (a fit with the mapping takes minutes).
+    `progress` reports each fold's stages on stderr (a fit with the mapping takes minutes). `workers` > 1 runs the
+    k fold fits and the final one in that many processes: the same result (each fit is deterministic), sooner.
 
     Several datasets (`path` a list) are fitted as one: one hand to every set's grasps, each against its own
     task's object; the folds split the pooled demos, and the held-out agreement is reported per set too
@@ -564,17 +602,10 @@ def fit_hand(
     stages = [s for s, on in zip(STAGES, (True, turn, mapping, lengths)) if on]
     per_fold = []
 
-    def say_for(label: str) -> Callable[[str], None]:
-        return (
-            (lambda msg: print(f"fit-hand {label}: {msg}", file=sys.stderr, flush=True))
-            if progress
-            else (lambda _: None)
-        )
-
-    for k, train, test in kfold_splits(n, folds, seed, where=f"{' + '.join(paths)}: "):
-        fit = fit_tracks(
-            tr.subset(train), scene, parts, turn, mapping, lengths, say_for(f"fold {k + 1}/{folds}"), body_tol
-        )
+    splits = list(kfold_splits(n, folds, seed, where=f"{' + '.join(paths)}: "))
+    jobs = [(train, f"fold {k + 1}/{folds}") for k, train, _ in splits] + [(None, "all demos")]
+    fits = _run_fits(jobs, (tr, scene, parts, turn, mapping, lengths, body_tol, progress), workers)
+    for (k, _, test), fit in zip(splits, fits):
         held = tr.subset(test)
         by_stage = {s: round(fit.agreement(held, scene, parts, s), 4) for s in stages}
         held_ok["before"][test] = consistent(held, parts, np.zeros(3), body_tol=body_tol)
@@ -598,7 +629,7 @@ def fit_hand(
             per_fold[-1].update(
                 lengths=[round(float(v), 2) for v in fit.lengths], held_out_offset_only=by_stage["offset"]
             )
-    fit = fit_tracks(tr, scene, parts, turn, mapping, lengths, say_for("all demos"), body_tol)
+    fit = fits[-1]
     offs = np.array([f["offset"] for f in per_fold])
     extra: dict[str, Any] = {}
     if multi:

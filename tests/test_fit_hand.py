@@ -346,6 +346,10 @@ def test_one_fit_over_several_sets_scores_each_against_its_own_object_and_refuse
             agreement(tr, parts, np.zeros(3), body_tol=s["body_tol"]), abs=1e-4
         )
     assert "cube_slot (" in format_fit_hand(s) and "mug_base + cube_slot" in format_fit_hand(s)
+    # the folds and the final fit in three processes: the same fit, number for number
+    p = subprocess.run(run + ["--workers", "3", "--json"], cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert json.loads(p.stdout) == s
 
     vizzy = tmp_path / "vizzy"
     import_thesis(thesis_demos() / "Vizzy" / "hammer", vizzy, "hammer_shelf", hand="vizzy", progress=False)
