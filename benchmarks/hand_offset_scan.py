@@ -12,7 +12,8 @@ Each candidate, an offset of the whole hand in the wrist's frame on the grid {-s
 hand (`hands.fitted`, as a fit's offset), is one free replay of every demo of the set (`hand_scan.replay_with_hand`,
 in a process of its own). Each fold is scored with the candidate that succeeds most on the other folds (ties: the
 smaller offset); the candidate chosen on every demo is then replayed on the no-haptics set, which no candidate
-was chosen on. The sets are benchmarks/replay_thesis.py's imports (<work>/tasks/<name>, <work>/held_out/<name>).
+was chosen on. Each set's choice is also written as a fit file (<out stem>_<set>.json, for `record replay
+--hand-fit`). The sets are benchmarks/replay_thesis.py's imports (<work>/tasks/<name>, <work>/held_out/<name>).
 """
 
 from __future__ import annotations
@@ -132,6 +133,9 @@ def main() -> int:
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=1) + "\n")
+    for n in names:  # each set's choice as a fit file: `record replay DATA --hand-fit <out stem>_<set>.json`
+        f = out.with_name(f"{out.stem}_{n}.json")
+        f.write_text(json.dumps(dict(hand=by_set[n][0]["hand"], offset=res["sets"][n]["best"]["offset"])) + "\n")
     return 0
 
 
