@@ -49,8 +49,15 @@ def replay_offset(data: str, offset: tuple[float, float, float]) -> dict:
 
 
 def child(data: str, offset: tuple[float, float, float], keep: Path) -> dict:
-    """The replay in a process of its own, kept in `keep` (a run cut off resumes from what it kept)."""
-    f = keep / f"{Path(data).parent.name}_{Path(data).name}_{'_'.join(f'{v:+.4f}' for v in offset)}.json"
+    """The replay in a process of its own, kept in `keep` (a run cut off resumes from what it kept) under the
+    table hand's digest too, so that a replay made before the table changed is not reused."""
+    import hashlib
+
+    import mjx_scenes.hands as hands
+    from record.dataset import Dataset
+
+    digest = hashlib.sha1(repr(hands.HANDS[Dataset(data).manifest.hand]).encode()).hexdigest()[:8]
+    f = keep / f"{Path(data).parent.name}_{Path(data).name}_{'_'.join(f'{v:+.4f}' for v in offset)}_{digest}.json"
     if f.exists():
         return json.loads(f.read_text())
     p = subprocess.run(
@@ -101,6 +108,8 @@ def main() -> int:
         note="free replays, every demo the thesis grasped in, CPU MuJoCo; offsets (m, wrist frame) about the table's "
         "hand; held_out: each fold replayed with the offset that succeeds most on the other four",
         step=a.step,
+        per_demo_format="each run's success_per_demo / grasp_agrees_per_demo: one character per demo of the set's "
+        "`demos`, 1 = true",
         sets={},
     )
     table = json.loads((REPO / "benchmarks" / "results" / "replay_thesis.json").read_text())["held_out"]
@@ -121,8 +130,13 @@ def main() -> int:
             held_out=dict(h, chosen=[rs[i]["offset"] for i in h["chosen"]], final=best["offset"]),
             no_haptics_with_final={k: nh[k] for k in ("success", "grasp_agreement", "outcomes", "offset")},
             no_haptics_table={k: table[n]["free"][k] for k in ("success", "grasp_agreement")},
+            demos=[d[0] for d in rs[0]["per_demo"]],
             runs=[
-                {k: r[k] for k in ("offset", "success", "grasp_agreement", "outcomes", "seconds", "per_demo")}
+                {k: r[k] for k in ("offset", "success", "grasp_agreement", "outcomes", "seconds")}
+                | {
+                    "success_per_demo": "".join("01"[d[1]] for d in r["per_demo"]),
+                    "grasp_agrees_per_demo": "".join("01"[d[2]] for d in r["per_demo"]),
+                }
                 for r in rs
             ],
         )
