@@ -87,10 +87,10 @@ def hand_points_world(scene: Scene, demo: Demo, rows: Sequence[int]) -> tuple[np
     m, d = scene.model, mujoco.MjData(scene.model)
     sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{f}_tip") for f in FINGERS]
     caps, boxes = _body_geoms(scene)
-    grid = np.array([(a, b, 0.0) for a in PALM_GRID for b in PALM_GRID])
+    geoms = caps + boxes
     tips = np.full((len(rows), len(FINGERS), 3), np.inf)
-    body = np.zeros((len(rows), len(caps) * len(CAPSULE_STATIONS) + len(boxes) * len(grid), 3))
-    st = np.asarray(CAPSULE_STATIONS)[:, None]
+    gpos = np.zeros((len(rows), len(geoms), 3))
+    gmat = np.zeros((len(rows), len(geoms), 3, 3))
     for i, r in enumerate(rows):
         d.qpos[scene.hand_qpos] = np.concatenate([demo.hand_pos[r], demo.hand_quat[r]])
         d.qpos[scene.finger_qpos] = joint_targets(demo.channels[r], scene.cmap)
@@ -98,11 +98,24 @@ def hand_points_world(scene: Scene, demo: Demo, rows: Sequence[int]) -> tuple[np
         for k, s in enumerate(sites):
             if s >= 0:
                 tips[i, k] = d.site_xpos[s]
-        pts = [d.geom_xpos[g] + st * (d.geom_xmat[g].reshape(3, 3)[:, 2] * m.geom_size[g][1]) for g in caps]
-        pts += [d.geom_xpos[g] + (grid * m.geom_size[g]) @ d.geom_xmat[g].reshape(3, 3).T for g in boxes]
-        if pts:
-            body[i] = np.concatenate(pts)
-    return tips, body
+        gpos[i], gmat[i] = d.geom_xpos[geoms], d.geom_xmat[geoms].reshape(-1, 3, 3)
+    return tips, _body_points(m, caps, boxes, gpos, gmat)
+
+
+def _body_points(
+    m: mujoco.MjModel, caps: list[int], boxes: list[int], gpos: np.ndarray, gmat: np.ndarray
+) -> np.ndarray:
+    """The body sample points (rows, P, 3) from the body geoms' poses (rows, caps + boxes, 3 / 3x3): each
+    capsule's CAPSULE_STATIONS along its axis, then each palm box's PALM_GRID on its mid-plane (radii
+    `body_radii`). What hand_points_world and wrist_frame_points share."""
+    nc = len(caps)
+    st = np.asarray(CAPSULE_STATIONS)
+    half = m.geom_size[caps, 1] if caps else np.zeros(0)
+    cap_pts = gpos[:, :nc, None, :] + st[None, None, :, None] * (gmat[:, :nc, :, 2] * half[None, :, None])[:, :, None]
+    grid = np.array([(a, b, 0.0) for a in PALM_GRID for b in PALM_GRID])
+    box_local = grid[None] * m.geom_size[boxes][:, None, :] if boxes else np.zeros((0, len(grid), 3))
+    box_pts = gpos[:, nc:, None, :] + np.einsum("rgij,gkj->rgki", gmat[:, nc:], box_local)
+    return np.concatenate([cap_pts.reshape(len(gpos), -1, 3), box_pts.reshape(len(gpos), -1, 3)], axis=1)
 
 
 def finger_bases(scene: Scene) -> np.ndarray:
@@ -158,18 +171,7 @@ def wrist_frame_points(
         if geoms:
             gpos[i] = d.geom_xpos[geoms]
             gmat[i] = d.geom_xmat[geoms].reshape(-1, 3, 3)
-    if not body:
-        return out, None
-    nc = len(caps)
-    st = np.asarray(CAPSULE_STATIONS)
-    half = m.geom_size[caps, 1] if caps else np.zeros(0)
-    # a capsule's stations along its z axis: (rows, caps, stations, 3)
-    cap_pts = gpos[:, :nc, None, :] + st[None, None, :, None] * (gmat[:, :nc, :, 2] * half[None, :, None])[:, :, None]
-    grid = np.array([(a, b, 0.0) for a in PALM_GRID for b in PALM_GRID])
-    box_local = grid[None] * m.geom_size[boxes][:, None, :] if boxes else np.zeros((0, len(grid), 3))
-    box_pts = gpos[:, nc:, None, :] + np.einsum("rgij,gkj->rgki", gmat[:, nc:], box_local)
-    pts = np.concatenate([cap_pts.reshape(len(q), -1, 3), box_pts.reshape(len(q), -1, 3)], axis=1)
-    return out, pts
+    return (out, _body_points(m, caps, boxes, gpos, gmat)) if body else (out, None)
 
 
 def in_frame(points: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
