@@ -126,9 +126,22 @@ def predicted_grasp_rows(tracks: TipTracks, parts: tuple[Part, ...], margin: flo
     return first_grasp_rows(np.concatenate(tracks.tips), seg, parts, tracks.tip_radius, margin)
 
 
+def grasp_agrees(pred: np.ndarray, grasp_rows: np.ndarray) -> np.ndarray:
+    """Per demo, whether the predicted grasp lies within ±AGREEMENT_ROWS of the recorded one (fit-geometry's and
+    fit-hand's grasp test)."""
+    return (pred >= 0) & (np.abs(pred - grasp_rows) <= AGREEMENT_ROWS)
+
+
 def agreement_rate(pred: np.ndarray, grasp_rows: np.ndarray) -> float:
     """The share of demos whose predicted grasp lies within ±AGREEMENT_ROWS of the recorded one."""
-    return float(np.mean((pred >= 0) & (np.abs(pred - grasp_rows) <= AGREEMENT_ROWS))) if len(pred) else 0.0
+    return float(np.mean(grasp_agrees(pred, grasp_rows))) if len(pred) else 0.0
+
+
+def deeper_than(depth: np.ndarray, tol: float, counts: np.ndarray) -> np.ndarray:
+    """Per demo, whether any body point is inside the object deeper than `tol` at any of its rows: `depth` (rows,
+    P) the points' depths (radius - distance), the demos' rows stacked, `counts` rows each (all > 0). The body
+    test's reduction, whichever of the hand or the object a fit moves."""
+    return np.logical_or.reduceat((depth > tol).any(-1), np.r_[0, np.cumsum(counts)][:-1])
 
 
 def body_inside(tracks: TipTracks, parts: tuple[Part, ...], before: np.ndarray, tol: float) -> np.ndarray:
@@ -140,9 +153,7 @@ def body_inside(tracks: TipTracks, parts: tuple[Part, ...], before: np.ndarray, 
         return out
     pts = np.concatenate([tracks.body[i][: before[i]] for i in idx])
     depth = tracks.body_radius - np.min([part_distance(pts, p) for p in parts], axis=0)
-    deep = (depth > tol).any(-1)
-    seg = np.r_[0, np.cumsum(before[idx])]
-    out[idx] = np.logical_or.reduceat(deep, seg[:-1])
+    out[idx] = deeper_than(depth, tol, before[idx])
     return out
 
 
@@ -150,7 +161,7 @@ def consistent(tracks: TipTracks, parts: tuple[Part, ...], body_tol: float | Non
     """Per demo: the predicted grasp within ±AGREEMENT_ROWS of the recorded one and, unless body_tol is None,
     our hand's body not inside the object deeper than body_tol before it."""
     pred = predicted_grasp_rows(tracks, parts)
-    ok = (pred >= 0) & (np.abs(pred - tracks.grasp_rows) <= AGREEMENT_ROWS)
+    ok = grasp_agrees(pred, tracks.grasp_rows)
     if body_tol is None or not ok.any():
         return ok
     return ok & ~body_inside(tracks, parts, np.where(ok, pred, 0), body_tol)

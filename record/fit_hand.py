@@ -43,7 +43,15 @@ from mjx_scenes.scene import make_scene
 from mjx_scenes.tasks import Part
 
 from .dataset import Dataset, DatasetError
-from .fit_geometry import AGREEMENT_ROWS, BODY_TOL, first_touch_rows, kfold_splits, part_distance
+from .fit_geometry import (
+    AGREEMENT_ROWS,
+    BODY_TOL,
+    deeper_than,
+    first_touch_rows,
+    grasp_agrees,
+    kfold_splits,
+    part_distance,
+)
 from .hand_tips import body_fingers, body_radii, finger_bases, scaled_about, wrist_frame_points
 
 COARSE = np.arange(-0.08, 0.0801, 0.02)  # m, per axis of the wrist frame
@@ -277,9 +285,7 @@ def body_inside(
         return out
     rows = np.concatenate([np.arange(tr.seg[i], tr.seg[i] + before[i]) for i in idx])
     pts = _placed(tr, tr.scaled_body(rows, lengths), rows, offset, turn)
-    depth = tr.body_radius - _distance(tr, pts, rows, parts)
-    deep = (depth > tol).any(-1)
-    out[idx] = np.logical_or.reduceat(deep, np.r_[0, np.cumsum(before[idx])][:-1])
+    out[idx] = deeper_than(tr.body_radius - _distance(tr, pts, rows, parts), tol, before[idx])
     return out
 
 
@@ -294,7 +300,7 @@ def consistent(
     """Per demo: the predicted grasp within ±AGREEMENT_ROWS of the recorded one and, unless body_tol is None
     (or the tracks carry no body), the hand's body not inside the object deeper than body_tol before it."""
     pred = predicted_rows(tr, parts, offset, lengths, turn)
-    ok = (pred >= 0) & (np.abs(pred - tr.grasp_rows) <= AGREEMENT_ROWS)
+    ok = grasp_agrees(pred, tr.grasp_rows)
     if body_tol is None or tr.body is None or not ok.any():
         return ok
     return ok & ~body_inside(tr, parts, np.where(ok, pred, 0), body_tol, offset, lengths, turn)
