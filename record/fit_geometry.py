@@ -132,11 +132,6 @@ def grasp_agrees(pred: np.ndarray, grasp_rows: np.ndarray) -> np.ndarray:
     return (pred >= 0) & (np.abs(pred - grasp_rows) <= AGREEMENT_ROWS)
 
 
-def agreement_rate(pred: np.ndarray, grasp_rows: np.ndarray) -> float:
-    """The share of demos whose predicted grasp lies within ±AGREEMENT_ROWS of the recorded one."""
-    return float(np.mean(grasp_agrees(pred, grasp_rows))) if len(pred) else 0.0
-
-
 def deeper_than(depth: np.ndarray, tol: float, counts: np.ndarray) -> np.ndarray:
     """Per demo, whether any body point is inside the object deeper than `tol` at any of its rows: `depth` (rows,
     P) the points' depths (radius - distance), the demos' rows stacked, `counts` rows each (all > 0). The body
