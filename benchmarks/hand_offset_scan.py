@@ -34,6 +34,8 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 from hand_scan import held_out, replay_with_hand  # noqa: E402
 
+from mjx_scenes.hands import HANDS, hand_digest  # noqa: E402
+
 
 def candidates(step: float) -> list[tuple[float, float, float]]:
     """The grid {-step, 0, step}^3, smallest offsets first (so that a tie goes to the one nearer the table's)."""
@@ -51,12 +53,10 @@ def replay_offset(data: str, offset: tuple[float, float, float]) -> dict:
 def child(data: str, offset: tuple[float, float, float], keep: Path) -> dict:
     """The replay in a process of its own, kept in `keep` (a run cut off resumes from what it kept) under the
     table hand's digest too, so that a replay made before the table changed is not reused."""
-    import hashlib
-
     import mjx_scenes.hands as hands
     from record.dataset import Dataset
 
-    digest = hashlib.sha1(repr(hands.HANDS[Dataset(data).manifest.hand]).encode()).hexdigest()[:8]
+    digest = hands.hand_digest(hands.HANDS[Dataset(data).manifest.hand])
     f = keep / f"{Path(data).parent.name}_{Path(data).name}_{'_'.join(f'{v:+.4f}' for v in offset)}_{digest}.json"
     if f.exists():
         return json.loads(f.read_text())
@@ -149,7 +149,11 @@ def main() -> int:
     out.write_text(json.dumps(res, indent=1) + "\n")
     for n in names:  # each set's choice as a fit file: `record replay DATA --hand-fit <out stem>_<set>.json`
         f = out.with_name(f"{out.stem}_{n}.json")
-        f.write_text(json.dumps(dict(hand=by_set[n][0]["hand"], offset=res["sets"][n]["best"]["offset"])) + "\n")
+        hand = by_set[n][0]["hand"]
+        f.write_text(
+            json.dumps(dict(hand=hand, fitted_from=hand_digest(HANDS[hand]), offset=res["sets"][n]["best"]["offset"]))
+            + "\n"
+        )
     return 0
 
 

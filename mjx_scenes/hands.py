@@ -200,7 +200,9 @@ def _u(p: tuple[float, float, float]) -> tuple[float, float, float]:
     return tuple(float(v) for v in unity_pos_to_mujoco(np.asarray(p, dtype=float)))
 
 
-def _skeletal() -> HandSpec:
+def skeletal_rig() -> HandSpec:
+    """The thesis rig as §3.3 and §2.6 have it, before the 23rd session's offset on the wrist
+    (SKELETAL_WRIST_OFFSET)."""
     # §3.3: base offsets in hand_r, proximal / middle lengths, distal -> tip offsets (Unity).
     table = {
         "thumb": ((0.04762, -0.02375, 0.02538), 0.0387, 0.04062, (0.03, -0.005, 0.0)),
@@ -367,6 +369,16 @@ def turned(hand: HandSpec, quat: tuple[float, float, float, float]) -> HandSpec:
         palm_pos=tuple(float(v) for v in quat_rotate(q, np.asarray(hand.palm_pos))),
         palm_quat=tuple(float(v) for v in quat_mul(q, np.asarray(hand.palm_quat))),
     )
+
+
+# Fitted by physics in the loop (22nd session, benchmarks/hand_offset_scan.py; adopted into the table in the 23rd):
+# the whole rig 1 cm towards the wrist (-x) and 1 cm towards the back of the hand (+z, away from the palm), the
+# offset on the grid {-1, 0, 1}^3 cm whose free replays succeed most over the six haptics sets (1,200 demos,
+# every one of the five folds chose it; held out 52.9 -> 61.4 %). The kinematic fits (record fit-hand, body test
+# on or off) place the tips where the human's were yet lose the object pushed before the grasp; this placement
+# pushes it less. Free success on the no-haptics sets, which chose nothing: mean 48.7 -> 62.2 %
+# (benchmarks/results/hand_offset_scan.json, shared_offset_on_every_set; replay_thesis.json is on this hand).
+SKELETAL_WRIST_OFFSET = (-0.01, 0.0, 0.01)
 
 
 # Fitted (record fit-hand on the 100 iCub/hammer demos, 5-fold): the iCub prefab's palm sits 0.13 m
@@ -538,6 +550,14 @@ def fitted(
     return on_wrist(h, offset) if any(offset) else h
 
 
+def hand_digest(hand: HandSpec) -> str:
+    """A short digest of everything the hand is made of: a fit (`record fit-hand`) records the one of the hand it
+    started from, so that a fit of an earlier table entry is refused rather than applied on top of a newer one."""
+    import hashlib
+
+    return hashlib.sha1(repr(hand).encode()).hexdigest()[:8]
+
+
 def register_hand(hand: HandSpec) -> str:
     """Add a hand built in this process (a fit, a scan's candidate) to the table under its own name, so that
     scenes can be made of it; the same spec twice is one entry, another spec under a taken name an error."""
@@ -549,7 +569,7 @@ def register_hand(hand: HandSpec) -> str:
 
 
 HANDS: dict[str, HandSpec] = {
-    "skeletal": _skeletal(),
+    "skeletal": on_wrist(skeletal_rig(), SKELETAL_WRIST_OFFSET),
     "icub": fitted(icub_rig(), **ICUB_FIT),
     "vizzy": fitted(vizzy_rig(), **VIZZY_FIT),
 }
@@ -578,5 +598,6 @@ __all__ = [
     "recorded_channels",
     "HANDS",
     "HAND_NAMES",
+    "hand_digest",
     "get_hand",
 ]

@@ -38,7 +38,7 @@ from typing import Any, Callable
 import numpy as np
 
 from mjx_scenes.frames import quat_conj, quat_mul, quat_rotate
-from mjx_scenes.hands import channel_map, turn_quat, with_closure_map
+from mjx_scenes.hands import channel_map, hand_digest, turn_quat, with_closure_map
 from mjx_scenes.scene import make_scene
 from mjx_scenes.tasks import Part
 
@@ -692,6 +692,7 @@ def fit_hand(
         dataset=" + ".join(str(p) for p in paths),
         task=" + ".join(s.task.name for s in scenes),
         hand=scene.hand.name,
+        fitted_from=hand_digest(scene.hand),
         grasped_demos=n,
         folds=folds,
         seed=seed,
@@ -719,7 +720,7 @@ def hand_from_fit(path: str, hand: str) -> str:
     import hashlib
     import json
 
-    from mjx_scenes.hands import fitted, get_hand, register_hand
+    from mjx_scenes.hands import fitted, get_hand, hand_digest, register_hand
 
     try:
         r = json.loads(Path(path).read_text())
@@ -729,6 +730,12 @@ def hand_from_fit(path: str, hand: str) -> str:
         raise DatasetError(f"{path}: not a fit-hand result (no 'hand' and 'offset'; write one with fit-hand --json)")
     if r["hand"] != hand:
         raise DatasetError(f"{path}: a fit of the {r['hand']} hand, and this dataset's hand is {hand}")
+    base = get_hand(hand)
+    if r.get("fitted_from") not in (None, hand_digest(base)):
+        raise DatasetError(
+            f"{path}: a fit of an earlier {hand} hand (digest {r['fitted_from']}; the table's is now "
+            f"{hand_digest(base)}), which would be applied on top of the new one: fit it again with record fit-hand"
+        )
     try:
         vals = {k: tuple(float(v) for v in r[k]) for k in FIT_KEYS if r.get(k) is not None}
         sizes = dict(offset=3, turn_deg=3, gains=5, closure_offsets=5, lengths=5)
@@ -737,7 +744,7 @@ def hand_from_fit(path: str, hand: str) -> str:
         bad = ["a value that is not a list of numbers"]
     if bad:
         raise DatasetError(f"{path}: bad fit values: {', '.join(bad)}")
-    spec = fitted(get_hand(hand), **vals)
+    spec = fitted(base, **vals)
     digest = hashlib.sha1(json.dumps(vals, sort_keys=True).encode()).hexdigest()[:8]
     return register_hand(replace(spec, name=f"{hand}@fit-{digest}"))
 
