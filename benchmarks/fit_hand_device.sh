@@ -5,7 +5,7 @@
 # sets, `tar -czf` of their folders) and fits/ (fits made earlier, reused: a joint.json made here, say).
 # The sets are imported under outputs/rt_fit, as here, so that a fit's paths are the same on both machines.
 #   STAGE=sets   the per-set fits of NAMES (fit-hand --workers 4 each, side by side) and their replays
-#   STAGE=scan   benchmarks/hand_offset_scan.py on the sets SCAN names, SCAN_JOBS replays at once
+#   STAGE=scan   benchmarks/hand_offset_scan.py on the sets SCAN names, SCAN_JOBS replays at once, the grid's STEP (m)
 #   STAGE=joint  the joint fit's replays on the six haptics sets and their no-haptics sets (the fit carried in
 #                fits/joint.json, or made here with --workers 6 if it fits in the call); with SCAN (set names),
 #                benchmarks/hand_offset_scan.py on those sets beside it
@@ -29,7 +29,7 @@ if [ "${STAGE:-sets}" = sets ]; then
   $B --names $NAMES --workers 4 --jobs 8 --out $W/per_set.json > $L/per_set.log 2>&1
 elif [ "$STAGE" = scan ]; then
   timeout $LIMIT python3 benchmarks/hand_offset_scan.py --names $SCAN --work $W --jobs ${SCAN_JOBS:-15} \
-    --out $W/hand_offset_scan.json > $L/scan.log 2>&1
+    --step ${STEP:-0.01} --out $W/hand_offset_scan.json > $L/scan.log 2>&1
 else
   $B --names $TASKS --joint --workers 6 --jobs ${JOBS:-4} --out $W/joint_replays.json > $L/joint.log 2>&1 &
   [ -z "$SCAN" ] || timeout $LIMIT python3 benchmarks/hand_offset_scan.py --names $SCAN --work $W --jobs ${SCAN_JOBS:-11} \

@@ -64,9 +64,11 @@ class TipTracks:
         )
 
 
-def tip_tracks(path: str) -> TipTracks:
+def tip_tracks(path: str, hand: str | None = None) -> TipTracks:
+    """The fingertips and body points of every grasped demo up to its grasp row, in the spawned object's frame,
+    placed by the dataset's hand or by `hand` (a table name: an earlier hand a fit was made against, say)."""
     ds = Dataset(path)
-    scene = make_scene(ds.manifest.task, ds.manifest.hand)
+    scene = make_scene(ds.manifest.task, hand or ds.manifest.hand)
     tips, body, rows = [], [], []
     for demo in ds:
         g = demo.grasp_row - 1

@@ -7,8 +7,11 @@ import json
 import subprocess
 import sys
 
+from dataclasses import replace
+
 import numpy as np
 
+from mjx_scenes import hands
 from mjx_scenes.scene import make_scene
 from mjx_scenes.tasks import Fit, Part
 from record.fit_geometry import BODY_TOL, Grid, TipTracks, agreement, body_inside, fit_object, held_out, tip_tracks
@@ -21,10 +24,17 @@ from .paths import REPO, thesis_demos
 TIPS_ONLY_MUG = Fit((0.05, 0.008, -0.046), 90.0, 1.5)
 
 
-def test_the_body_test_rejects_the_tips_only_mug_and_passes_the_tables(tmp_path):
+def _rig(monkeypatch) -> str:
+    """The skeletal rig as it was before the 23rd session's wrist offset, under a name of its own: the hand the
+    mug fits here (the tips-only one and the table's) were made against."""
+    monkeypatch.setitem(hands.HANDS, "skeletal_rig", replace(hands.skeletal_rig(), name="skeletal_rig"))
+    return "skeletal_rig"
+
+
+def test_the_body_test_rejects_the_tips_only_mug_and_passes_the_tables(tmp_path, monkeypatch):
     ds = tmp_path / "mug"
     import_thesis(thesis_demos() / "mugPlace", ds, "mug_base", haptic=True, progress=False)
-    tr = tip_tracks(str(ds))
+    tr = tip_tracks(str(ds), hand=_rig(monkeypatch))
     task = make_scene("mug_base").task
     assert len(tr.tips) == 200 and tr.body[0].shape[1:] == (len(tr.body_radius), 3)
     old = TIPS_ONLY_MUG.parts(task.design_parts)
@@ -41,9 +51,11 @@ def test_the_body_test_rejects_the_tips_only_mug_and_passes_the_tables(tmp_path)
     )
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout)
-    assert (
-        r["body_tol"] == BODY_TOL and r["agreement_after"] >= 0.25 and r["tip_agreement_after"] >= r["agreement_after"]
-    )
+    # the command scores the table's mug against the dataset's own hand (the table's skeletal one): as the library does
+    own = tip_tracks(str(ds))
+    assert r["body_tol"] == BODY_TOL and r["tip_agreement_after"] >= r["agreement_after"] >= 0.15
+    assert r["agreement_after"] == round(agreement(own, task.object_parts, BODY_TOL), 4)
+    assert r["tip_agreement_after"] == round(agreement(own, task.object_parts), 4)
     bad = subprocess.run(
         [sys.executable, "-m", "record", "fit-geometry", str(ds), "--body-tol", "deep"],
         cwd=REPO,
@@ -64,12 +76,12 @@ def test_body_inside_counts_only_the_rows_before_the_grasp():
     assert body_inside(tr, ball, np.array([0]), 0.01).tolist() == [False]
 
 
-def test_the_search_recovers_a_moved_mug_and_its_folds_score_demos_they_never_saw(tmp_path):
+def test_the_search_recovers_a_moved_mug_and_its_folds_score_demos_they_never_saw(tmp_path, monkeypatch):
     """The table's mug moved by 2 cm: the search (a small grid around it) finds the table's geometry again,
-    and each held-out fold is scored with the fit of the other folds."""
+    and each held-out fold is scored with the fit of the other folds (the hand the table's mug was fitted with)."""
     ds = tmp_path / "mug"
     import_thesis(thesis_demos() / "mugPlace", ds, "mug_base", haptic=True, progress=False)
-    tr = tip_tracks(str(ds)).subset(np.arange(60))
+    tr = tip_tracks(str(ds), hand=_rig(monkeypatch)).subset(np.arange(60))
     table = make_scene("mug_base").task.object_parts
     moved = Fit((0.02, 0.0, 0.0)).parts(table)
     grid = Grid(shifts=(-0.02, 0.0), yaws_deg=(0.0,), scales=(1.0,))

@@ -291,7 +291,9 @@ def test_fit_report_locates_the_cube_between_thumb_and_index(imported):
     r = fit_report(str(root / "cube_slot"))
     tips = r["tips_at_grasp_object_frame"]
     thumb, index = np.array(tips["thumb"]["median"]), np.array(tips["index"]["median"])
-    assert thumb[1] < -0.01 and index[1] > 0.01  # on opposite sides of the cube, across y
+    # across y, the thumb on the cube's -y side and the index beyond the object origin on the +y side, further apart
+    # than the cube's half width (the 23rd session's wrist offset put the index 1 cm nearer; 0.01 m before it)
+    assert thumb[1] < -0.01 and index[1] > 0.0 and index[1] - thumb[1] > 0.025
     assert np.linalg.norm(thumb - index) < 0.06  # pinching something a few cm wide
     assert r["released"] > 150 and r["never_grasped"] == 0
 
@@ -301,15 +303,17 @@ def test_fit_report_locates_the_cube_between_thumb_and_index(imported):
 # rules or the importer moved away from what made these human demonstrations work.
 SUCCEEDING = {
     "hammer_shelf": (False, ["demo_00002", "demo_00003"]),
-    "bottle_base": (False, ["demo_00003", "demo_00004"]),
+    # bottle: demo_00004 until the 23rd session's wrist offset, with which it is pushed over before the grasp
+    "bottle_base": (False, ["demo_00003", "demo_00007"]),
     # can: demo_00013 until the 15th session; with S0 following the grip up it is let go 2 rows sooner (41, not
     # 43) and still rolls after 5 s (failed_tests ["at_rest"]). demo_00008 succeeds under both references.
     "can_box": (False, ["demo_00007", "demo_00008"]),
     "knife_base": (False, ["demo_00002", "demo_00007"]),
     "mug_base": (False, ["demo_00009", "demo_00012"]),  # free since the hand-body refit (12th session)
-    # cube: demo_00010 until the 16th session; with the hand off the released cube for 0.2 s it lands on the slot's
-    # rim ("misplaced"), while demo_00019 now succeeds (21.5 % of the free cubeFit replays do, 14 % before).
-    "cube_slot": (False, ["demo_00013", "demo_00019"]),
+    # cube: demo_00010 until the 16th session; with the hand off the released cube for 0.2 s it landed on the slot's
+    # rim ("misplaced"), while demo_00019 succeeded (21.5 % of the free cubeFit replays did, 14 % before). With the
+    # 23rd session's wrist offset demo_00013 is misplaced and demo_00010 succeeds again (23 % of them).
+    "cube_slot": (False, ["demo_00010", "demo_00019"]),
 }
 
 
@@ -333,7 +337,8 @@ def test_replay_of_real_demos_reports_grasp_and_outcome(imported):
     from record.replay import replay_dataset
 
     root, _ = imported
-    s = replay_dataset(str(root / "cube_slot"), demos=[0, 10, 20], progress=False)
+    # demos 0, 10 and 20 until the 23rd session's wrist offset, with which the first six cubes are never grasped
+    s = replay_dataset(str(root / "cube_slot"), demos=[6, 10, 20], progress=False)
     assert s["demos"] == 3 and s["excluded_never_grasped_in_thesis"] == 0
     rows = s["per_demo"]
     assert sum(r["grasp_row"] >= 0 for r in rows) >= 2  # the human's pinch grasps the cube in our VE too
@@ -361,15 +366,16 @@ def test_replay_of_real_demos_reports_grasp_and_outcome(imported):
 
 
 def test_replay_counts_a_placement_without_the_grasp_apart(imported):
-    """A knife carried to its base by finger contact alone, the grasp rule never firing (11 of the 200
-    shared knife demos), is `success_without_grasp`, not a success; a grasped one is a success."""
+    """A knife carried to its base by finger contact alone, the grasp rule never firing (7 of the 200
+    shared knife demos; demo_00033 was one until the 23rd session's wrist offset), is `success_without_grasp`,
+    not a success; a grasped one is a success."""
     from record.dataset import Dataset
     from record.replay import replay_dataset
 
     root, _ = imported
     names = Dataset(root / "knife_base").names()
     s = replay_dataset(
-        str(root / "knife_base"), demos=[names.index("demo_00033"), names.index("demo_00002")], progress=False
+        str(root / "knife_base"), demos=[names.index("demo_00027"), names.index("demo_00002")], progress=False
     )
     pushed, grasped = s["per_demo"]
     assert pushed["grasp_row"] < 0 and pushed["outcome"] == "success_without_grasp"
@@ -434,15 +440,16 @@ def test_the_goal_is_judged_once_the_object_is_at_rest(imported, monkeypatch):
 
 
 def test_the_released_can_drops_clear_of_the_hand(imported):
-    """A real canDrop demo (demo_00007), grasped at its recorded row: at the release our phalanges overlap the
-    can by 14 mm with the hand at rest. With the hand's contacts on, their depenetration throws the can out of
-    its box and off the table; with the hand touching nothing for SceneConfig.release_clear_s (0.2 s, the
-    default) it drops into the box and lies there, a success."""
+    """A real canDrop demo (demo_00004; demo_00007 until the 23rd session's wrist offset, with which its can lands
+    in the box either way), grasped at its recorded row: at the release our phalanges overlap the can. With the
+    hand's contacts on, their depenetration throws the can out of its box and off the table; with the hand
+    touching nothing for SceneConfig.release_clear_s (0.2 s, the default) it drops into the box and lies there,
+    a success."""
     from record.dataset import Dataset
     from record.replay import replay_dataset
 
     root, _ = imported
-    idx = [Dataset(root / "can_box").names().index("demo_00007")]
+    idx = [Dataset(root / "can_box").names().index("demo_00004")]
     clear = replay_dataset(str(root / "can_box"), demos=idx, progress=False, grasp_at="recorded")
     kept = replay_dataset(str(root / "can_box"), demos=idx, progress=False, grasp_at="recorded", release_clear_s=0.0)
     assert clear["release_clear_s"] == 0.2 and kept["release_clear_s"] == 0.0 and clear["wrist_motion"] == "snap"
@@ -524,10 +531,11 @@ def test_replay_video_has_one_frame_per_control_step(imported, tmp_path, gl_back
 @pytest.mark.parametrize("carry", ["kinematic", "weld"])
 def test_a_held_object_rides_on_the_hand_as_in_unity_only_when_carried_kinematically(imported, carry):
     """Unity parented the grasped object to the hand as a kinematic body (thesis-system.md §2.1.2): it kept
-    its grasp pose in the hand and was let go at rest. A real bottle demo (demo_00013) replayed with the
+    its grasp pose in the hand and was let go at rest. A real bottle demo (demo_00011) replayed with the
     kinematic carry keeps the grasp relpose to the end; with the soft weld the fingers and the base turn it
-    in the hand before the release (by 9 deg on the bottle refitted in the 12th session, 0.6x as wide; by more
-    than 10 deg on the earlier, wider one: this was why bottles fell)."""
+    in the hand before the release (by 10 deg; demo_00013 until the 23rd session's wrist offset, with which it is
+    no longer released: by 9 deg on the bottle refitted in the 12th session, 0.6x as wide, and by more than 10 deg
+    on the earlier, wider one: this was why bottles fell)."""
     from mjx_scenes.builder import SceneConfig
     from mjx_scenes.control import Command
     from mjx_scenes.cpu_sim import CpuSim
@@ -536,7 +544,7 @@ def test_a_held_object_rides_on_the_hand_as_in_unity_only_when_carried_kinematic
 
     root, _ = imported
     ds = Dataset(root / "bottle_base")
-    demo = ds.load(ds.names().index("demo_00013"))
+    demo = ds.load(ds.names().index("demo_00011"))
     sim = CpuSim(make_scene("bottle_base", "skeletal", SceneConfig(carry=carry)), pin_until_grasp=True)
     sim.reset(np.asarray(demo.info["spawn_pos"]), np.asarray(demo.info["spawn_quat"]))
     worst_turn, worst_shift, speed_before_release, held_rows = 0.0, 0.0, None, 0
