@@ -32,8 +32,8 @@ from mjx_scenes.tasks import Fit, Part, lowest_z
 from .dataset import Dataset, DatasetError
 from .fit_report import fit_report
 from .hand_tips import body_radii, hand_points_world, in_frame
+from .replay import GRASP_AGREEMENT_ROWS as AGREEMENT_ROWS  # one tolerance: a replay's grasp agrees within it
 
-AGREEMENT_ROWS = 2
 # m: how deep our hand's body may be inside the object before the grasp (a capsule's radius is 8 mm). Deeper,
 # a free object is shoved away. Measured on mugPlace (free replays): 0 % success with the tips-only fit,
 # 34 % with the fit at this tolerance.

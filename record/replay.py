@@ -24,7 +24,7 @@ from mjx_scenes.success import classify_outcome, failed_tests
 
 from .dataset import PHASE_REACH, Dataset, DatasetError, Demo
 
-GRASP_AGREEMENT_ROWS = 2
+GRASP_AGREEMENT_ROWS = 2  # rows (5 Hz): a grasp within this of the recorded one agrees (the fits score the same)
 SETTLE_STEPS = 5  # control steps after the last row, hand still, before the goal is judged
 # ... and more, up to this many, while the object still moves (a can on its side rolling in its box, a knife
 # still sliding): the goal is judged at rest where it comes to rest within 5 s, not mid-roll.

@@ -584,3 +584,31 @@ def test_the_release_rule_lets_go_where_the_real_demonstrators_did(imported):
     before_end = [len(d) - 1 - r for d, r in zip(demos, peak) if r >= 0]
     assert 2 <= np.median(before_end) <= 6 and np.percentile(before_end, 90) <= 8
     assert all(a < 0 or 0 <= p <= a for a, p in zip(at_grasp, peak))  # the peak only ever lets go sooner
+
+
+def test_grasp_timing_sorts_each_replayed_demo_by_when_its_grasp_fired(imported, tmp_path):
+    """benchmarks/grasp_timing.py over real cubeFit replays (the per-demo files replay_thesis.py writes): every demo
+    the recording grasped in is never grasped, early, within the replay's ±2 rows or late, its `within` count is
+    the replay's own grasp agreement, and a folder without replays is one error line naming it."""
+    from record.replay import replay_dataset
+
+    root, _ = imported
+    (tmp_path / "tasks").mkdir()
+    runs = {}
+    for mode, kw in (("free", {}), ("pinned", {"pin_until_grasp": True})):
+        runs[mode] = replay_dataset(str(root / "cube_slot"), demos=[0, 6, 10, 20, 30], progress=False, **kw)
+        (tmp_path / "tasks" / f"cube_slot_{mode}.json").write_text(json.dumps(runs[mode]))
+    out = tmp_path / "timing.json"
+    cmd = [sys.executable, str(REPO / "benchmarks" / "grasp_timing.py"), "--work", str(tmp_path), "--sections", "tasks"]
+    r = subprocess.run(cmd + ["--out", str(out)], capture_output=True, text=True, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    got = json.loads(out.read_text())["sections"]["tasks"]["cube_slot"]
+    for mode, s in runs.items():
+        t, rows = got[mode], s["per_demo"]
+        assert t["demos"] == 5 and t["never_grasped"] + t["early"] + t["within"] + t["late"] == 5
+        assert t["within"] == sum(d["grasp_agrees"] for d in rows)
+        assert t["never_grasped"] == sum(d["grasp_row"] < 0 for d in rows)
+        lags = [d["grasp_row"] - d["recorded_grasp_row"] for d in rows if d["grasp_row"] >= 0]
+        assert t["late"] == sum(x > 2 for x in lags) and t["lag_median"] == float(np.median(lags))
+    bad = subprocess.run(cmd[:3] + [str(tmp_path / "none")], capture_output=True, text=True, cwd=REPO)
+    assert bad.returncode == 1 and "none" in bad.stderr and "Traceback" not in bad.stderr, bad.stderr
