@@ -7,9 +7,12 @@ flags, from benchmarks/replay_thesis.py's per-demo replays, written to benchmark
 Why: the issue's grasp target (within ±2 rows of the recording) is missed on every set, and the sign of the miss
 says what to fit. Early grasps (our fingertips touch before the human's did) point at the object moved into the
 hand or a hand that closes sooner; late ones (median +3 rows on the mug) at fingertips that must close further than
-the human's to touch, a smaller object or a shallower curl; never grasped ones at fingertips that miss it. Reads
-`<work>/<section>/<set>_<mode>.json` (what replay_thesis.py writes beside each imported set); a missing file is
-an error naming it, so run replay_thesis.py first.
+the human's to touch, a smaller object or a shallower curl; never grasped ones at fingertips that miss it. Beside the lag, each
+set's `tip_gaps`: where our fingertips are at the recorded grasp row, the object at its spawn pose (kinematic, as
+record fit-geometry scores it), as each tip sphere's distance to the object's surface (negative: inside), the
+thumb's and the nearest other finger's quantiles and every finger's median. Reads
+`<work>/<section>/<set>_<mode>.json` (what replay_thesis.py writes beside each imported set) and the imported set
+`<work>/<section>/<set>`; a missing file is an error naming it, so run replay_thesis.py first.
 """
 
 from __future__ import annotations
@@ -45,6 +48,30 @@ def timing(per_demo: list[dict]) -> dict:
     )
 
 
+def tip_gaps(data: str) -> dict:
+    """Each fingertip sphere's distance to the object's parts at the recorded grasp row (m, negative inside)."""
+    from mjx_scenes.hands import FINGERS
+    from mjx_scenes.scene import make_scene
+    from record.dataset import Dataset
+    from record.fit_geometry import part_distance, tip_tracks
+
+    parts = make_scene(Dataset(data).manifest.task).task.object_parts
+    tr = tip_tracks(data)
+    gaps = np.array(
+        [
+            np.min([part_distance(t[g], q) for q in parts], axis=0) - tr.tip_radius
+            for t, g in zip(tr.tips, tr.grasp_rows)
+        ]
+    )
+    mm = lambda v: [round(float(x) * 1000, 1) for x in np.percentile(v, (25, 50, 75))]  # noqa: E731
+    return dict(
+        demos=len(gaps),
+        thumb_mm_p25_50_75=mm(gaps[:, 0]),
+        nearest_other_mm_p25_50_75=mm(gaps[:, 1:].min(axis=1)),
+        median_mm=dict(zip(FINGERS, (round(float(v) * 1000, 1) for v in np.median(gaps, axis=0)))),
+    )
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--work", default=str(REPO / "outputs" / "replay_thesis"))
@@ -72,6 +99,11 @@ def main() -> int:
             return 1
         for f in files:
             name = f.name[: -len("_free.json")]
+            if not (folder / name / "manifest.json").is_file():
+                print(f"error: {folder / name}: no imported set beside its replays", file=sys.stderr)
+                return 1
+            g = tip_gaps(str(folder / name))
+            res["sections"].setdefault(section, {}).setdefault(name, {})["tip_gaps"] = g
             for mode in [m for m in a.modes.split(",") if m]:
                 path = folder / f"{name}_{mode}.json"
                 try:
@@ -85,6 +117,10 @@ def main() -> int:
                     f"{section:9} {name:13} {mode:6} {t['demos']:5d} {t['never_grasped']:5d} {t['early']:5d} "
                     f"{t['within']:6d} {t['late']:5d}  {t['lag_p10']:+.0f} / {t['lag_median']:+.0f} / {t['lag_p90']:+.0f}"
                 )
+            print(
+                f"{'':9} {'':13} tips at the recorded grasp row, mm from the object (median): thumb "
+                f"{g['thumb_mm_p25_50_75'][1]:+.1f}, nearest other {g['nearest_other_mm_p25_50_75'][1]:+.1f}"
+            )
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=1) + "\n")

@@ -589,11 +589,13 @@ def test_the_release_rule_lets_go_where_the_real_demonstrators_did(imported):
 def test_grasp_timing_sorts_each_replayed_demo_by_when_its_grasp_fired(imported, tmp_path):
     """benchmarks/grasp_timing.py over real cubeFit replays (the per-demo files replay_thesis.py writes): every demo
     the recording grasped in is never grasped, early, within the replay's ±2 rows or late, its `within` count is
-    the replay's own grasp agreement, and a folder without replays is one error line naming it."""
+    the replay's own grasp agreement, the fingertips at the recorded grasp rows are within 2 cm of the cube, and a
+    folder without replays is one error line naming it."""
     from record.replay import replay_dataset
 
     root, _ = imported
     (tmp_path / "tasks").mkdir()
+    (tmp_path / "tasks" / "cube_slot").symlink_to(root / "cube_slot")  # the imported set beside its replays
     runs = {}
     for mode, kw in (("free", {}), ("pinned", {"pin_until_grasp": True})):
         runs[mode] = replay_dataset(str(root / "cube_slot"), demos=[0, 6, 10, 20, 30], progress=False, **kw)
@@ -610,5 +612,9 @@ def test_grasp_timing_sorts_each_replayed_demo_by_when_its_grasp_fired(imported,
         assert t["never_grasped"] == sum(d["grasp_row"] < 0 for d in rows)
         lags = [d["grasp_row"] - d["recorded_grasp_row"] for d in rows if d["grasp_row"] >= 0]
         assert t["late"] == sum(x > 2 for x in lags) and t["lag_median"] == float(np.median(lags))
+    gaps = got["tip_gaps"]  # the tips at each recorded grasp row: a pinch has the thumb and a finger at the cube
+    assert gaps["demos"] == 200 and gaps["thumb_mm_p25_50_75"] == sorted(gaps["thumb_mm_p25_50_75"])
+    assert abs(gaps["thumb_mm_p25_50_75"][1]) < 20 and abs(gaps["nearest_other_mm_p25_50_75"][1]) < 20
+    assert gaps["median_mm"]["thumb"] == gaps["thumb_mm_p25_50_75"][1]
     bad = subprocess.run(cmd[:3] + [str(tmp_path / "none")], capture_output=True, text=True, cwd=REPO)
     assert bad.returncode == 1 and "none" in bad.stderr and "Traceback" not in bad.stderr, bad.stderr
