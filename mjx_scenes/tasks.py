@@ -112,6 +112,12 @@ class TaskSpec:
     notes: str = ""
     fit: Fit | None = None  # how object_parts were fitted to the thesis data (None: as designed)
     design_parts: tuple[Part, ...] = ()  # the parts as designed, before `fit` (what record fit-geometry searches from)
+    # how `apply_fit` placed the target and rested the object, kept so that another fit can be applied the same way
+    # (`refitted`: `record replay --object-fit`)
+    fit_target_xy_shift: tuple[float, float] = (0.0, 0.0)
+    fit_rest_height: float = 0.0
+    fit_turn_target: bool = False
+    design: "TaskSpec | None" = None  # the task as designed, before `fit`
 
 
 @dataclass(frozen=True)
@@ -195,7 +201,31 @@ def apply_fit(
         target_quat=tq,
         fit=fit,
         design_parts=spec.object_parts,
+        fit_target_xy_shift=(float(target_xy_shift[0]), float(target_xy_shift[1])),
+        fit_rest_height=float(rest_height),
+        fit_turn_target=bool(turn_target),
+        design=spec,
     )
+
+
+def refitted(spec: TaskSpec, fit: Fit, name: str | None = None) -> TaskSpec:
+    """The task with its object fitted again from the design by `fit` (a `record fit-geometry` result), the
+    target shift, rest height and turn as the table's fit has them: a refit checked by physics (`record replay
+    --object-fit`) before it goes into this table. A task whose object was never fitted has no design to refit."""
+    if spec.design is None:
+        raise ValueError(f"{spec.name}: its object parts were not fitted, so there is no design to refit from")
+    out = apply_fit(spec.design, fit, spec.fit_target_xy_shift, spec.fit_rest_height, spec.fit_turn_target)
+    return replace(out, name=name or spec.name)
+
+
+def register_task(task: TaskSpec) -> str:
+    """Add a task built in this process (a refit's candidate) to the table under its own name, so that scenes can
+    be made of it; the same spec twice is one entry, another spec under a taken name an error."""
+    have = TASKS.get(task.name)
+    if have is not None and have != task:
+        raise ValueError(f"a different task is already called {task.name!r}")
+    TASKS[task.name] = task
+    return task.name
 
 
 def _q(axis: tuple[float, float, float], deg: float) -> tuple[float, float, float, float]:

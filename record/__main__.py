@@ -153,6 +153,13 @@ def main(argv: list[str] | None = None) -> int:
         metavar="FIT.json",
         help="replay with the hand as a `record fit-hand --json` result fitted it (offset, turn, mapping, lengths)",
     )
+    rep.add_argument(
+        "--object-fit",
+        default=None,
+        metavar="FIT.json",
+        help="replay with the task's object as a `record fit-geometry --json` result fitted it (shift, yaw, scale "
+        "from the design; the table's target and rest height)",
+    )
     rep.add_argument("--json", action="store_true")
     fit = sub.add_parser("fit-report", help="grasp and release statistics of a dataset, for fitting the VE")
     fit.add_argument("dataset")
@@ -498,6 +505,7 @@ def _replay(args: argparse.Namespace) -> int:
         release_clear_s=args.release_clear,
         wrist_motion=args.wrist_motion,
         hand_fit=args.hand_fit,
+        object_fit=args.object_fit,
     )
     touch = f" fingertips touch within {s['touch_distance']} m," if s["touch_distance"] else ""
     lines = [
@@ -506,6 +514,7 @@ def _replay(args: argparse.Namespace) -> int:
         f"{' grasp at the recorded row,' if s['grasp_at'] == 'recorded' else ''}"
         f"{touch}"
         f"{' the hand of ' + s['hand_fit'] + ',' if s['hand_fit'] else ''}"
+        f"{' the object of ' + s['object_fit'] + ',' if s['object_fit'] else ''}"
         f" the hand off the released object for {s['release_clear_s']} s, wrist {s['wrist_motion']},"
         f" {s['excluded_never_grasped_in_thesis']} never grasped in the thesis (excluded)",
         f"grasp within ±2 rows of the recorded grasp: {100 * s['grasp_agreement']:.1f} %;"

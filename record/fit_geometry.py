@@ -21,11 +21,13 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mjx_scenes.frames import quat_conj, quat_rotate
+from mjx_scenes.hands import hand_digest
 from mjx_scenes.scene import make_scene
 from mjx_scenes.tasks import Fit, Part, lowest_z
 
@@ -312,6 +314,9 @@ def fit_geometry(
     return dict(
         dataset=str(path),
         task=ds.manifest.task,
+        hand=scene.hand.name,
+        hand_digest=hand_digest(scene.hand),  # the hand the tips were placed by: a refit is relative to it
+        searched=search,  # False: the table's geometry scored, no fit (`task_from_fit` refuses it)
         demos=len(tracks.tips),
         body_tol=body_tol,
         **{k: v for k, v in obj.items() if k != "parts"},
@@ -320,6 +325,40 @@ def fit_geometry(
         target_xy_shift=target_shift,
         validation=validation,
     )
+
+
+def task_from_fit(path: str, task: str) -> str:
+    """Register the task `task` with its object as the `record fit-geometry --json` result in `path` fitted it
+    (shift, yaw, scale from the design; the table's target and rest height, `tasks.refitted`) and return its name
+    (`<task>@fit-<digest>`): what `record replay --object-fit` replays with, a refit checked by physics before it
+    goes into the task table. A file that is not such a result, a score without a search, or a fit of another
+    task is a DatasetError naming the file."""
+    import hashlib
+    import json
+
+    from mjx_scenes.tasks import get_task, refitted, register_task
+
+    try:
+        r = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise DatasetError(f"{path}: not a readable fit-geometry result ({e})") from None
+    if not isinstance(r, dict) or not {"task", "shift", "yaw_deg", "scale"} <= set(r):
+        raise DatasetError(f"{path}: not a fit-geometry result (no task, shift, yaw_deg, scale; write one with --json)")
+    if r.get("searched") is False:
+        raise DatasetError(f"{path}: a score of the table's geometry (--no-search), not a fit")
+    if r["task"] != task:
+        raise DatasetError(f"{path}: a fit of the {r['task']} object, and this dataset's task is {task}")
+    try:
+        shift = tuple(float(v) for v in r["shift"])
+        yaw, scale = float(r["yaw_deg"]), float(r["scale"])
+        ok = len(shift) == 3 and all(np.isfinite((*shift, yaw, scale))) and scale > 0
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise DatasetError(f"{path}: bad fit values (shift: 3 numbers, yaw_deg, scale > 0)")
+    fit = Fit(shift, yaw, scale)
+    digest = hashlib.sha1(repr(fit).encode()).hexdigest()[:8]
+    return register_task(refitted(get_task(task), fit, name=f"{task}@fit-{digest}"))
 
 
 def format_fit_geometry(r: dict[str, Any]) -> str:

@@ -223,6 +223,7 @@ def replay_dataset(
     release_clear_s: float = SceneConfig.release_clear_s,
     wrist_motion: str = "snap",
     hand_fit: str | None = None,
+    object_fit: str | None = None,
 ) -> dict[str, Any]:
     """Replay demos (all by default) and summarise as the issue's replay table row.
 
@@ -239,6 +240,8 @@ def replay_dataset(
     moved continuously; SceneConfig.wrist_glide).
     hand_fit: a `record fit-hand --json` result: the dataset's hand as that fit has it (offset, turn, mapping,
     lengths; `record.fit_hand.hand_from_fit`), in place of the table's.
+    object_fit: a `record fit-geometry --json` result: the task's object as that fit has it (from the design, the
+    table's target and rest height; `record.fit_geometry.task_from_fit`), in place of the table's.
     """
     from tqdm import tqdm
 
@@ -259,8 +262,13 @@ def replay_dataset(
         from .fit_hand import hand_from_fit
 
         hand = hand_from_fit(hand_fit, ds.manifest.hand)
+    task = ds.manifest.task
+    if object_fit is not None:
+        from .fit_geometry import task_from_fit
+
+        task = task_from_fit(object_fit, ds.manifest.task)
     scene = make_scene(
-        ds.manifest.task,
+        task,
         hand,
         SceneConfig(
             control_period=ds.manifest.sample_period,
@@ -311,6 +319,8 @@ def replay_dataset(
         wrist_motion=wrist_motion,
         hand_fit=hand_fit,
         hand_model=hand,
+        object_fit=object_fit,
+        task_model=task,
         excluded_never_grasped_in_thesis=len(results) - len(counted),
         grasp_agreement=round(sum(r.grasp_agrees for r in counted) / n, 4),
         grasped=round(sum(r.grasp_row >= 0 for r in counted) / n, 4),

@@ -118,3 +118,61 @@ def test_fit_geometry_cli_refuses_one_fold_and_a_negative_seed(tmp_path):
             text=True,
         )
         assert out.returncode == 2 and key in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+def test_every_tasks_table_fit_refits_to_itself_from_its_design():
+    """`tasks.refitted` applies a fit the way the table applied its own (design, target shift, rest height, turn):
+    the table's fit gives the table's task back on all six, and another fit moves the parts and the goal with it."""
+    from mjx_scenes.tasks import TASKS, refitted
+
+    for name, t in TASKS.items():
+        assert t.design is not None and refitted(t, t.fit) == t, name
+    mug = TASKS["mug_base"]
+    moved = refitted(mug, Fit((0.038, 0.0, -0.09), 90.0, 1.375), name="mug_moved")
+    assert moved.name == "mug_moved" and moved.target_pos == mug.target_pos
+    assert moved.object_parts != mug.object_parts and moved.goal.center != mug.goal.center
+
+
+def test_replay_with_an_object_fit_replays_that_object_and_refuses_what_is_not_one(tmp_path):
+    """`record replay --object-fit FIT.json` on real mugPlace demos: a fit equal to the table's replays exactly as
+    the table does, a moved one replays another object, and a score without a search (`--no-search`), a fit of
+    another task or an unreadable file is one error line naming it."""
+    from mjx_scenes.tasks import get_task
+    from record.replay import replay_dataset
+
+    ds = tmp_path / "mug"
+    import_thesis(thesis_demos() / "mugPlace", ds, "mug_base", haptic=True, progress=False)
+    t = get_task("mug_base")
+    same, moved = tmp_path / "same.json", tmp_path / "moved.json"
+    same.write_text(json.dumps(dict(task="mug_base", shift=t.fit.shift, yaw_deg=t.fit.yaw_deg, scale=t.fit.scale)))
+    moved.write_text(json.dumps(dict(task="mug_base", shift=[0.0, 0.0, -0.09], yaw_deg=90.0, scale=1.0)))
+    demos = [0, 2, 8]
+    base = replay_dataset(str(ds), demos, progress=False)
+    a = replay_dataset(str(ds), demos, progress=False, object_fit=str(same))
+    b = replay_dataset(str(ds), demos, progress=False, object_fit=str(moved))
+    assert a["task_model"].startswith("mug_base@fit-") and a["object_fit"] == str(same)
+    assert [r["outcome"] for r in a["per_demo"]] == [r["outcome"] for r in base["per_demo"]]
+    assert [r["grasp_row"] for r in a["per_demo"]] == [r["grasp_row"] for r in base["per_demo"]]
+    assert b["task_model"] != a["task_model"]
+    assert [r["grasp_row"] for r in b["per_demo"]] != [r["grasp_row"] for r in base["per_demo"]]
+
+    score = subprocess.run(
+        [sys.executable, "-m", "record", "fit-geometry", str(ds), "--no-search", "--json"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+    )
+    assert score.returncode == 0 and json.loads(score.stdout)["searched"] is False
+    (tmp_path / "score.json").write_text(score.stdout)
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps(dict(task="cube_slot", shift=[0, 0, 0], yaw_deg=0, scale=1)))
+    (tmp_path / "junk.json").write_text("{not json")
+    for f, why in (("score.json", "--no-search"), ("other.json", "cube_slot"), ("junk.json", "not a readable")):
+        out = subprocess.run(
+            [sys.executable, "-m", "record", "replay", str(ds), "--demo", "0", "--object-fit", str(tmp_path / f)],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+        )
+        assert out.returncode == 1 and f in out.stderr and why in out.stderr, out.stderr
+        assert "Traceback" not in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
