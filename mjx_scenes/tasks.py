@@ -451,7 +451,12 @@ def _mug() -> TaskSpec:
     # knocked it away in 196 of 200 (success 0 %). Refitted with the hand-body test (12th session, BODY_TOL):
     # consistent 28 % (tips 48 %); free replays 0 -> 34.0 % (grasp ±2 rows 1.5 -> 26.5 %). The release
     # residual, (+0.010, -0.012) m, lowered that to 31.5 %: not applied.
-    return apply_fit(spec, Fit((0.06, -0.008, -0.09), 90.0, 1.3781), (0.0646, -0.0061), rest_height=0.05)
+    # Refitted to the hand with SKELETAL_WRIST_OFFSET (23rd session): `record fit-geometry` on mugPlace gives
+    # (0.038, 0.0, -0.09), yaw 90, scale 1.375 (body-consistent 21 -> 25 %), and the base is moved by where those
+    # mugs came to rest in the free mugPlace replays, (-0.013, +0.025) m off the goal (median): (0.0646, -0.0061) ->
+    # (0.0516, 0.0189). Free replays, mugPlace / mugNoHap (never chosen on): 49.5 / 59.0 % -> 57.0 / 73.0 %; the base
+    # moved alone, 52.5 / 69.0 %; the refit alone, 50.5 / 42.0 % (benchmarks/results/object_refit_new_hand.json).
+    return apply_fit(spec, Fit((0.038, 0.0, -0.09), 90.0, 1.375), (0.0516, 0.0189), rest_height=0.05)
 
 
 # The 12th session's refits (bottle, mug, cube) come from its exploratory search with the hand-body test (the

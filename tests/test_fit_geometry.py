@@ -26,7 +26,7 @@ TIPS_ONLY_MUG = Fit((0.05, 0.008, -0.046), 90.0, 1.5)
 
 def _rig(monkeypatch) -> str:
     """The skeletal rig as it was before the 23rd session's wrist offset, under a name of its own: the hand the
-    mug fits here (the tips-only one and the table's) were made against."""
+    tips-only mug fit was made against (the table's mug has been fitted against the table's hand since then)."""
     monkeypatch.setitem(hands.HANDS, "skeletal_rig", replace(hands.skeletal_rig(), name="skeletal_rig"))
     return "skeletal_rig"
 
@@ -40,8 +40,9 @@ def test_the_body_test_rejects_the_tips_only_mug_and_passes_the_tables(tmp_path,
     old = TIPS_ONLY_MUG.parts(task.design_parts)
     assert agreement(tr, old) >= 0.75  # the fingertips alone are content
     assert agreement(tr, old, BODY_TOL) <= 0.02  # but the hand is inside that mug before the grasp
-    assert agreement(tr, task.object_parts, BODY_TOL) >= 0.25
-    assert agreement(tr, task.object_parts, BODY_TOL) <= agreement(tr, task.object_parts)
+    own = tip_tracks(str(ds))  # the table's mug, fitted against the table's hand: it passes the body test
+    assert agreement(own, task.object_parts, BODY_TOL) >= 0.25
+    assert agreement(own, task.object_parts, BODY_TOL) <= agreement(own, task.object_parts)
 
     out = subprocess.run(
         [sys.executable, "-m", "record", "fit-geometry", str(ds), "--no-search", "--json"],
@@ -52,8 +53,7 @@ def test_the_body_test_rejects_the_tips_only_mug_and_passes_the_tables(tmp_path,
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout)
     # the command scores the table's mug against the dataset's own hand (the table's skeletal one): as the library does
-    own = tip_tracks(str(ds))
-    assert r["body_tol"] == BODY_TOL and r["tip_agreement_after"] >= r["agreement_after"] >= 0.15
+    assert r["body_tol"] == BODY_TOL and r["tip_agreement_after"] >= r["agreement_after"] >= 0.25
     assert r["agreement_after"] == round(agreement(own, task.object_parts, BODY_TOL), 4)
     assert r["tip_agreement_after"] == round(agreement(own, task.object_parts), 4)
     bad = subprocess.run(
@@ -76,12 +76,12 @@ def test_body_inside_counts_only_the_rows_before_the_grasp():
     assert body_inside(tr, ball, np.array([0]), 0.01).tolist() == [False]
 
 
-def test_the_search_recovers_a_moved_mug_and_its_folds_score_demos_they_never_saw(tmp_path, monkeypatch):
+def test_the_search_recovers_a_moved_mug_and_its_folds_score_demos_they_never_saw(tmp_path):
     """The table's mug moved by 2 cm: the search (a small grid around it) finds the table's geometry again,
-    and each held-out fold is scored with the fit of the other folds (the hand the table's mug was fitted with)."""
+    and each held-out fold is scored with the fit of the other folds."""
     ds = tmp_path / "mug"
     import_thesis(thesis_demos() / "mugPlace", ds, "mug_base", haptic=True, progress=False)
-    tr = tip_tracks(str(ds), hand=_rig(monkeypatch)).subset(np.arange(60))
+    tr = tip_tracks(str(ds))  # the whole set the table's mug was fitted on (on its first 60 demos the best is 1 cm off)
     table = make_scene("mug_base").task.object_parts
     moved = Fit((0.02, 0.0, 0.0)).parts(table)
     grid = Grid(shifts=(-0.02, 0.0), yaws_deg=(0.0,), scales=(1.0,))
@@ -89,7 +89,7 @@ def test_the_search_recovers_a_moved_mug_and_its_folds_score_demos_they_never_sa
     assert r["agreement_after"] > r["agreement_before"] and r["agreement_after"] >= agreement(tr, table, BODY_TOL)
     np.testing.assert_allclose(r["shift"], (-0.02, 0.0, 0.0), atol=0.0051)  # the fine stage steps by 5 mm
     folds = held_out(tr, moved, table, BODY_TOL, 2, grid=grid)
-    assert sorted(f["demos"] for f in folds) == [30, 30]
+    assert sorted(f["demos"] for f in folds) == [100, 100]
     assert all(f["held_out_fit"] >= f["held_out_design"] for f in folds), folds
 
 
@@ -128,7 +128,7 @@ def test_every_tasks_table_fit_refits_to_itself_from_its_design():
     for name, t in TASKS.items():
         assert t.design is not None and refitted(t, t.fit) == t, name
     mug = TASKS["mug_base"]
-    moved = refitted(mug, Fit((0.038, 0.0, -0.09), 90.0, 1.375), name="mug_moved")
+    moved = refitted(mug, Fit((0.06, -0.008, -0.09), 90.0, 1.3781), name="mug_moved")
     assert moved.name == "mug_moved" and moved.target_pos == mug.target_pos
     assert moved.object_parts != mug.object_parts and moved.goal.center != mug.goal.center
 
