@@ -53,16 +53,11 @@ def tip_gaps(data: str) -> dict:
     from mjx_scenes.hands import FINGERS
     from mjx_scenes.scene import make_scene
     from record.dataset import Dataset
-    from record.fit_geometry import part_distance, tip_tracks
+    from record.fit_geometry import object_distance, tip_tracks
 
     parts = make_scene(Dataset(data).manifest.task).task.object_parts
     tr = tip_tracks(data)
-    gaps = np.array(
-        [
-            np.min([part_distance(t[g], q) for q in parts], axis=0) - tr.tip_radius
-            for t, g in zip(tr.tips, tr.grasp_rows)
-        ]
-    )
+    gaps = np.array([object_distance(t[g], parts) - tr.tip_radius for t, g in zip(tr.tips, tr.grasp_rows)])
     mm = lambda v: [round(float(x) * 1000, 1) for x in np.percentile(v, (25, 50, 75))]  # noqa: E731
     return dict(
         demos=len(gaps),
@@ -103,7 +98,7 @@ def main() -> int:
                 print(f"error: {folder / name}: no imported set beside its replays", file=sys.stderr)
                 return 1
             g = tip_gaps(str(folder / name))
-            res["sections"].setdefault(section, {}).setdefault(name, {})["tip_gaps"] = g
+            entry = res["sections"].setdefault(section, {})[name] = {"tip_gaps": g}
             for mode in [m for m in a.modes.split(",") if m]:
                 path = folder / f"{name}_{mode}.json"
                 try:
@@ -111,8 +106,7 @@ def main() -> int:
                 except (OSError, ValueError, KeyError) as e:
                     print(f"error: {path}: not a replay_thesis.py per-demo replay ({e})", file=sys.stderr)
                     return 1
-                t = timing(per)
-                res["sections"].setdefault(section, {}).setdefault(name, {})[mode] = t
+                t = entry[mode] = timing(per)
                 print(
                     f"{section:9} {name:13} {mode:6} {t['demos']:5d} {t['never_grasped']:5d} {t['early']:5d} "
                     f"{t['within']:6d} {t['late']:5d}  {t['lag_p10']:+.0f} / {t['lag_median']:+.0f} / {t['lag_p90']:+.0f}"

@@ -53,10 +53,9 @@ def replay_offset(data: str, offset: tuple[float, float, float]) -> dict:
 def child(data: str, offset: tuple[float, float, float], keep: Path) -> dict:
     """The replay in a process of its own, kept in `keep` (a run cut off resumes from what it kept) under the
     table hand's digest too, so that a replay made before the table changed is not reused."""
-    import mjx_scenes.hands as hands
     from record.dataset import Dataset
 
-    digest = hands.hand_digest(hands.HANDS[Dataset(data).manifest.hand])
+    digest = hand_digest(HANDS[Dataset(data).manifest.hand])
     f = keep / f"{Path(data).parent.name}_{Path(data).name}_{'_'.join(f'{v:+.4f}' for v in offset)}_{digest}.json"
     if f.exists():
         return json.loads(f.read_text())

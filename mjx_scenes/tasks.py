@@ -111,13 +111,17 @@ class TaskSpec:
     object_friction: float = 1.0
     notes: str = ""
     fit: Fit | None = None  # how object_parts were fitted to the thesis data (None: as designed)
-    design_parts: tuple[Part, ...] = ()  # the parts as designed, before `fit` (what record fit-geometry searches from)
-    # how `apply_fit` placed the target and rested the object, kept so that another fit can be applied the same way
-    # (`refitted`: `record replay --object-fit`)
+    # the task as designed, before `fit`, and how `apply_fit` placed its target and rested its object: kept so that
+    # another fit can be applied the same way (`refitted`: `record replay --object-fit`)
+    design: "TaskSpec | None" = None
     fit_target_xy_shift: tuple[float, float] = (0.0, 0.0)
     fit_rest_height: float = 0.0
     fit_turn_target: bool = False
-    design: "TaskSpec | None" = None  # the task as designed, before `fit`
+
+    @property
+    def design_parts(self) -> tuple[Part, ...]:
+        """The parts as designed, before `fit` (what record fit-geometry searches from); () if never fitted."""
+        return self.design.object_parts if self.design is not None else ()
 
 
 @dataclass(frozen=True)
@@ -200,7 +204,6 @@ def apply_fit(
         target_pos=tgt,
         target_quat=tq,
         fit=fit,
-        design_parts=spec.object_parts,
         fit_target_xy_shift=(float(target_xy_shift[0]), float(target_xy_shift[1])),
         fit_rest_height=float(rest_height),
         fit_turn_target=bool(turn_target),

@@ -101,13 +101,18 @@ def part_distance(points: np.ndarray, part: Part) -> np.ndarray:
     raise ValueError(f"unknown part kind {part.kind!r}")
 
 
+def object_distance(points: np.ndarray, parts: tuple[Part, ...]) -> np.ndarray:
+    """Signed distance from points (..., 3) in the object frame to the nearest of the object's parts."""
+    return np.min([part_distance(points, p) for p in parts], axis=0)
+
+
 def first_grasp_rows(
     points: np.ndarray, seg: np.ndarray, parts: tuple[Part, ...], tip_radius: float, margin: float = 0.0
 ) -> np.ndarray:
     """The grasp rule on kinematic tips: per demo, the first row where the thumb and another tip touch
     the parts (-1: never). points: every demo's rows stacked (rows, 5, 3), object frame; seg: the demos'
     row offsets (n + 1)."""
-    return first_touch_rows(np.min([part_distance(points, p) for p in parts], axis=0), seg, tip_radius, margin)
+    return first_touch_rows(object_distance(points, parts), seg, tip_radius, margin)
 
 
 def first_touch_rows(dist: np.ndarray, seg: np.ndarray, tip_radius: float, margin: float = 0.0) -> np.ndarray:
@@ -151,7 +156,7 @@ def body_inside(tracks: TipTracks, parts: tuple[Part, ...], before: np.ndarray, 
     if len(idx) == 0 or len(tracks.body_radius) == 0:
         return out
     pts = np.concatenate([tracks.body[i][: before[i]] for i in idx])
-    depth = tracks.body_radius - np.min([part_distance(pts, p) for p in parts], axis=0)
+    depth = tracks.body_radius - object_distance(pts, parts)
     out[idx] = deeper_than(depth, tol, before[idx])
     return out
 

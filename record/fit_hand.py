@@ -50,7 +50,7 @@ from .fit_geometry import (
     first_touch_rows,
     grasp_agrees,
     kfold_splits,
-    part_distance,
+    object_distance,
 )
 from .hand_tips import body_fingers, body_radii, finger_bases, scaled_about, wrist_frame_points
 
@@ -203,13 +203,13 @@ def _distance(tr: WristTracks, pts: np.ndarray, rows: Any, parts: Parts) -> np.n
     """(len(rows), P) each point's signed distance to the object of its demo's set, in that object's frame."""
     sets = _parts_by_set(parts)
     if len(sets) == 1:
-        return np.min([part_distance(pts, p) for p in sets[0]], axis=0)
+        return object_distance(pts, sets[0])
     rs = tr.row_set[rows]
     out = np.empty(pts.shape[:-1])
     for k, ps in enumerate(sets):
         m = rs == k
         if m.any():
-            out[m] = np.min([part_distance(pts[m], p) for p in ps], axis=0)
+            out[m] = object_distance(pts[m], ps)
     return out
 
 
