@@ -97,6 +97,11 @@ class TaskSpec:
     object_name: str
     target_name: str
     object_parts: tuple[Part, ...]
+    # kg, our guess: the thesis scene's rigidbodies are lost (§3.1: the hammer prefab is Unity's default 1 kg). At
+    # 1 kg for every object (24th session, `record replay --object-mass`, benchmarks/object_mass_scan.py) the free
+    # replays of the real demos rise (own sets 62.5 -> 68.2 %, no-haptics 64.5 -> 69.4 %) but the closed loop at
+    # 2,048 spawns falls (the knife's synthetic pair 2048 -> 1635, its human pair 1609 -> 1160; human sets 91.3 ->
+    # 89.3 %; benchmarks/results/closed_loop/gpu_h100_2048_mass1kg): not kept.
     object_mass: float
     object_pos: tuple[float, float, float]  # nominal spawn, world
     object_quat: tuple[float, float, float, float]
@@ -229,6 +234,17 @@ def register_task(task: TaskSpec) -> str:
         raise ValueError(f"a different task is already called {task.name!r}")
     TASKS[task.name] = task
     return task.name
+
+
+def with_object_mass(task: str, mass: float) -> str:
+    """Register `task` with its object at `mass` kg, all else the table's, and return its name (`<task>@mass-<kg>`):
+    a physics assumption checked by replays (`record replay --object-mass`) before it goes into this table. Why
+    mass: the thesis scene's object masses are lost (thesis-system.md §3.1), and ours are guesses."""
+    mass = float(mass)
+    if not (np.isfinite(mass) and mass > 0):
+        raise ValueError(f"object mass {mass}: must be a positive number of kg")
+    spec = get_task(task)
+    return register_task(replace(spec, name=f"{task}@mass-{mass:g}", object_mass=mass))
 
 
 def _q(axis: tuple[float, float, float], deg: float) -> tuple[float, float, float, float]:

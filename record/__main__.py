@@ -19,7 +19,7 @@ import argparse
 import json
 import sys
 
-from .cli_errors import main_guard, nonnegative_float, nonnegative_int, positive_int, warn
+from .cli_errors import main_guard, nonnegative_float, nonnegative_int, positive_float, positive_int, warn
 
 
 def _folds(text: str) -> int:
@@ -159,6 +159,13 @@ def main(argv: list[str] | None = None) -> int:
         metavar="FIT.json",
         help="replay with the task's object as a `record fit-geometry --json` result fitted it (shift, yaw, scale "
         "from the design; the table's target and rest height)",
+    )
+    rep.add_argument(
+        "--object-mass",
+        type=positive_float,
+        default=None,
+        metavar="KG",
+        help="replay with the task's object at this mass (default the task table's; the thesis scene's are lost)",
     )
     rep.add_argument("--json", action="store_true")
     fit = sub.add_parser("fit-report", help="grasp and release statistics of a dataset, for fitting the VE")
@@ -506,6 +513,7 @@ def _replay(args: argparse.Namespace) -> int:
         wrist_motion=args.wrist_motion,
         hand_fit=args.hand_fit,
         object_fit=args.object_fit,
+        object_mass=args.object_mass,
     )
     touch = f" fingertips touch within {s['touch_distance']} m," if s["touch_distance"] else ""
     lines = [
@@ -515,6 +523,7 @@ def _replay(args: argparse.Namespace) -> int:
         f"{touch}"
         f"{' the hand of ' + s['hand_fit'] + ',' if s['hand_fit'] else ''}"
         f"{' the object of ' + s['object_fit'] + ',' if s['object_fit'] else ''}"
+        f" the object {s['object_mass']:g} kg,"
         f" the hand off the released object for {s['release_clear_s']} s, wrist {s['wrist_motion']},"
         f" {s['excluded_never_grasped_in_thesis']} never grasped in the thesis (excluded)",
         f"grasp within ±2 rows of the recorded grasp: {100 * s['grasp_agreement']:.1f} %;"

@@ -112,9 +112,10 @@ def nonnegative_float(text: str) -> float:
 
 
 def positive_float(text: str) -> float:
+    """A finite number above 0 (a mass, a time step: inf is no value for them)."""
     v = nonnegative_float(text)
-    if v == 0:
-        raise argparse.ArgumentTypeError("must be more than 0")
+    if v == 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number more than 0, got {text}")
     return v
 
 

@@ -21,6 +21,7 @@ from mjx_scenes.render import Mp4Writer
 from mjx_scenes.rules import GraspRules, first_step
 from mjx_scenes.scene import make_scene
 from mjx_scenes.success import classify_outcome, failed_tests
+from mjx_scenes.tasks import get_task
 
 from .dataset import PHASE_REACH, Dataset, DatasetError, Demo
 
@@ -224,6 +225,7 @@ def replay_dataset(
     wrist_motion: str = "snap",
     hand_fit: str | None = None,
     object_fit: str | None = None,
+    object_mass: float | None = None,
 ) -> dict[str, Any]:
     """Replay demos (all by default) and summarise as the issue's replay table row.
 
@@ -242,6 +244,7 @@ def replay_dataset(
     lengths; `record.fit_hand.hand_from_fit`), in place of the table's.
     object_fit: a `record fit-geometry --json` result: the task's object as that fit has it (from the design, the
     table's target and rest height; `record.fit_geometry.task_from_fit`), in place of the table's.
+    object_mass: kg, the task's object at that mass (`mjx_scenes.tasks.with_object_mass`), in place of the table's.
     """
     from tqdm import tqdm
 
@@ -267,6 +270,10 @@ def replay_dataset(
         from .fit_geometry import task_from_fit
 
         task = task_from_fit(object_fit, ds.manifest.task)
+    if object_mass is not None:
+        from mjx_scenes.tasks import with_object_mass
+
+        task = with_object_mass(task, object_mass)
     scene = make_scene(
         task,
         hand,
@@ -320,6 +327,7 @@ def replay_dataset(
         hand_fit=hand_fit,
         hand_model=hand,
         object_fit=object_fit,
+        object_mass=get_task(task).object_mass,
         task_model=task,
         excluded_never_grasped_in_thesis=len(results) - len(counted),
         grasp_agreement=round(sum(r.grasp_agrees for r in counted) / n, 4),

@@ -176,3 +176,32 @@ def test_replay_with_an_object_fit_replays_that_object_and_refuses_what_is_not_o
         )
         assert out.returncode == 1 and f in out.stderr and why in out.stderr, out.stderr
         assert "Traceback" not in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+def test_replay_with_an_object_mass_moves_what_the_hand_pushes_and_refuses_a_bad_mass(tmp_path):
+    """`record replay --object-mass KG` on real knifePlace demos: demo_00004, demo_00018 and demo_00030 are never grasped free at the
+    table's knife mass (our hand shoves the knife before the thumb arrives) and are grasped and placed with the
+    knife at 3 kg (the 24th session's scan, benchmarks/object_mass_scan.py); the table is untouched, and a mass
+    of 0 or inf is one usage line."""
+    from mjx_scenes.tasks import get_task
+    from record.replay import replay_dataset
+
+    ds = tmp_path / "knife"
+    import_thesis(thesis_demos() / "knifePlace", ds, "knife_base", haptic=True, progress=False)
+    demos = [3, 17, 29]  # indices of demo_00004, demo_00018, demo_00030 (knifePlace numbers its files from 1)
+    base = replay_dataset(str(ds), demos, progress=False)
+    assert [r["demo"] for r in base["per_demo"]] == ["demo_00004", "demo_00018", "demo_00030"]
+    heavy = replay_dataset(str(ds), demos, progress=False, object_mass=3.0)
+    assert base["object_mass"] == get_task("knife_base").object_mass < 3.0
+    assert heavy["task_model"] == "knife_base@mass-3" and heavy["object_mass"] == 3.0
+    assert [r["outcome"] for r in base["per_demo"]] == ["never_grasped"] * 3
+    assert [r["outcome"] for r in heavy["per_demo"]] == ["success"] * 3
+    assert get_task("knife_base").object_mass == base["object_mass"]  # the table's entry is not replaced
+    for bad in ("0", "inf"):
+        out = subprocess.run(
+            [sys.executable, "-m", "record", "replay", str(ds), "--demo", "0", "--object-mass", bad],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+        )
+        assert out.returncode == 2 and "--object-mass" in out.stderr and "Traceback" not in out.stderr, out.stderr
