@@ -27,14 +27,12 @@ def main() -> None:
         mass = float(kg)
     except ValueError:
         sys.exit(f"error: mass {kg!r} is not a number of kg")
-    try:
-        spec = tasks.get_task(task)
+    try:  # the table's own check of the task and the mass (tasks.with_object_mass)
+        at_mass = tasks.get_task(tasks.with_object_mass(task, mass))
     except ValueError as e:
         sys.exit(f"error: {e}")
-    if not (0 < mass < float("inf")):
-        sys.exit(f"error: mass {kg}: must be a finite number of kg above 0")
-    # the eval builds its scene from the workdir's task name, so the entry itself is replaced, in this process only
-    tasks.TASKS[task] = replace(spec, object_mass=mass)
+    # the eval builds its scene from the workdir's task name, so that entry itself is replaced, in this process only
+    tasks.TASKS[task] = replace(at_mass, name=task)
     sys.argv = ["python -m eval"] + sys.argv[3:]
     runpy.run_module("eval", run_name="__main__")
 

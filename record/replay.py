@@ -21,7 +21,6 @@ from mjx_scenes.render import Mp4Writer
 from mjx_scenes.rules import GraspRules, first_step
 from mjx_scenes.scene import make_scene
 from mjx_scenes.success import classify_outcome, failed_tests
-from mjx_scenes.tasks import get_task
 
 from .dataset import PHASE_REACH, Dataset, DatasetError, Demo
 
@@ -327,7 +326,7 @@ def replay_dataset(
         hand_fit=hand_fit,
         hand_model=hand,
         object_fit=object_fit,
-        object_mass=get_task(task).object_mass,
+        object_mass=scene.task.object_mass,
         task_model=task,
         excluded_never_grasped_in_thesis=len(results) - len(counted),
         grasp_agreement=round(sum(r.grasp_agrees for r in counted) / n, 4),
