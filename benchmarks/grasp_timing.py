@@ -53,7 +53,8 @@ def tip_gaps(data: str) -> dict:
     from mjx_scenes.hands import FINGERS
     from mjx_scenes.scene import make_scene
     from record.dataset import Dataset
-    from record.fit_geometry import object_distance, tip_tracks
+    from mjx_scenes.part_distance import object_distance
+    from record.fit_geometry import tip_tracks
 
     parts = make_scene(Dataset(data).manifest.task).task.object_parts
     tr = tip_tracks(data)

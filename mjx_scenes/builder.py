@@ -51,8 +51,9 @@ class SceneConfig:
     iterations: int = 10
     ls_iterations: int = 10
     # A fingertip touches when its sphere is closer than this to the object: 0 = overlapping,
-    # as the thesis' trigger spheres entering a collider. > 0 adds a contact margin to the tips,
-    # which MJX does not implement for sphere-mesh pairs (the bottle, can and mug).
+    # as the thesis' trigger spheres entering a collider. > 0: the tip's surface within this distance of the
+    # object's parts (control.fingertip_touch, by mjx_scenes.part_distance in both simulators; the tips'
+    # contacts are unchanged, so the extra reach senses without pushing).
     touch_distance: float = 0.0
     wrist_kp_pos: float = 4000.0  # N/m, joints mode
     wrist_kp_rot: float = 60.0  # N m/rad, joints mode
@@ -256,8 +257,6 @@ def _add_hand(spec: mujoco.MjSpec, parent: mujoco.MjsBody, hand: HandSpec, cfg: 
                 contype=HAND_BITS[0],
                 conaffinity=HAND_BITS[1],
                 density=1000.0,
-                margin=max(cfg.touch_distance, 0.0),
-                gap=max(cfg.touch_distance, 0.0),
             )
             body.add_site(name=f"{fname}_tip", pos=list(off), size=[0.003, 0, 0], rgba=[1, 0, 0, 0.5])
         bodies[bone.name] = body

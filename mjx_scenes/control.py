@@ -13,8 +13,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .frames import quat_angle, quat_conj, quat_mul, quat_slerp
+from .frames import quat_angle, quat_conj, quat_mul, quat_rotate, quat_slerp
 from .hands import joint_targets
+from .part_distance import object_distance
 from .rules import GraspState, RuleEvents, mask_touch, pair_touch, update_grasp
 from .scene import Scene
 
@@ -41,17 +42,31 @@ def wrist_joint_targets(command: Command, current_angles: Any, xp: Any = np) -> 
     return xp.concatenate([command.wrist_pos, ang], axis=-1)
 
 
-def fingertip_touch(scene: Scene, contact_geom: Any, contact_dist: Any, xp: Any = np) -> Any:
-    """(5,) bool: fingertips touching the object (the haptic output)."""
-    return pair_touch(
-        contact_geom, contact_dist, scene.tip_geoms, scene.object_geom_mask, scene.config.touch_distance, xp
-    )
+def tips_in_object_frame(scene: Scene, geom_xpos: Any, body_xpos: Any, body_xquat: Any, xp: Any = np) -> Any:
+    """(5, 3) the fingertip spheres' centres in the object's body frame, from a simulator's geom_xpos, xpos and
+    xquat (CPU MjData or MJX Data, one forward pass: the same one its contacts come from)."""
+    tips = geom_xpos[xp.maximum(xp.asarray(scene.tip_geoms), 0)]
+    b = scene.object_body
+    return quat_rotate(quat_conj(body_xquat[b], xp), tips - body_xpos[b], xp)
+
+
+def fingertip_touch(scene: Scene, contact_geom: Any, contact_dist: Any, xp: Any = np, tips_local: Any = None) -> Any:
+    """(5,) bool: fingertips touching the object (the haptic output): a tip sphere overlapping an object geom,
+    or, with SceneConfig.touch_distance > 0, its surface within that distance of the object's parts
+    (`part_distance`; tips_local from `tips_in_object_frame`), sensed without a contact pushing."""
+    touch = pair_touch(contact_geom, contact_dist, scene.tip_geoms, scene.object_geom_mask, 0.0, xp)
+    td = scene.config.touch_distance
+    if td > 0:
+        if tips_local is None:
+            raise ValueError("touch_distance > 0 needs the tips in the object frame (tips_in_object_frame)")
+        near = object_distance(tips_local, scene.task.object_parts, xp) <= scene.hand.tip_radius + td
+        touch = touch | (near & (xp.asarray(scene.tip_geoms) >= 0))
+    return touch
 
 
 def object_touches_target(scene: Scene, contact_geom: Any, contact_dist: Any, xp: Any = np) -> Any:
-    return mask_touch(
-        contact_geom, contact_dist, scene.object_geom_mask, scene.target_geom_mask, scene.config.touch_distance, xp
-    )
+    """Whether the object's geoms and the target's are in contact (overlapping, in both simulators)."""
+    return mask_touch(contact_geom, contact_dist, scene.object_geom_mask, scene.target_geom_mask, 0.0, xp)
 
 
 def wrist_rate_limited(scene: Scene) -> bool:
@@ -144,13 +159,15 @@ def rules_step(
     obj_pose: tuple[Any, Any],
     joint_angles: Any,
     xp: Any = np,
+    tips_local: Any = None,
 ) -> tuple[GraspState, Any, RuleEvents]:
     """Touch detection + the grasp rules; returns the new state and the finger joint targets.
 
     joint_angles: the finger joints' measured angles (qpos), frozen at the first touch.
+    tips_local: `tips_in_object_frame`, needed when SceneConfig.touch_distance > 0.
     """
     # the hand's contacts carry no force while the released object comes clear of it: no touches either
-    touch = fingertip_touch(scene, contact_geom, contact_dist, xp) & ~clearing_release(scene, state, xp)
+    touch = fingertip_touch(scene, contact_geom, contact_dist, xp, tips_local) & ~clearing_release(scene, state, xp)
     if xp is np and not state.held and not state.released and not touch.any():
         # Nothing can change (no touch, nothing held): the full rules give exactly this.
         return state, targets, RuleEvents(np.bool_(False), np.bool_(False), touch)

@@ -18,6 +18,7 @@ from .control import (
     object_touches_target,
     period_waypoint,
     rules_step,
+    tips_in_object_frame,
     wrist_joint_targets,
     wrist_rate_limited,
 )
@@ -129,8 +130,19 @@ class CpuSim:
         s, m, d = self.scene, self.model, self.data
         targets = glove_targets(s, command, np) if targets is None else targets
         geom, dist = self.contacts()
+        tips = tips_in_object_frame(s, d.geom_xpos, d.xpos, d.xquat) if s.config.touch_distance > 0 else None
         self.state, finger_targets, events = rules_step(
-            s, self.state, command, targets, geom, dist, self.hand_pose(), self.object_pose(), d.qpos[s.finger_qpos], np
+            s,
+            self.state,
+            command,
+            targets,
+            geom,
+            dist,
+            self.hand_pose(),
+            self.object_pose(),
+            d.qpos[s.finger_qpos],
+            np,
+            tips,
         )
         if events.grasped and self.grasp_snap is None:
             self.grasp_snap = self.contact_snapshot()

@@ -28,6 +28,7 @@ from .control import (
     object_touches_target,
     period_waypoint,
     rules_step,
+    tips_in_object_frame,
     wrist_joint_targets,
     wrist_rate_limited,
 )
@@ -158,8 +159,9 @@ class MjxSim:
         geom, dist = _contacts(d)
         hand_pose = (d.xpos[s.hand_body], d.xquat[s.hand_body])
         obj_pose = (d.qpos[s.object_qpos[:3]], d.qpos[s.object_qpos[3:]])
+        tips = tips_in_object_frame(s, d.geom_xpos, d.xpos, d.xquat, jnp) if s.config.touch_distance > 0 else None
         grasp, finger_targets, events = rules_step(
-            s, env.grasp, command, targets, geom, dist, hand_pose, obj_pose, d.qpos[s.finger_qpos], jnp
+            s, env.grasp, command, targets, geom, dist, hand_pose, obj_pose, d.qpos[s.finger_qpos], jnp, tips
         )
         ctrl = d.ctrl.at[s.finger_actuators].set(finger_targets)
         if s.mocap_id >= 0:

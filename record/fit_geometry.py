@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from mjx_scenes.frames import quat_conj, quat_rotate
 from mjx_scenes.hands import hand_digest
+from mjx_scenes.part_distance import object_distance
 from mjx_scenes.scene import make_scene
 from mjx_scenes.tasks import Fit, Part, lowest_z
 
@@ -81,29 +81,6 @@ def tip_tracks(path: str, hand: str | None = None) -> TipTracks:
         body.append(in_frame(b, demo.object_pos[0], demo.object_quat[0]))
         rows.append(g)
     return TipTracks(tips, np.array(rows), scene.hand.tip_radius, body, body_radii(scene))
-
-
-def part_distance(points: np.ndarray, part: Part) -> np.ndarray:
-    """Signed distance from points (..., 3) in the object frame to one part (prisms as cylinders)."""
-    local = quat_rotate(quat_conj(np.asarray(part.quat)), points - np.asarray(part.pos))
-    s = part.size
-    if part.kind == "sphere":
-        return np.linalg.norm(local, axis=-1) - s[0]
-    if part.kind == "capsule":
-        x = np.clip(local[..., 0], -s[1], s[1])
-        return np.linalg.norm(local - np.stack([x, 0 * x, 0 * x], -1), axis=-1) - s[0]
-    if part.kind == "box":
-        q = np.abs(local) - np.asarray(s[:3])
-        return np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(-1), 0.0)
-    if part.kind == "prism":
-        q = np.stack([np.linalg.norm(local[..., :2], axis=-1) - s[0], np.abs(local[..., 2]) - s[1]], -1)
-        return np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(-1), 0.0)
-    raise ValueError(f"unknown part kind {part.kind!r}")
-
-
-def object_distance(points: np.ndarray, parts: tuple[Part, ...]) -> np.ndarray:
-    """Signed distance from points (..., 3) in the object frame to the nearest of the object's parts."""
-    return np.min([part_distance(points, p) for p in parts], axis=0)
 
 
 def first_grasp_rows(

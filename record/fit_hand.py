@@ -39,6 +39,7 @@ import numpy as np
 
 from mjx_scenes.frames import quat_conj, quat_mul, quat_rotate
 from mjx_scenes.hands import channel_map, hand_digest, turn_quat, with_closure_map
+from mjx_scenes.part_distance import object_distance
 from mjx_scenes.scene import make_scene
 from mjx_scenes.tasks import Part
 
@@ -50,7 +51,6 @@ from .fit_geometry import (
     first_touch_rows,
     grasp_agrees,
     kfold_splits,
-    object_distance,
 )
 from .hand_tips import body_fingers, body_radii, finger_bases, scaled_about, wrist_frame_points
 

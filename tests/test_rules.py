@@ -291,3 +291,52 @@ def test_a_light_grip_is_let_go_only_by_channels_below_the_data_range():
         assert bool(ev.released), fingers
     firm, open_ch = np.full(13, 800.0), np.full(13, 50.0)
     np.testing.assert_array_equal(letting_go_channels(firm, open_ch), open_ch)
+
+
+def test_part_distances_agree_in_numpy_and_jax_on_every_task_object():
+    """The touch within SceneConfig.touch_distance reads mjx_scenes.part_distance in both simulators: the same
+    signed distances under jit, negative at each part's centre, and the box's exact on its faces."""
+    from mjx_scenes.part_distance import object_distance, part_distance
+    from mjx_scenes.tasks import TASK_NAMES, get_task
+
+    rng = np.random.default_rng(0)
+    for name in TASK_NAMES:
+        parts = get_task(name).object_parts
+        pts = np.concatenate([np.asarray(p.pos) + rng.normal(0, 0.04, (64, 3)) for p in parts])
+        want = object_distance(pts, parts)
+        got = jax.jit(lambda x, parts=parts: object_distance(x, parts, jnp))(jnp.asarray(pts, jnp.float32))
+        np.testing.assert_allclose(np.asarray(got), want, atol=1e-6)
+        for p in parts:
+            assert part_distance(np.asarray(p.pos), p) < 0, (name, p.name)
+    knife = get_task("knife_base")
+    handle = next(p for p in knife.object_parts if p.name == "handle")
+    top = np.asarray(handle.pos) + quat_rotate(np.asarray(handle.quat), np.array([0.0, 0.0, handle.size[2] + 0.004]))
+    assert part_distance(top, handle) == pytest.approx(0.004, abs=1e-9)
+
+
+def test_touch_distance_senses_tips_near_a_box_object_without_a_contact():
+    """knife_base's parts are boxes, for which MJX reports no distance to a separated sphere (so no contact
+    margin could reach them): a tip whose surface is 4 mm above the handle touches within 5 mm, not within 3 mm,
+    in numpy and under jit; the tips carry no margin (nothing pushes from afar); and a rules step without the
+    tips' positions is refused rather than silently touching less."""
+    from mjx_scenes.builder import SceneConfig
+    from mjx_scenes.control import Command, fingertip_touch, glove_targets
+
+    no_contacts = (np.zeros((0, 2), dtype=np.int32), np.zeros(0))
+    base = make_scene("knife_base")
+    handle = next(p for p in base.task.object_parts if p.name == "handle")
+    up = quat_rotate(np.asarray(handle.quat), np.array([0.0, 0.0, 1.0]))
+    r = base.hand.tip_radius
+    tips = np.tile(np.asarray(handle.pos) + up * (handle.size[2] + r + 0.004), (5, 1))
+    tips[2:] += up * 0.05  # middle, ring, little 5 cm higher: never touching
+    for td, want in ((0.0, [0, 0, 0, 0, 0]), (0.003, [0, 0, 0, 0, 0]), (0.005, [1, 1, 0, 0, 0])):
+        scene = make_scene("knife_base", config=SceneConfig(touch_distance=td))
+        assert not scene.model.geom_margin[scene.tip_geoms].any()
+        got = fingertip_touch(scene, *no_contacts, np, tips)
+        np.testing.assert_array_equal(got, np.array(want, bool))
+        jitted = jax.jit(lambda t, s=scene: fingertip_touch(s, jnp.zeros((1, 2), jnp.int32), jnp.ones(1), jnp, t))
+        np.testing.assert_array_equal(np.asarray(jitted(jnp.asarray(tips, jnp.float32))), got)
+    nj = len(scene.finger_actuators)
+    cmd = Command(np.zeros(3), np.array([1.0, 0, 0, 0]), np.full(13, 300.0))
+    with pytest.raises(ValueError, match="tips_in_object_frame"):
+        rules_step(scene, initial_grasp_state(nj), cmd, glove_targets(scene, cmd), *no_contacts, POSE, POSE, np.zeros(nj))
