@@ -50,11 +50,17 @@ class SceneConfig:
     integrator: str = "implicitfast"
     iterations: int = 10
     ls_iterations: int = 10
-    # A fingertip touches when its sphere is closer than this to the object: 0 = overlapping,
-    # as the thesis' trigger spheres entering a collider. > 0: the tip's surface within this distance of the
-    # object's parts (control.fingertip_touch, by mjx_scenes.part_distance in both simulators; the tips'
-    # contacts are unchanged, so the extra reach senses without pushing).
-    touch_distance: float = 0.0
+    # A fingertip touches when its sphere's surface is within this distance of the object's parts
+    # (control.fingertip_touch: mjx_scenes.part_distance in both simulators; the tips' contacts are unchanged,
+    # so the extra reach senses without pushing), or overlaps an object geom. 0 = overlapping only, as the
+    # thesis' trigger spheres entering a collider (the table's VE until the 25th session). Why 5 mm: our hand,
+    # reconstructed from glove channels, puts its fingertips a few mm from where the human's touched (at the
+    # recorded grasp rows of mugPlace the index tip is a median 7.5 mm off the mug, of bottlePlace the thumb
+    # 3.9 mm off the bottle). Free replays of every shared skeletal set (0 -> 5 -> 10 mm, success): haptics
+    # sets mean 62.5 -> 69.6 -> 72.8 %, no-haptics sets 64.5 -> 68.9 -> 68.4 %; 10 mm gains on the haptics
+    # sets do not carry to the no-haptics ones and cost their mug 20 points (73 -> 52.5 %, grasped early and
+    # carried on), so 5 mm. benchmarks/results/replay_touch_distance.json, section `sensed_25th`.
+    touch_distance: float = 0.005
     wrist_kp_pos: float = 4000.0  # N/m, joints mode
     wrist_kp_rot: float = 60.0  # N m/rad, joints mode
     wrist_weld_solref: tuple[float, float] = (0.01, 1.0)  # mocap mode
