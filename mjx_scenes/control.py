@@ -13,9 +13,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .frames import quat_angle, quat_conj, quat_mul, quat_rotate, quat_slerp
+from .frames import quat_angle, quat_conj, quat_mul, quat_slerp
 from .hands import joint_targets
-from .part_distance import object_distance
+from .part_distance import bounding_sphere, object_distance
 from .rules import GraspState, RuleEvents, mask_touch, pair_touch, update_grasp
 from .scene import Scene
 
@@ -42,12 +42,12 @@ def wrist_joint_targets(command: Command, current_angles: Any, xp: Any = np) -> 
     return xp.concatenate([command.wrist_pos, ang], axis=-1)
 
 
-def tips_in_object_frame(scene: Scene, geom_xpos: Any, body_xpos: Any, body_xquat: Any, xp: Any = np) -> Any:
+def tips_in_object_frame(scene: Scene, geom_xpos: Any, body_xpos: Any, body_xmat: Any, xp: Any = np) -> Any:
     """(5, 3) the fingertip spheres' centres in the object's body frame, from a simulator's geom_xpos, xpos and
-    xquat (CPU MjData or MJX Data, one forward pass: the same one its contacts come from)."""
+    xmat (CPU MjData or MJX Data, one forward pass: the same one its contacts come from)."""
     tips = geom_xpos[xp.maximum(xp.asarray(scene.tip_geoms), 0)]
     b = scene.object_body
-    return quat_rotate(quat_conj(body_xquat[b], xp), tips - body_xpos[b], xp)
+    return (tips - body_xpos[b]) @ xp.reshape(body_xmat[b], (3, 3))
 
 
 def fingertip_touch(scene: Scene, contact_geom: Any, contact_dist: Any, xp: Any = np, tips_local: Any = None) -> Any:
@@ -59,7 +59,14 @@ def fingertip_touch(scene: Scene, contact_geom: Any, contact_dist: Any, xp: Any 
     if td > 0:
         if tips_local is None:
             raise ValueError("touch_distance > 0 needs the tips in the object frame (tips_in_object_frame)")
-        near = object_distance(tips_local, scene.task.object_parts, xp) <= scene.hand.tip_radius + td
+        reach = scene.hand.tip_radius + td
+        parts = scene.task.object_parts
+        if xp is np:  # every tip beyond the parts' bounding sphere: the distances below would give the same
+            centre, radius = bounding_sphere(parts)
+            d = tips_local - centre
+            if float(np.min(np.sum(d * d, axis=-1))) > (radius + reach) ** 2:
+                return touch
+        near = object_distance(tips_local, parts, xp) <= reach
         touch = touch | (near & (xp.asarray(scene.tip_geoms) >= 0))
     return touch
 

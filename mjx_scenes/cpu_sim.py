@@ -130,7 +130,7 @@ class CpuSim:
         s, m, d = self.scene, self.model, self.data
         targets = glove_targets(s, command, np) if targets is None else targets
         geom, dist = self.contacts()
-        tips = tips_in_object_frame(s, d.geom_xpos, d.xpos, d.xquat) if s.config.touch_distance > 0 else None
+        tips = tips_in_object_frame(s, d.geom_xpos, d.xpos, d.xmat) if s.config.touch_distance > 0 else None
         self.state, finger_targets, events = rules_step(
             s,
             self.state,

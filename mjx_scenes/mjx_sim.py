@@ -159,7 +159,7 @@ class MjxSim:
         geom, dist = _contacts(d)
         hand_pose = (d.xpos[s.hand_body], d.xquat[s.hand_body])
         obj_pose = (d.qpos[s.object_qpos[:3]], d.qpos[s.object_qpos[3:]])
-        tips = tips_in_object_frame(s, d.geom_xpos, d.xpos, d.xquat, jnp) if s.config.touch_distance > 0 else None
+        tips = tips_in_object_frame(s, d.geom_xpos, d.xpos, d.xmat, jnp) if s.config.touch_distance > 0 else None
         grasp, finger_targets, events = rules_step(
             s, env.grasp, command, targets, geom, dist, hand_pose, obj_pose, d.qpos[s.finger_qpos], jnp, tips
         )

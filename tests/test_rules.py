@@ -25,6 +25,7 @@ from mjx_scenes.scene import make_scene
 T, I, M, R, L = range(5)
 JOINT_FINGERS = np.array([0, 0, 1, 1, 2, 3, 4])  # a toy hand: 2 thumb joints, 2 index, 1 each
 POSE = (np.zeros(3), np.array([1.0, 0, 0, 0]))
+FAR_TIPS = np.full((5, 3), 1.0)  # the fingertips 1.7 m from the object: only the contacts given can touch
 
 
 def touch(*fingers):
@@ -108,7 +109,7 @@ def test_the_hand_touches_nothing_while_the_released_object_drops_clear():
     jit_margin = jax.jit(lambda st: hand_geom_margin(scene, jnp.asarray(margin), st, jnp))
     s = initial_grasp_state(nj)._replace(released=np.bool_(True))  # released on the step before
     for k in range(1, 45):
-        s, _, ev = rules_step(scene, s, cmd, targets, *touching, POSE, POSE, np.zeros(nj), np)
+        s, _, ev = rules_step(scene, s, cmd, targets, *touching, POSE, POSE, np.zeros(nj), np, FAR_TIPS)
         off = k <= 40
         assert int(s.since_release) == k and bool(clearing_release(scene, s)) == off
         m = hand_geom_margin(scene, margin, s)
@@ -258,7 +259,7 @@ def test_numpy_fast_path_matches_full_rules():
     cmd = Command(np.zeros(3), np.array([1.0, 0, 0, 0]), np.full(13, 300.0))
     targets = glove_targets(scene, cmd)
     empty = (np.zeros((0, 2), dtype=np.int32), np.zeros(0))
-    fast = rules_step(scene, state, cmd, targets, *empty, POSE, POSE, np.zeros(nj), np)
+    fast = rules_step(scene, state, cmd, targets, *empty, POSE, POSE, np.zeros(nj), np, FAR_TIPS)
     full = update_grasp(
         state, np.zeros(5, bool), cmd.channels, targets, scene.cmap.joint_fingers, POSE, POSE, scene.rules, np
     )
@@ -339,4 +340,6 @@ def test_touch_distance_senses_tips_near_a_box_object_without_a_contact():
     nj = len(scene.finger_actuators)
     cmd = Command(np.zeros(3), np.array([1.0, 0, 0, 0]), np.full(13, 300.0))
     with pytest.raises(ValueError, match="tips_in_object_frame"):
-        rules_step(scene, initial_grasp_state(nj), cmd, glove_targets(scene, cmd), *no_contacts, POSE, POSE, np.zeros(nj))
+        rules_step(
+            scene, initial_grasp_state(nj), cmd, glove_targets(scene, cmd), *no_contacts, POSE, POSE, np.zeros(nj)
+        )
