@@ -179,18 +179,19 @@ def test_replay_with_an_object_fit_replays_that_object_and_refuses_what_is_not_o
 
 
 def test_replay_with_an_object_mass_moves_what_the_hand_pushes_and_refuses_a_bad_mass(tmp_path):
-    """`record replay --object-mass KG` on real knifePlace demos: demo_00004, demo_00018 and demo_00030 are never grasped free at the
-    table's knife mass (our hand shoves the knife before the thumb arrives) and are grasped and placed with the
-    knife at 3 kg (the 24th session's scan, benchmarks/object_mass_scan.py); the table is untouched, and a mass
-    of 0 or inf is one usage line."""
+    """`record replay --object-mass KG` on real knifePlace demos: demo_00004, demo_00012 and demo_00031 are never
+    grasped free at the table's knife mass (our hand shoves the knife before the thumb arrives) and are grasped and
+    placed with the knife at 3 kg (the 24th session's scan, benchmarks/object_mass_scan.py; demo_00018 and
+    demo_00030 until the 25th session's 5 mm touch, which grasps them at the table's mass); the table is
+    untouched, and a mass of 0 or inf is one usage line."""
     from mjx_scenes.tasks import get_task
     from record.replay import replay_dataset
 
     ds = tmp_path / "knife"
     import_thesis(thesis_demos() / "knifePlace", ds, "knife_base", haptic=True, progress=False)
-    demos = [3, 17, 29]  # indices of demo_00004, demo_00018, demo_00030 (knifePlace numbers its files from 1)
+    demos = [3, 11, 30]  # indices of demo_00004, demo_00012, demo_00031 (knifePlace numbers its files from 1)
     base = replay_dataset(str(ds), demos, progress=False)
-    assert [r["demo"] for r in base["per_demo"]] == ["demo_00004", "demo_00018", "demo_00030"]
+    assert [r["demo"] for r in base["per_demo"]] == ["demo_00004", "demo_00012", "demo_00031"]
     heavy = replay_dataset(str(ds), demos, progress=False, object_mass=3.0)
     assert base["object_mass"] == get_task("knife_base").object_mass < 3.0
     assert heavy["task_model"] == "knife_base@mass-3" and heavy["object_mass"] == 3.0

@@ -312,8 +312,9 @@ SUCCEEDING = {
     "mug_base": (False, ["demo_00009", "demo_00012"]),  # free since the hand-body refit (12th session)
     # cube: demo_00010 until the 16th session; with the hand off the released cube for 0.2 s it landed on the slot's
     # rim ("misplaced"), while demo_00019 succeeded (21.5 % of the free cubeFit replays did, 14 % before). With the
-    # 23rd session's wrist offset demo_00013 is misplaced and demo_00010 succeeds again (23 % of them).
-    "cube_slot": (False, ["demo_00010", "demo_00019"]),
+    # 23rd session's wrist offset demo_00013 is misplaced and demo_00010 succeeds again (23 % of them). With the
+    # 25th session's 5 mm touch demo_00010 is grasped 3 rows sooner and lands on the rim; demo_00002 succeeds (29 %).
+    "cube_slot": (False, ["demo_00002", "demo_00019"]),
 }
 
 
@@ -366,16 +367,17 @@ def test_replay_of_real_demos_reports_grasp_and_outcome(imported):
 
 
 def test_replay_counts_a_placement_without_the_grasp_apart(imported):
-    """A knife carried to its base by finger contact alone, the grasp rule never firing (7 of the 200
-    shared knife demos; demo_00033 was one until the 23rd session's wrist offset), is `success_without_grasp`,
-    not a success; a grasped one is a success."""
+    """A knife carried to its base by finger contact alone, the grasp rule never firing (1 of the 200
+    shared knife demos since the 25th session's 5 mm touch, 7 before it; demo_00033 was one until the 23rd
+    session's wrist offset, demo_00027 until the 5 mm touch), is `success_without_grasp`, not a success; a
+    grasped one is a success."""
     from record.dataset import Dataset
     from record.replay import replay_dataset
 
     root, _ = imported
     names = Dataset(root / "knife_base").names()
     s = replay_dataset(
-        str(root / "knife_base"), demos=[names.index("demo_00027"), names.index("demo_00002")], progress=False
+        str(root / "knife_base"), demos=[names.index("demo_00089"), names.index("demo_00002")], progress=False
     )
     pushed, grasped = s["per_demo"]
     assert pushed["grasp_row"] < 0 and pushed["outcome"] == "success_without_grasp"
@@ -459,9 +461,10 @@ def test_the_released_can_drops_clear_of_the_hand(imported):
 
 
 def test_vizzys_fitted_fingertips_grasp_the_hammer_where_the_recording_did(tmp_path, monkeypatch):
-    """A real Vizzy/hammer demo (demo_00005) replayed free: with the hand table's fingertips (VIZZY_TIP_RADIUS,
+    """A real Vizzy/hammer demo (demo_00022) replayed free: with the hand table's fingertips (VIZZY_TIP_RADIUS,
     fitted by benchmarks/tip_radius_scan.py) our Vizzy grasps within a row of the recorded grasp and puts the
-    hammer on the shelf; with the phalanges' 9 mm tips it grasps nothing."""
+    hammer on the shelf; with the phalanges' 9 mm tips it grasps nothing. (demo_00005 until the 25th session's
+    5 mm touch, with which it is grasped 3 rows before the recording did.)"""
     from dataclasses import replace
 
     from mjx_scenes import hands
@@ -472,7 +475,7 @@ def test_vizzys_fitted_fingertips_grasp_the_hammer_where_the_recording_did(tmp_p
 
     import_thesis(thesis_demos() / "Vizzy" / "hammer", tmp_path / "vizzy", "hammer_shelf", hand="vizzy", progress=False)
     ds = Dataset(tmp_path / "vizzy")
-    demo = ds.load(ds.names().index("demo_00005"))
+    demo = ds.load(ds.names().index("demo_00022"))
     monkeypatch.setitem(hands.HANDS, "vizzy_9mm", replace(hands.get_hand("vizzy"), tip_radius=0.009))
     cfg = SceneConfig(control_period=ds.manifest.sample_period)
     fitted = replay_demo(CpuSim(make_scene("hammer_shelf", "vizzy", cfg)), demo)
