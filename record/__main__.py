@@ -130,8 +130,9 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument(
         "--touch-distance",
         type=nonnegative_float,
-        default=0.0,
-        help="m beyond its sphere a fingertip counts as touching (a trigger's reach; CPU MuJoCo only, default 0)",
+        default=SceneConfig.touch_distance,
+        help="m beyond its sphere a fingertip counts as touching, sensed by distance without pushing "
+        f"(SceneConfig.touch_distance, the VE's: {SceneConfig.touch_distance}; 0: overlapping only)",
     )
     rep.add_argument(
         "--release-clear",
