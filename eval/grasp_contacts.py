@@ -15,7 +15,10 @@ from mjx_scenes.scene import Scene
 
 from .grasp_quality import THESIS_EDGES, THESIS_MU, Closure, grasp_closure, summarize_closures
 
-TOUCH_MARGIN = 1e-3  # m: a pair this close counts as touching (the rules' fingertip test is similar)
+# m: a hand-object contact pair this close counts in the closure. The rules' fingertip test is wider
+# (SceneConfig.touch_distance, 5 mm, by distance and without a contact), so since the 25th session a grasp can fire
+# with a tip up to 5 mm off the object, and its snapshot then holds fewer hand-object contacts than tips that touched.
+TOUCH_MARGIN = 1e-3
 
 
 def hand_geom_mask(scene: Scene) -> np.ndarray:

@@ -36,6 +36,7 @@ CONTROLLER_FIELDS = (
     "wrist_glide",
     "carry",
     "release_clear_s",
+    "touch_distance",  # sensed by distance (control.fingertip_touch): no margin on the tips since the 25th session
 )
 CARRY_MODES = ("kinematic", "weld")
 

@@ -99,7 +99,9 @@ class CpuSim:
 
     def tip_distances(self) -> np.ndarray:
         """(5,) each fingertip sphere's surface distance to the object (m; inf for a finger the hand lacks,
-        negative when they overlap), up to 0.1 m."""
+        negative when they overlap), up to 0.1 m: MuJoCo's own distance to the object's geoms (the prism as the
+        polygon it is), for the fingers a grasp forced at the recorded row freezes (record.replay). The rules' touch
+        reads mjx_scenes.part_distance instead, the one that also runs in MJX."""
         s, m, d = self.scene, self.model, self.data
         obj = np.flatnonzero(s.object_geom_mask & (m.geom_contype | m.geom_conaffinity).astype(bool))
         out = np.full(len(s.tip_geoms), np.inf)

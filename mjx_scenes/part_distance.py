@@ -18,7 +18,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .frames import quat_rotate
+from .frames import quat_normalize, quat_rotate
 from .tasks import Part
 
 KINDS = ("sphere", "capsule", "box", "prism")
@@ -44,7 +44,7 @@ def part_groups(parts: tuple[Part, ...]) -> tuple[PartGroup, ...]:
         ps = [p for p in parts if p.kind == kind]
         if not ps:
             continue
-        rot = np.stack([quat_rotate(np.asarray(p.quat, float), np.eye(3)).T for p in ps])  # columns: axes
+        rot = np.stack([quat_rotate(quat_normalize(np.asarray(p.quat, float)), np.eye(3)).T for p in ps])  # axes
         offset = np.stack([np.asarray(p.pos, float) @ r for p, r in zip(ps, rot)])
         size = np.array([tuple(p.size) + (0.0,) * (3 - len(p.size)) for p in ps], dtype=float)
         groups.append(PartGroup(kind, rot, offset, size))
@@ -67,8 +67,8 @@ def _group_distance(points: Any, g: PartGroup, xp: Any) -> Any:
     if g.kind == "box":  # half sizes
         q = xp.abs(local) - s
         return _norm(xp.maximum(q, 0.0), xp) + xp.minimum(q.max(-1), 0.0)
-    # prism: radius, half height along local z, as a cylinder (the 20-gon's faces lie within 1.2 % of the
-    # radius inside the circle: 0.5 mm on the mug)
+    # prism: radius, half height along local z, as a cylinder (the builder's PRISM_SIDES-gon has its vertices on
+    # the circle and its faces inside it by up to 1 - cos(pi / PRISM_SIDES) of the radius: 0.5 mm on the mug)
     radial = xp.sqrt(local[..., 0] ** 2 + local[..., 1] ** 2) - s[:, 0]
     q = xp.stack([radial, xp.abs(local[..., 2]) - s[:, 1]], -1)
     return _norm(xp.maximum(q, 0.0), xp) + xp.minimum(q.max(-1), 0.0)

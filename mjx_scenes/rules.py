@@ -4,8 +4,9 @@ Pure functions of arrays with an array-module argument `xp`: the CPU recorder ca
 them with numpy on MjData, the MJX evaluator with jax.numpy inside jit/vmap, so the
 two cannot drift apart. Finger order everywhere: thumb, index, middle, ring, little.
 
-* touch: a fingertip touches when its tip geom is within `touch_distance` of an object
-  geom (the thesis' 5 mm trigger spheres entering the object's collider).
+* touch: a fingertip touches when its tip geom overlaps an object geom (the thesis' 5 mm trigger
+  spheres entering the object's collider) or its surface lies within SceneConfig.touch_distance of the
+  object's parts (control.fingertip_touch, by distance: the reconstructed hand's few mm of error).
 * grasp: the first time sum(weight of touching tips) >= 6 (thumb 5, others 1), while
   nothing is held and nothing was released (no re-grasp, §2.1.4).
 * freeze: while held, a finger whose tip touches keeps the joint angles it had when it

@@ -15,6 +15,11 @@ tips alone, the fits of the 5th session had the fingers of every mug demo 3-5 cm
 (a mug 1.5x as wide): 80 % tip agreement, 0 % consistent, and 0 % of the free replays succeeded.
 `body_tol=None` scores the tips alone (the earlier fits). The release rows give the target shift: where,
 in the target's frame, the objects were when the hand opened.
+
+The kinematic grasp rule here counts a tip as touching where it overlaps the parts (`margin` 0), as the VE did
+until the 25th session. The task table's fitted objects, the hand's offset (record.fit_hand) and Vizzy's tip radius
+were fitted that way; the VE's touch now reaches SceneConfig.touch_distance (5 mm) further, and those fits were not
+redone under it (`margin=` takes it, for a refit).
 """
 
 from __future__ import annotations

@@ -232,8 +232,8 @@ def replay_dataset(
     carry: how the held object follows the hand (builder.SceneConfig.carry: kinematic or weld).
     reference: what the reach rows are read against (`replay_demo`): the spawn pose or the object now.
     grasp_at: "rule" or "recorded" (GRASP_AT): the grasp at the recorded row, the object pinned until then.
-    touch_distance: how far beyond its sphere a fingertip touches (SceneConfig.touch_distance; CPU MuJoCo only:
-    MJX has no margin for sphere-mesh pairs, so the closed loop cannot share it).
+    touch_distance: how far beyond its sphere's surface a fingertip touches the object's parts, sensed by distance
+    without pushing (SceneConfig.touch_distance, the VE's 5 mm; the closed loop shares it; 0: overlapping only).
     release_clear_s: how long after the release the hand touches nothing, so that the released object drops
     clear of it (SceneConfig.release_clear_s; 0: the hand's contacts stay on).
     wrist_motion: WRIST_MOTIONS: "snap" (the default: the hand is sent to each row's pose at the row's start, as

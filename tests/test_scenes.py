@@ -95,6 +95,8 @@ def test_a_new_wrist_limit_reuses_the_compiled_model():
     assert limited is not base and limited.config != base.config
     assert wrist_rate_limited(limited) and not wrist_rate_limited(base)
     assert build_model("cube_slot", "skeletal", SceneConfig(wrist_max_speed=0.25)) is base.model
+    # the touch distance is sensed by distance (control.fingertip_touch), so it is no model setting either
+    assert build_model("cube_slot", "skeletal", SceneConfig(touch_distance=0.0)) is base.model
     finer = make_scene("cube_slot", "skeletal", SceneConfig(timestep=0.004))
     assert finer.model is not base.model and finer.model.opt.timestep == 0.004
 
