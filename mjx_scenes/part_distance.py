@@ -74,11 +74,6 @@ def _group_distance(points: Any, g: PartGroup, xp: Any) -> Any:
     return _norm(xp.maximum(q, 0.0), xp) + xp.minimum(q.max(-1), 0.0)
 
 
-def part_distance(points: Any, part: Part, xp: Any = np) -> Any:
-    """Signed distance from points (..., 3) in the object frame to one part."""
-    return _group_distance(points, part_groups((part,))[0], xp)[..., 0]
-
-
 def object_distance(points: Any, parts: tuple[Part, ...], xp: Any = np) -> Any:
     """Signed distance from points (..., 3) in the object frame to the nearest of the object's parts."""
     per_group = [_group_distance(points, g, xp).min(-1) for g in part_groups(tuple(parts))]

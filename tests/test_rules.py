@@ -297,7 +297,7 @@ def test_a_light_grip_is_let_go_only_by_channels_below_the_data_range():
 def test_part_distances_agree_in_numpy_and_jax_on_every_task_object():
     """The touch within SceneConfig.touch_distance reads mjx_scenes.part_distance in both simulators: the same
     signed distances under jit, negative at each part's centre, and the box's exact on its faces."""
-    from mjx_scenes.part_distance import object_distance, part_distance
+    from mjx_scenes.part_distance import object_distance
     from mjx_scenes.tasks import TASK_NAMES, get_task
 
     rng = np.random.default_rng(0)
@@ -308,11 +308,11 @@ def test_part_distances_agree_in_numpy_and_jax_on_every_task_object():
         got = jax.jit(lambda x, parts=parts: object_distance(x, parts, jnp))(jnp.asarray(pts, jnp.float32))
         np.testing.assert_allclose(np.asarray(got), want, atol=1e-6)
         for p in parts:
-            assert part_distance(np.asarray(p.pos), p) < 0, (name, p.name)
+            assert object_distance(np.asarray(p.pos), (p,)) < 0, (name, p.name)
     knife = get_task("knife_base")
     handle = next(p for p in knife.object_parts if p.name == "handle")
     top = np.asarray(handle.pos) + quat_rotate(np.asarray(handle.quat), np.array([0.0, 0.0, handle.size[2] + 0.004]))
-    assert part_distance(top, handle) == pytest.approx(0.004, abs=1e-9)
+    assert object_distance(top, (handle,)) == pytest.approx(0.004, abs=1e-9)
 
 
 def test_touch_distance_senses_tips_near_a_box_object_without_a_contact():
